@@ -1,0 +1,223 @@
+//! `wrist inspect`: what a blob holds — config, tensors and bytes by stage, arena, MACs.
+
+use std::collections::BTreeMap;
+use std::fmt::Write;
+use wrist_runtime::blob::Blob;
+use wrist_runtime::config::{conv_out, trunk_sides, ModelConfig, LAYER_CHANNELS};
+
+/// Multiply-accumulates per stage.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct Macs {
+    /// (stage, MACs) per image through the encoder.
+    pub encoder: Vec<(String, u64)>,
+    /// (stage, MACs) per UNet call (one denoising step), LeRobot's count (the timestep MLP
+    /// included, though wrist folds it at conversion).
+    pub unet: Vec<(String, u64)>,
+}
+
+impl Macs {
+    /// Encoder MACs per image.
+    pub fn encoder_total(&self) -> u64 {
+        self.encoder.iter().map(|x| x.1).sum()
+    }
+    /// UNet MACs per step.
+    pub fn unet_total(&self) -> u64 {
+        self.unet.iter().map(|x| x.1).sum()
+    }
+    /// MACs the runtime executes per chunk with `ddim_steps` steps and `images` encoder runs.
+    pub fn chunk_total(&self, ddim_steps: usize, images: usize) -> u64 {
+        let folded = self.unet.iter().find(|x| x.0 == "step encoder").map_or(0, |x| x.1);
+        self.encoder_total() * images as u64 + (self.unet_total() - folded) * ddim_steps as u64
+    }
+}
+
+/// Counts conv / linear / matmul MACs the way `torch.utils.flop_counter` does (FLOPs/2).
+pub fn macs(cfg: &ModelConfig) -> Macs {
+    let (eh, ew) = cfg.image.encoder_hw();
+    let (sh, sw) = (trunk_sides(eh), trunk_sides(ew));
+    let mut enc = Vec::new();
+    enc.push(("conv1".to_string(), (64 * 3 * 49 * sh[0] * sw[0]) as u64));
+    let mut cin = 64;
+    for (l, &c) in LAYER_CHANNELS.iter().enumerate() {
+        let (ho, wo) = (sh[l + 2], sw[l + 2]);
+        let mut m = 0u64;
+        for b in 0..2 {
+            let bin = if b == 0 { cin } else { c };
+            m += (c * bin * 9 * ho * wo + c * c * 9 * ho * wo) as u64;
+            if b == 0 && l > 0 {
+                m += (c * bin * ho * wo) as u64;
+            }
+        }
+        enc.push((format!("layer{}", l + 1), m));
+        cin = c;
+    }
+    let k = cfg.encoder.num_keypoints as usize;
+    let hw = sh[5] * sw[5];
+    enc.push(("spatial softmax conv".into(), (k * 512 * hw) as u64));
+    enc.push(("keypoint expectation".into(), (k * hw * 2) as u64));
+    enc.push(("head linear".into(), (4 * k * k) as u64));
+
+    let u = &cfg.unet;
+    let kk = u.kernel_size as usize;
+    let cond = cfg.cond_dim();
+    let e = u.step_embed_dim as usize;
+    let film = |c: usize| if u.film_scale { 2 * c } else { c };
+    let rb = |cin: usize, cout: usize, t: usize| -> u64 {
+        let mut m = cout * cin * kk * t + cout * cout * kk * t + cond * film(cout);
+        if cin != cout {
+            m += cout * cin * t;
+        }
+        m as u64
+    };
+    let mut un = vec![("step encoder".to_string(), (2 * e * 4 * e) as u64)];
+    let a = cfg.action_dim as usize;
+    let levels = u.down_dims.len();
+    let mut t = cfg.horizon as usize;
+    for l in 0..levels {
+        let ci = if l == 0 { a } else { u.down_dims[l - 1] as usize };
+        let c = u.down_dims[l] as usize;
+        let mut m = rb(ci, c, t) + rb(c, c, t);
+        if l + 1 < levels {
+            let to = conv_out(t, 3, 2, 1);
+            m += (c * c * 3 * to) as u64;
+            t = to;
+        }
+        un.push((format!("down.{l}"), m));
+    }
+    let dl = u.down_dims[levels - 1] as usize;
+    un.push(("mid".into(), 2 * rb(dl, dl, t)));
+    for i in 0..levels - 1 {
+        let dout = u.down_dims[levels - 2 - i] as usize;
+        let din = u.down_dims[levels - 1 - i] as usize;
+        let m = rb(2 * din, dout, t) + rb(dout, dout, t) + (dout * dout * 4 * t) as u64;
+        un.push((format!("up.{i}"), m));
+        t *= 2;
+    }
+    let d0 = u.down_dims[0] as usize;
+    un.push(("final".into(), (d0 * d0 * kk * t + a * d0 * t) as u64));
+    Macs { encoder: enc, unet: un }
+}
+
+/// Stage of a tensor name, for the byte table.
+pub fn stage_of(name: &str) -> String {
+    let parts: Vec<&str> = name.split('.').collect();
+    if name.starts_with("rgb_encoder") {
+        let i = parts.iter().position(|p| *p == "backbone");
+        return match i.and_then(|i| parts.get(i + 1)) {
+            Some(&"0") | Some(&"1") => "encoder.stem".into(),
+            Some(l) => format!("encoder.layer{}", l.parse::<usize>().map_or(0, |x| x.saturating_sub(3))),
+            None if name.contains(".pool.") => "encoder.spatial_softmax".into(),
+            None => "encoder.head".into(),
+        };
+    }
+    match parts.get(1) {
+        Some(&"step_embedding") => "unet.step_embedding (folded)".into(),
+        Some(&"down_modules") => format!("unet.down.{}", parts.get(2).unwrap_or(&"?")),
+        Some(&"up_modules") => format!("unet.up.{}", parts.get(2).unwrap_or(&"?")),
+        Some(&"mid_modules") => "unet.mid".into(),
+        Some(&"final_conv") => "unet.final".into(),
+        _ => "other".into(),
+    }
+}
+
+fn fmt_int(n: u64) -> String {
+    let s = n.to_string();
+    let mut out = String::new();
+    for (i, c) in s.chars().enumerate() {
+        if i > 0 && (s.len() - i) % 3 == 0 {
+            out.push(',');
+        }
+        out.push(c);
+    }
+    out
+}
+
+/// The report `wrist inspect` prints.
+pub fn report(blob: &Blob<'_>) -> String {
+    let h = &blob.header;
+    let m = &h.model;
+    let mut s = String::new();
+    let _ = writeln!(s, "wrist policy blob, format v{}, {} bytes", wrist_runtime::blob::FORMAT_VERSION, fmt_int(blob.len() as u64));
+    let _ = writeln!(
+        s,
+        "config: n_obs_steps {} horizon {} n_action_steps {} state_dim {} action_dim {}",
+        m.n_obs_steps, m.horizon, m.n_action_steps, m.state_dim, m.action_dim
+    );
+    let _ = writeln!(
+        s,
+        "  image {}x{} crop {:?} → feature map {:?}; backbone {:?}; keypoints {} (features {}); separate encoder per camera: {}",
+        m.image.height,
+        m.image.width,
+        m.image.crop,
+        m.feature_map_hw(),
+        m.encoder.norm,
+        m.encoder.num_keypoints,
+        m.feature_dim(),
+        m.encoder.separate_per_camera
+    );
+    let _ = writeln!(
+        s,
+        "  unet down_dims {:?} kernel {} n_groups {} step_embed {} FiLM {}; global_cond {} cond {}",
+        m.unet.down_dims.as_slice(),
+        m.unet.kernel_size,
+        m.unet.n_groups,
+        m.unet.step_embed_dim,
+        if m.unet.film_scale { "scale+bias" } else { "bias" },
+        m.global_cond_dim(),
+        m.cond_dim()
+    );
+    let ts: Vec<u32> = h.schedule.steps.iter().map(|x| x.timestep).collect();
+    let _ = writeln!(
+        s,
+        "  sampler DDIM eta 0, {} steps {:?} (of {} train timesteps); prediction {:?}; clip_sample {:?}",
+        ts.len(),
+        ts,
+        h.schedule.num_train_timesteps,
+        m.prediction,
+        m.clip_sample
+    );
+    let _ = writeln!(s, "  normalisation: image {:?}\n                 state {:?}\n                 action {:?}", h.norm.image, h.norm.state, h.norm.action);
+    let mut by_stage: BTreeMap<String, (usize, u64, u64)> = BTreeMap::new();
+    let mut total = (0usize, 0u64, 0u64);
+    for e in blob.tensors().flatten() {
+        let st = by_stage.entry(stage_of(e.name)).or_default();
+        st.0 += 1;
+        st.1 += e.numel();
+        st.2 += e.len;
+        total = (total.0 + 1, total.1 + e.numel(), total.2 + e.len);
+    }
+    let _ = writeln!(s, "tensors: {} ({} values, {} bytes)", total.0, fmt_int(total.1), fmt_int(total.2));
+    for (k, (n, v, b)) in &by_stage {
+        let _ = writeln!(s, "  {k:<34} {n:>4} tensors {:>14} values {:>15} bytes", fmt_int(*v), fmt_int(*b));
+    }
+    let p = wrist_runtime::arena::plan(m);
+    let _ = writeln!(
+        s,
+        "arena: {} bytes (frames {} + f32 {}: queues/cond/chunk {} + scratch {} = max(encoder {}, unet {}))",
+        fmt_int(h.arena_bytes),
+        fmt_int(p.frame_bytes as u64),
+        fmt_int(4 * p.f32_len as u64),
+        fmt_int(4 * p.work as u64),
+        fmt_int(4 * (p.f32_len - p.work) as u64),
+        fmt_int(4 * p.encoder.total() as u64),
+        fmt_int(4 * p.unet.total() as u64)
+    );
+    let mc = macs(m);
+    let _ = writeln!(s, "MACs per image (encoder): {}", fmt_int(mc.encoder_total()));
+    for (k, v) in &mc.encoder {
+        let _ = writeln!(s, "  {k:<24} {:>16}", fmt_int(*v));
+    }
+    let _ = writeln!(s, "MACs per denoising step (UNet, LeRobot count): {}", fmt_int(mc.unet_total()));
+    for (k, v) in &mc.unet {
+        let note = if k == "step encoder" { "  (folded at conversion: not run)" } else { "" };
+        let _ = writeln!(s, "  {k:<24} {:>16}{note}", fmt_int(*v));
+    }
+    let n = h.schedule.steps.len();
+    let _ = writeln!(
+        s,
+        "MACs per chunk run by wrist ({} images + {n} steps): {}",
+        m.n_obs_steps,
+        fmt_int(mc.chunk_total(n, m.n_obs_steps as usize))
+    );
+    s
+}

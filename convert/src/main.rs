@@ -1,0 +1,157 @@
+//! `wrist`: convert LeRobot diffusion checkpoints to blobs, inspect them, run them.
+//! With no subcommand it runs the demo (the README's main job until the device loop lands).
+
+use anyhow::{anyhow, Context, Result};
+use clap::{Parser, Subcommand};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+use wrist_convert::{convert_dir, inspect, rollout, wgen, AlignedBytes, ConvertOptions};
+use wrist_runtime::blob::Blob;
+use wrist_runtime::{Observation, Policy};
+
+#[derive(Parser)]
+#[command(name = "wrist", version, about = "Deploy LeRobot diffusion policies with a no_std, heap-free runtime")]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Option<Cmd>,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Convert a LeRobot pretrained_model folder into a blob.
+    Convert {
+        /// The folder save_pretrained() wrote (config.json, model.safetensors, processors).
+        dir: PathBuf,
+        /// Output blob.
+        #[arg(short, long)]
+        out: PathBuf,
+        /// DDIM steps (default: the config's num_inference_steps when it says DDIM, else 10).
+        #[arg(long)]
+        ddim_steps: Option<usize>,
+    },
+    /// Show a blob's config, tensors by stage, arena bytes and MACs.
+    Inspect {
+        /// The blob.
+        blob: PathBuf,
+    },
+    /// Run the golden closed rollout on io.safetensors inputs and write the outputs.
+    Run {
+        /// The blob.
+        blob: PathBuf,
+        /// io.safetensors with obs.image, obs.state, noise.
+        #[arg(long)]
+        inputs: PathBuf,
+        /// Output safetensors (action, chunk, features, global_cond).
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Build the default untrained Push-T policy and print the actions it takes (the default).
+    Demo {
+        /// Steps to run.
+        #[arg(long, default_value_t = 16)]
+        steps: usize,
+        /// UNet down_dims of the generated policy.
+        #[arg(long, value_delimiter = ',', default_value = "64,128,256")]
+        down_dims: Vec<usize>,
+        /// Weight generator seed.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+    },
+}
+
+fn load(path: &Path) -> Result<AlignedBytes> {
+    AlignedBytes::read(path).with_context(|| format!("reading {}", path.display()))
+}
+
+fn main() -> Result<()> {
+    let cli = Cli::parse();
+    match cli.cmd.unwrap_or(Cmd::Demo { steps: 16, down_dims: vec![64, 128, 256], seed: 1 }) {
+        Cmd::Convert { dir, out, ddim_steps } => {
+            let t = Instant::now();
+            let c = convert_dir(&dir, &ConvertOptions { ddim_steps })?;
+            for w in &c.warnings {
+                eprintln!("warning: {w}");
+            }
+            std::fs::write(&out, &c.blob).with_context(|| format!("writing {}", out.display()))?;
+            println!(
+                "wrote {} ({} bytes, DDIM {} steps, statistics from {:?}) in {:.1} s",
+                out.display(),
+                c.blob.len(),
+                c.ddim_steps,
+                c.stats_source,
+                t.elapsed().as_secs_f64()
+            );
+        }
+        Cmd::Inspect { blob } => {
+            let bytes = load(&blob)?;
+            let b = Blob::parse(bytes.as_slice()).map_err(|e| anyhow!("{}: {e}", blob.display()))?;
+            print!("{}", inspect::report(&b));
+        }
+        Cmd::Run { blob, inputs, out } => {
+            let bytes = load(&blob)?;
+            let io = rollout::read_inputs(&inputs)?;
+            let need = Policy::arena_bytes(bytes.as_slice()).map_err(|e| anyhow!("{}: {e}", blob.display()))?;
+            let mut arena = AlignedBytes::zeroed(need);
+            let mut p = Policy::new(bytes.as_slice(), arena.as_mut_slice()).map_err(|e| anyhow!("{}: {e}", blob.display()))?;
+            let t = Instant::now();
+            let o = rollout::run(&mut p, &io)?;
+            let cfg = p.config().clone();
+            rollout::write_outputs(&out, &cfg, io.steps, &o)?;
+            println!(
+                "{} steps, {} chunks, {} frames encoded in {:.2} s → {}",
+                io.steps,
+                o.chunks,
+                o.frames_encoded,
+                t.elapsed().as_secs_f64(),
+                out.display()
+            );
+        }
+        Cmd::Demo { steps, down_dims, seed } => demo(steps, &down_dims, seed)?,
+    }
+    Ok(())
+}
+
+/// The main job until the device loop exists: an untrained Push-T-shaped policy, built from the
+/// deterministic weight generator, run through `select_action` on synthetic frames.
+fn demo(steps: usize, down_dims: &[usize], seed: u64) -> Result<()> {
+    println!("wrist demo: UNTRAINED policy (random weights from the deterministic generator, seed {seed}),");
+    println!("Push-T config with down_dims {down_dims:?}; the actions are not meaningful, the timing and memory are.");
+    let dir = std::env::temp_dir().join(format!("wrist-demo-{}-{seed}", down_dims.iter().map(|d| d.to_string()).collect::<Vec<_>>().join("_")));
+    let t = Instant::now();
+    wgen::synth_pusht_checkpoint(&dir, down_dims, seed)?;
+    let c = convert_dir(&dir, &ConvertOptions::default())?;
+    println!("built and converted the checkpoint in {:.1} s: blob {} bytes", t.elapsed().as_secs_f64(), c.blob.len());
+    let blob = AlignedBytes::from_slice(&c.blob);
+    let need = Policy::arena_bytes(blob.as_slice())?;
+    let mut arena = AlignedBytes::zeroed(need);
+    let mut p = Policy::new(blob.as_slice(), arena.as_mut_slice())?;
+    println!("arena {} bytes, DDIM {} steps", need, p.header().schedule.steps.len());
+    let cfg = p.config().clone();
+    let (h, w) = (cfg.image.height as usize, cfg.image.width as usize);
+    let mut frame = vec![0u8; h * w * 3];
+    let mut act = vec![0.0f32; cfg.action_dim as usize];
+    p.set_seed(seed);
+    for s in 0..steps {
+        // a synthetic frame: a bright disc moving across a grey field
+        let (cx, cy) = (10.0 + 4.0 * s as f32, 48.0);
+        for y in 0..h {
+            for x in 0..w {
+                let d = ((x as f32 - cx).powi(2) + (y as f32 - cy).powi(2)).sqrt();
+                let v = if d < 8.0 { 230 } else { 180 };
+                frame[(y * w + x) * 3..(y * w + x) * 3 + 3].copy_from_slice(&[v, v, v]);
+            }
+        }
+        let state = [100.0 + 20.0 * s as f32, 256.0];
+        let t = Instant::now();
+        let info = p.select_action(&Observation { image: &frame, state: &state }, None, &mut act)?;
+        let ms = t.elapsed().as_secs_f64() * 1e3;
+        println!(
+            "step {s:>3}: action [{:>8.3}, {:>8.3}]  {:>8.2} ms{}",
+            act[0],
+            act[1],
+            ms,
+            if info.chunk_computed { format!("  (new chunk, {} frames encoded)", info.frames_encoded) } else { String::new() }
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,279 @@
+//! Turning a LeRobot checkpoint into a blob: bind the runtime's tensor list, fetch (or derive)
+//! each tensor, fold BatchNorm, precompute the step embedding and the DDIM table, lay out the
+//! weight section and checksum it.
+
+use crate::embed::step_embedding_table;
+use crate::error::ConvertError;
+use crate::lerobot::{parse_config, read_stats, ParsedConfig, Stats, StatsSource, Tensors};
+use crate::schedule::ddim_schedule;
+use std::collections::BTreeSet;
+use std::path::Path;
+use wrist_runtime::arena::plan;
+use wrist_runtime::blob::{
+    pack_shape, Blob, DType, DdimSchedule, Header, NormStats, TensorEntry, FORMAT_VERSION, MAGIC, PREAMBLE_LEN, WEIGHT_ALIGN,
+};
+use wrist_runtime::config::{BackboneNorm, ModelConfig};
+use wrist_runtime::encoder::grid_coord;
+use wrist_runtime::policy::{bind_model, encoder_prefix};
+use wrist_runtime::weights::{BlobSource, TensorSource};
+
+/// Records the (name, shape) sequence the runtime binds.
+#[derive(Default)]
+pub struct Collector {
+    /// In bind order.
+    pub list: Vec<(String, Vec<usize>)>,
+}
+
+impl<'a> TensorSource<'a> for Collector {
+    fn take(&mut self, name: &str, shape: &[usize]) -> Result<&'a [f32], wrist_runtime::Error> {
+        self.list.push((name.to_string(), shape.to_vec()));
+        Ok(&[])
+    }
+}
+
+/// The tensors (name, shape) a config's blob holds, in order.
+pub fn tensor_list(cfg: &ModelConfig, n_steps: usize) -> Result<Vec<(String, Vec<usize>)>, ConvertError> {
+    let mut c = Collector::default();
+    bind_model(&mut c, cfg, n_steps)?;
+    Ok(c.list)
+}
+
+/// One tensor ready to be written.
+#[derive(Clone, Debug)]
+pub struct OutTensor {
+    /// Name.
+    pub name: String,
+    /// Shape.
+    pub shape: Vec<usize>,
+    /// Values.
+    pub data: Vec<f32>,
+}
+
+/// Serialises a blob from a header (its `tensor_count` is set here) and tensors.
+pub fn write_blob(mut header: Header, tensors: &[OutTensor]) -> Vec<u8> {
+    header.tensor_count = tensors.len() as u32;
+    let align = |n: usize| n.div_ceil(WEIGHT_ALIGN) * WEIGHT_ALIGN;
+    let mut offsets = Vec::with_capacity(tensors.len());
+    let mut off = 0usize;
+    for t in tensors {
+        offsets.push(off);
+        off = align(off + t.data.len() * 4);
+    }
+    let weights_len = tensors.last().map_or(0, |t| offsets[offsets.len() - 1] + t.data.len() * 4);
+    let mut hdr = postcard::to_allocvec(&header).expect("header serialises");
+    for (t, &o) in tensors.iter().zip(&offsets) {
+        let e = TensorEntry {
+            name: &t.name,
+            dtype: DType::F32,
+            shape: pack_shape(&t.shape).expect("rank ≤ 4"),
+            offset: o as u64,
+            len: (t.data.len() * 4) as u64,
+        };
+        hdr.extend(postcard::to_allocvec(&e).expect("entry serialises"));
+    }
+    let weights_offset = align(PREAMBLE_LEN + hdr.len());
+    let mut out = Vec::with_capacity(weights_offset + weights_len + 4);
+    out.extend_from_slice(&MAGIC);
+    out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
+    out.extend_from_slice(&(hdr.len() as u32).to_le_bytes());
+    out.extend_from_slice(&(weights_offset as u64).to_le_bytes());
+    out.extend_from_slice(&(weights_len as u64).to_le_bytes());
+    out.extend_from_slice(&hdr);
+    out.resize(weights_offset, 0);
+    for (t, &o) in tensors.iter().zip(&offsets) {
+        out.resize(weights_offset + o, 0);
+        for v in &t.data {
+            out.extend_from_slice(&v.to_le_bytes());
+        }
+    }
+    let crc = wrist_runtime::crc::crc32(&out);
+    out.extend_from_slice(&crc.to_le_bytes());
+    out
+}
+
+/// Options of `wrist convert`.
+#[derive(Clone, Debug, Default)]
+pub struct ConvertOptions {
+    /// DDIM steps; `None` takes the config's default ([`crate::lerobot::SchedulerConfig::default_ddim_steps`]).
+    pub ddim_steps: Option<usize>,
+}
+
+/// What `convert` produced and noticed.
+#[derive(Clone, Debug)]
+pub struct Converted {
+    /// The blob.
+    pub blob: Vec<u8>,
+    /// The parsed config.
+    pub config: ParsedConfig,
+    /// The DDIM step count used.
+    pub ddim_steps: usize,
+    /// Where the statistics came from.
+    pub stats_source: StatsSource,
+    /// Remarks worth showing the user.
+    pub warnings: Vec<String>,
+}
+
+/// For a folded-BatchNorm trunk: the BatchNorm module following a conv module.
+fn bn_for_conv(conv: &str) -> Option<String> {
+    if let Some(p) = conv.strip_suffix(".backbone.0") {
+        return Some(format!("{p}.backbone.1"));
+    }
+    if let Some(p) = conv.strip_suffix(".downsample.0") {
+        return Some(format!("{p}.downsample.1"));
+    }
+    for (c, b) in [(".conv1", ".bn1"), (".conv2", ".bn2")] {
+        if let Some(p) = conv.strip_suffix(c) {
+            if p.contains(".backbone.") {
+                return Some(format!("{p}{b}"));
+            }
+        }
+    }
+    None
+}
+
+/// Folds eval-mode BatchNorm into the preceding bias-free conv (f64 arithmetic, rounded once):
+/// s = γ/√(var + 1e-5); W' = W·s (per output channel); b' = β − mean·s.
+fn fold_bn(model: &Tensors, conv: &str, bn: &str, shape: &[usize]) -> Result<(Vec<f32>, Vec<f32>), ConvertError> {
+    let cout = shape[0];
+    let w = model.require_shape(&format!("diffusion.{conv}.weight"), shape)?;
+    let g = model.require_shape(&format!("diffusion.{bn}.weight"), &[cout])?;
+    let b = model.require_shape(&format!("diffusion.{bn}.bias"), &[cout])?;
+    let m = model.require_shape(&format!("diffusion.{bn}.running_mean"), &[cout])?;
+    let v = model.require_shape(&format!("diffusion.{bn}.running_var"), &[cout])?;
+    if let Some(i) = v.data.iter().position(|&x| x < 0.0) {
+        return Err(ConvertError::NonFinite { file: model.path.display().to_string(), key: format!("diffusion.{bn}.running_var (negative)"), index: i });
+    }
+    let per = w.data.len() / cout;
+    let mut wf = Vec::with_capacity(w.data.len());
+    let mut bf = Vec::with_capacity(cout);
+    for o in 0..cout {
+        let s = g.data[o] as f64 / (v.data[o] as f64 + 1e-5).sqrt();
+        wf.extend(w.data[o * per..(o + 1) * per].iter().map(|&x| (x as f64 * s) as f32));
+        bf.push((b.data[o] as f64 - m.data[o] as f64 * s) as f32);
+    }
+    Ok((wf, bf))
+}
+
+/// Keys of a checkpoint that wrist knowingly does not read.
+fn ignorable(key: &str) -> bool {
+    key.ends_with(".num_batches_tracked")
+        || key.ends_with(".pos_grid")
+        || key.ends_with(".pool.pos_x")
+        || key.ends_with(".pool.pos_y")
+        || key.ends_with(".pool.temperature")
+        || key.starts_with("normalize_inputs.")
+        || key.starts_with("normalize_targets.")
+        || key.starts_with("unnormalize_outputs.")
+}
+
+/// Converts a LeRobot `pretrained_model/` folder.
+pub fn convert_dir(dir: &Path, opts: &ConvertOptions) -> Result<Converted, ConvertError> {
+    let cfg_path = dir.join("config.json");
+    let text = std::fs::read_to_string(&cfg_path)
+        .map_err(|e| ConvertError::Io { path: cfg_path.display().to_string(), why: e.to_string() })?;
+    let config = parse_config(&text)?;
+    let model = Tensors::open(&dir.join("model.safetensors"))?;
+    let stats = read_stats(dir, &config, &model)?;
+    convert_parts(config, &model, stats, opts)
+}
+
+/// Converts already-opened parts (the checkpoint folder's contents).
+pub fn convert_parts(config: ParsedConfig, model: &Tensors, stats: Stats, opts: &ConvertOptions) -> Result<Converted, ConvertError> {
+    let m = &config.model;
+    let ddim_steps = opts.ddim_steps.unwrap_or_else(|| config.scheduler.default_ddim_steps());
+    let schedule: DdimSchedule = ddim_schedule(config.scheduler.num_train_timesteps, ddim_steps)
+        .map_err(|why| ConvertError::BadField { field: "ddim steps".into(), why })?;
+    let mut warnings = config.warnings.clone();
+    warnings.extend(stats.warnings.iter().cloned());
+
+    let prefix = encoder_prefix(m);
+    // The position grid LeRobot saved must be the one the image config implies.
+    let (fh, fw) = m.feature_map_hw();
+    let grid_key = format!("diffusion.{prefix}.pool.pos_grid");
+    if let Some(g) = model.get(&grid_key)? {
+        if g.shape != [fh * fw, 2] {
+            return Err(ConvertError::Shape { key: grid_key, expected: vec![fh * fw, 2], found: g.shape });
+        }
+        for p in 0..fh * fw {
+            let want = [grid_coord(fw, p % fw), grid_coord(fh, p / fw)];
+            if (g.data[2 * p] - want[0]).abs() > 1e-6 || (g.data[2 * p + 1] - want[1]).abs() > 1e-6 {
+                return Err(ConvertError::BadField { field: grid_key, why: "values differ from linspace(-1, 1) grid".into() });
+            }
+        }
+    } else if let Some(t) = model.get(&format!("diffusion.{prefix}.pool.temperature"))? {
+        if t.data.iter().any(|&x| x != 1.0) {
+            return Err(ConvertError::Unsupported {
+                setting: format!("diffusion.{prefix}.pool.temperature"),
+                value: format!("{:?}", t.data),
+                why: "only temperature 1.0 is supported".into(),
+            });
+        }
+    }
+    if !model.contains(&format!("diffusion.{prefix}.backbone.0.weight")) {
+        let other = if m.encoder.separate_per_camera { "rgb_encoder.backbone.0.weight" } else { "rgb_encoder.0.backbone.0.weight" };
+        if model.contains(&format!("diffusion.{other}")) {
+            return Err(ConvertError::BadField {
+                field: "use_separate_rgb_encoder_per_camera".into(),
+                why: format!("config.json says {}, but the checkpoint has the other key layout (`diffusion.{other}`)", m.encoder.separate_per_camera),
+            });
+        }
+    }
+
+    let list = tensor_list(m, schedule.steps.len())?;
+    let mut used = BTreeSet::new();
+    let mut out = Vec::with_capacity(list.len());
+    let mut bias_cache: Option<(String, Vec<f32>)> = None;
+    for (name, shape) in &list {
+        let data = if name == "unet.step_embedding" {
+            let e = m.unet.step_embed_dim as usize;
+            let k = |s: &str| format!("diffusion.unet.diffusion_step_encoder.{s}");
+            let w1 = model.require_shape(&k("1.weight"), &[4 * e, e])?;
+            let b1 = model.require_shape(&k("1.bias"), &[4 * e])?;
+            let w2 = model.require_shape(&k("3.weight"), &[e, 4 * e])?;
+            let b2 = model.require_shape(&k("3.bias"), &[e])?;
+            for s in ["1.weight", "1.bias", "3.weight", "3.bias"] {
+                used.insert(k(s));
+            }
+            let ts: Vec<usize> = schedule.steps.iter().map(|s| s.timestep as usize).collect();
+            step_embedding_table(&ts, e, &w1.data, &b1.data, &w2.data, &b2.data)
+        } else if m.encoder.norm == BackboneNorm::FoldedBatchNorm && bn_for_conv(name.trim_end_matches(".weight")).is_some() && name.ends_with(".weight") {
+            let conv = name.trim_end_matches(".weight");
+            let bn = bn_for_conv(conv).expect("checked");
+            let (w, b) = fold_bn(model, conv, &bn, shape)?;
+            for s in ["weight", "bias", "running_mean", "running_var"] {
+                used.insert(format!("diffusion.{bn}.{s}"));
+            }
+            used.insert(format!("diffusion.{conv}.weight"));
+            bias_cache = Some((format!("{conv}.bias"), b));
+            w
+        } else if m.encoder.norm == BackboneNorm::FoldedBatchNorm && bias_cache.as_ref().is_some_and(|(n, _)| n == name) {
+            bias_cache.take().expect("checked").1
+        } else {
+            let key = format!("diffusion.{name}");
+            let t = model.require_shape(&key, shape)?;
+            used.insert(key);
+            t.data
+        };
+        out.push(OutTensor { name: name.clone(), shape: shape.clone(), data });
+    }
+    let unused: Vec<String> = model.names().into_iter().filter(|k| !used.contains(k) && !ignorable(k)).collect();
+    if !unused.is_empty() {
+        warnings.push(format!("{} checkpoint tensors not used (is this the right config?): {}", unused.len(), unused.join(", ")));
+    }
+
+    let header = Header {
+        model: m.clone(),
+        norm: NormStats { image: stats.image.clone(), state: stats.state.clone(), action: stats.action.clone() },
+        schedule,
+        arena_bytes: plan(m).total_bytes as u64,
+        tensor_count: 0,
+    };
+    let blob = write_blob(header, &out);
+    // Self-check: the runtime accepts what we wrote.
+    let aligned = crate::AlignedBytes::from_slice(&blob);
+    let parsed = Blob::parse(aligned.as_slice())?;
+    let mut src = BlobSource::new(&parsed);
+    bind_model(&mut src, &parsed.header.model, parsed.header.schedule.steps.len())?;
+    src.finish()?;
+    Ok(Converted { blob, config, ddim_steps, stats_source: stats.source, warnings })
+}

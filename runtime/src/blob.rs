@@ -1,0 +1,420 @@
+//! The policy blob: what `wrist convert` writes and [`crate::Policy`] reads in place.
+//!
+//! ```text
+//! offset            size  field
+//! 0                 8     magic  b"WRISTPOL"
+//! 8                 4     format version, u32 LE (= FORMAT_VERSION)
+//! 12                4     header_len, u32 LE
+//! 16                8     weights_offset, u64 LE (multiple of WEIGHT_ALIGN, ≥ 32 + header_len)
+//! 24                8     weights_len, u64 LE
+//! 32                H     header: postcard(Header), then Header::tensor_count × postcard(TensorEntry)
+//! 32+H              ..    zero padding up to weights_offset
+//! weights_offset    W     weight section: each tensor at a WEIGHT_ALIGN-aligned offset, little endian
+//! weights_offset+W  4     CRC-32 (IEEE) of every preceding byte, u32 LE
+//! ```
+//! The blob is exactly `weights_offset + weights_len + 4` bytes. Tensor offsets are relative to
+//! the weight section, ascending, non-overlapping, each `WEIGHT_ALIGN`-aligned, and the tensors
+//! come in the order the runtime binds them (see [`crate::weights`]): the runtime checks each
+//! tensor's name and shape against the one its config implies at that position. The blob must be
+//! loaded at an address aligned to [`BLOB_ALIGN`] bytes (e.g. [`AlignedBlob`] for `include_bytes!`).
+#![forbid(unsafe_code)]
+
+use crate::config::{ModelConfig, Norm, MAX_DDIM_STEPS};
+use crate::crc::crc32;
+use crate::error::{Error, Shape};
+use heapless::Vec;
+use serde::{Deserialize, Serialize};
+
+/// First 8 bytes of every blob.
+pub const MAGIC: [u8; 8] = *b"WRISTPOL";
+/// The format version this runtime reads and `wrist convert` writes.
+pub const FORMAT_VERSION: u32 = 1;
+/// Bytes before the header.
+pub const PREAMBLE_LEN: usize = 32;
+/// Alignment of the weight section and of every tensor in it.
+pub const WEIGHT_ALIGN: usize = 64;
+/// Required alignment of the blob's first byte in memory.
+pub const BLOB_ALIGN: usize = 4;
+/// Largest header accepted.
+pub const MAX_HEADER_LEN: usize = 1 << 20;
+/// Most tensors a blob may hold.
+pub const MAX_TENSORS: u32 = 4096;
+
+/// A blob embedded with `include_bytes!` at the alignment the runtime needs:
+/// `static BLOB: &AlignedBlob<[u8]> = &AlignedBlob(*include_bytes!("policy.blob"));`
+#[repr(C, align(64))]
+pub struct AlignedBlob<T: ?Sized>(pub T);
+
+/// Element type of a stored tensor.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum DType {
+    /// IEEE binary32, little endian.
+    F32,
+}
+
+impl DType {
+    /// Bytes per element.
+    pub const fn size(self) -> usize {
+        match self {
+            DType::F32 => 4,
+        }
+    }
+}
+
+/// One fixed DDIM step (eta = 0), with every scalar precomputed in float32 exactly as diffusers
+/// computes it from 0-d float32 tensors.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DdimStep {
+    /// The training timestep t the UNet is called with.
+    pub timestep: u32,
+    /// ᾱ_t.
+    pub alpha_prod: f32,
+    /// ᾱ_prev (1 when prev < 0, `set_alpha_to_one`).
+    pub alpha_prod_prev: f32,
+    /// (ᾱ_t)^0.5.
+    pub sqrt_alpha_prod: f32,
+    /// (1 − ᾱ_t)^0.5.
+    pub sqrt_beta_prod: f32,
+    /// (ᾱ_prev)^0.5.
+    pub sqrt_alpha_prod_prev: f32,
+    /// (1 − ᾱ_prev − σ²)^0.5 with σ = 0: the coefficient of ε in the direction term.
+    pub direction_coef: f32,
+}
+
+/// The fixed sampling schedule.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DdimSchedule {
+    /// `num_train_timesteps` of the training scheduler.
+    pub num_train_timesteps: u32,
+    /// Steps in the order they run.
+    pub steps: Vec<DdimStep, MAX_DDIM_STEPS>,
+}
+
+/// Normalisation statistics for the three features.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct NormStats {
+    /// Image, per channel (3 values) or identity.
+    pub image: Norm,
+    /// Robot state.
+    pub state: Norm,
+    /// Action (applied inversely to the model's output).
+    pub action: Norm,
+}
+
+/// The postcard header.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Header {
+    /// Model configuration.
+    pub model: ModelConfig,
+    /// Normalisation statistics.
+    pub norm: NormStats,
+    /// DDIM schedule.
+    pub schedule: DdimSchedule,
+    /// Arena bytes `Policy::new` needs (the memory plan of [`crate::arena`]).
+    pub arena_bytes: u64,
+    /// Entries in the tensor table that follows.
+    pub tensor_count: u32,
+}
+
+/// One entry of the tensor table.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TensorEntry<'a> {
+    /// The tensor's name (LeRobot's state_dict key without `diffusion.`, or a derived name).
+    pub name: &'a str,
+    /// Element type.
+    pub dtype: DType,
+    /// Shape, unused trailing dimensions 0 (rank = number of leading non-zero entries).
+    pub shape: Shape,
+    /// Byte offset in the weight section.
+    pub offset: u64,
+    /// Byte length.
+    pub len: u64,
+}
+
+impl TensorEntry<'_> {
+    /// Number of elements.
+    pub fn numel(&self) -> u64 {
+        let r = rank(&self.shape);
+        self.shape[..r].iter().map(|&d| d as u64).product()
+    }
+}
+
+/// Rank of a stored shape.
+pub fn rank(s: &Shape) -> usize {
+    s.iter().position(|&d| d == 0).unwrap_or(4)
+}
+
+/// Packs a shape of at most 4 dimensions into the stored form.
+pub fn pack_shape(dims: &[usize]) -> Option<Shape> {
+    if dims.len() > 4 || dims.iter().any(|&d| d == 0 || d > u32::MAX as usize) {
+        return None;
+    }
+    let mut s = [0u32; 4];
+    for (o, &d) in s.iter_mut().zip(dims) {
+        *o = d as u32;
+    }
+    Some(s)
+}
+
+/// A parsed, checksummed, validated blob, borrowing its bytes.
+#[derive(Clone, Debug)]
+pub struct Blob<'a> {
+    /// The decoded header.
+    pub header: Header,
+    table: &'a [u8],
+    weights: &'a [u8],
+    total_len: usize,
+}
+
+fn u32_at(b: &[u8], o: usize) -> u32 {
+    u32::from_le_bytes([b[o], b[o + 1], b[o + 2], b[o + 3]])
+}
+fn u64_at(b: &[u8], o: usize) -> u64 {
+    let mut a = [0u8; 8];
+    a.copy_from_slice(&b[o..o + 8]);
+    u64::from_le_bytes(a)
+}
+
+fn decode_err(e: postcard::Error) -> Error {
+    use postcard::Error as P;
+    Error::HeaderDecode(match e {
+        P::DeserializeUnexpectedEnd => "unexpected end of header",
+        P::DeserializeBadVarint => "bad varint",
+        P::DeserializeBadBool => "bad bool",
+        P::DeserializeBadChar => "bad char",
+        P::DeserializeBadUtf8 => "bad utf-8 in a name",
+        P::DeserializeBadOption => "bad option tag",
+        P::DeserializeBadEnum => "bad enum tag",
+        P::DeserializeBadEncoding => "bad encoding",
+        _ => "malformed header",
+    })
+}
+
+impl<'a> Blob<'a> {
+    /// Reads the preamble, checks magic, version, section bounds, alignment and the CRC, decodes
+    /// the header, validates every header field and the whole tensor table.
+    pub fn parse(bytes: &'a [u8]) -> Result<Self, Error> {
+        let got = bytes.len() as u64;
+        if bytes.len() < PREAMBLE_LEN + 4 {
+            return Err(Error::Truncated { what: "preamble", needed: (PREAMBLE_LEN + 4) as u64, got });
+        }
+        if bytes[..8] != MAGIC {
+            return Err(Error::BadMagic);
+        }
+        let version = u32_at(bytes, 8);
+        if version != FORMAT_VERSION {
+            return Err(Error::UnsupportedVersion { found: version, supported: FORMAT_VERSION });
+        }
+        let header_len = u32_at(bytes, 12) as u64;
+        let weights_offset = u64_at(bytes, 16);
+        let weights_len = u64_at(bytes, 24);
+        if header_len > MAX_HEADER_LEN as u64 {
+            return Err(Error::InvalidField { field: "header_len", reason: "larger than 1 MiB" });
+        }
+        let header_end = PREAMBLE_LEN as u64 + header_len;
+        if header_end > got {
+            return Err(Error::Truncated { what: "header", needed: header_end, got });
+        }
+        if weights_offset < header_end || weights_offset % WEIGHT_ALIGN as u64 != 0 {
+            return Err(Error::InvalidField {
+                field: "weights_offset",
+                reason: "must follow the header and be a multiple of 64",
+            });
+        }
+        let total = weights_offset
+            .checked_add(weights_len)
+            .and_then(|v| v.checked_add(4))
+            .ok_or(Error::InvalidField { field: "weights_len", reason: "overflows" })?;
+        if total > got {
+            return Err(Error::Truncated { what: "weight section and checksum", needed: total, got });
+        }
+        if total != got {
+            return Err(Error::InvalidField {
+                field: "weights_len",
+                reason: "blob has trailing bytes after the checksum",
+            });
+        }
+        let n = bytes.len();
+        let stored = u32_at(bytes, n - 4);
+        let computed = crc32(&bytes[..n - 4]);
+        if stored != computed {
+            return Err(Error::Checksum { stored, computed });
+        }
+        if (bytes.as_ptr() as usize) % BLOB_ALIGN != 0 {
+            return Err(Error::Misaligned { what: "blob", align: BLOB_ALIGN as u32 });
+        }
+        Self::parse_sections(
+            &bytes[PREAMBLE_LEN..header_end as usize],
+            &bytes[weights_offset as usize..(weights_offset + weights_len) as usize],
+            n,
+        )
+    }
+
+    fn parse_sections(header_bytes: &'a [u8], weights: &'a [u8], total_len: usize) -> Result<Self, Error> {
+        let (header, table) = postcard::take_from_bytes::<Header>(header_bytes).map_err(decode_err)?;
+        validate_header(&header)?;
+        let blob = Blob { header, table, weights, total_len };
+        // Walk the whole table once: every entry decodes, lies in the section, is aligned,
+        // ascending and of the length its shape implies; nothing is left over.
+        let mut end = 0u64;
+        let mut count = 0u32;
+        let mut it = blob.tensors();
+        for e in &mut it {
+            let e = e?;
+            let idx = count;
+            let r = rank(&e.shape);
+            if r == 0 || e.shape[r..].iter().any(|&d| d != 0) {
+                return Err(Error::TensorBounds { index: idx });
+            }
+            let numel = e.shape[..r]
+                .iter()
+                .try_fold(1u64, |acc, &d| acc.checked_mul(d as u64))
+                .ok_or(Error::TensorBounds { index: idx })?;
+            let want_len = numel.checked_mul(e.dtype.size() as u64).ok_or(Error::TensorBounds { index: idx })?;
+            let stop = e.offset.checked_add(e.len).ok_or(Error::TensorBounds { index: idx })?;
+            if e.len != want_len
+                || e.offset % WEIGHT_ALIGN as u64 != 0
+                || e.offset < end
+                || stop > weights.len() as u64
+            {
+                return Err(Error::TensorBounds { index: idx });
+            }
+            end = stop;
+            count += 1;
+        }
+        if !it.rest.is_empty() {
+            return Err(Error::HeaderDecode("bytes left after the tensor table"));
+        }
+        if count != blob.header.tensor_count {
+            return Err(Error::TensorCount { expected: blob.header.tensor_count, got: count });
+        }
+        Ok(blob)
+    }
+
+    /// The tensor table, decoded lazily (already validated by [`Blob::parse`]).
+    pub fn tensors(&self) -> TensorIter<'a> {
+        TensorIter { rest: self.table, left: self.header.tensor_count }
+    }
+
+    /// The weight section.
+    pub fn weights(&self) -> &'a [u8] {
+        self.weights
+    }
+
+    /// The bytes of one tensor (entry from [`Blob::tensors`]).
+    pub fn tensor_bytes(&self, e: &TensorEntry<'_>) -> &'a [u8] {
+        &self.weights[e.offset as usize..(e.offset + e.len) as usize]
+    }
+
+    /// Total blob length in bytes.
+    pub fn len(&self) -> usize {
+        self.total_len
+    }
+}
+
+/// Iterator over the tensor table.
+#[derive(Clone, Debug)]
+pub struct TensorIter<'a> {
+    rest: &'a [u8],
+    left: u32,
+}
+
+impl<'a> Iterator for TensorIter<'a> {
+    type Item = Result<TensorEntry<'a>, Error>;
+    fn next(&mut self) -> Option<Self::Item> {
+        if self.left == 0 {
+            return None;
+        }
+        self.left -= 1;
+        match postcard::take_from_bytes::<TensorEntry<'a>>(self.rest) {
+            Ok((e, rest)) => {
+                self.rest = rest;
+                Some(Ok(e))
+            }
+            Err(e) => {
+                self.left = 0;
+                Some(Err(decode_err(e)))
+            }
+        }
+    }
+}
+
+fn bad(field: &'static str, reason: &'static str) -> Error {
+    Error::InvalidField { field, reason }
+}
+
+fn check_norm(n: &Norm, field: &'static str, len: usize) -> Result<(), Error> {
+    let finite = |v: &[f32]| v.iter().all(|x| x.is_finite());
+    match n {
+        Norm::Identity => Ok(()),
+        Norm::MeanStd { mean, std, eps } => {
+            if mean.len() != len || std.len() != len {
+                return Err(bad(field, "statistics have the wrong length"));
+            }
+            if !finite(mean) || !finite(std) || !eps.is_finite() {
+                return Err(Error::NonFiniteWeight { what: field });
+            }
+            if std.iter().any(|&s| s + eps == 0.0) {
+                return Err(bad(field, "std + eps is zero"));
+            }
+            Ok(())
+        }
+        Norm::MinMax { min, max, eps } => {
+            if min.len() != len || max.len() != len {
+                return Err(bad(field, "statistics have the wrong length"));
+            }
+            if !finite(min) || !finite(max) || !eps.is_finite() {
+                return Err(Error::NonFiniteWeight { what: field });
+            }
+            if *eps == 0.0 && min.iter().zip(max.iter()).any(|(a, b)| a == b) {
+                return Err(bad(field, "max == min with eps 0"));
+            }
+            Ok(())
+        }
+    }
+}
+
+/// Checks every header field (config limits, statistics, schedule).
+pub fn validate_header(h: &Header) -> Result<(), Error> {
+    h.model.validate().map_err(|(field, reason)| bad(field, reason))?;
+    let m = &h.model;
+    check_norm(&h.norm.image, "norm.image", crate::config::IMAGE_CHANNELS)?;
+    check_norm(&h.norm.state, "norm.state", m.state_dim as usize)?;
+    check_norm(&h.norm.action, "norm.action", m.action_dim as usize)?;
+    let s = &h.schedule;
+    if s.steps.is_empty() {
+        return Err(bad("schedule.steps", "empty"));
+    }
+    if s.num_train_timesteps == 0 || s.num_train_timesteps > 100_000 {
+        return Err(bad("schedule.num_train_timesteps", "must be in 1..=100000"));
+    }
+    let mut prev_t = u32::MAX;
+    for st in &s.steps {
+        if st.timestep >= s.num_train_timesteps || st.timestep >= prev_t {
+            return Err(bad("schedule.steps", "timesteps must be below num_train_timesteps and strictly decreasing"));
+        }
+        prev_t = st.timestep;
+        let vals = [
+            st.alpha_prod,
+            st.alpha_prod_prev,
+            st.sqrt_alpha_prod,
+            st.sqrt_beta_prod,
+            st.sqrt_alpha_prod_prev,
+            st.direction_coef,
+        ];
+        if vals.iter().any(|v| !v.is_finite() || *v < 0.0) {
+            return Err(bad("schedule.steps", "coefficients must be finite and non-negative"));
+        }
+        if st.sqrt_alpha_prod == 0.0 || st.sqrt_beta_prod == 0.0 {
+            return Err(bad("schedule.steps", "sqrt(alpha_prod) and sqrt(1-alpha_prod) must be positive"));
+        }
+    }
+    if h.tensor_count > MAX_TENSORS {
+        return Err(bad("tensor_count", "more than 4096 tensors"));
+    }
+    if h.arena_bytes > (1u64 << 40) {
+        return Err(bad("arena_bytes", "absurdly large (over 1 TiB)"));
+    }
+    Ok(())
+}

@@ -1,0 +1,307 @@
+//! The model configuration carried in the blob header: everything inference needs, taken by the
+//! converter from the checkpoint's `config.json` and processor files, nothing from defaults.
+#![forbid(unsafe_code)]
+
+use heapless::Vec;
+use serde::{Deserialize, Serialize};
+
+/// Most UNet levels (`len(down_dims)`) supported.
+pub const MAX_LEVELS: usize = 4;
+/// Largest state or action dimension supported.
+pub const MAX_VEC_DIM: usize = 32;
+/// Most DDIM steps a blob may carry.
+pub const MAX_DDIM_STEPS: usize = 128;
+/// Most observation steps (`n_obs_steps`).
+pub const MAX_OBS_STEPS: usize = 8;
+/// Image channels (the ResNet18 stem takes RGB).
+pub const IMAGE_CHANNELS: usize = 3;
+/// Largest image side accepted, in pixels.
+pub const MAX_IMAGE_SIDE: usize = 1024;
+/// Largest channel count anywhere in the UNet.
+pub const MAX_UNET_CHANNELS: usize = 8192;
+/// Largest horizon.
+pub const MAX_HORIZON: usize = 1024;
+/// Largest SpatialSoftmax keypoint count.
+pub const MAX_KEYPOINTS: usize = 512;
+
+/// How the ResNet18 trunk normalises.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum BackboneNorm {
+    /// GroupNorm(C/16, C) after each conv, with affine weights (LeRobot `use_group_norm`).
+    GroupNorm,
+    /// Eval-mode BatchNorm folded into each conv at conversion (the conv gains a bias).
+    FoldedBatchNorm,
+}
+
+/// What the UNet predicts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum PredictionType {
+    /// The noise ε.
+    Epsilon,
+    /// The clean sample x₀.
+    Sample,
+}
+
+/// A feature's normalisation (LeRobot 0.4+ `NormalizerProcessorStep` formulas).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum Norm {
+    /// Passed through unchanged.
+    Identity,
+    /// x' = (x − mean)/(std + eps).
+    MeanStd {
+        /// Per-element (per-channel for images) mean.
+        mean: Vec<f32, MAX_VEC_DIM>,
+        /// Per-element standard deviation.
+        std: Vec<f32, MAX_VEC_DIM>,
+        /// eps (LeRobot: 1e-8).
+        eps: f32,
+    },
+    /// x' = 2(x − min)/d − 1, d = max − min (or eps where d == 0).
+    MinMax {
+        /// Per-element minimum.
+        min: Vec<f32, MAX_VEC_DIM>,
+        /// Per-element maximum.
+        max: Vec<f32, MAX_VEC_DIM>,
+        /// eps (LeRobot: 1e-8).
+        eps: f32,
+    },
+}
+
+impl Norm {
+    /// Number of elements the statistics cover (`None` for identity).
+    pub fn len(&self) -> Option<usize> {
+        match self {
+            Norm::Identity => None,
+            Norm::MeanStd { mean, .. } => Some(mean.len()),
+            Norm::MinMax { min, .. } => Some(min.len()),
+        }
+    }
+}
+
+/// Image input and its crop.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct ImageConfig {
+    /// Frame height in pixels (frames come as u8 HWC RGB).
+    pub height: u16,
+    /// Frame width in pixels.
+    pub width: u16,
+    /// Centre crop (height, width) applied at eval, or none.
+    pub crop: Option<(u16, u16)>,
+}
+
+impl ImageConfig {
+    /// The (height, width) the encoder sees.
+    pub fn encoder_hw(&self) -> (usize, usize) {
+        match self.crop {
+            Some((h, w)) => (h as usize, w as usize),
+            None => (self.height as usize, self.width as usize),
+        }
+    }
+    /// Top-left corner of torchvision's `CenterCrop`: `int(round((H - h) / 2))`, with Python's
+    /// round-half-to-even.
+    pub fn crop_origin(&self) -> (usize, usize) {
+        let (h, w) = self.encoder_hw();
+        (
+            round_half_even_half(self.height as usize - h),
+            round_half_even_half(self.width as usize - w),
+        )
+    }
+    /// Bytes of one u8 HWC frame.
+    pub fn frame_bytes(&self) -> usize {
+        self.height as usize * self.width as usize * IMAGE_CHANNELS
+    }
+}
+
+/// round(d / 2) with ties to even, for a non-negative integer d.
+fn round_half_even_half(d: usize) -> usize {
+    let q = d / 2;
+    if d % 2 == 1 && q % 2 == 1 {
+        q + 1
+    } else {
+        q
+    }
+}
+
+/// The vision encoder.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct EncoderConfig {
+    /// Trunk normalisation.
+    pub norm: BackboneNorm,
+    /// SpatialSoftmax keypoints K (feature dimension 2K).
+    pub num_keypoints: u16,
+    /// Whether the checkpoint had one encoder per camera (key layout `rgb_encoder.<i>.`).
+    pub separate_per_camera: bool,
+}
+
+/// The ConditionalUnet1D.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct UnetConfig {
+    /// Channels per level.
+    pub down_dims: Vec<u32, MAX_LEVELS>,
+    /// Conv1d kernel size (odd).
+    pub kernel_size: u16,
+    /// GroupNorm groups in the residual blocks (the final block always uses 8).
+    pub n_groups: u16,
+    /// Diffusion step embedding size.
+    pub step_embed_dim: u16,
+    /// FiLM with scale and bias (true) or bias only (false).
+    pub film_scale: bool,
+}
+
+/// Everything about the model.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ModelConfig {
+    /// Observation steps fed to the model.
+    pub n_obs_steps: u16,
+    /// Length of the denoised action sequence.
+    pub horizon: u16,
+    /// Actions executed per chunk.
+    pub n_action_steps: u16,
+    /// Robot state dimension.
+    pub state_dim: u16,
+    /// Action dimension.
+    pub action_dim: u16,
+    /// Camera frame.
+    pub image: ImageConfig,
+    /// Vision encoder.
+    pub encoder: EncoderConfig,
+    /// Denoiser.
+    pub unet: UnetConfig,
+    /// Model output type.
+    pub prediction: PredictionType,
+    /// `clip_sample_range` when clip_sample is on.
+    pub clip_sample: Option<f32>,
+}
+
+/// GroupNorm groups the trunk uses for `c` channels (BatchNorm(C) → GroupNorm(C/16, C)).
+pub const fn backbone_groups(c: usize) -> usize {
+    c / 16
+}
+
+/// Output side of a conv/pool: ⌊(n + 2p − k)/s⌋ + 1.
+pub const fn conv_out(n: usize, k: usize, s: usize, p: usize) -> usize {
+    (n + 2 * p - k) / s + 1
+}
+
+/// Spatial sizes through the trunk for an input side `n`: (conv1, maxpool, layer1..4).
+pub const fn trunk_sides(n: usize) -> [usize; 6] {
+    let c1 = conv_out(n, 7, 2, 3);
+    let mp = conv_out(c1, 3, 2, 1);
+    let l2 = conv_out(mp, 3, 2, 1);
+    let l3 = conv_out(l2, 3, 2, 1);
+    let l4 = conv_out(l3, 3, 2, 1);
+    [c1, mp, mp, l2, l3, l4]
+}
+
+/// Channels of the trunk's layers 1..4.
+pub const LAYER_CHANNELS: [usize; 4] = [64, 128, 256, 512];
+
+impl ModelConfig {
+    /// Feature dimension per camera (2K).
+    pub fn feature_dim(&self) -> usize {
+        2 * self.encoder.num_keypoints as usize
+    }
+    /// Size of one obs step's conditioning: state + features.
+    pub fn obs_cond_dim(&self) -> usize {
+        self.state_dim as usize + self.feature_dim()
+    }
+    /// global_cond size: n_obs · (state + features).
+    pub fn global_cond_dim(&self) -> usize {
+        self.n_obs_steps as usize * self.obs_cond_dim()
+    }
+    /// FiLM input size: step embedding + global_cond.
+    pub fn cond_dim(&self) -> usize {
+        self.unet.step_embed_dim as usize + self.global_cond_dim()
+    }
+    /// Trunk output (height, width).
+    pub fn feature_map_hw(&self) -> (usize, usize) {
+        let (h, w) = self.image.encoder_hw();
+        (trunk_sides(h)[5], trunk_sides(w)[5])
+    }
+    /// Elements of one normalised chunk (horizon × action_dim).
+    pub fn chunk_len(&self) -> usize {
+        self.horizon as usize * self.action_dim as usize
+    }
+
+    /// Checks every field for the limits the runtime supports and the relations LeRobot's config
+    /// enforces. Returns the name of the first offending field and why.
+    pub fn validate(&self) -> Result<(), (&'static str, &'static str)> {
+        let n_obs = self.n_obs_steps as usize;
+        let h = self.horizon as usize;
+        let na = self.n_action_steps as usize;
+        if n_obs == 0 || n_obs > MAX_OBS_STEPS {
+            return Err(("n_obs_steps", "must be in 1..=8"));
+        }
+        if h == 0 || h > MAX_HORIZON {
+            return Err(("horizon", "must be in 1..=1024"));
+        }
+        if na == 0 || na + n_obs > h + 1 {
+            return Err(("n_action_steps", "must be in 1..=horizon-n_obs_steps+1"));
+        }
+        if self.state_dim == 0 || self.state_dim as usize > MAX_VEC_DIM {
+            return Err(("state_dim", "must be in 1..=32"));
+        }
+        if self.action_dim == 0 || self.action_dim as usize > MAX_VEC_DIM {
+            return Err(("action_dim", "must be in 1..=32"));
+        }
+        let img = &self.image;
+        if img.height == 0
+            || img.width == 0
+            || img.height as usize > MAX_IMAGE_SIDE
+            || img.width as usize > MAX_IMAGE_SIDE
+        {
+            return Err(("image", "sides must be in 1..=1024"));
+        }
+        if let Some((ch, cw)) = img.crop {
+            if ch == 0 || cw == 0 || ch > img.height || cw > img.width {
+                return Err(("crop_shape", "must be positive and fit within the image"));
+            }
+        }
+        let (eh, ew) = img.encoder_hw();
+        if eh < 4 || ew < 4 {
+            return Err(("image", "encoder input must be at least 4x4"));
+        }
+        let k = self.encoder.num_keypoints as usize;
+        if k == 0 || k > MAX_KEYPOINTS {
+            return Err(("spatial_softmax_num_keypoints", "must be in 1..=512"));
+        }
+        let u = &self.unet;
+        let levels = u.down_dims.len();
+        if levels == 0 {
+            return Err(("down_dims", "must not be empty"));
+        }
+        if h % (1usize << levels) != 0 {
+            return Err(("horizon", "must be a multiple of 2^len(down_dims)"));
+        }
+        for &d in &u.down_dims {
+            if d == 0 || d as usize > MAX_UNET_CHANNELS / 2 {
+                return Err(("down_dims", "each must be in 1..=4096"));
+            }
+            if d % u.n_groups as u32 != 0 {
+                return Err(("n_groups", "must divide every down_dims entry"));
+            }
+        }
+        if u.n_groups == 0 {
+            return Err(("n_groups", "must be positive"));
+        }
+        if u.down_dims[0] % 8 != 0 {
+            return Err(("down_dims", "down_dims[0] must be a multiple of 8 (final GroupNorm uses 8 groups)"));
+        }
+        if u.kernel_size == 0 || u.kernel_size % 2 == 0 || u.kernel_size > 15 {
+            return Err(("kernel_size", "must be odd and at most 15"));
+        }
+        if u.step_embed_dim < 4 || u.step_embed_dim % 2 != 0 || u.step_embed_dim > 4096 {
+            return Err(("diffusion_step_embed_dim", "must be even, in 4..=4096"));
+        }
+        if let Some(r) = self.clip_sample {
+            if !(r.is_finite() && r > 0.0) {
+                return Err(("clip_sample_range", "must be finite and positive"));
+            }
+        }
+        Ok(())
+    }
+}

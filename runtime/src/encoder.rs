@@ -1,0 +1,256 @@
+//! The vision encoder: normalise + centre crop → ResNet18 trunk (GroupNorm, or BatchNorm folded
+//! at conversion) → SpatialSoftmax (1×1 conv to K maps, softmax over positions, expected (x, y)
+//! against the numpy-linspace position grid, interleaved) → Linear(2K, 2K) → ReLU.
+#![forbid(unsafe_code)]
+
+use crate::arena::EncoderPlan;
+use crate::config::{backbone_groups, BackboneNorm, ModelConfig, Norm, IMAGE_CHANNELS, LAYER_CHANNELS};
+use crate::error::Error;
+use crate::kernels::conv2d::Conv2dShape;
+use crate::kernels::{conv2d, group_norm, linear, max_pool2d_3x3s2p1, relu_inplace};
+use crate::normalize::normalize;
+use crate::tname;
+use crate::weights::TensorSource;
+
+/// GroupNorm/BatchNorm eps in the trunk.
+const NORM_EPS: f32 = 1e-5;
+
+/// A trunk conv with its normalisation: conv (no bias) + GroupNorm, or a BatchNorm-folded conv
+/// with bias.
+#[derive(Clone, Copy, Debug)]
+pub struct ConvNorm<'a> {
+    /// Geometry (input sizes are filled in at run time).
+    pub shape: Conv2dShape,
+    /// (cout, cin, k, k).
+    pub w: &'a [f32],
+    /// Folded BatchNorm bias.
+    pub b: Option<&'a [f32]>,
+    /// GroupNorm (γ, β).
+    pub gn: Option<(&'a [f32], &'a [f32])>,
+}
+
+impl<'a> ConvNorm<'a> {
+    #[allow(clippy::too_many_arguments)]
+    fn bind<S: TensorSource<'a>>(
+        src: &mut S,
+        norm: BackboneNorm,
+        conv: &str,
+        bn: &str,
+        cin: usize,
+        cout: usize,
+        k: usize,
+        stride: usize,
+        pad: usize,
+    ) -> Result<Self, Error> {
+        let w = src.take(&tname!("{conv}.weight"), &[cout, cin, k, k])?;
+        let (b, gn) = match norm {
+            BackboneNorm::FoldedBatchNorm => (Some(src.take(&tname!("{conv}.bias"), &[cout])?), None),
+            BackboneNorm::GroupNorm => {
+                let g = src.take(&tname!("{bn}.weight"), &[cout])?;
+                let be = src.take(&tname!("{bn}.bias"), &[cout])?;
+                (None, Some((g, be)))
+            }
+        };
+        Ok(ConvNorm { shape: Conv2dShape { cin, h: 0, w: 0, cout, k, stride, pad }, w, b, gn })
+    }
+
+    /// conv → norm, into `y`; returns the output (h, w).
+    fn run(&self, x: &[f32], h: usize, w: usize, y: &mut [f32]) -> (usize, usize) {
+        let s = Conv2dShape { h, w, ..self.shape };
+        let (ho, wo) = s.out_hw();
+        let y = &mut y[..s.out_len()];
+        conv2d(x, s, self.w, self.b, y);
+        if let Some((g, b)) = self.gn {
+            group_norm(y, s.cout, backbone_groups(s.cout), g, b, NORM_EPS);
+        }
+        (ho, wo)
+    }
+}
+
+/// A torchvision BasicBlock.
+#[derive(Clone, Copy, Debug)]
+pub struct BasicBlock<'a> {
+    /// 3×3 (stride 2 in the first block of layers 2–4) + norm + ReLU.
+    pub conv1: ConvNorm<'a>,
+    /// 3×3 + norm.
+    pub conv2: ConvNorm<'a>,
+    /// 1×1 stride-2 projection of the identity, first block of layers 2–4.
+    pub downsample: Option<ConvNorm<'a>>,
+}
+
+/// One camera's encoder, borrowing its weights from the blob.
+#[derive(Clone, Debug)]
+pub struct Encoder<'a> {
+    stem: ConvNorm<'a>,
+    blocks: [BasicBlock<'a>; 8],
+    kp_w: &'a [f32],
+    kp_b: &'a [f32],
+    out_w: &'a [f32],
+    out_b: &'a [f32],
+    keypoints: usize,
+}
+
+impl<'a> Encoder<'a> {
+    /// Takes the encoder's tensors from `src`, in order, under `prefix` (`rgb_encoder` or
+    /// `rgb_encoder.<i>`).
+    pub fn bind<S: TensorSource<'a>>(src: &mut S, cfg: &ModelConfig, prefix: &str) -> Result<Self, Error> {
+        let norm = cfg.encoder.norm;
+        let bb = tname!("{prefix}.backbone");
+        let stem = ConvNorm::bind(src, norm, &tname!("{bb}.0"), &tname!("{bb}.1"), IMAGE_CHANNELS, 64, 7, 2, 3)?;
+        let mut blocks = [None; 8];
+        let mut cin = 64;
+        for (layer, &c) in LAYER_CHANNELS.iter().enumerate() {
+            for b in 0..2 {
+                let first = b == 0 && layer > 0;
+                let stride = if first { 2 } else { 1 };
+                let p = tname!("{bb}.{}.{b}", layer + 4);
+                let bin = if b == 0 { cin } else { c };
+                let conv1 = ConvNorm::bind(src, norm, &tname!("{p}.conv1"), &tname!("{p}.bn1"), bin, c, 3, stride, 1)?;
+                let conv2 = ConvNorm::bind(src, norm, &tname!("{p}.conv2"), &tname!("{p}.bn2"), c, c, 3, 1, 1)?;
+                let downsample = if first {
+                    Some(ConvNorm::bind(
+                        src,
+                        norm,
+                        &tname!("{p}.downsample.0"),
+                        &tname!("{p}.downsample.1"),
+                        bin,
+                        c,
+                        1,
+                        2,
+                        0,
+                    )?)
+                } else {
+                    None
+                };
+                blocks[layer * 2 + b] = Some(BasicBlock { conv1, conv2, downsample });
+            }
+            cin = c;
+        }
+        let k = cfg.encoder.num_keypoints as usize;
+        let kp_w = src.take(&tname!("{prefix}.pool.nets.weight"), &[k, 512, 1, 1])?;
+        let kp_b = src.take(&tname!("{prefix}.pool.nets.bias"), &[k])?;
+        let out_w = src.take(&tname!("{prefix}.out.weight"), &[2 * k, 2 * k])?;
+        let out_b = src.take(&tname!("{prefix}.out.bias"), &[2 * k])?;
+        let blocks = blocks.map(|b| b.expect("all eight blocks are bound above"));
+        Ok(Encoder { stem, blocks, kp_w, kp_b, out_w, out_b, keypoints: k })
+    }
+
+    /// Encodes one u8 HWC frame into `out` (2K features). `work` is the encoder scratch of
+    /// [`EncoderPlan`].
+    pub fn forward(
+        &self,
+        cfg: &ModelConfig,
+        norm: &Norm,
+        plan: &EncoderPlan,
+        frame: &[u8],
+        work: &mut [f32],
+        out: &mut [f32],
+    ) {
+        let (eh, ew) = cfg.image.encoder_hw();
+        let (top, left) = cfg.image.crop_origin();
+        let fw = cfg.image.width as usize;
+        let (img, rest) = work.split_at_mut(plan.img);
+        let (a, rest) = rest.split_at_mut(plan.a);
+        let (b, rest) = rest.split_at_mut(plan.b);
+        let c = &mut rest[..plan.b];
+
+        // u8 HWC → f32/255 → normalise → crop, written CHW (normalising first then cropping, as
+        // LeRobot does, gives the same values as cropping first).
+        for ch in 0..IMAGE_CHANNELS {
+            for y in 0..eh {
+                let src = &frame[((top + y) * fw + left) * IMAGE_CHANNELS..];
+                let dst = &mut img[(ch * eh + y) * ew..(ch * eh + y + 1) * ew];
+                for (x, d) in dst.iter_mut().enumerate() {
+                    let v = src[x * IMAGE_CHANNELS + ch] as f32 / 255.0;
+                    *d = normalize(norm, ch, v);
+                }
+            }
+        }
+
+        // Stem: conv 7×7/2 → norm → ReLU → maxpool 3×3/2.
+        let (h1, w1) = self.stem.run(&img[..IMAGE_CHANNELS * eh * ew], eh, ew, a);
+        relu_inplace(&mut a[..64 * h1 * w1]);
+        let (hp, wp) = ((h1 - 1) / 2 + 1, (w1 - 1) / 2 + 1);
+        max_pool2d_3x3s2p1(&a[..64 * h1 * w1], 64, h1, w1, &mut b[..64 * hp * wp]);
+
+        // Layers 1–4: x, h, o rotate over b, a, c.
+        let (mut x, h, mut o) = (b, &mut a[..plan.b], c);
+        let (mut hh, mut ww, mut ch) = (hp, wp, 64usize);
+        for blk in &self.blocks {
+            let cout = blk.conv1.shape.cout;
+            let xin = &x[..ch * hh * ww];
+            let (h2, w2) = blk.conv1.run(xin, hh, ww, h);
+            let n = cout * h2 * w2;
+            relu_inplace(&mut h[..n]);
+            blk.conv2.run(&h[..n], h2, w2, o);
+            match &blk.downsample {
+                Some(ds) => {
+                    ds.run(xin, hh, ww, h);
+                    for (ov, hv) in o[..n].iter_mut().zip(&h[..n]) {
+                        *ov += *hv;
+                    }
+                }
+                None => {
+                    for (ov, xv) in o[..n].iter_mut().zip(xin) {
+                        *ov += *xv;
+                    }
+                }
+            }
+            relu_inplace(&mut o[..n]);
+            core::mem::swap(&mut x, &mut o);
+            (hh, ww, ch) = (h2, w2, cout);
+        }
+
+        // SpatialSoftmax over the (512, hh, ww) map in x.
+        let k = self.keypoints;
+        let hw = hh * ww;
+        let logits = &mut h[..k * hw];
+        let s = Conv2dShape { cin: 512, h: hh, w: ww, cout: k, k: 1, stride: 1, pad: 0 };
+        conv2d(&x[..512 * hw], s, self.kp_w, Some(self.kp_b), logits);
+        let kps = &mut o[..2 * k];
+        for (j, row) in logits.chunks_exact_mut(hw).enumerate() {
+            let m = row.iter().fold(f32::NEG_INFINITY, |m, &v| if v > m { v } else { m });
+            let mut sum = 0.0f32;
+            for v in row.iter_mut() {
+                *v = libm::expf(*v - m);
+                sum += *v;
+            }
+            let (mut ex, mut ey) = (0.0f32, 0.0f32);
+            for (p, v) in row.iter().enumerate() {
+                let a = *v / sum;
+                ex += a * grid_coord(ww, p % ww);
+                ey += a * grid_coord(hh, p / ww);
+            }
+            kps[2 * j] = ex;
+            kps[2 * j + 1] = ey;
+        }
+        let out = &mut out[..2 * k];
+        linear(kps, self.out_w, Some(self.out_b), out);
+        relu_inplace(out);
+    }
+}
+
+/// `numpy.linspace(-1, 1, n)[i]` computed in f64 (start + i·step, the last element exactly 1),
+/// cast to f32, as LeRobot's SpatialSoftmax builds `pos_grid`.
+pub fn grid_coord(n: usize, i: usize) -> f32 {
+    if n == 1 {
+        return -1.0;
+    }
+    if i == n - 1 {
+        return 1.0;
+    }
+    let step = 2.0f64 / (n - 1) as f64;
+    (i as f64 * step + -1.0f64) as f32
+}
+
+#[cfg(test)]
+mod tests {
+    use super::grid_coord;
+    #[test]
+    fn linspace_grid() {
+        assert_eq!([grid_coord(3, 0), grid_coord(3, 1), grid_coord(3, 2)], [-1.0, 0.0, 1.0]);
+        assert_eq!([grid_coord(2, 0), grid_coord(2, 1)], [-1.0, 1.0]);
+        // numpy.linspace(-1, 1, 7).astype(np.float32)[1] == -0.6666667
+        assert_eq!(grid_coord(7, 1), -0.666_666_7_f32);
+    }
+}

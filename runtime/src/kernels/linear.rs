@@ -1,0 +1,53 @@
+//! Dot products and fully connected layers.
+
+/// Σ a[i]·b[i] over the common length, with 8 independent accumulators (vectorises well).
+#[inline]
+pub fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let mut acc = [0.0f32; 8];
+    let ca = a.chunks_exact(8);
+    let cb = b.chunks_exact(8);
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for j in 0..8 {
+            acc[j] += x[j] * y[j];
+        }
+    }
+    let mut tail = 0.0f32;
+    for (x, y) in ra.iter().zip(rb) {
+        tail += x * y;
+    }
+    ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7])) + tail
+}
+
+/// y = W·x + b. `w` is (out, inp) row-major, `b` has `out` entries, `y` has `out` entries.
+pub fn linear(x: &[f32], w: &[f32], b: Option<&[f32]>, y: &mut [f32]) {
+    let inp = x.len();
+    debug_assert_eq!(w.len(), y.len() * inp);
+    for (o, (yo, row)) in y.iter_mut().zip(w.chunks_exact(inp)).enumerate() {
+        *yo = dot(row, x) + b.map_or(0.0, |b| b[o]);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    #[test]
+    fn dot_lengths() {
+        for n in [0usize, 1, 7, 8, 9, 13 * 8, 13 * 8 + 5] {
+            let a: [f32; 120] = core::array::from_fn(|i| (i as f32 * 0.37).sin());
+            let b: [f32; 120] = core::array::from_fn(|i| (i as f32 * 0.11).cos());
+            let want: f64 = (0..n).map(|i| a[i] as f64 * b[i] as f64).sum();
+            let got = dot(&a[..n], &b[..n]) as f64;
+            assert!((got - want).abs() < 1e-5, "n={n}: {got} vs {want}");
+        }
+    }
+    #[test]
+    fn linear_small() {
+        let w = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0];
+        let mut y = [0.0; 2];
+        linear(&[1.0, 0.5, -1.0], &w, Some(&[0.5, -0.5]), &mut y);
+        assert_eq!(y, [1.0 + 1.0 - 3.0 + 0.5, 4.0 + 2.5 - 6.0 - 0.5]);
+    }
+}

@@ -1,0 +1,41 @@
+//! # wrist-runtime
+//!
+//! A `#![no_std]`, heap-free runtime for visuomotor diffusion policies as LeRobot builds them
+//! (ResNet18 vision encoder → SpatialSoftmax → Linear/ReLU, feeding a 1-D conditional UNet that a
+//! fixed-step DDIM sampler runs), read in place from one blob written by `wrist convert`.
+//!
+//! Where things are:
+//! - [`blob`]: the blob format (preamble, postcard header, aligned weight section, CRC) and its
+//!   validation. [`config`]: the model configuration the header carries.
+//! - [`kernels`]: conv2d, conv1d, transposed conv1d, linear, GroupNorm, activations, pooling.
+//! - [`encoder`]: the ResNet18 trunk, SpatialSoftmax and head. [`unet`]: ConditionalUnet1D.
+//! - [`ddim`]: the sampler step. [`normalize`]: LeRobot's (un)normalisation.
+//! - [`queue`]: LeRobot's observation and action queue semantics. [`policy`]: `Policy`, which
+//!   ties them together in a caller-provided arena. [`arena`]: the memory plan.
+//! - [`rng`]: the documented portable noise generator.
+#![no_std]
+#![deny(missing_docs)]
+#![warn(clippy::all)]
+
+#[cfg(feature = "std")]
+extern crate std;
+
+mod fmt;
+
+pub mod arena;
+pub mod blob;
+pub mod config;
+pub mod crc;
+pub mod ddim;
+pub mod encoder;
+pub mod error;
+pub mod kernels;
+pub mod normalize;
+pub mod policy;
+pub mod queue;
+pub mod rng;
+pub mod unet;
+pub mod weights;
+
+pub use error::Error;
+pub use policy::{Observation, Policy, StepInfo};

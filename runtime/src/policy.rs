@@ -1,0 +1,377 @@
+//! `Policy`: LeRobot's `select_action` on the no_std runtime, in a caller-provided arena.
+//!
+//! Per call: validate the inputs (nothing changes on error) → normalise the state → push frame
+//! and state into the observation queue (filled with copies after `reset`) → if the action
+//! queue is empty: encode the frames of the queue not yet encoded, build global_cond
+//! `[state₀, feat₀, state₁, feat₁, …]` (oldest first), run the fixed DDIM loop from the given or
+//! generated noise, queue actions `n_obs_steps−1 .. n_obs_steps−1+n_action_steps` of the chunk →
+//! pop the front action and unnormalise it.
+//!
+//! Features are cached per frame: LeRobot re-encodes every queued frame for every chunk, which
+//! gives the same numbers because the encoder is a pure function of the frame.
+#![forbid(unsafe_code)]
+
+use crate::arena::{plan, Plan};
+use crate::blob::{Blob, Header};
+use crate::config::ModelConfig;
+use crate::ddim;
+use crate::encoder::Encoder;
+use crate::error::Error;
+use crate::normalize::{normalize_vec, unnormalize};
+use crate::queue::{ActionQueue, ObsQueue};
+use crate::rng::NoiseRng;
+use crate::unet::Unet;
+use crate::weights::{f32_view_mut, BlobSource, TensorSource};
+
+/// One observation: a u8 HWC RGB frame of the configured size and the raw robot state.
+#[derive(Clone, Copy, Debug)]
+pub struct Observation<'b> {
+    /// H·W·3 bytes, row-major HWC, as gym-pusht's `pixels`.
+    pub image: &'b [u8],
+    /// `state_dim` raw (unnormalised) values.
+    pub state: &'b [f32],
+}
+
+/// What one `select_action` call did.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct StepInfo {
+    /// Whether a new chunk was denoised in this call.
+    pub chunk_computed: bool,
+    /// Frames run through the encoder in this call.
+    pub frames_encoded: u32,
+}
+
+/// The encoder prefix for the checkpoint's key layout.
+pub fn encoder_prefix(cfg: &ModelConfig) -> &'static str {
+    if cfg.encoder.separate_per_camera {
+        "rgb_encoder.0"
+    } else {
+        "rgb_encoder"
+    }
+}
+
+/// Binds every tensor of the model, in the blob's canonical order (encoder, then UNet).
+pub fn bind_model<'a, S: TensorSource<'a>>(
+    src: &mut S,
+    cfg: &ModelConfig,
+    n_steps: usize,
+) -> Result<(Encoder<'a>, Unet<'a>), Error> {
+    let enc = Encoder::bind(src, cfg, encoder_prefix(cfg))?;
+    let unet = Unet::bind(src, cfg, n_steps)?;
+    Ok((enc, unet))
+}
+
+/// A loaded policy: weights borrowed from the blob, every activation in the arena.
+pub struct Policy<'a> {
+    header: Header,
+    encoder: Encoder<'a>,
+    unet: Unet<'a>,
+    plan: Plan,
+    frames: &'a mut [u8],
+    mem: &'a mut [f32],
+    obs: ObsQueue,
+    actions: ActionQueue,
+    rng: NoiseRng,
+    next_frame: u32,
+}
+
+/// Disjoint views of the f32 region.
+struct Regions<'m> {
+    states: &'m mut [f32],
+    features: &'m mut [f32],
+    cond: &'m mut [f32],
+    chunk: &'m mut [f32],
+    model_out: &'m mut [f32],
+    noise: &'m mut [f32],
+    actions: &'m mut [f32],
+    work: &'m mut [f32],
+}
+
+fn regions<'m>(mem: &'m mut [f32], p: &Plan) -> Regions<'m> {
+    let (states, r) = mem.split_at_mut(p.features);
+    let (features, r) = r.split_at_mut(p.cond - p.features);
+    let (cond, r) = r.split_at_mut(p.chunk - p.cond);
+    let (chunk, r) = r.split_at_mut(p.model_out - p.chunk);
+    let (model_out, r) = r.split_at_mut(p.noise - p.model_out);
+    let (noise, r) = r.split_at_mut(p.actions - p.noise);
+    let (actions, work) = r.split_at_mut(p.work - p.actions);
+    Regions { states, features, cond, chunk, model_out, noise, actions, work }
+}
+
+fn check_finite(what: &'static str, v: &[f32]) -> Result<(), Error> {
+    match v.iter().position(|x| !x.is_finite()) {
+        Some(i) => Err(Error::NonFiniteInput { what, index: i as u32 }),
+        None => Ok(()),
+    }
+}
+
+fn check_len(what: &'static str, expected: usize, got: usize) -> Result<(), Error> {
+    if expected != got {
+        return Err(Error::InputSize { what, expected: expected as u32, got: got.min(u32::MAX as usize) as u32 });
+    }
+    Ok(())
+}
+
+impl<'a> Policy<'a> {
+    /// Parses and validates `blob` (checksum, header, tensor table, shapes against the config)
+    /// and lays out the arena. `blob` must be 4-byte aligned; `arena` must be 4-byte aligned and
+    /// at least [`Policy::arena_bytes`] long.
+    pub fn new(blob: &'a [u8], arena: &'a mut [u8]) -> Result<Self, Error> {
+        let parsed = Blob::parse(blob)?;
+        let cfg = &parsed.header.model;
+        let p = plan(cfg);
+        if parsed.header.arena_bytes != p.total_bytes as u64 {
+            return Err(Error::InvalidField {
+                field: "arena_bytes",
+                reason: "does not match this runtime's memory plan for the config",
+            });
+        }
+        if arena.len() < p.total_bytes {
+            return Err(Error::ArenaTooSmall { needed: p.total_bytes as u64, got: arena.len() as u64 });
+        }
+        if arena.as_ptr() as usize % 4 != 0 {
+            return Err(Error::Misaligned { what: "arena", align: 4 });
+        }
+        let mut src = BlobSource::new(&parsed);
+        let (encoder, unet) = bind_model(&mut src, cfg, parsed.header.schedule.steps.len())?;
+        src.finish()?;
+        let (frames, rest) = arena[..p.total_bytes].split_at_mut(p.frame_bytes);
+        let mem = f32_view_mut(rest).ok_or(Error::Misaligned { what: "arena", align: 4 })?;
+        let obs = ObsQueue::new(cfg.n_obs_steps as usize);
+        let actions = ActionQueue::new(cfg.n_action_steps as usize);
+        Ok(Policy {
+            header: parsed.header,
+            encoder,
+            unet,
+            plan: p,
+            frames,
+            mem,
+            obs,
+            actions,
+            rng: NoiseRng::new(0),
+            next_frame: 0,
+        })
+    }
+
+    /// Arena bytes a blob needs (read from its header, after full validation).
+    pub fn arena_bytes(blob: &[u8]) -> Result<usize, Error> {
+        Ok(Blob::parse(blob)?.header.arena_bytes as usize)
+    }
+
+    /// The blob header.
+    pub fn header(&self) -> &Header {
+        &self.header
+    }
+    /// The model config.
+    pub fn config(&self) -> &ModelConfig {
+        &self.header.model
+    }
+    /// The memory plan in use.
+    pub fn plan(&self) -> &Plan {
+        &self.plan
+    }
+
+    /// Clears the observation and action queues (call on every environment reset).
+    pub fn reset(&mut self) {
+        self.obs.clear();
+        self.actions.clear();
+    }
+
+    /// Reseeds the built-in noise generator (used when `select_action` gets no noise).
+    pub fn set_seed(&mut self, seed: u64) {
+        self.rng = NoiseRng::new(seed);
+    }
+
+    /// Actions still queued.
+    pub fn queued_actions(&self) -> usize {
+        self.actions.len()
+    }
+
+    /// LeRobot `select_action`: writes the next unnormalised action into `action`.
+    /// `noise` (horizon × action_dim, normalised space) is used only if a chunk is computed in
+    /// this call; `None` draws it from the built-in generator.
+    pub fn select_action(
+        &mut self,
+        obs: &Observation<'_>,
+        noise: Option<&[f32]>,
+        action: &mut [f32],
+    ) -> Result<StepInfo, Error> {
+        let cfg = &self.header.model;
+        let (s_dim, a_dim) = (cfg.state_dim as usize, cfg.action_dim as usize);
+        let (chunk_len, n_obs, n_act) = (cfg.chunk_len(), cfg.n_obs_steps as usize, cfg.n_action_steps as usize);
+        check_len("image", self.plan.frame_len, obs.image.len())?;
+        check_len("state", s_dim, obs.state.len())?;
+        check_finite("state", obs.state)?;
+        check_len("action output", a_dim, action.len())?;
+        if let Some(n) = noise {
+            check_len("noise", chunk_len, n.len())?;
+            check_finite("noise", n)?;
+        }
+
+        // populate_queues
+        let id = self.next_frame;
+        self.next_frame = self.next_frame.wrapping_add(1);
+        let push = self.obs.push(id);
+        let r = regions(self.mem, &self.plan);
+        let cap = self.obs.capacity();
+        for j in 0..push.count {
+            let p = (push.first + j) % cap;
+            let fl = self.plan.frame_len;
+            self.frames[p * fl..(p + 1) * fl].copy_from_slice(obs.image);
+            normalize_vec(&self.header.norm.state, obs.state, &mut r.states[p * s_dim..(p + 1) * s_dim]);
+        }
+
+        let mut info = StepInfo { chunk_computed: false, frames_encoded: 0 };
+        if self.actions.is_empty() {
+            info.frames_encoded = self.encode_queue();
+            self.fill_cond_from_queue();
+            let r = regions(self.mem, &self.plan);
+            match noise {
+                Some(n) => r.noise[..n.len()].copy_from_slice(n),
+                None => self.rng.fill_normal(&mut r.noise[..chunk_len]),
+            }
+            self.denoise();
+            let r = regions(self.mem, &self.plan);
+            let start = (n_obs - 1) * a_dim;
+            let n = n_act * a_dim;
+            r.actions[..n].copy_from_slice(&r.chunk[start..start + n]);
+            self.actions.fill();
+            info.chunk_computed = true;
+        }
+        let slot = match self.actions.pop() {
+            Some(s) => s,
+            // unreachable: the queue was refilled above when empty
+            None => return Err(Error::InvalidField { field: "n_action_steps", reason: "zero" }),
+        };
+        let r = regions(self.mem, &self.plan);
+        for (i, a) in action.iter_mut().enumerate() {
+            *a = unnormalize(&self.header.norm.action, i, r.actions[slot * a_dim + i]);
+        }
+        Ok(info)
+    }
+
+    /// Encodes the queued frames whose features are not cached; returns how many it ran.
+    fn encode_queue(&mut self) -> u32 {
+        let cfg = &self.header.model;
+        let f = cfg.feature_dim();
+        let fl = self.plan.frame_len;
+        let n_obs = self.obs.capacity();
+        let mut ran = 0;
+        for i in 0..n_obs {
+            let p = self.obs.slot(i);
+            if self.obs.is_encoded(p) {
+                continue;
+            }
+            let r = regions(self.mem, &self.plan);
+            // Another slot may hold the same frame (copies after reset): reuse its features.
+            let twin = (0..n_obs).map(|j| self.obs.slot(j)).find(|&q| {
+                q != p && self.obs.frame_id(q) == self.obs.frame_id(p) && self.obs.is_encoded(q)
+            });
+            match twin {
+                Some(q) => r.features.copy_within(q * f..(q + 1) * f, p * f),
+                None => {
+                    self.encoder.forward(
+                        cfg,
+                        &self.header.norm.image,
+                        &self.plan.encoder,
+                        &self.frames[p * fl..(p + 1) * fl],
+                        r.work,
+                        &mut r.features[p * f..(p + 1) * f],
+                    );
+                    ran += 1;
+                }
+            }
+            self.obs.set_encoded(p);
+        }
+        ran
+    }
+
+    fn fill_cond_from_queue(&mut self) {
+        let cfg = &self.header.model;
+        let (s, f) = (cfg.state_dim as usize, cfg.feature_dim());
+        let r = regions(self.mem, &self.plan);
+        for i in 0..self.obs.capacity() {
+            let p = self.obs.slot(i);
+            let base = i * (s + f);
+            r.cond[base..base + s].copy_from_slice(&r.states[p * s..(p + 1) * s]);
+            r.cond[base + s..base + s + f].copy_from_slice(&r.features[p * f..(p + 1) * f]);
+        }
+    }
+
+    /// Runs the DDIM loop from the noise region into the chunk region.
+    fn denoise(&mut self) {
+        let cfg = &self.header.model;
+        let n = cfg.chunk_len();
+        let g = cfg.global_cond_dim();
+        let r = regions(self.mem, &self.plan);
+        r.chunk[..n].copy_from_slice(&r.noise[..n]);
+        for (i, st) in self.header.schedule.steps.iter().enumerate() {
+            self.unet.forward(cfg, &self.plan.unet, i, &r.chunk[..n], &r.cond[..g], r.work, &mut r.model_out[..n]);
+            ddim::step(st, cfg.prediction, cfg.clip_sample, &r.model_out[..n], &mut r.chunk[..n]);
+        }
+    }
+
+    /// LeRobot `predict_action_chunk` on empty queues: encodes `window` (n_obs_steps
+    /// observations, oldest first), denoises from `noise` and writes the normalised chunk
+    /// (horizon × action_dim) into `chunk`. The queues are not touched.
+    pub fn predict_chunk(&mut self, window: &[Observation<'_>], noise: &[f32], chunk: &mut [f32]) -> Result<(), Error> {
+        let cfg = &self.header.model;
+        let (s, f) = (cfg.state_dim as usize, cfg.feature_dim());
+        let chunk_len = cfg.chunk_len();
+        check_len("observation window", cfg.n_obs_steps as usize, window.len())?;
+        for o in window {
+            check_len("image", self.plan.frame_len, o.image.len())?;
+            check_len("state", s, o.state.len())?;
+            check_finite("state", o.state)?;
+        }
+        check_len("noise", cfg.chunk_len(), noise.len())?;
+        check_finite("noise", noise)?;
+        check_len("chunk output", cfg.chunk_len(), chunk.len())?;
+        let r = regions(self.mem, &self.plan);
+        for (i, o) in window.iter().enumerate() {
+            let base = i * (s + f);
+            normalize_vec(&self.header.norm.state, o.state, &mut r.cond[base..base + s]);
+            self.encoder.forward(
+                cfg,
+                &self.header.norm.image,
+                &self.plan.encoder,
+                o.image,
+                r.work,
+                &mut r.cond[base + s..base + s + f],
+            );
+        }
+        r.noise[..noise.len()].copy_from_slice(noise);
+        self.denoise();
+        let r = regions(self.mem, &self.plan);
+        chunk.copy_from_slice(&r.chunk[..chunk_len]);
+        Ok(())
+    }
+
+    /// global_cond of the last chunk.
+    pub fn last_global_cond(&self) -> &[f32] {
+        let g = self.header.model.global_cond_dim();
+        &self.mem[self.plan.cond..self.plan.cond + g]
+    }
+    /// The last chunk, normalised (horizon × action_dim).
+    pub fn last_chunk(&self) -> &[f32] {
+        &self.mem[self.plan.chunk..self.plan.chunk + self.header.model.chunk_len()]
+    }
+    /// Encoder features of observation step `s` (0 = oldest) of the last chunk.
+    pub fn last_features(&self, s: usize) -> &[f32] {
+        let cfg = &self.header.model;
+        let (sd, f) = (cfg.state_dim as usize, cfg.feature_dim());
+        let base = self.plan.cond + s * (sd + f) + sd;
+        &self.mem[base..base + f]
+    }
+
+    /// Encodes one frame (u8 HWC) into `out` (feature_dim values), outside the queues; for
+    /// diagnostics such as NC metrics on encoder features.
+    pub fn encode_frame(&mut self, image: &[u8], out: &mut [f32]) -> Result<(), Error> {
+        let cfg = &self.header.model;
+        check_len("image", self.plan.frame_len, image.len())?;
+        check_len("feature output", cfg.feature_dim(), out.len())?;
+        let r = regions(self.mem, &self.plan);
+        self.encoder.forward(cfg, &self.header.norm.image, &self.plan.encoder, image, r.work, out);
+        Ok(())
+    }
+}

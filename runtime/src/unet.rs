@@ -1,0 +1,313 @@
+//! ConditionalUnet1D as LeRobot builds it (`DiffusionConditionalUnet1d`), for any `down_dims`,
+//! kernel size, `n_groups`, step embedding size and FiLM mode, with its quirks: skips pushed
+//! after each level's two blocks and popped LIFO, the level-0 skip never used, both... every up
+//! level upsampling (the `is_last` test never fires there), and the final Conv1dBlock always
+//! using 8 groups.
+//!
+//! The timestep embedding MLP (sinusoidal → Linear → Mish → Linear) depends only on the fixed
+//! DDIM timesteps, so the converter evaluates it and stores its outputs (`unet.step_embedding`,
+//! one row per DDIM step). Mish(cond) is the same vector for every block of one step, so it is
+//! computed once per step.
+#![forbid(unsafe_code)]
+
+use crate::arena::UnetPlan;
+use crate::config::{ModelConfig, MAX_LEVELS};
+use crate::error::Error;
+use crate::kernels::{conv1d, conv_transpose1d_k4s2p1, group_norm, linear, mish_inplace};
+use crate::tname;
+use crate::weights::TensorSource;
+use heapless::Vec;
+
+/// GroupNorm eps in the UNet.
+const GN_EPS: f32 = 1e-5;
+/// Groups of the final Conv1dBlock (LeRobot leaves it at the default).
+pub const FINAL_GROUPS: usize = 8;
+
+/// Conv1d(k, same padding) → GroupNorm → Mish.
+#[derive(Clone, Copy, Debug)]
+pub struct Conv1dBlock<'a> {
+    w: &'a [f32],
+    b: &'a [f32],
+    gn_w: &'a [f32],
+    gn_b: &'a [f32],
+    cin: usize,
+    cout: usize,
+    k: usize,
+    groups: usize,
+}
+
+impl<'a> Conv1dBlock<'a> {
+    fn bind<S: TensorSource<'a>>(
+        src: &mut S,
+        p: &str,
+        cin: usize,
+        cout: usize,
+        k: usize,
+        groups: usize,
+    ) -> Result<Self, Error> {
+        Ok(Conv1dBlock {
+            w: src.take(&tname!("{p}.block.0.weight"), &[cout, cin, k])?,
+            b: src.take(&tname!("{p}.block.0.bias"), &[cout])?,
+            gn_w: src.take(&tname!("{p}.block.1.weight"), &[cout])?,
+            gn_b: src.take(&tname!("{p}.block.1.bias"), &[cout])?,
+            cin,
+            cout,
+            k,
+            groups,
+        })
+    }
+    fn run(&self, x: &[f32], t: usize, col: &mut [f32], y: &mut [f32]) {
+        let y = &mut y[..self.cout * t];
+        conv1d(&x[..self.cin * t], self.cin, t, self.w, Some(self.b), self.k, 1, self.k / 2, col, y);
+        group_norm(y, self.cout, self.groups, self.gn_w, self.gn_b, GN_EPS);
+        mish_inplace(y);
+    }
+}
+
+/// `DiffusionConditionalResidualBlock1d`.
+#[derive(Clone, Copy, Debug)]
+pub struct ResBlock<'a> {
+    conv1: Conv1dBlock<'a>,
+    conv2: Conv1dBlock<'a>,
+    film_w: &'a [f32],
+    film_b: &'a [f32],
+    residual: Option<(&'a [f32], &'a [f32])>,
+    film_scale: bool,
+}
+
+impl<'a> ResBlock<'a> {
+    fn bind<S: TensorSource<'a>>(src: &mut S, cfg: &ModelConfig, p: &str, cin: usize, cout: usize) -> Result<Self, Error> {
+        let u = &cfg.unet;
+        let (k, g) = (u.kernel_size as usize, u.n_groups as usize);
+        let conv1 = Conv1dBlock::bind(src, &tname!("{p}.conv1"), cin, cout, k, g)?;
+        let film_out = if u.film_scale { 2 * cout } else { cout };
+        let film_w = src.take(&tname!("{p}.cond_encoder.1.weight"), &[film_out, cfg.cond_dim()])?;
+        let film_b = src.take(&tname!("{p}.cond_encoder.1.bias"), &[film_out])?;
+        let conv2 = Conv1dBlock::bind(src, &tname!("{p}.conv2"), cout, cout, k, g)?;
+        let residual = if cin != cout {
+            Some((
+                src.take(&tname!("{p}.residual_conv.weight"), &[cout, cin, 1])?,
+                src.take(&tname!("{p}.residual_conv.bias"), &[cout])?,
+            ))
+        } else {
+            None
+        };
+        Ok(ResBlock { conv1, conv2, film_w, film_b, residual, film_scale: u.film_scale })
+    }
+
+    /// x (cin, t) → y (cout, t). `mcond` is Mish(cond); `h` and `film` are scratch.
+    fn run(&self, x: &[f32], t: usize, mcond: &[f32], s: &mut Scratch<'_>, y: &mut [f32]) {
+        let cout = self.conv1.cout;
+        let n = cout * t;
+        let h = &mut s.h[..n];
+        self.conv1.run(x, t, s.col, h);
+        let film = &mut s.film[..self.film_b.len()];
+        linear(mcond, self.film_w, Some(self.film_b), film);
+        for c in 0..cout {
+            let row = &mut h[c * t..(c + 1) * t];
+            if self.film_scale {
+                let (sc, bi) = (film[c], film[cout + c]);
+                for v in row {
+                    *v = sc * *v + bi;
+                }
+            } else {
+                let bi = film[c];
+                for v in row {
+                    *v += bi;
+                }
+            }
+        }
+        self.conv2.run(h, t, s.col, y);
+        let y = &mut y[..n];
+        match self.residual {
+            Some((w, b)) => {
+                let cin = self.conv1.cin;
+                conv1d(&x[..cin * t], cin, t, w, Some(b), 1, 1, 0, s.col, h);
+                for (a, r) in y.iter_mut().zip(h.iter()) {
+                    *a += *r;
+                }
+            }
+            None => {
+                for (a, r) in y.iter_mut().zip(&x[..n]) {
+                    *a += *r;
+                }
+            }
+        }
+    }
+}
+
+/// Scratch buffers a block needs besides its input and output.
+struct Scratch<'s> {
+    h: &'s mut [f32],
+    film: &'s mut [f32],
+    col: &'s mut [f32],
+}
+
+/// One encoder level: two blocks, then a stride-2 conv (all levels but the last).
+#[derive(Clone, Copy, Debug)]
+pub struct DownLevel<'a> {
+    blocks: [ResBlock<'a>; 2],
+    down: Option<(&'a [f32], &'a [f32])>,
+    ch: usize,
+}
+
+/// One decoder level: two blocks on [x, skip], then ConvTranspose1d(k4, s2, p1).
+#[derive(Clone, Copy, Debug)]
+pub struct UpLevel<'a> {
+    blocks: [ResBlock<'a>; 2],
+    up_w: &'a [f32],
+    up_b: &'a [f32],
+    ch: usize,
+}
+
+/// The denoiser, borrowing its weights from the blob.
+#[derive(Clone, Debug)]
+pub struct Unet<'a> {
+    step_embedding: &'a [f32],
+    down: Vec<DownLevel<'a>, MAX_LEVELS>,
+    mid: [ResBlock<'a>; 2],
+    up: Vec<UpLevel<'a>, MAX_LEVELS>,
+    final_block: Conv1dBlock<'a>,
+    final_w: &'a [f32],
+    final_b: &'a [f32],
+}
+
+impl<'a> Unet<'a> {
+    /// Takes the UNet's tensors from `src`, in order. `n_steps` is the DDIM step count (rows of
+    /// the precomputed step embedding).
+    pub fn bind<S: TensorSource<'a>>(src: &mut S, cfg: &ModelConfig, n_steps: usize) -> Result<Self, Error> {
+        let u = &cfg.unet;
+        let e = u.step_embed_dim as usize;
+        let step_embedding = src.take("unet.step_embedding", &[n_steps, e])?;
+        let dims: Vec<usize, MAX_LEVELS> = u.down_dims.iter().map(|&d| d as usize).collect();
+        let levels = dims.len();
+        let a = cfg.action_dim as usize;
+        let mut down = Vec::new();
+        for l in 0..levels {
+            let cin = if l == 0 { a } else { dims[l - 1] };
+            let c = dims[l];
+            let b0 = ResBlock::bind(src, cfg, &tname!("unet.down_modules.{l}.0"), cin, c)?;
+            let b1 = ResBlock::bind(src, cfg, &tname!("unet.down_modules.{l}.1"), c, c)?;
+            let dn = if l + 1 < levels {
+                Some((
+                    src.take(&tname!("unet.down_modules.{l}.2.weight"), &[c, c, 3])?,
+                    src.take(&tname!("unet.down_modules.{l}.2.bias"), &[c])?,
+                ))
+            } else {
+                None
+            };
+            // capacity: levels ≤ MAX_LEVELS (validated)
+            let _ = down.push(DownLevel { blocks: [b0, b1], down: dn, ch: c });
+        }
+        let dl = dims[levels - 1];
+        let mid = [
+            ResBlock::bind(src, cfg, "unet.mid_modules.0", dl, dl)?,
+            ResBlock::bind(src, cfg, "unet.mid_modules.1", dl, dl)?,
+        ];
+        let mut up = Vec::new();
+        for i in 0..levels - 1 {
+            // reversed(in_out[1:]): (dim_out, dim_in) = (dims[L-2-i], dims[L-1-i])
+            let (dout, din) = (dims[levels - 2 - i], dims[levels - 1 - i]);
+            let b0 = ResBlock::bind(src, cfg, &tname!("unet.up_modules.{i}.0"), 2 * din, dout)?;
+            let b1 = ResBlock::bind(src, cfg, &tname!("unet.up_modules.{i}.1"), dout, dout)?;
+            let up_w = src.take(&tname!("unet.up_modules.{i}.2.weight"), &[dout, dout, 4])?;
+            let up_b = src.take(&tname!("unet.up_modules.{i}.2.bias"), &[dout])?;
+            let _ = up.push(UpLevel { blocks: [b0, b1], up_w, up_b, ch: dout });
+        }
+        let d0 = dims[0];
+        let k = u.kernel_size as usize;
+        let final_block = Conv1dBlock::bind(src, "unet.final_conv.0", d0, d0, k, FINAL_GROUPS)?;
+        let final_w = src.take("unet.final_conv.1.weight", &[a, d0, 1])?;
+        let final_b = src.take("unet.final_conv.1.bias", &[a])?;
+        Ok(Unet { step_embedding, down, mid, up, final_block, final_w, final_b })
+    }
+
+    /// One UNet call at DDIM step `step`: `sample` (horizon, A) → `out` (horizon, A).
+    /// `global_cond` has `cfg.global_cond_dim()` entries; `work` is the UNet scratch.
+    pub fn forward(
+        &self,
+        cfg: &ModelConfig,
+        plan: &UnetPlan,
+        step: usize,
+        sample: &[f32],
+        global_cond: &[f32],
+        work: &mut [f32],
+        out: &mut [f32],
+    ) {
+        let t0 = cfg.horizon as usize;
+        let a = cfg.action_dim as usize;
+        let e = cfg.unet.step_embed_dim as usize;
+        let (mcond, rest) = work.split_at_mut(plan.cond);
+        let (film, rest) = rest.split_at_mut(plan.film);
+        let (col, rest) = rest.split_at_mut(plan.col);
+        let (skips, rest) = rest.split_at_mut(plan.skips);
+        let (b0, rest) = rest.split_at_mut(plan.act);
+        let (b1, rest) = rest.split_at_mut(plan.act);
+        let b2 = &mut rest[..plan.act];
+
+        // cond = [step embedding, global_cond]; every block applies Mish to it first.
+        mcond[..e].copy_from_slice(&self.step_embedding[step * e..(step + 1) * e]);
+        mcond[e..e + global_cond.len()].copy_from_slice(global_cond);
+        let mcond = &mut mcond[..e + global_cond.len()];
+        mish_inplace(mcond);
+        let mcond = &*mcond;
+
+        // (T, A) → (A, T)
+        for tt in 0..t0 {
+            for c in 0..a {
+                b0[c * t0 + tt] = sample[tt * a + c];
+            }
+        }
+        let (mut x, mut y, h) = (b0, b1, b2);
+        let mut t = t0;
+        let mut skip_off: Vec<(usize, usize), MAX_LEVELS> = Vec::new();
+        let mut used = 0usize;
+        for (l, lv) in self.down.iter().enumerate() {
+            for blk in &lv.blocks {
+                blk.run(x, t, mcond, &mut Scratch { h, film, col }, y);
+                core::mem::swap(&mut x, &mut y);
+            }
+            let n = lv.ch * t;
+            if l > 0 {
+                // Level 0's skip is pushed but never popped: no need to keep it.
+                skips[used..used + n].copy_from_slice(&x[..n]);
+                let _ = skip_off.push((used, n));
+                used += n;
+            }
+            if let Some((w, b)) = lv.down {
+                let to = t / 2;
+                conv1d(&x[..n], lv.ch, t, w, Some(b), 3, 2, 1, col, &mut y[..lv.ch * to]);
+                core::mem::swap(&mut x, &mut y);
+                t = to;
+            }
+        }
+        for blk in &self.mid {
+            blk.run(x, t, mcond, &mut Scratch { h, film, col }, y);
+            core::mem::swap(&mut x, &mut y);
+        }
+        let mut ch = cfg.unet.down_dims[self.down.len() - 1] as usize;
+        for lv in &self.up {
+            let (off, n) = skip_off.pop().unwrap_or((0, 0));
+            // x = cat([x, skip], channels)
+            x[ch * t..ch * t + n].copy_from_slice(&skips[off..off + n]);
+            for blk in &lv.blocks {
+                blk.run(x, t, mcond, &mut Scratch { h, film, col }, y);
+                core::mem::swap(&mut x, &mut y);
+            }
+            conv_transpose1d_k4s2p1(&x[..lv.ch * t], lv.ch, t, lv.up_w, lv.up_b, &mut y[..lv.ch * 2 * t]);
+            core::mem::swap(&mut x, &mut y);
+            t *= 2;
+            ch = lv.ch;
+        }
+        let _ = used;
+        self.final_block.run(x, t, col, y);
+        let d0 = self.final_block.cout;
+        conv1d(&y[..d0 * t], d0, t, self.final_w, Some(self.final_b), 1, 1, 0, col, &mut h[..a * t]);
+        // (A, T) → (T, A)
+        for tt in 0..t {
+            for c in 0..a {
+                out[tt * a + c] = h[c * t + tt];
+            }
+        }
+    }
+}

@@ -1,0 +1,87 @@
+#!/bin/bash
+# (Re)generates the policy fixture cases in tests/fixtures/policy/ with the real LeRobot 0.6.1
+# (make_policy_golden.py beside this script), strips model.safetensors to model.skeleton
+# (strip_skeleton.py) and copies the case into the fixture folder. See README.md beside this file.
+#
+# usage: tests/reference/regenerate.sh [CASE ...]        (no CASE: every case below)
+# env:   LEROBOT_PYTHON  interpreter with lerobot 0.6.1 (default: python3)
+#        PUSHT_PYTHON    interpreter with gym-pusht 0.1.8 (required)
+#        WORK            scratch folder for the full, unstripped cases (default: /tmp/golden-work)
+#        VERIFY=1        also run `make_policy_golden.py verify` on each unstripped case
+#        KEEP_MODEL=1    keep WORK/<case>/pretrained_model/model.safetensors (default: deleted
+#                        after stripping; pusht-full's is ~1 GB)
+#
+# Rerunning with the pinned versions (requirements-*.txt) gives byte-identical files, meta.json
+# included (meta.json records the command line, with absolute paths written as <path>; the
+# argument lists below are exactly those recorded, so keep them as they are).
+set -euo pipefail
+here=$(cd "$(dirname "$0")" && pwd)
+repo=$(cd "$here/../.." && pwd)
+fixtures=$repo/tests/fixtures/policy
+py=${LEROBOT_PYTHON:-python3}
+: "${PUSHT_PYTHON:?set PUSHT_PYTHON to an interpreter with gym-pusht 0.1.8}"
+work=${WORK:-/tmp/golden-work}
+mkdir -p "$work"
+work=$(cd "$work" && pwd)   # absolute, so meta.json records it as <path>
+
+ORDER=(pusht-small pusht-variant pusht-batchnorm obs3-h32-k3 nonsquare-crop no-crop two-level noclip-ddim5 pusht-full)
+
+# the arguments of `make_policy_golden.py generate` for case $1, output folder $2 (sets array G)
+case_args() {
+  local c=$1 o=$2 p=$PUSHT_PYTHON
+  case $c in
+    # the three cases of shared/golden/policy (these argument lists reproduce them byte for byte)
+    pusht-small) G=(--preset pusht-small --out "$o" --pusht-python "$p" --force) ;;
+    pusht-variant) G=(--preset pusht-variant --out "$o" --pusht-python "$p" --force) ;;
+    pusht-batchnorm) G=(--case pusht-batchnorm --out "$o" --seed 5 --env-seed 5 --steps 16 --ddim-steps 10
+      --overrides '{"down_dims": [64, 128, 256], "use_group_norm": false}' --pusht-python "$p") ;;
+    # this project's cases
+    obs3-h32-k3) G=(--case obs3-h32-k3 --out "$o" --seed 11 --steps 24 --ddim-steps 10
+      --overrides '{"down_dims":[64,128,256],"n_obs_steps":3,"horizon":32,"n_action_steps":12,"kernel_size":3,"clip_sample_range":0.8}'
+      --description 'Push-T config with down_dims (64,128,256), n_obs_steps 3, horizon 32, n_action_steps 12, kernel_size 3, clip_sample_range 0.8; DDPM in config.json, sampled with DDIM 10 steps.'
+      --pusht-python "$p") ;;
+    nonsquare-crop) G=(--case nonsquare-crop --out "$o" --seed 12 --steps 16 --ddim-steps 10
+      --overrides '{"down_dims":[64,128,256],"image_shape":[3,81,121],"crop_shape":[64,96]}'
+      --description 'Push-T config with down_dims (64,128,256), image 3x81x121 (512 canvas resized with INTER_AREA), centre crop 64x96 (margins 17 and 25: torchvision rounds the offsets 8.5 and 12.5 half to even, to 8 and 12), feature map 2x3; DDPM in config.json, sampled with DDIM 10 steps.'
+      --pusht-python "$p") ;;
+    no-crop) G=(--case no-crop --out "$o" --seed 13 --steps 16 --ddim-steps 10
+      --overrides '{"down_dims":[64,128,256],"crop_shape":null,"spatial_softmax_num_keypoints":16}'
+      --description 'Push-T config with down_dims (64,128,256), no crop (crop_shape null: the full 96x96 frame, feature map 3x3), 16 spatial-softmax keypoints; DDPM in config.json, sampled with DDIM 10 steps.'
+      --pusht-python "$p") ;;
+    two-level) G=(--case two-level --out "$o" --seed 14 --steps 16 --ddim-steps 10
+      --overrides '{"down_dims":[64,128],"n_groups":4,"diffusion_step_embed_dim":32}'
+      --description 'Push-T config with two U-Net levels, down_dims (64,128), GroupNorm with 4 groups, diffusion step embedding 32; DDPM in config.json, sampled with DDIM 10 steps.'
+      --pusht-python "$p") ;;
+    noclip-ddim5) G=(--case noclip-ddim5 --out "$o" --seed 15 --steps 16 --ddim-steps 5
+      --overrides '{"down_dims":[64,128,256],"clip_sample":false,"noise_scheduler_type":"DDIM","num_inference_steps":5}'
+      --description 'Push-T config with down_dims (64,128,256), clip_sample false; DDIM 5 steps saved in config.json and sampled.'
+      --pusht-python "$p") ;;
+    pusht-full) G=(--case pusht-full --out "$o" --seed 16 --steps 9 --ddim-steps 10 --overrides '{}'
+      --description 'The full Push-T checkpoint configuration (PUSHT_BASE: down_dims 512,1024,2048; model.safetensors ~1.05 GB, ships as a skeleton); DDPM in config.json, sampled with DDIM 10 steps; 9 steps, 2 chunks.'
+      --pusht-python "$p") ;;
+    *) echo "unknown case $c (known: ${ORDER[*]})" >&2; exit 2 ;;
+  esac
+}
+
+cases=("$@")
+[[ ${#cases[@]} -gt 0 ]] || cases=("${ORDER[@]}")
+for c in "${cases[@]}"; do
+  out=$work/$c
+  case_args "$c" "$out"
+  rm -rf "$out"
+  "$py" "$here/make_policy_golden.py" generate "${G[@]}"
+  if [[ ${VERIFY:-0} == 1 ]]; then
+    "$py" "$here/make_policy_golden.py" verify "$out" --pusht-python "$PUSHT_PYTHON"
+  fi
+  dst=$fixtures/$c
+  rm -rf "$dst"
+  mkdir -p "$dst/pretrained_model"
+  cp "$out/meta.json" "$out/io.safetensors" "$dst/"
+  for f in "$out"/pretrained_model/*; do
+    [[ $(basename "$f") == model.safetensors ]] || cp "$f" "$dst/pretrained_model/"
+  done
+  python3 "$here/strip_skeleton.py" "$out/pretrained_model/model.safetensors" "$dst/pretrained_model"
+  chmod 644 "$dst"/* "$dst"/pretrained_model/* 2>/dev/null || true
+  chmod 755 "$dst/pretrained_model"
+  [[ ${KEEP_MODEL:-0} == 1 ]] || rm -f "$out/pretrained_model/model.safetensors"
+done

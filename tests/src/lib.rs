@@ -1,0 +1,172 @@
+//! Shared helpers for the cross-crate tests: fixture cases (rebuilt from their skeletons with the
+//! documented weight generator), the golden comparison and its bounds.
+
+use anyhow::{anyhow, Context, Result};
+use safetensors::SafeTensors;
+use sha2::{Digest, Sha256};
+use std::path::{Path, PathBuf};
+use wrist_convert::{rollout, wgen, AlignedBytes};
+
+/// `tests/fixtures/policy`.
+pub fn policy_fixtures() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/policy")
+}
+
+/// A fixture case rebuilt into a temporary folder: `dir/pretrained_model/` is a runnable LeRobot
+/// checkpoint (model.safetensors regenerated from the skeleton, sha256 checked).
+pub struct Case {
+    /// Keeps the folder alive.
+    pub tmp: tempfile::TempDir,
+    /// The case name.
+    pub name: String,
+    /// `meta.json`.
+    pub meta: serde_json::Value,
+}
+
+impl Case {
+    /// The pretrained_model folder.
+    pub fn model_dir(&self) -> PathBuf {
+        self.tmp.path().join("pretrained_model")
+    }
+    /// The case's io.safetensors.
+    pub fn io_path(&self) -> PathBuf {
+        policy_fixtures().join(&self.name).join("io.safetensors")
+    }
+}
+
+/// Rebuilds fixture `name`.
+pub fn materialize(name: &str) -> Result<Case> {
+    let src = policy_fixtures().join(name);
+    let meta: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(src.join("meta.json"))?)?;
+    let seed = meta["seed"].as_u64().ok_or_else(|| anyhow!("meta.json lacks seed"))?;
+    let tmp = tempfile::tempdir()?;
+    let dst = tmp.path().join("pretrained_model");
+    std::fs::create_dir_all(&dst)?;
+    for e in std::fs::read_dir(src.join("pretrained_model"))? {
+        let e = e?;
+        let n = e.file_name().to_string_lossy().to_string();
+        if n == "model.skeleton" || n == "model.safetensors.sha256" {
+            continue;
+        }
+        std::fs::copy(e.path(), dst.join(&n))?;
+    }
+    let skel = std::fs::read(src.join("pretrained_model/model.skeleton"))?;
+    let model = wgen::materialize(&skel, seed)?;
+    let want = std::fs::read_to_string(src.join("pretrained_model/model.safetensors.sha256"))?;
+    let want = want.split_whitespace().next().unwrap_or("").to_string();
+    let got = Sha256::digest(&model).iter().map(|b| format!("{b:02x}")).collect::<String>();
+    if got != want {
+        return Err(anyhow!("{name}: regenerated model.safetensors sha256 {got} != recorded {want}"));
+    }
+    std::fs::write(dst.join("model.safetensors"), model)?;
+    Ok(Case { tmp, name: name.to_string(), meta })
+}
+
+/// Expected outputs of a case.
+pub struct Expected {
+    /// S × A.
+    pub action: Vec<f32>,
+    /// K × horizon × A.
+    pub chunk: Vec<f32>,
+    /// K × n_obs × F.
+    pub features: Vec<f32>,
+    /// K × G.
+    pub global_cond: Vec<f32>,
+    /// K.
+    pub chunks: usize,
+}
+
+/// Reads the `expected.*` tensors.
+pub fn expected(io: &Path) -> Result<Expected> {
+    let bytes = std::fs::read(io)?;
+    let st = SafeTensors::deserialize(&bytes).map_err(|e| anyhow!("{e}"))?;
+    let get = |k: &str| -> Result<(Vec<usize>, Vec<f32>)> {
+        let t = st.tensor(k).map_err(|_| anyhow!("missing {k}"))?;
+        Ok((t.shape().to_vec(), t.data().chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect()))
+    };
+    let (cs, chunk) = get("expected.chunk")?;
+    Ok(Expected {
+        action: get("expected.action")?.1,
+        chunk,
+        features: get("expected.features")?.1,
+        global_cond: get("expected.global_cond")?.1,
+        chunks: cs[0],
+    })
+}
+
+/// max |a − b| (∞ if lengths differ or a NaN appears).
+pub fn max_abs_diff(a: &[f32], b: &[f32]) -> f64 {
+    if a.len() != b.len() {
+        return f64::INFINITY;
+    }
+    a.iter().zip(b).map(|(x, y)| if x.is_nan() || y.is_nan() { f64::INFINITY } else { (*x as f64 - *y as f64).abs() }).fold(0.0, f64::max)
+}
+
+/// The acceptance bounds of the core issue (absolute; the chunk and action bounds scale with
+/// the reference's magnitude where clip_sample is off, since outputs are then unbounded).
+#[derive(Clone, Copy, Debug)]
+pub struct Bounds {
+    /// Features and global_cond, absolute.
+    pub features: f64,
+    /// Normalised chunk.
+    pub chunk: f64,
+    /// Unnormalised actions, in pixels.
+    pub action: f64,
+}
+
+impl Bounds {
+    /// Bounds for a reference: features 1e-4; chunk 1e-4·max(1, max|ref|);
+    /// actions 0.05 px·max(1, max|ref action|/512).
+    pub fn for_reference(e: &Expected) -> Self {
+        let mc = e.chunk.iter().fold(0.0f64, |m, v| m.max(v.abs() as f64));
+        let ma = e.action.iter().fold(0.0f64, |m, v| m.max(v.abs() as f64));
+        Bounds { features: 1e-4, chunk: 1e-4 * mc.max(1.0), action: 0.05 * (ma / 512.0).max(1.0) }
+    }
+}
+
+/// Measured errors of one rollout.
+#[derive(Clone, Copy, Debug)]
+pub struct Errors {
+    /// features max abs error.
+    pub features: f64,
+    /// global_cond max abs error.
+    pub global_cond: f64,
+    /// chunk max abs error.
+    pub chunk: f64,
+    /// action max abs error.
+    pub action: f64,
+}
+
+/// Converts a checkpoint folder with `--ddim-steps` from the inputs, runs the rollout and
+/// measures errors against the expected tensors.
+pub fn run_golden(model_dir: &Path, io: &Path) -> Result<(Errors, Bounds, rollout::RolloutOutputs)> {
+    let inputs = rollout::read_inputs(io)?;
+    let conv = wrist_convert::convert_dir(model_dir, &wrist_convert::ConvertOptions { ddim_steps: inputs.ddim_steps })
+        .with_context(|| format!("converting {}", model_dir.display()))?;
+    let blob = AlignedBytes::from_slice(&conv.blob);
+    let need = wrist_runtime::Policy::arena_bytes(blob.as_slice())?;
+    let mut arena = AlignedBytes::zeroed(need);
+    let mut p = wrist_runtime::Policy::new(blob.as_slice(), arena.as_mut_slice())?;
+    let out = rollout::run(&mut p, &inputs)?;
+    let e = expected(io)?;
+    if out.chunks != e.chunks {
+        return Err(anyhow!("computed {} chunks, reference {}", out.chunks, e.chunks));
+    }
+    let errs = Errors {
+        features: max_abs_diff(&out.features, &e.features),
+        global_cond: max_abs_diff(&out.global_cond, &e.global_cond),
+        chunk: max_abs_diff(&out.chunk, &e.chunk),
+        action: max_abs_diff(&out.action, &e.action),
+    };
+    Ok((errs, Bounds::for_reference(&e), out))
+}
+
+/// Asserts the errors are within the bounds, with a message giving every figure.
+pub fn assert_within(case: &str, e: &Errors, b: &Bounds) {
+    let msg = format!(
+        "{case}: features {:.3e} (≤ {:.0e}), global_cond {:.3e} (≤ {:.0e}), chunk {:.3e} (≤ {:.3e}), action {:.3e} px (≤ {:.3e})",
+        e.features, b.features, e.global_cond, b.features, e.chunk, b.chunk, e.action, b.action
+    );
+    println!("{msg}");
+    assert!(e.features <= b.features && e.global_cond <= b.features && e.chunk <= b.chunk && e.action <= b.action, "{msg}");
+}

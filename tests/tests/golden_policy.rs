@@ -1,0 +1,52 @@
+//! Golden tests against the real LeRobot 0.6.1 (fixtures made by tests/reference/): convert each
+//! case's checkpoint (weights regenerated from the skeleton), run the closed rollout, compare
+//! features, global_cond, chunks and actions with the acceptance bounds.
+
+use wrist_tests::{assert_within, materialize, run_golden};
+
+fn golden(case: &str) {
+    let c = materialize(case).expect("fixture rebuilds");
+    let (e, b, _) = run_golden(&c.model_dir(), &c.io_path()).expect("rollout runs");
+    assert_within(case, &e, &b);
+}
+
+#[test]
+fn pusht_small() {
+    golden("pusht-small");
+}
+#[test]
+fn pusht_variant() {
+    golden("pusht-variant");
+}
+#[test]
+fn pusht_batchnorm() {
+    golden("pusht-batchnorm");
+}
+#[test]
+fn obs3_h32_k3() {
+    golden("obs3-h32-k3");
+}
+#[test]
+fn nonsquare_crop() {
+    golden("nonsquare-crop");
+}
+#[test]
+fn no_crop() {
+    golden("no-crop");
+}
+#[test]
+fn two_level() {
+    golden("two-level");
+}
+#[test]
+fn noclip_ddim5() {
+    golden("noclip-ddim5");
+}
+
+/// The full Push-T size (down_dims 512, 1024, 2048; 262.7 M parameters, a 1.05 GB checkpoint
+/// generated at test time). Slow: `cargo test --release -p wrist-tests --test golden_policy -- --ignored`.
+#[test]
+#[ignore]
+fn pusht_full() {
+    golden("pusht-full");
+}
