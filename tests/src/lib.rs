@@ -170,3 +170,59 @@ pub fn assert_within(case: &str, e: &Errors, b: &Bounds) {
     println!("{msg}");
     assert!(e.features <= b.features && e.global_cond <= b.features && e.chunk <= b.chunk && e.action <= b.action, "{msg}");
 }
+
+/// A small untrained Push-T policy (down_dims 8,16) synthesised with the weight generator, as a
+/// checkpoint folder (kept alive by the TempDir) and its converted blob.
+pub fn tiny_checkpoint() -> Result<(tempfile::TempDir, Vec<u8>)> {
+    let tmp = tempfile::tempdir()?;
+    wgen::synth_pusht_checkpoint(tmp.path(), &[8, 16], 3)?;
+    let c = wrist_convert::convert_dir(tmp.path(), &wrist_convert::ConvertOptions { ddim_steps: Some(4) })?;
+    Ok((tmp, c.blob))
+}
+
+/// Re-encodes a blob after `edit` changed its header or tensor table, keeping the weight
+/// section, with a valid CRC: for hostile-header tests that must get past the checksum.
+pub fn rebuild_blob(
+    blob: &[u8],
+    edit: impl FnOnce(&mut wrist_runtime::blob::Header, &mut Vec<wrist_runtime::blob::TensorEntry<'static>>),
+) -> Vec<u8> {
+    use wrist_runtime::blob::{Blob, PREAMBLE_LEN, WEIGHT_ALIGN};
+    let a = AlignedBytes::from_slice(blob);
+    let parsed = Blob::parse(a.as_slice()).expect("a valid blob to start from");
+    let mut header = parsed.header.clone();
+    let mut entries: Vec<wrist_runtime::blob::TensorEntry<'static>> = parsed
+        .tensors()
+        .map(|e| {
+            let e = e.expect("valid");
+            let name: &'static str = Box::leak(e.name.to_string().into_boxed_str());
+            wrist_runtime::blob::TensorEntry { name, ..e }
+        })
+        .collect();
+    let weights = parsed.weights().to_vec();
+    edit(&mut header, &mut entries);
+    let mut hdr = postcard::to_allocvec(&header).expect("serialises");
+    for e in &entries {
+        hdr.extend(postcard::to_allocvec(e).expect("serialises"));
+    }
+    let woff = (PREAMBLE_LEN + hdr.len()).div_ceil(WEIGHT_ALIGN) * WEIGHT_ALIGN;
+    let mut out = Vec::new();
+    out.extend_from_slice(&blob[..12]);
+    out.extend_from_slice(&(hdr.len() as u32).to_le_bytes());
+    out.extend_from_slice(&(woff as u64).to_le_bytes());
+    out.extend_from_slice(&(weights.len() as u64).to_le_bytes());
+    out.extend_from_slice(&hdr);
+    out.resize(woff, 0);
+    out.extend_from_slice(&weights);
+    let crc = wrist_runtime::crc::crc32(&out);
+    out.extend_from_slice(&crc.to_le_bytes());
+    out
+}
+
+/// Recomputes the trailing CRC of a (possibly edited) blob.
+pub fn fix_crc(blob: &mut [u8]) {
+    let n = blob.len();
+    if n >= 4 {
+        let c = wrist_runtime::crc::crc32(&blob[..n - 4]);
+        blob[n - 4..].copy_from_slice(&c.to_le_bytes());
+    }
+}

@@ -1,0 +1,305 @@
+//! Bad blobs and bad inputs give typed errors, never panics, and lose nothing.
+
+use std::sync::OnceLock;
+use wrist_convert::AlignedBytes;
+use wrist_runtime::blob::{Blob, FORMAT_VERSION, PREAMBLE_LEN};
+use wrist_runtime::{Error, Observation, Policy};
+use wrist_tests::{fix_crc, rebuild_blob, tiny_checkpoint};
+
+fn blob() -> &'static [u8] {
+    static B: OnceLock<Vec<u8>> = OnceLock::new();
+    B.get_or_init(|| tiny_checkpoint().expect("tiny checkpoint converts").1)
+}
+
+fn b_aligned() -> AlignedBytes {
+    AlignedBytes::from_slice(blob())
+}
+
+fn load(bytes: &[u8]) -> Result<(), Error> {
+    let a = AlignedBytes::from_slice(bytes);
+    let mut arena = AlignedBytes::zeroed(64 << 20);
+    Policy::new(a.as_slice(), arena.as_mut_slice()).map(|_| ())
+}
+
+fn u64_at(b: &[u8], o: usize) -> usize {
+    u64::from_le_bytes(b[o..o + 8].try_into().unwrap()) as usize
+}
+
+#[test]
+fn valid_blob_loads() {
+    load(blob()).expect("the converter's blob loads");
+}
+
+#[test]
+fn wrong_magic() {
+    let mut b = blob().to_vec();
+    b[0] = b'X';
+    assert_eq!(load(&b), Err(Error::BadMagic));
+}
+
+#[test]
+fn wrong_version() {
+    let mut b = blob().to_vec();
+    b[8..12].copy_from_slice(&(FORMAT_VERSION + 1).to_le_bytes());
+    fix_crc(&mut b);
+    assert_eq!(load(&b), Err(Error::UnsupportedVersion { found: FORMAT_VERSION + 1, supported: FORMAT_VERSION }));
+}
+
+#[test]
+fn corrupted_byte_fails_checksum() {
+    let b0 = blob();
+    for pos in [20usize, PREAMBLE_LEN + 3, b0.len() / 2, b0.len() - 5] {
+        let mut b = b0.to_vec();
+        b[pos] ^= 0x40;
+        match load(&b) {
+            Err(Error::Checksum { .. }) | Err(Error::InvalidField { .. }) | Err(Error::Truncated { .. }) => {}
+            other => panic!("flip at {pos}: {other:?}"),
+        }
+    }
+    // a flip inside the weight section is caught by the CRC specifically
+    let mut b = b0.to_vec();
+    let mid = b.len() / 2;
+    b[mid] ^= 1;
+    assert!(matches!(load(&b), Err(Error::Checksum { .. })));
+}
+
+#[test]
+fn truncated_at_every_section_boundary() {
+    let b = blob();
+    let header_end = PREAMBLE_LEN + u32::from_le_bytes(b[12..16].try_into().unwrap()) as usize;
+    let woff = u64_at(b, 16);
+    let wlen = u64_at(b, 24);
+    for cut in [0, 1, 8, 31, 32, 33, header_end - 1, header_end, woff, woff + 1, woff + wlen / 2, woff + wlen, b.len() - 1] {
+        let r = load(&b[..cut]);
+        assert!(matches!(r, Err(Error::Truncated { .. })), "cut at {cut}: {r:?}");
+    }
+    // trailing garbage is refused too
+    let mut long = b.to_vec();
+    long.extend_from_slice(&[0; 8]);
+    assert!(matches!(load(&long), Err(Error::InvalidField { field: "weights_len", .. })));
+}
+
+#[test]
+fn misaligned_blob_and_arena() {
+    let b = blob();
+    let mut shifted = AlignedBytes::zeroed(b.len() + 1);
+    shifted.as_mut_slice()[1..].copy_from_slice(b);
+    let mut arena = AlignedBytes::zeroed(64 << 20);
+    assert_eq!(
+        Policy::new(&shifted.as_slice()[1..], arena.as_mut_slice()).err(),
+        Some(Error::Misaligned { what: "blob", align: 4 })
+    );
+    let a = AlignedBytes::from_slice(b);
+    let need = Policy::arena_bytes(a.as_slice()).unwrap();
+    let mut arena = AlignedBytes::zeroed(need + 1);
+    assert_eq!(
+        Policy::new(a.as_slice(), &mut arena.as_mut_slice()[1..]).err(),
+        Some(Error::Misaligned { what: "arena", align: 4 })
+    );
+    let mut small = AlignedBytes::zeroed(need - 1);
+    assert_eq!(
+        Policy::new(a.as_slice(), small.as_mut_slice()).err(),
+        Some(Error::ArenaTooSmall { needed: need as u64, got: need as u64 - 1 })
+    );
+}
+
+#[test]
+fn hostile_headers() {
+    let b = blob();
+    // shape whose product overflows u64
+    let r = load(&rebuild_blob(b, |_, e| e[0].shape = [u32::MAX; 4]));
+    assert_eq!(r, Err(Error::TensorBounds { index: 0 }));
+    // offset past the end of the weight section
+    let r = load(&rebuild_blob(b, |_, e| {
+        let last = e.len() - 1;
+        e[last].offset += 1 << 30;
+    }));
+    assert!(matches!(r, Err(Error::TensorBounds { .. })), "{r:?}");
+    // misaligned tensor offset
+    let r = load(&rebuild_blob(b, |_, e| e[1].offset += 4));
+    assert!(matches!(r, Err(Error::TensorBounds { index: 1 })), "{r:?}");
+    // overlapping tensors
+    let r = load(&rebuild_blob(b, |_, e| e[1].offset = e[0].offset));
+    assert!(matches!(r, Err(Error::TensorBounds { index: 1 })), "{r:?}");
+    // byte length that does not match the shape
+    let r = load(&rebuild_blob(b, |_, e| e[2].len -= 4));
+    assert!(matches!(r, Err(Error::TensorBounds { index: 2 })), "{r:?}");
+    // absurd arena size
+    let r = load(&rebuild_blob(b, |h, _| h.arena_bytes = u64::MAX));
+    assert!(matches!(r, Err(Error::InvalidField { field: "arena_bytes", .. })), "{r:?}");
+    // arena size that disagrees with the plan
+    let r = load(&rebuild_blob(b, |h, _| h.arena_bytes -= 4));
+    assert!(matches!(r, Err(Error::InvalidField { field: "arena_bytes", .. })), "{r:?}");
+    // tensor count that disagrees with the table
+    let r = load(&rebuild_blob(b, |_, e| {
+        e.pop();
+    }));
+    assert!(matches!(r, Err(Error::HeaderDecode(_))), "{r:?}");
+    let r = load(&rebuild_blob(b, |h, e| {
+        e.pop();
+        h.tensor_count -= 1;
+    }));
+    assert!(matches!(r, Err(Error::TensorCount { .. })), "{r:?}");
+    // a tensor renamed / reshaped
+    let r = load(&rebuild_blob(b, |_, e| e[3].name = "rgb_encoder.bogus"));
+    assert_eq!(r, Err(Error::TensorName { index: 3 }));
+    let r = load(&rebuild_blob(b, |_, e| {
+        e[0].shape = [64, 3, 49, 1];
+    }));
+    assert!(matches!(r, Err(Error::TensorShape { index: 0, .. })), "{r:?}");
+    // config fields out of range
+    let r = load(&rebuild_blob(b, |h, _| h.model.horizon = 15));
+    assert!(matches!(r, Err(Error::InvalidField { field: "horizon", .. })), "{r:?}");
+    let r = load(&rebuild_blob(b, |h, _| h.model.n_obs_steps = 0));
+    assert!(matches!(r, Err(Error::InvalidField { field: "n_obs_steps", .. })), "{r:?}");
+    let r = load(&rebuild_blob(b, |h, _| h.schedule.steps[0].sqrt_alpha_prod = f32::NAN));
+    assert!(matches!(r, Err(Error::InvalidField { field: "schedule.steps", .. })), "{r:?}");
+    let r = load(&rebuild_blob(b, |h, _| h.schedule.steps.clear()));
+    assert!(matches!(r, Err(Error::InvalidField { field: "schedule.steps", .. })), "{r:?}");
+    let r = load(&rebuild_blob(b, |h, _| {
+        if let wrist_runtime::config::Norm::MinMax { min, .. } = &mut h.norm.state {
+            min[0] = f32::INFINITY;
+        }
+    }));
+    assert!(matches!(r, Err(Error::NonFiniteWeight { what: "norm.state" })), "{r:?}");
+    // header_len pointing past the blob
+    let mut h = b.to_vec();
+    h[12..16].copy_from_slice(&u32::MAX.to_le_bytes());
+    fix_crc(&mut h);
+    assert!(matches!(load(&h), Err(Error::InvalidField { field: "header_len", .. })));
+    let mut h = b.to_vec();
+    h[12..16].copy_from_slice(&(1u32 << 19).to_le_bytes());
+    fix_crc(&mut h);
+    assert!(matches!(load(&h), Err(Error::Truncated { .. }) | Err(Error::InvalidField { .. })));
+}
+
+/// Tiny xorshift for reproducible mutations.
+fn xorshift(s: &mut u64) -> u64 {
+    *s ^= *s << 13;
+    *s ^= *s >> 7;
+    *s ^= *s << 17;
+    *s
+}
+
+#[test]
+fn random_header_mutations_never_panic() {
+    let b = blob();
+    let header_end = PREAMBLE_LEN + u32::from_le_bytes(b[12..16].try_into().unwrap()) as usize;
+    let mut s = 0x1234_5678_9abc_def0u64;
+    let mut ok = 0;
+    // The blob is ~45 MB (the ResNet18 trunk); each try re-checksums it, so keep the count modest
+    // here (the fuzz targets run millions).
+    const TRIES: usize = 200;
+    let mut m = AlignedBytes::from_slice(b);
+    let mut arena = AlignedBytes::zeroed(Policy::arena_bytes(b_aligned().as_slice()).unwrap());
+    for _ in 0..TRIES {
+        let mb = m.as_mut_slice();
+        mb[..header_end].copy_from_slice(&b[..header_end]);
+        for _ in 0..(1 + xorshift(&mut s) % 4) {
+            let pos = (xorshift(&mut s) as usize) % header_end;
+            mb[pos] = xorshift(&mut s) as u8;
+        }
+        fix_crc(mb);
+        if Policy::new(m.as_slice(), arena.as_mut_slice()).is_ok() {
+            ok += 1;
+        }
+    }
+    // Mutations that hit only padding or equivalent encodings may still load; most must not.
+    assert!(ok < TRIES);
+}
+
+fn frame(cfg: &wrist_runtime::config::ModelConfig, v: u8) -> Vec<u8> {
+    vec![v; cfg.image.frame_bytes()]
+}
+
+#[test]
+fn bad_inputs_are_typed_errors_and_lose_nothing() {
+    let a = AlignedBytes::from_slice(blob());
+    let need = Policy::arena_bytes(a.as_slice()).unwrap();
+    let mut arena = AlignedBytes::zeroed(need);
+    let mut p = Policy::new(a.as_slice(), arena.as_mut_slice()).unwrap();
+    let cfg = p.config().clone();
+    let img = frame(&cfg, 100);
+    let mut act = [0.0f32; 2];
+    let good = Observation { image: &img, state: &[200.0, 300.0] };
+    let short = &img[..img.len() - 3];
+    let cases: Vec<(Observation<'_>, Option<Vec<f32>>, Error)> = vec![
+        (Observation { image: short, ..good }, None, Error::InputSize { what: "image", expected: img.len() as u32, got: short.len() as u32 }),
+        (Observation { state: &[1.0], ..good }, None, Error::InputSize { what: "state", expected: 2, got: 1 }),
+        (Observation { state: &[f32::NAN, 1.0], ..good }, None, Error::NonFiniteInput { what: "state", index: 0 }),
+        (Observation { state: &[1.0, f32::INFINITY], ..good }, None, Error::NonFiniteInput { what: "state", index: 1 }),
+        (good, Some(vec![0.0; 3]), Error::InputSize { what: "noise", expected: cfg.chunk_len() as u32, got: 3 }),
+        (good, Some({ let mut n = vec![0.0; cfg.chunk_len()]; n[5] = f32::NEG_INFINITY; n }), Error::NonFiniteInput { what: "noise", index: 5 }),
+    ];
+    for (obs, noise, want) in &cases {
+        assert_eq!(p.select_action(obs, noise.as_deref(), &mut act), Err(*want));
+        let msg = want.to_string();
+        assert!(!msg.is_empty());
+    }
+    assert_eq!(p.select_action(&good, None, &mut [0.0; 3]), Err(Error::InputSize { what: "action output", expected: 2, got: 3 }));
+    // After the errors the policy behaves exactly like a fresh one.
+    let noise: Vec<f32> = (0..cfg.chunk_len()).map(|i| (i as f32 * 0.37).sin()).collect();
+    let mut seq_a = Vec::new();
+    for s in 0..10 {
+        let im = frame(&cfg, 60 + 10 * s as u8);
+        p.select_action(&Observation { image: &im, state: &[100.0 + s as f32, 250.0] }, Some(&noise), &mut act).unwrap();
+        seq_a.extend_from_slice(&act);
+    }
+    let mut arena2 = AlignedBytes::zeroed(need);
+    let mut q = Policy::new(a.as_slice(), arena2.as_mut_slice()).unwrap();
+    let mut seq_b = Vec::new();
+    for s in 0..10 {
+        let im = frame(&cfg, 60 + 10 * s as u8);
+        q.select_action(&Observation { image: &im, state: &[100.0 + s as f32, 250.0] }, Some(&noise), &mut act).unwrap();
+        seq_b.extend_from_slice(&act);
+    }
+    assert_eq!(seq_a, seq_b, "bitwise equal after rejected inputs, and across instances");
+    // Out-of-range states are allowed (normalised values outside [-1, 1]).
+    p.select_action(&Observation { image: &img, state: &[5000.0, -300.0] }, None, &mut act).unwrap();
+    assert!(act.iter().all(|v| v.is_finite()));
+}
+
+#[test]
+fn deterministic_across_runs_and_instances() {
+    let a = AlignedBytes::from_slice(blob());
+    let need = Policy::arena_bytes(a.as_slice()).unwrap();
+    let run = |seed: u64| {
+        let mut arena = AlignedBytes::zeroed(need);
+        let mut p = Policy::new(a.as_slice(), arena.as_mut_slice()).unwrap();
+        p.set_seed(seed);
+        let cfg = p.config().clone();
+        let mut out = Vec::new();
+        let mut act = [0.0f32; 2];
+        for rep in 0..2 {
+            p.reset();
+            for s in 0..9 {
+                let im = frame(&cfg, 30 + 20 * s as u8);
+                p.select_action(&Observation { image: &im, state: &[50.0 * s as f32, 10.0 * rep as f32] }, None, &mut act).unwrap();
+                out.extend(act.iter().map(|v| v.to_bits()));
+            }
+        }
+        out
+    };
+    assert_eq!(run(5), run(5));
+    assert_ne!(run(5), run(6));
+}
+
+#[test]
+fn predict_chunk_equals_select_action_chunk() {
+    // predict_chunk on a window equals the chunk select_action computes from the same queue.
+    let a = AlignedBytes::from_slice(blob());
+    let need = Policy::arena_bytes(a.as_slice()).unwrap();
+    let mut arena = AlignedBytes::zeroed(need);
+    let mut p = Policy::new(a.as_slice(), arena.as_mut_slice()).unwrap();
+    let cfg = p.config().clone();
+    let noise: Vec<f32> = (0..cfg.chunk_len()).map(|i| (i as f32 * 0.71).cos()).collect();
+    let f0 = frame(&cfg, 90);
+    let mut act = [0.0f32; 2];
+    p.select_action(&Observation { image: &f0, state: &[120.0, 140.0] }, Some(&noise), &mut act).unwrap();
+    let from_queue = p.last_chunk().to_vec();
+    let w = [Observation { image: &f0, state: &[120.0, 140.0] }, Observation { image: &f0, state: &[120.0, 140.0] }];
+    let mut chunk = vec![0.0; cfg.chunk_len()];
+    p.predict_chunk(&w, &noise, &mut chunk).unwrap();
+    assert_eq!(chunk, from_queue);
+    assert!(Blob::parse(a.as_slice()).is_ok());
+}
