@@ -1,0 +1,184 @@
+//! The converter: ≤0.3 checkpoint layout, refusals that name the setting, key/shape errors
+//! that name the key, and `inspect`'s MAC counts against the spec.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use wrist_convert::lerobot::{parse_config, StatsSource};
+use wrist_convert::{convert_dir, ConvertError, ConvertOptions};
+use wrist_tests::{assert_within, materialize, run_golden};
+
+fn read_all(p: &Path) -> BTreeMap<String, (safetensors::Dtype, Vec<usize>, Vec<u8>)> {
+    let b = std::fs::read(p).unwrap();
+    let st = safetensors::SafeTensors::deserialize(&b).unwrap();
+    st.tensors().into_iter().map(|(k, t)| (k, (t.dtype(), t.shape().to_vec(), t.data().to_vec()))).collect()
+}
+
+fn write_all(p: &Path, m: &BTreeMap<String, (safetensors::Dtype, Vec<usize>, Vec<u8>)>) {
+    let views: Vec<(String, safetensors::tensor::TensorView<'_>)> = m
+        .iter()
+        .map(|(k, (d, s, b))| (k.clone(), safetensors::tensor::TensorView::new(*d, s.clone(), b).unwrap()))
+        .collect();
+    safetensors::tensor::serialize_to_file(views, None, p).unwrap();
+}
+
+/// LeRobot ≤0.3 kept the statistics inside model.safetensors (spec §5.7 / §2.3) and had no
+/// processor files. Built from the 0.6.1 pusht-small case; the expected outputs stay the 0.6.1
+/// ones (the old formula differs from 0.4+ only at ulp level, and LeRobot 0.6.1 ignores the
+/// old buffers).
+#[test]
+fn legacy_layout_with_in_model_statistics() {
+    let c = materialize("pusht-small").unwrap();
+    let dir = c.model_dir();
+    let pre = read_all(&dir.join("policy_preprocessor_step_3_normalizer_processor.safetensors"));
+    let mut model = read_all(&dir.join("model.safetensors"));
+    for (k, v) in &pre {
+        let (feat, stat) = k.rsplit_once('.').unwrap();
+        let buf = feat.replace('.', "_");
+        let prefix = if feat == "action" { "normalize_targets" } else { "normalize_inputs" };
+        model.insert(format!("{prefix}.buffer_{buf}.{stat}"), v.clone());
+        if feat == "action" {
+            model.insert(format!("unnormalize_outputs.buffer_{buf}.{stat}"), v.clone());
+        }
+    }
+    write_all(&dir.join("model.safetensors"), &model);
+    for f in std::fs::read_dir(&dir).unwrap() {
+        let f = f.unwrap();
+        if f.file_name().to_string_lossy().starts_with("policy_") {
+            std::fs::remove_file(f.path()).unwrap();
+        }
+    }
+    let conv = convert_dir(&dir, &ConvertOptions { ddim_steps: Some(10) }).unwrap();
+    assert_eq!(conv.stats_source, StatsSource::InModel);
+    let (e, b, _) = run_golden(&dir, &c.io_path()).unwrap();
+    assert_within("legacy-layout(pusht-small)", &e, &b);
+}
+
+fn config_text() -> String {
+    let p = wrist_tests::policy_fixtures().join("pusht-small/pretrained_model/config.json");
+    std::fs::read_to_string(p).unwrap()
+}
+
+fn with(field: &str, value: serde_json::Value) -> String {
+    let mut v: serde_json::Value = serde_json::from_str(&config_text()).unwrap();
+    v[field] = value;
+    v.to_string()
+}
+
+#[test]
+fn unsupported_settings_are_refused_by_name() {
+    use serde_json::json;
+    let cases = [
+        ("resize_shape", json!([64, 64])),
+        ("crop_ratio", json!(0.9)),
+        ("beta_schedule", json!("linear")),
+        ("prediction_type", json!("v_prediction")),
+        ("vision_backbone", json!("resnet34")),
+        ("type", json!("act")),
+    ];
+    for (f, v) in cases {
+        match parse_config(&with(f, v.clone())) {
+            Err(ConvertError::Unsupported { setting, .. }) => assert_eq!(setting, f),
+            other => panic!("{f} = {v}: {other:?}"),
+        }
+    }
+    // two cameras
+    let mut v: serde_json::Value = serde_json::from_str(&config_text()).unwrap();
+    v["input_features"]["observation.images.wrist"] = json!({"type": "VISUAL", "shape": [3, 96, 96]});
+    let e = parse_config(&v.to_string()).unwrap_err();
+    assert!(matches!(&e, ConvertError::Unsupported { setting, .. } if setting == "input_features"), "{e}");
+    assert!(e.to_string().contains("camera"), "{e}");
+    // environment state
+    let mut v: serde_json::Value = serde_json::from_str(&config_text()).unwrap();
+    v["input_features"]["observation.environment_state"] = json!({"type": "ENV", "shape": [16]});
+    assert!(matches!(parse_config(&v.to_string()), Err(ConvertError::Unsupported { .. })));
+    // missing field: never a default
+    let mut v: serde_json::Value = serde_json::from_str(&config_text()).unwrap();
+    v.as_object_mut().unwrap().remove("horizon");
+    assert!(matches!(parse_config(&v.to_string()), Err(ConvertError::MissingField(f)) if f == "horizon"));
+    // horizon not a multiple of 2^levels
+    assert!(matches!(parse_config(&with("horizon", json!(12))), Err(ConvertError::BadField { .. })));
+    // crop larger than the image
+    assert!(matches!(parse_config(&with("crop_shape", json!([100, 84]))), Err(ConvertError::BadField { .. })));
+}
+
+#[test]
+fn missing_tensor_and_wrong_shape_name_the_key() {
+    let (tmp, _) = wrist_tests::tiny_checkpoint().unwrap();
+    let dir = tmp.path();
+    // wrong shape: config says kernel_size 3, the weights are k = 5
+    let orig = std::fs::read_to_string(dir.join("config.json")).unwrap();
+    let mut v: serde_json::Value = serde_json::from_str(&orig).unwrap();
+    v["kernel_size"] = serde_json::json!(3);
+    std::fs::write(dir.join("config.json"), v.to_string()).unwrap();
+    match convert_dir(dir, &ConvertOptions::default()) {
+        Err(ConvertError::Shape { key, expected, found }) => {
+            assert_eq!(key, "diffusion.unet.down_modules.0.0.conv1.block.0.weight");
+            assert_eq!((expected, found), (vec![8, 2, 3], vec![8, 2, 5]));
+        }
+        other => panic!("{other:?}"),
+    }
+    std::fs::write(dir.join("config.json"), &orig).unwrap();
+    // missing tensor
+    let mut m = read_all(&dir.join("model.safetensors"));
+    m.remove("diffusion.unet.mid_modules.1.cond_encoder.1.bias");
+    write_all(&dir.join("model.safetensors"), &m);
+    match convert_dir(dir, &ConvertOptions::default()) {
+        Err(e @ ConvertError::MissingKey { .. }) => {
+            assert!(e.to_string().contains("diffusion.unet.mid_modules.1.cond_encoder.1.bias"), "{e}")
+        }
+        other => panic!("{other:?}"),
+    }
+    // NaN in a weight
+    let mut m = read_all(&dir.join("model.safetensors"));
+    m.insert("diffusion.unet.mid_modules.1.cond_encoder.1.bias".into(), (safetensors::Dtype::F32, vec![32], [f32::NAN; 32].iter().flat_map(|v| v.to_le_bytes()).collect()));
+    write_all(&dir.join("model.safetensors"), &m);
+    assert!(matches!(convert_dir(dir, &ConvertOptions::default()), Err(ConvertError::NonFinite { index: 0, .. })));
+    // garbage safetensors
+    std::fs::write(dir.join("model.safetensors"), b"not a safetensors file").unwrap();
+    assert!(matches!(convert_dir(dir, &ConvertOptions::default()), Err(ConvertError::Safetensors { .. })));
+}
+
+#[test]
+fn ddim_steps_default_and_override() {
+    let (tmp, _) = wrist_tests::tiny_checkpoint().unwrap();
+    // Push-T config says DDPM → 10 DDIM steps by default
+    let c = convert_dir(tmp.path(), &ConvertOptions::default()).unwrap();
+    assert_eq!(c.ddim_steps, 10);
+    let c = convert_dir(tmp.path(), &ConvertOptions { ddim_steps: Some(25) }).unwrap();
+    assert_eq!(c.ddim_steps, 25);
+    assert!(convert_dir(tmp.path(), &ConvertOptions { ddim_steps: Some(101) }).is_err());
+    // a DDIM config with num_inference_steps uses it
+    let mut v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(tmp.path().join("config.json")).unwrap()).unwrap();
+    v["noise_scheduler_type"] = serde_json::json!("DDIM");
+    v["num_inference_steps"] = serde_json::json!(7);
+    std::fs::write(tmp.path().join("config.json"), v.to_string()).unwrap();
+    assert_eq!(convert_dir(tmp.path(), &ConvertOptions::default()).unwrap().ddim_steps, 7);
+}
+
+/// MAC counts of `wrist inspect` equal the spec's (shared/spec/lerobot-diffusion.md §6, measured
+/// with torch.utils.flop_counter).
+#[test]
+fn mac_counts_match_spec() {
+    let mut v: serde_json::Value = serde_json::from_str(&config_text()).unwrap();
+    for (dims, per_step) in [([512, 1024, 2048], 1_169_522_688u64), ([256, 512, 1024], 294_371_328), ([64, 128, 256], 19_230_720)] {
+        v["down_dims"] = serde_json::json!(dims);
+        let cfg = parse_config(&v.to_string()).unwrap().model;
+        let m = wrist_convert::inspect::macs(&cfg);
+        assert_eq!(m.unet_total(), per_step, "{dims:?}");
+        assert_eq!(m.encoder_total(), 296_209_728);
+        if dims[0] == 512 {
+            let get = |k: &str| m.unet.iter().find(|x| x.0 == k).unwrap().1;
+            assert_eq!(get("step encoder"), 131_072);
+            assert_eq!(get("down.0") + get("down.1") + get("down.2"), 538_599_424);
+            assert_eq!(get("mid"), 337_674_240);
+            assert_eq!(get("up.0") + get("up.1"), 272_130_048);
+            assert_eq!(get("final"), 20_987_904);
+            let enc = |k: &str| m.encoder.iter().find(|x| x.0 == k).unwrap().1;
+            assert_eq!(enc("conv1"), 16_595_712);
+            assert_eq!(enc("layer1"), 65_028_096);
+            assert_eq!(enc("layer2"), 63_438_848);
+            assert_eq!(enc("layer3"), 75_497_472);
+            assert_eq!(enc("layer4"), 75_497_472);
+        }
+    }
+}

@@ -1,0 +1,62 @@
+//! Zero heap allocations during `select_action` and `predict_chunk`: a counting global
+//! allocator in this test binary (one test per binary, so no other thread allocates meanwhile).
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use wrist_convert::AlignedBytes;
+use wrist_runtime::{Observation, Policy};
+
+struct Counting;
+static ARMED: AtomicBool = AtomicBool::new(false);
+static COUNT: AtomicUsize = AtomicUsize::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        if ARMED.load(Ordering::SeqCst) {
+            COUNT.fetch_add(1, Ordering::SeqCst);
+        }
+        // SAFETY: forwarded unchanged to the system allocator.
+        unsafe { System.alloc(l) }
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        // SAFETY: forwarded unchanged to the system allocator.
+        unsafe { System.dealloc(p, l) }
+    }
+    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
+        if ARMED.load(Ordering::SeqCst) {
+            COUNT.fetch_add(1, Ordering::SeqCst);
+        }
+        // SAFETY: forwarded unchanged to the system allocator.
+        unsafe { System.realloc(p, l, n) }
+    }
+}
+
+#[global_allocator]
+static A: Counting = Counting;
+
+#[test]
+fn select_action_allocates_nothing() {
+    let (_tmp, blob) = wrist_tests::tiny_checkpoint().unwrap();
+    let blob = AlignedBytes::from_slice(&blob);
+    let need = Policy::arena_bytes(blob.as_slice()).unwrap();
+    let mut arena = AlignedBytes::zeroed(need);
+    let mut p = Policy::new(blob.as_slice(), arena.as_mut_slice()).unwrap();
+    let cfg = p.config().clone();
+    let frames: Vec<Vec<u8>> = (0..20).map(|s| vec![(s * 11) as u8; cfg.image.frame_bytes()]).collect();
+    let noise = vec![0.25f32; cfg.chunk_len()];
+    let mut chunk = vec![0.0f32; cfg.chunk_len()];
+    let mut act = [0.0f32; 2];
+    ARMED.store(true, Ordering::SeqCst);
+    let mut chunks = 0;
+    for (s, f) in frames.iter().enumerate() {
+        let state = [s as f32 * 10.0, 200.0];
+        let info = p.select_action(&Observation { image: f, state: &state }, if s % 3 == 0 { Some(&noise) } else { None }, &mut act).unwrap();
+        chunks += info.chunk_computed as usize;
+    }
+    let w = [Observation { image: &frames[0], state: &[1.0, 2.0] }, Observation { image: &frames[1], state: &[3.0, 4.0] }];
+    p.predict_chunk(&w, &noise, &mut chunk).unwrap();
+    p.reset();
+    ARMED.store(false, Ordering::SeqCst);
+    assert_eq!(chunks, 3);
+    assert_eq!(COUNT.load(Ordering::SeqCst), 0, "heap allocations during control");
+}
