@@ -1,1 +1,93 @@
-fn main() {}
+//! Latency of one chunk (n_obs_steps new frames encoded + the DDIM loop), one encoder call and
+//! one UNet step, for the small (64,128,256) and the full Push-T (512,1024,2048) configs, with
+//! untrained weights from the deterministic generator (latency does not depend on the values).
+//!
+//! `cargo bench -p wrist-benches --bench chunk` (set `WRIST_BENCH_SKIP_FULL=1` to skip the
+//! 1 GB full-size policy).
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use std::hint::black_box;
+use std::time::Duration;
+use wrist_convert::{convert_dir, wgen, AlignedBytes, ConvertOptions};
+use wrist_runtime::{Observation, Policy};
+
+fn build(dims: &[usize]) -> AlignedBytes {
+    let tmp = std::env::temp_dir().join(format!(
+        "wrist-bench-{}",
+        dims.iter()
+            .map(|d| d.to_string())
+            .collect::<Vec<_>>()
+            .join("_")
+    ));
+    wgen::synth_pusht_checkpoint(&tmp, dims, 1).expect("synthesise");
+    let c = convert_dir(
+        &tmp,
+        &ConvertOptions {
+            ddim_steps: Some(10),
+        },
+    )
+    .expect("convert");
+    let _ = std::fs::remove_dir_all(&tmp);
+    AlignedBytes::from_slice(&c.blob)
+}
+
+fn bench_config(c: &mut Criterion, name: &str, dims: &[usize]) {
+    let blob = build(dims);
+    let need = Policy::arena_bytes(blob.as_slice()).unwrap();
+    let mut arena = AlignedBytes::zeroed(need);
+    let mut p = Policy::new(blob.as_slice(), arena.as_mut_slice()).unwrap();
+    let cfg = p.config().clone();
+    let f0: Vec<u8> = (0..cfg.image.frame_bytes())
+        .map(|i| (i * 7 % 251) as u8)
+        .collect();
+    let f1: Vec<u8> = (0..cfg.image.frame_bytes())
+        .map(|i| (i * 13 % 241) as u8)
+        .collect();
+    let noise: Vec<f32> = (0..cfg.chunk_len())
+        .map(|i| ((i as f32) * 0.37).sin())
+        .collect();
+    let mut chunk = vec![0.0f32; cfg.chunk_len()];
+    let window = [
+        Observation {
+            image: &f0,
+            state: &[100.0, 200.0],
+        },
+        Observation {
+            image: &f1,
+            state: &[110.0, 210.0],
+        },
+    ];
+    let mut g = c.benchmark_group(name);
+    g.sample_size(10)
+        .warm_up_time(Duration::from_secs(1))
+        .measurement_time(Duration::from_secs(if dims[0] >= 512 { 60 } else { 10 }));
+    g.bench_function("chunk_ddim10_2_images", |b| {
+        b.iter(|| {
+            p.predict_chunk(black_box(&window), black_box(&noise), &mut chunk)
+                .unwrap()
+        })
+    });
+    let mut out = vec![0.0f32; cfg.chunk_len()];
+    g.bench_function("unet_step", |b| {
+        b.iter(|| p.unet_step(0, black_box(&noise), &mut out).unwrap())
+    });
+    let mut feat = vec![0.0f32; cfg.feature_dim()];
+    g.bench_function("encoder_1_image", |b| {
+        b.iter(|| p.encode_frame(black_box(&f0), &mut feat).unwrap())
+    });
+    g.finish();
+    println!(
+        "{name}: arena {need} bytes, blob {} bytes",
+        blob.as_slice().len()
+    );
+}
+
+fn benches(c: &mut Criterion) {
+    bench_config(c, "small_64_128_256", &[64, 128, 256]);
+    if std::env::var_os("WRIST_BENCH_SKIP_FULL").is_none() {
+        bench_config(c, "pusht_512_1024_2048", &[512, 1024, 2048]);
+    }
+}
+
+criterion_group!(chunk, benches);
+criterion_main!(chunk);

@@ -40,7 +40,9 @@ pub enum ConvertError {
         key: String,
     },
     /// A tensor has another shape than the config implies.
-    #[error("model.safetensors: tensor `{key}` has shape {found:?}, config.json implies {expected:?}")]
+    #[error(
+        "model.safetensors: tensor `{key}` has shape {found:?}, config.json implies {expected:?}"
+    )]
     Shape {
         /// The key.
         key: String,

@@ -26,7 +26,11 @@ impl Macs {
     }
     /// MACs the runtime executes per chunk with `ddim_steps` steps and `images` encoder runs.
     pub fn chunk_total(&self, ddim_steps: usize, images: usize) -> u64 {
-        let folded = self.unet.iter().find(|x| x.0 == "step encoder").map_or(0, |x| x.1);
+        let folded = self
+            .unet
+            .iter()
+            .find(|x| x.0 == "step encoder")
+            .map_or(0, |x| x.1);
         self.encoder_total() * images as u64 + (self.unet_total() - folded) * ddim_steps as u64
     }
 }
@@ -74,7 +78,11 @@ pub fn macs(cfg: &ModelConfig) -> Macs {
     let levels = u.down_dims.len();
     let mut t = cfg.horizon as usize;
     for l in 0..levels {
-        let ci = if l == 0 { a } else { u.down_dims[l - 1] as usize };
+        let ci = if l == 0 {
+            a
+        } else {
+            u.down_dims[l - 1] as usize
+        };
         let c = u.down_dims[l] as usize;
         let mut m = rb(ci, c, t) + rb(c, c, t);
         if l + 1 < levels {
@@ -95,7 +103,10 @@ pub fn macs(cfg: &ModelConfig) -> Macs {
     }
     let d0 = u.down_dims[0] as usize;
     un.push(("final".into(), (d0 * d0 * kk * t + a * d0 * t) as u64));
-    Macs { encoder: enc, unet: un }
+    Macs {
+        encoder: enc,
+        unet: un,
+    }
 }
 
 /// Stage of a tensor name, for the byte table.
@@ -105,7 +116,10 @@ pub fn stage_of(name: &str) -> String {
         let i = parts.iter().position(|p| *p == "backbone");
         return match i.and_then(|i| parts.get(i + 1)) {
             Some(&"0") | Some(&"1") => "encoder.stem".into(),
-            Some(l) => format!("encoder.layer{}", l.parse::<usize>().map_or(0, |x| x.saturating_sub(3))),
+            Some(l) => format!(
+                "encoder.layer{}",
+                l.parse::<usize>().map_or(0, |x| x.saturating_sub(3))
+            ),
             None if name.contains(".pool.") => "encoder.spatial_softmax".into(),
             None => "encoder.head".into(),
         };
@@ -137,7 +151,12 @@ pub fn report(blob: &Blob<'_>) -> String {
     let h = &blob.header;
     let m = &h.model;
     let mut s = String::new();
-    let _ = writeln!(s, "wrist policy blob, format v{}, {} bytes", wrist_runtime::blob::FORMAT_VERSION, fmt_int(blob.len() as u64));
+    let _ = writeln!(
+        s,
+        "wrist policy blob, format v{}, {} bytes",
+        wrist_runtime::blob::FORMAT_VERSION,
+        fmt_int(blob.total_len() as u64)
+    );
     let _ = writeln!(
         s,
         "config: n_obs_steps {} horizon {} n_action_steps {} state_dim {} action_dim {}",
@@ -155,7 +174,8 @@ pub fn report(blob: &Blob<'_>) -> String {
         m.feature_dim(),
         m.encoder.separate_per_camera
     );
-    let _ = writeln!(
+    let _ =
+        writeln!(
         s,
         "  unet down_dims {:?} kernel {} n_groups {} step_embed {} FiLM {}; global_cond {} cond {}",
         m.unet.down_dims.as_slice(),
@@ -176,7 +196,11 @@ pub fn report(blob: &Blob<'_>) -> String {
         m.prediction,
         m.clip_sample
     );
-    let _ = writeln!(s, "  normalisation: image {:?}\n                 state {:?}\n                 action {:?}", h.norm.image, h.norm.state, h.norm.action);
+    let _ = writeln!(
+        s,
+        "  normalisation: image {:?}\n                 state {:?}\n                 action {:?}",
+        h.norm.image, h.norm.state, h.norm.action
+    );
     let mut by_stage: BTreeMap<String, (usize, u64, u64)> = BTreeMap::new();
     let mut total = (0usize, 0u64, 0u64);
     for e in blob.tensors().flatten() {
@@ -186,9 +210,20 @@ pub fn report(blob: &Blob<'_>) -> String {
         st.2 += e.len;
         total = (total.0 + 1, total.1 + e.numel(), total.2 + e.len);
     }
-    let _ = writeln!(s, "tensors: {} ({} values, {} bytes)", total.0, fmt_int(total.1), fmt_int(total.2));
+    let _ = writeln!(
+        s,
+        "tensors: {} ({} values, {} bytes)",
+        total.0,
+        fmt_int(total.1),
+        fmt_int(total.2)
+    );
     for (k, (n, v, b)) in &by_stage {
-        let _ = writeln!(s, "  {k:<34} {n:>4} tensors {:>14} values {:>15} bytes", fmt_int(*v), fmt_int(*b));
+        let _ = writeln!(
+            s,
+            "  {k:<34} {n:>4} tensors {:>14} values {:>15} bytes",
+            fmt_int(*v),
+            fmt_int(*b)
+        );
     }
     let p = wrist_runtime::arena::plan(m);
     let _ = writeln!(
@@ -203,13 +238,25 @@ pub fn report(blob: &Blob<'_>) -> String {
         fmt_int(4 * p.unet.total() as u64)
     );
     let mc = macs(m);
-    let _ = writeln!(s, "MACs per image (encoder): {}", fmt_int(mc.encoder_total()));
+    let _ = writeln!(
+        s,
+        "MACs per image (encoder): {}",
+        fmt_int(mc.encoder_total())
+    );
     for (k, v) in &mc.encoder {
         let _ = writeln!(s, "  {k:<24} {:>16}", fmt_int(*v));
     }
-    let _ = writeln!(s, "MACs per denoising step (UNet, LeRobot count): {}", fmt_int(mc.unet_total()));
+    let _ = writeln!(
+        s,
+        "MACs per denoising step (UNet, LeRobot count): {}",
+        fmt_int(mc.unet_total())
+    );
     for (k, v) in &mc.unet {
-        let note = if k == "step encoder" { "  (folded at conversion: not run)" } else { "" };
+        let note = if k == "step encoder" {
+            "  (folded at conversion: not run)"
+        } else {
+            ""
+        };
         let _ = writeln!(s, "  {k:<24} {:>16}{note}", fmt_int(*v));
     }
     let n = h.schedule.steps.len();

@@ -7,7 +7,8 @@ use serde_json::Value;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use wrist_runtime::config::{
-    BackboneNorm, EncoderConfig, ImageConfig, ModelConfig, Norm, PredictionType, UnetConfig, IMAGE_CHANNELS,
+    BackboneNorm, EncoderConfig, ImageConfig, ModelConfig, Norm, PredictionType, UnetConfig,
+    IMAGE_CHANNELS,
 };
 
 /// The scheduler settings of config.json.
@@ -63,29 +64,54 @@ pub struct ParsedConfig {
 }
 
 fn field<'a>(v: &'a Value, k: &str) -> Result<&'a Value, ConvertError> {
-    v.get(k).ok_or_else(|| ConvertError::MissingField(k.to_string()))
+    v.get(k)
+        .ok_or_else(|| ConvertError::MissingField(k.to_string()))
 }
 fn bad(k: &str, why: impl Into<String>) -> ConvertError {
-    ConvertError::BadField { field: k.to_string(), why: why.into() }
+    ConvertError::BadField {
+        field: k.to_string(),
+        why: why.into(),
+    }
 }
 fn get_usize(v: &Value, k: &str) -> Result<usize, ConvertError> {
-    field(v, k)?.as_u64().map(|x| x as usize).ok_or_else(|| bad(k, "expected a non-negative integer"))
+    field(v, k)?
+        .as_u64()
+        .map(|x| x as usize)
+        .ok_or_else(|| bad(k, "expected a non-negative integer"))
 }
 fn get_bool(v: &Value, k: &str) -> Result<bool, ConvertError> {
-    field(v, k)?.as_bool().ok_or_else(|| bad(k, "expected true or false"))
+    field(v, k)?
+        .as_bool()
+        .ok_or_else(|| bad(k, "expected true or false"))
 }
 fn get_f64(v: &Value, k: &str) -> Result<f64, ConvertError> {
-    field(v, k)?.as_f64().ok_or_else(|| bad(k, "expected a number"))
+    field(v, k)?
+        .as_f64()
+        .ok_or_else(|| bad(k, "expected a number"))
 }
 fn get_str<'a>(v: &'a Value, k: &str) -> Result<&'a str, ConvertError> {
-    field(v, k)?.as_str().ok_or_else(|| bad(k, "expected a string"))
+    field(v, k)?
+        .as_str()
+        .ok_or_else(|| bad(k, "expected a string"))
 }
 fn usize_list(v: &Value, k: &str) -> Result<Vec<usize>, ConvertError> {
-    let a = v.as_array().ok_or_else(|| bad(k, "expected a list of integers"))?;
-    a.iter().map(|x| x.as_u64().map(|x| x as usize).ok_or_else(|| bad(k, "expected a list of integers"))).collect()
+    let a = v
+        .as_array()
+        .ok_or_else(|| bad(k, "expected a list of integers"))?;
+    a.iter()
+        .map(|x| {
+            x.as_u64()
+                .map(|x| x as usize)
+                .ok_or_else(|| bad(k, "expected a list of integers"))
+        })
+        .collect()
 }
 fn unsupported(setting: &str, value: impl ToString, why: &str) -> ConvertError {
-    ConvertError::Unsupported { setting: setting.to_string(), value: value.to_string(), why: why.to_string() }
+    ConvertError::Unsupported {
+        setting: setting.to_string(),
+        value: value.to_string(),
+        why: why.to_string(),
+    }
 }
 fn u16_of(k: &str, x: usize) -> Result<u16, ConvertError> {
     u16::try_from(x).map_err(|_| bad(k, "too large"))
@@ -94,25 +120,41 @@ fn u16_of(k: &str, x: usize) -> Result<u16, ConvertError> {
 /// Parses a LeRobot diffusion config.json into the runtime config, refusing every setting that
 /// changes inference and is not implemented (the message names it).
 pub fn parse_config(text: &str) -> Result<ParsedConfig, ConvertError> {
-    let v: Value = serde_json::from_str(text).map_err(|e| bad("config.json", format!("not valid JSON: {e}")))?;
+    let v: Value = serde_json::from_str(text)
+        .map_err(|e| bad("config.json", format!("not valid JSON: {e}")))?;
     let mut warnings = Vec::new();
     let ty = get_str(&v, "type")?;
     if ty != "diffusion" {
-        return Err(unsupported("type", ty, "wrist converts LeRobot diffusion policies only"));
+        return Err(unsupported(
+            "type",
+            ty,
+            "wrist converts LeRobot diffusion policies only",
+        ));
     }
 
     // Features.
-    let inputs = field(&v, "input_features")?.as_object().ok_or_else(|| bad("input_features", "expected an object"))?;
+    let inputs = field(&v, "input_features")?
+        .as_object()
+        .ok_or_else(|| bad("input_features", "expected an object"))?;
     let mut images = Vec::new();
     let mut state = None;
     for (k, f) in inputs {
-        let t = get_str(f, "type").map_err(|_| bad(&format!("input_features.{k}.type"), "missing or not a string"))?;
+        let t = get_str(f, "type").map_err(|_| {
+            bad(
+                &format!("input_features.{k}.type"),
+                "missing or not a string",
+            )
+        })?;
         let shape = usize_list(field(f, "shape")?, &format!("input_features.{k}.shape"))?;
         match t {
             "VISUAL" => images.push((k.clone(), shape)),
             "STATE" => {
                 if state.is_some() {
-                    return Err(unsupported("input_features", k, "more than one STATE feature"));
+                    return Err(unsupported(
+                        "input_features",
+                        k,
+                        "more than one STATE feature",
+                    ));
                 }
                 state = Some((k.clone(), shape))
             }
@@ -123,7 +165,13 @@ pub fn parse_config(text: &str) -> Result<ParsedConfig, ConvertError> {
                     "environment-state inputs are not supported yet (images + robot state only)",
                 ))
             }
-            other => return Err(unsupported(&format!("input_features.{k}.type"), other, "unknown feature type")),
+            other => {
+                return Err(unsupported(
+                    &format!("input_features.{k}.type"),
+                    other,
+                    "unknown feature type",
+                ))
+            }
         }
     }
     if images.len() != 1 {
@@ -135,29 +183,58 @@ pub fn parse_config(text: &str) -> Result<ParsedConfig, ConvertError> {
     }
     let (image_key, ishape) = images.remove(0);
     if ishape.len() != 3 || ishape[0] != IMAGE_CHANNELS {
-        return Err(unsupported(&format!("input_features.{image_key}.shape"), format!("{ishape:?}"), "images must be [3, H, W]"));
+        return Err(unsupported(
+            &format!("input_features.{image_key}.shape"),
+            format!("{ishape:?}"),
+            "images must be [3, H, W]",
+        ));
     }
-    let (state_key, sshape) = state.ok_or_else(|| unsupported("input_features", "no STATE feature", "a robot state input is required"))?;
+    let (state_key, sshape) = state.ok_or_else(|| {
+        unsupported(
+            "input_features",
+            "no STATE feature",
+            "a robot state input is required",
+        )
+    })?;
     if sshape.len() != 1 {
-        return Err(bad(&format!("input_features.{state_key}.shape"), "expected [state_dim]"));
+        return Err(bad(
+            &format!("input_features.{state_key}.shape"),
+            "expected [state_dim]",
+        ));
     }
-    let outputs = field(&v, "output_features")?.as_object().ok_or_else(|| bad("output_features", "expected an object"))?;
+    let outputs = field(&v, "output_features")?
+        .as_object()
+        .ok_or_else(|| bad("output_features", "expected an object"))?;
     let mut action = None;
     for (k, f) in outputs {
         if get_str(f, "type")? == "ACTION" {
-            action = Some((k.clone(), usize_list(field(f, "shape")?, &format!("output_features.{k}.shape"))?));
+            action = Some((
+                k.clone(),
+                usize_list(field(f, "shape")?, &format!("output_features.{k}.shape"))?,
+            ));
         }
     }
     let (action_key, ashape) = action.ok_or_else(|| bad("output_features", "no ACTION feature"))?;
     if ashape.len() != 1 {
-        return Err(bad(&format!("output_features.{action_key}.shape"), "expected [action_dim]"));
+        return Err(bad(
+            &format!("output_features.{action_key}.shape"),
+            "expected [action_dim]",
+        ));
     }
-    let nm = field(&v, "normalization_mapping")?.as_object().ok_or_else(|| bad("normalization_mapping", "expected an object"))?;
+    let nm = field(&v, "normalization_mapping")?
+        .as_object()
+        .ok_or_else(|| bad("normalization_mapping", "expected an object"))?;
     let mut norm_mode = BTreeMap::new();
     for (k, m) in nm {
-        let m = m.as_str().ok_or_else(|| bad("normalization_mapping", "modes must be strings"))?;
+        let m = m
+            .as_str()
+            .ok_or_else(|| bad("normalization_mapping", "modes must be strings"))?;
         if !matches!(m, "MEAN_STD" | "MIN_MAX" | "IDENTITY") {
-            return Err(unsupported(&format!("normalization_mapping.{k}"), m, "supported: MEAN_STD, MIN_MAX, IDENTITY"));
+            return Err(unsupported(
+                &format!("normalization_mapping.{k}"),
+                m,
+                "supported: MEAN_STD, MIN_MAX, IDENTITY",
+            ));
         }
         norm_mode.insert(k.clone(), m.to_string());
     }
@@ -165,15 +242,25 @@ pub fn parse_config(text: &str) -> Result<ParsedConfig, ConvertError> {
     // Encoder.
     let backbone = get_str(&v, "vision_backbone")?;
     if backbone != "resnet18" {
-        return Err(unsupported("vision_backbone", backbone, "only resnet18 is implemented"));
+        return Err(unsupported(
+            "vision_backbone",
+            backbone,
+            "only resnet18 is implemented",
+        ));
     }
     if let Some(r) = v.get("resize_shape") {
         if !r.is_null() {
-            return Err(unsupported("resize_shape", r, "image resizing inside the encoder is not implemented (null only)"));
+            return Err(unsupported(
+                "resize_shape",
+                r,
+                "image resizing inside the encoder is not implemented (null only)",
+            ));
         }
     }
     if let Some(cr) = v.get("crop_ratio") {
-        let cr = cr.as_f64().ok_or_else(|| bad("crop_ratio", "expected a number"))?;
+        let cr = cr
+            .as_f64()
+            .ok_or_else(|| bad("crop_ratio", "expected a number"))?;
         if cr != 1.0 {
             return Err(unsupported("crop_ratio", cr, "only 1.0 is implemented"));
         }
@@ -186,7 +273,10 @@ pub fn parse_config(text: &str) -> Result<ParsedConfig, ConvertError> {
                 return Err(bad("crop_shape", "expected [height, width] or null"));
             }
             if c[0] > ishape[1] || c[1] > ishape[2] {
-                return Err(bad("crop_shape", format!("{c:?} does not fit in the image {ishape:?}")));
+                return Err(bad(
+                    "crop_shape",
+                    format!("{c:?} does not fit in the image {ishape:?}"),
+                ));
             }
             Some((u16_of("crop_shape", c[0])?, u16_of("crop_shape", c[1])?))
         }
@@ -198,17 +288,25 @@ pub fn parse_config(text: &str) -> Result<ParsedConfig, ConvertError> {
     // UNet.
     let down_dims = usize_list(field(&v, "down_dims")?, "down_dims")?;
     if down_dims.is_empty() || down_dims.len() > wrist_runtime::config::MAX_LEVELS {
-        return Err(unsupported("down_dims", format!("{down_dims:?}"), "1 to 4 levels are supported"));
+        return Err(unsupported(
+            "down_dims",
+            format!("{down_dims:?}"),
+            "1 to 4 levels are supported",
+        ));
     }
     let mut dd = heapless::Vec::new();
     for &d in &down_dims {
-        dd.push(u32::try_from(d).map_err(|_| bad("down_dims", "too large"))?).map_err(|_| bad("down_dims", "too many"))?;
+        dd.push(u32::try_from(d).map_err(|_| bad("down_dims", "too large"))?)
+            .map_err(|_| bad("down_dims", "too many"))?;
     }
     let unet = UnetConfig {
         down_dims: dd,
         kernel_size: u16_of("kernel_size", get_usize(&v, "kernel_size")?)?,
         n_groups: u16_of("n_groups", get_usize(&v, "n_groups")?)?,
-        step_embed_dim: u16_of("diffusion_step_embed_dim", get_usize(&v, "diffusion_step_embed_dim")?)?,
+        step_embed_dim: u16_of(
+            "diffusion_step_embed_dim",
+            get_usize(&v, "diffusion_step_embed_dim")?,
+        )?,
         film_scale: get_bool(&v, "use_film_scale_modulation")?,
     };
 
@@ -219,21 +317,35 @@ pub fn parse_config(text: &str) -> Result<ParsedConfig, ConvertError> {
     }
     let beta_schedule = get_str(&v, "beta_schedule")?.to_string();
     if beta_schedule != "squaredcos_cap_v2" {
-        return Err(unsupported("beta_schedule", &beta_schedule, "only squaredcos_cap_v2 is implemented"));
+        return Err(unsupported(
+            "beta_schedule",
+            &beta_schedule,
+            "only squaredcos_cap_v2 is implemented",
+        ));
     }
     let num_train_timesteps = get_usize(&v, "num_train_timesteps")?;
     let num_inference_steps = match field(&v, "num_inference_steps")? {
         Value::Null => None,
-        x => Some(x.as_u64().ok_or_else(|| bad("num_inference_steps", "expected an integer or null"))? as usize),
+        x => Some(
+            x.as_u64()
+                .ok_or_else(|| bad("num_inference_steps", "expected an integer or null"))?
+                as usize,
+        ),
     };
     let prediction = match get_str(&v, "prediction_type")? {
         "epsilon" => PredictionType::Epsilon,
         "sample" => PredictionType::Sample,
         other => return Err(unsupported("prediction_type", other, "epsilon or sample")),
     };
-    let clip_sample = if get_bool(&v, "clip_sample")? { Some(get_f64(&v, "clip_sample_range")? as f32) } else { None };
+    let clip_sample = if get_bool(&v, "clip_sample")? {
+        Some(get_f64(&v, "clip_sample_range")? as f32)
+    } else {
+        None
+    };
     if v.get("use_amp").and_then(Value::as_bool) == Some(true) {
-        warnings.push("use_amp is true: LeRobot would evaluate under autocast; wrist runs float32".into());
+        warnings.push(
+            "use_amp is true: LeRobot would evaluate under autocast; wrist runs float32".into(),
+        );
     }
 
     let model = ModelConfig {
@@ -242,9 +354,17 @@ pub fn parse_config(text: &str) -> Result<ParsedConfig, ConvertError> {
         n_action_steps: u16_of("n_action_steps", get_usize(&v, "n_action_steps")?)?,
         state_dim: u16_of("state_dim", sshape[0])?,
         action_dim: u16_of("action_dim", ashape[0])?,
-        image: ImageConfig { height: u16_of("image height", ishape[1])?, width: u16_of("image width", ishape[2])?, crop },
+        image: ImageConfig {
+            height: u16_of("image height", ishape[1])?,
+            width: u16_of("image width", ishape[2])?,
+            crop,
+        },
         encoder: EncoderConfig {
-            norm: if use_gn { BackboneNorm::GroupNorm } else { BackboneNorm::FoldedBatchNorm },
+            norm: if use_gn {
+                BackboneNorm::GroupNorm
+            } else {
+                BackboneNorm::FoldedBatchNorm
+            },
             num_keypoints: u16_of("spatial_softmax_num_keypoints", kp)?,
             separate_per_camera: sep,
         },
@@ -255,8 +375,18 @@ pub fn parse_config(text: &str) -> Result<ParsedConfig, ConvertError> {
     model.validate().map_err(|(f, why)| bad(f, why))?;
     Ok(ParsedConfig {
         model,
-        scheduler: SchedulerConfig { kind, num_train_timesteps, beta_schedule, num_inference_steps },
-        features: Features { image_key, state_key, action_key, norm_mode },
+        scheduler: SchedulerConfig {
+            kind,
+            num_train_timesteps,
+            beta_schedule,
+            num_inference_steps,
+        },
+        features: Features {
+            image_key,
+            state_key,
+            action_key,
+            norm_mode,
+        },
         warnings,
     })
 }
@@ -280,10 +410,18 @@ pub struct TensorData {
 impl Tensors {
     /// Maps `path` and checks that it parses.
     pub fn open(path: &Path) -> Result<Self, ConvertError> {
-        let bytes = std::fs::read(path).map_err(|e| ConvertError::Io { path: path.display().to_string(), why: e.to_string() })?;
-        safetensors::SafeTensors::deserialize(&bytes)
-            .map_err(|e| ConvertError::Safetensors { file: path.display().to_string(), why: e.to_string() })?;
-        Ok(Tensors { path: path.to_path_buf(), bytes })
+        let bytes = std::fs::read(path).map_err(|e| ConvertError::Io {
+            path: path.display().to_string(),
+            why: e.to_string(),
+        })?;
+        safetensors::SafeTensors::deserialize(&bytes).map_err(|e| ConvertError::Safetensors {
+            file: path.display().to_string(),
+            why: e.to_string(),
+        })?;
+        Ok(Tensors {
+            path: path.to_path_buf(),
+            bytes,
+        })
     }
 
     fn st(&self) -> safetensors::SafeTensors<'_> {
@@ -292,7 +430,11 @@ impl Tensors {
 
     /// All tensor names.
     pub fn names(&self) -> Vec<String> {
-        self.st().names().into_iter().map(|s| s.to_string()).collect()
+        self.st()
+            .names()
+            .into_iter()
+            .map(|s| s.to_string())
+            .collect()
     }
 
     /// Whether `key` exists.
@@ -309,25 +451,45 @@ impl Tensors {
         };
         let file = self.path.display().to_string();
         if t.dtype() != safetensors::Dtype::F32 {
-            return Err(ConvertError::DType { file, key: key.into(), found: format!("{:?}", t.dtype()) });
+            return Err(ConvertError::DType {
+                file,
+                key: key.into(),
+                found: format!("{:?}", t.dtype()),
+            });
         }
-        let data: Vec<f32> = t.data().chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
+        let data: Vec<f32> = t
+            .data()
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect();
         if let Some(i) = data.iter().position(|x| !x.is_finite()) {
-            return Err(ConvertError::NonFinite { file, key: key.into(), index: i });
+            return Err(ConvertError::NonFinite {
+                file,
+                key: key.into(),
+                index: i,
+            });
         }
-        Ok(Some(TensorData { shape: t.shape().to_vec(), data }))
+        Ok(Some(TensorData {
+            shape: t.shape().to_vec(),
+            data,
+        }))
     }
 
     /// Reads `key`, failing with a message naming it when absent.
     pub fn require(&self, key: &str) -> Result<TensorData, ConvertError> {
-        self.get(key)?.ok_or_else(|| ConvertError::MissingKey { key: key.into() })
+        self.get(key)?
+            .ok_or_else(|| ConvertError::MissingKey { key: key.into() })
     }
 
     /// Reads `key` and checks its shape.
     pub fn require_shape(&self, key: &str, shape: &[usize]) -> Result<TensorData, ConvertError> {
         let t = self.require(key)?;
         if t.shape != shape {
-            return Err(ConvertError::Shape { key: key.into(), expected: shape.to_vec(), found: t.shape });
+            return Err(ConvertError::Shape {
+                key: key.into(),
+                expected: shape.to_vec(),
+                found: t.shape,
+            });
         }
         Ok(t)
     }
@@ -357,9 +519,15 @@ pub struct Stats {
     pub warnings: Vec<String>,
 }
 
-fn hv(x: &[f32]) -> Result<heapless::Vec<f32, { wrist_runtime::config::MAX_VEC_DIM }>, ConvertError> {
-    heapless::Vec::from_slice(x).map_err(|_| ConvertError::Stats("statistics longer than 32 values".into()))
+fn hv(
+    x: &[f32],
+) -> Result<heapless::Vec<f32, { wrist_runtime::config::MAX_VEC_DIM }>, ConvertError> {
+    heapless::Vec::from_slice(x)
+        .map_err(|_| ConvertError::Stats("statistics longer than 32 values".into()))
 }
+
+/// Looks up one statistic (`mean`, `min`, …) of a feature.
+type StatLookup<'a> = dyn Fn(&str) -> Result<Option<Vec<f32>>, ConvertError> + 'a;
 
 /// Builds one feature's Norm from a stats lookup.
 fn make_norm(
@@ -367,53 +535,98 @@ fn make_norm(
     key: &str,
     len: usize,
     eps: f32,
-    get: &dyn Fn(&str) -> Result<Option<Vec<f32>>, ConvertError>,
+    get: &StatLookup<'_>,
     warnings: &mut Vec<String>,
 ) -> Result<Norm, ConvertError> {
     let need = |stat: &str| -> Result<Option<Vec<f32>>, ConvertError> {
         match get(stat)? {
             Some(v) if v.len() == len => Ok(Some(v)),
-            Some(v) => Err(ConvertError::Stats(format!("`{key}.{stat}` has {} values, expected {len}", v.len()))),
+            Some(v) => Err(ConvertError::Stats(format!(
+                "`{key}.{stat}` has {} values, expected {len}",
+                v.len()
+            ))),
             None => Ok(None),
         }
     };
     Ok(match mode {
         "IDENTITY" => Norm::Identity,
-        "MEAN_STD" => match (need("mean")?, need("std")?) {
-            (Some(m), Some(s)) => Norm::MeanStd { mean: hv(&m)?, std: hv(&s)?, eps },
-            (None, None) => {
-                warnings.push(format!("no statistics for `{key}`: it passes through unnormalised (as LeRobot does)"));
-                Norm::Identity
+        "MEAN_STD" => {
+            match (need("mean")?, need("std")?) {
+                (Some(m), Some(s)) => Norm::MeanStd {
+                    mean: hv(&m)?,
+                    std: hv(&s)?,
+                    eps,
+                },
+                (None, None) => {
+                    warnings.push(format!("no statistics for `{key}`: it passes through unnormalised (as LeRobot does)"));
+                    Norm::Identity
+                }
+                _ => {
+                    return Err(ConvertError::Stats(format!(
+                        "`{key}` uses MEAN_STD but lacks mean or std"
+                    )))
+                }
             }
-            _ => return Err(ConvertError::Stats(format!("`{key}` uses MEAN_STD but lacks mean or std"))),
-        },
-        "MIN_MAX" => match (need("min")?, need("max")?) {
-            (Some(a), Some(b)) => Norm::MinMax { min: hv(&a)?, max: hv(&b)?, eps },
-            (None, None) => {
-                warnings.push(format!("no statistics for `{key}`: it passes through unnormalised (as LeRobot does)"));
-                Norm::Identity
+        }
+        "MIN_MAX" => {
+            match (need("min")?, need("max")?) {
+                (Some(a), Some(b)) => Norm::MinMax {
+                    min: hv(&a)?,
+                    max: hv(&b)?,
+                    eps,
+                },
+                (None, None) => {
+                    warnings.push(format!("no statistics for `{key}`: it passes through unnormalised (as LeRobot does)"));
+                    Norm::Identity
+                }
+                _ => {
+                    return Err(ConvertError::Stats(format!(
+                        "`{key}` uses MIN_MAX but lacks min or max"
+                    )))
+                }
             }
-            _ => return Err(ConvertError::Stats(format!("`{key}` uses MIN_MAX but lacks min or max"))),
-        },
-        other => return Err(unsupported("normalization mode", other, "MEAN_STD, MIN_MAX or IDENTITY")),
+        }
+        other => {
+            return Err(unsupported(
+                "normalization mode",
+                other,
+                "MEAN_STD, MIN_MAX or IDENTITY",
+            ))
+        }
     })
 }
 
 /// Looks up `<key>.<stat>` in a safetensors file.
-fn stats_lookup(t: &Tensors, key: String) -> impl Fn(&str) -> Result<Option<Vec<f32>>, ConvertError> + '_ {
+fn stats_lookup(
+    t: &Tensors,
+    key: String,
+) -> impl Fn(&str) -> Result<Option<Vec<f32>>, ConvertError> + '_ {
     move |stat| Ok(t.get(&format!("{key}.{stat}"))?.map(|d| d.data))
 }
 
 fn read_json(path: &Path) -> Result<Value, ConvertError> {
-    let t = std::fs::read_to_string(path).map_err(|e| ConvertError::Io { path: path.display().to_string(), why: e.to_string() })?;
-    serde_json::from_str(&t).map_err(|e| ConvertError::BadField { field: path.display().to_string(), why: e.to_string() })
+    let t = std::fs::read_to_string(path).map_err(|e| ConvertError::Io {
+        path: path.display().to_string(),
+        why: e.to_string(),
+    })?;
+    serde_json::from_str(&t).map_err(|e| ConvertError::BadField {
+        field: path.display().to_string(),
+        why: e.to_string(),
+    })
 }
 
 /// Finds the processor step `registry_name` in a pipeline json; returns (state_file, config).
 fn processor_step(pipeline: &Value, registry_name: &str) -> Option<(String, Value)> {
     pipeline.get("steps")?.as_array()?.iter().find_map(|s| {
-        (s.get("registry_name")?.as_str()? == registry_name)
-            .then(|| (s.get("state_file").and_then(Value::as_str).unwrap_or("").to_string(), s.get("config").cloned().unwrap_or(Value::Null)))
+        (s.get("registry_name")?.as_str()? == registry_name).then(|| {
+            (
+                s.get("state_file")
+                    .and_then(Value::as_str)
+                    .unwrap_or("")
+                    .to_string(),
+                s.get("config").cloned().unwrap_or(Value::Null),
+            )
+        })
     })
 }
 
@@ -422,18 +635,31 @@ fn processor_step(pipeline: &Value, registry_name: &str) -> Option<(String, Valu
 pub fn read_stats(dir: &Path, cfg: &ParsedConfig, model: &Tensors) -> Result<Stats, ConvertError> {
     let f = &cfg.features;
     let m = &cfg.model;
-    let mode_of = |t: &str| f.norm_mode.get(t).cloned().unwrap_or_else(|| "IDENTITY".into());
+    let mode_of = |t: &str| {
+        f.norm_mode
+            .get(t)
+            .cloned()
+            .unwrap_or_else(|| "IDENTITY".into())
+    };
     let mut warnings = Vec::new();
     let pre = dir.join("policy_preprocessor.json");
     let post = dir.join("policy_postprocessor.json");
     if pre.exists() {
         let pre_v = read_json(&pre)?;
-        let (state_file, conf) = processor_step(&pre_v, "normalizer_processor")
-            .ok_or_else(|| ConvertError::Stats("policy_preprocessor.json has no normalizer_processor step".into()))?;
+        let (state_file, conf) =
+            processor_step(&pre_v, "normalizer_processor").ok_or_else(|| {
+                ConvertError::Stats(
+                    "policy_preprocessor.json has no normalizer_processor step".into(),
+                )
+            })?;
         let eps = conf.get("eps").and_then(Value::as_f64).unwrap_or(1e-8) as f32;
         // The processor's own norm_map is what LeRobot applies.
         let pmode = |t: &str| {
-            conf.get("norm_map").and_then(|nm| nm.get(t)).and_then(Value::as_str).map(str::to_string).unwrap_or_else(|| mode_of(t))
+            conf.get("norm_map")
+                .and_then(|nm| nm.get(t))
+                .and_then(Value::as_str)
+                .map(str::to_string)
+                .unwrap_or_else(|| mode_of(t))
         };
         for t in ["VISUAL", "STATE", "ACTION"] {
             if pmode(t) != mode_of(t) {
@@ -442,12 +668,30 @@ pub fn read_stats(dir: &Path, cfg: &ParsedConfig, model: &Tensors) -> Result<Sta
         }
         let pre_t = Tensors::open(&dir.join(&state_file))?;
         let lookup = |t, key: &str| stats_lookup(t, key.to_string());
-        let image = make_norm(&pmode("VISUAL"), &f.image_key, IMAGE_CHANNELS, eps, &lookup(&pre_t, &f.image_key), &mut warnings)?;
-        let state = make_norm(&pmode("STATE"), &f.state_key, m.state_dim as usize, eps, &lookup(&pre_t, &f.state_key), &mut warnings)?;
+        let image = make_norm(
+            &pmode("VISUAL"),
+            &f.image_key,
+            IMAGE_CHANNELS,
+            eps,
+            &lookup(&pre_t, &f.image_key),
+            &mut warnings,
+        )?;
+        let state = make_norm(
+            &pmode("STATE"),
+            &f.state_key,
+            m.state_dim as usize,
+            eps,
+            &lookup(&pre_t, &f.state_key),
+            &mut warnings,
+        )?;
         let action = if post.exists() {
             let post_v = read_json(&post)?;
-            let (sf, pconf) = processor_step(&post_v, "unnormalizer_processor")
-                .ok_or_else(|| ConvertError::Stats("policy_postprocessor.json has no unnormalizer_processor step".into()))?;
+            let (sf, pconf) =
+                processor_step(&post_v, "unnormalizer_processor").ok_or_else(|| {
+                    ConvertError::Stats(
+                        "policy_postprocessor.json has no unnormalizer_processor step".into(),
+                    )
+                })?;
             let peps = pconf.get("eps").and_then(Value::as_f64).unwrap_or(1e-8) as f32;
             let amode = pconf
                 .get("norm_map")
@@ -457,25 +701,70 @@ pub fn read_stats(dir: &Path, cfg: &ParsedConfig, model: &Tensors) -> Result<Sta
                 .unwrap_or_else(|| mode_of("ACTION"));
             let post_t = Tensors::open(&dir.join(&sf))?;
             let look = stats_lookup(&post_t, f.action_key.clone());
-            let n = make_norm(&amode, &f.action_key, m.action_dim as usize, peps, &look, &mut warnings)?;
-            n
+            make_norm(
+                &amode,
+                &f.action_key,
+                m.action_dim as usize,
+                peps,
+                &look,
+                &mut warnings,
+            )?
         } else {
-            return Err(ConvertError::Stats("policy_preprocessor.json exists but policy_postprocessor.json does not".into()));
+            return Err(ConvertError::Stats(
+                "policy_preprocessor.json exists but policy_postprocessor.json does not".into(),
+            ));
         };
-        return Ok(Stats { image, state, action, source: StatsSource::Processors, warnings });
+        return Ok(Stats {
+            image,
+            state,
+            action,
+            source: StatsSource::Processors,
+            warnings,
+        });
     }
     // ≤0.3: buffers in model.safetensors, keys with '.' replaced by '_'.
-    let buf = |prefix: &str, key: &str| stats_lookup(model, format!("{prefix}.buffer_{}", key.replace('.', "_")));
-    let has_old = model.names().iter().any(|n| n.starts_with("normalize_inputs.") || n.starts_with("unnormalize_outputs."));
+    let buf = |prefix: &str, key: &str| {
+        stats_lookup(model, format!("{prefix}.buffer_{}", key.replace('.', "_")))
+    };
+    let has_old = model
+        .names()
+        .iter()
+        .any(|n| n.starts_with("normalize_inputs.") || n.starts_with("unnormalize_outputs."));
     if !has_old {
         return Err(ConvertError::Stats(
             "no policy_preprocessor.json (LeRobot ≥0.4) and no normalize_inputs.* buffers in model.safetensors (≤0.3)".into(),
         ));
     }
     let eps = 1e-8;
-    let image = make_norm(&mode_of("VISUAL"), &f.image_key, IMAGE_CHANNELS, eps, &buf("normalize_inputs", &f.image_key), &mut warnings)?;
-    let state = make_norm(&mode_of("STATE"), &f.state_key, m.state_dim as usize, eps, &buf("normalize_inputs", &f.state_key), &mut warnings)?;
-    let action =
-        make_norm(&mode_of("ACTION"), &f.action_key, m.action_dim as usize, eps, &buf("unnormalize_outputs", &f.action_key), &mut warnings)?;
-    Ok(Stats { image, state, action, source: StatsSource::InModel, warnings })
+    let image = make_norm(
+        &mode_of("VISUAL"),
+        &f.image_key,
+        IMAGE_CHANNELS,
+        eps,
+        &buf("normalize_inputs", &f.image_key),
+        &mut warnings,
+    )?;
+    let state = make_norm(
+        &mode_of("STATE"),
+        &f.state_key,
+        m.state_dim as usize,
+        eps,
+        &buf("normalize_inputs", &f.state_key),
+        &mut warnings,
+    )?;
+    let action = make_norm(
+        &mode_of("ACTION"),
+        &f.action_key,
+        m.action_dim as usize,
+        eps,
+        &buf("unnormalize_outputs", &f.action_key),
+        &mut warnings,
+    )?;
+    Ok(Stats {
+        image,
+        state,
+        action,
+        source: StatsSource::InModel,
+        warnings,
+    })
 }

@@ -30,7 +30,10 @@ struct Block([u8; 64]);
 impl AlignedBytes {
     /// `len` zero bytes.
     pub fn zeroed(len: usize) -> Self {
-        AlignedBytes { blocks: vec![Block([0; 64]); len.div_ceil(64)], len }
+        AlignedBytes {
+            blocks: vec![Block([0; 64]); len.div_ceil(64)],
+            len,
+        }
     }
     /// A copy of `bytes`.
     pub fn from_slice(bytes: &[u8]) -> Self {

@@ -10,7 +10,11 @@ use wrist_runtime::blob::Blob;
 use wrist_runtime::{Observation, Policy};
 
 #[derive(Parser)]
-#[command(name = "wrist", version, about = "Deploy LeRobot diffusion policies with a no_std, heap-free runtime")]
+#[command(
+    name = "wrist",
+    version,
+    about = "Deploy LeRobot diffusion policies with a no_std, heap-free runtime"
+)]
 struct Cli {
     #[command(subcommand)]
     cmd: Option<Cmd>,
@@ -45,6 +49,18 @@ enum Cmd {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Write an untrained LeRobot-format Push-T checkpoint (deterministic generator weights).
+    Synth {
+        /// Output folder.
+        #[arg(short, long)]
+        out: PathBuf,
+        /// UNet down_dims.
+        #[arg(long, value_delimiter = ',', default_value = "512,1024,2048")]
+        down_dims: Vec<usize>,
+        /// Weight generator seed.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+    },
     /// Build the default untrained Push-T policy and print the actions it takes (the default).
     Demo {
         /// Steps to run.
@@ -65,8 +81,16 @@ fn load(path: &Path) -> Result<AlignedBytes> {
 
 fn main() -> Result<()> {
     let cli = Cli::parse();
-    match cli.cmd.unwrap_or(Cmd::Demo { steps: 16, down_dims: vec![64, 128, 256], seed: 1 }) {
-        Cmd::Convert { dir, out, ddim_steps } => {
+    match cli.cmd.unwrap_or(Cmd::Demo {
+        steps: 16,
+        down_dims: vec![64, 128, 256],
+        seed: 1,
+    }) {
+        Cmd::Convert {
+            dir,
+            out,
+            ddim_steps,
+        } => {
             let t = Instant::now();
             let c = convert_dir(&dir, &ConvertOptions { ddim_steps })?;
             for w in &c.warnings {
@@ -84,15 +108,18 @@ fn main() -> Result<()> {
         }
         Cmd::Inspect { blob } => {
             let bytes = load(&blob)?;
-            let b = Blob::parse(bytes.as_slice()).map_err(|e| anyhow!("{}: {e}", blob.display()))?;
+            let b =
+                Blob::parse(bytes.as_slice()).map_err(|e| anyhow!("{}: {e}", blob.display()))?;
             print!("{}", inspect::report(&b));
         }
         Cmd::Run { blob, inputs, out } => {
             let bytes = load(&blob)?;
             let io = rollout::read_inputs(&inputs)?;
-            let need = Policy::arena_bytes(bytes.as_slice()).map_err(|e| anyhow!("{}: {e}", blob.display()))?;
+            let need = Policy::arena_bytes(bytes.as_slice())
+                .map_err(|e| anyhow!("{}: {e}", blob.display()))?;
             let mut arena = AlignedBytes::zeroed(need);
-            let mut p = Policy::new(bytes.as_slice(), arena.as_mut_slice()).map_err(|e| anyhow!("{}: {e}", blob.display()))?;
+            let mut p = Policy::new(bytes.as_slice(), arena.as_mut_slice())
+                .map_err(|e| anyhow!("{}: {e}", blob.display()))?;
             let t = Instant::now();
             let o = rollout::run(&mut p, &io)?;
             let cfg = p.config().clone();
@@ -106,7 +133,22 @@ fn main() -> Result<()> {
                 out.display()
             );
         }
-        Cmd::Demo { steps, down_dims, seed } => demo(steps, &down_dims, seed)?,
+        Cmd::Synth {
+            out,
+            down_dims,
+            seed,
+        } => {
+            wgen::synth_pusht_checkpoint(&out, &down_dims, seed)?;
+            println!(
+                "wrote an untrained Push-T checkpoint (down_dims {down_dims:?}, seed {seed}) to {}",
+                out.display()
+            );
+        }
+        Cmd::Demo {
+            steps,
+            down_dims,
+            seed,
+        } => demo(steps, &down_dims, seed)?,
     }
     Ok(())
 }
@@ -116,16 +158,31 @@ fn main() -> Result<()> {
 fn demo(steps: usize, down_dims: &[usize], seed: u64) -> Result<()> {
     println!("wrist demo: UNTRAINED policy (random weights from the deterministic generator, seed {seed}),");
     println!("Push-T config with down_dims {down_dims:?}; the actions are not meaningful, the timing and memory are.");
-    let dir = std::env::temp_dir().join(format!("wrist-demo-{}-{seed}", down_dims.iter().map(|d| d.to_string()).collect::<Vec<_>>().join("_")));
+    let dir = std::env::temp_dir().join(format!(
+        "wrist-demo-{}-{seed}",
+        down_dims
+            .iter()
+            .map(|d| d.to_string())
+            .collect::<Vec<_>>()
+            .join("_")
+    ));
     let t = Instant::now();
     wgen::synth_pusht_checkpoint(&dir, down_dims, seed)?;
     let c = convert_dir(&dir, &ConvertOptions::default())?;
-    println!("built and converted the checkpoint in {:.1} s: blob {} bytes", t.elapsed().as_secs_f64(), c.blob.len());
+    println!(
+        "built and converted the checkpoint in {:.1} s: blob {} bytes",
+        t.elapsed().as_secs_f64(),
+        c.blob.len()
+    );
     let blob = AlignedBytes::from_slice(&c.blob);
     let need = Policy::arena_bytes(blob.as_slice())?;
     let mut arena = AlignedBytes::zeroed(need);
     let mut p = Policy::new(blob.as_slice(), arena.as_mut_slice())?;
-    println!("arena {} bytes, DDIM {} steps", need, p.header().schedule.steps.len());
+    println!(
+        "arena {} bytes, DDIM {} steps",
+        need,
+        p.header().schedule.steps.len()
+    );
     let cfg = p.config().clone();
     let (h, w) = (cfg.image.height as usize, cfg.image.width as usize);
     let mut frame = vec![0u8; h * w * 3];
@@ -143,14 +200,25 @@ fn demo(steps: usize, down_dims: &[usize], seed: u64) -> Result<()> {
         }
         let state = [100.0 + 20.0 * s as f32, 256.0];
         let t = Instant::now();
-        let info = p.select_action(&Observation { image: &frame, state: &state }, None, &mut act)?;
+        let info = p.select_action(
+            &Observation {
+                image: &frame,
+                state: &state,
+            },
+            None,
+            &mut act,
+        )?;
         let ms = t.elapsed().as_secs_f64() * 1e3;
         println!(
             "step {s:>3}: action [{:>8.3}, {:>8.3}]  {:>8.2} ms{}",
             act[0],
             act[1],
             ms,
-            if info.chunk_computed { format!("  (new chunk, {} frames encoded)", info.frames_encoded) } else { String::new() }
+            if info.chunk_computed {
+                format!("  (new chunk, {} frames encoded)", info.frames_encoded)
+            } else {
+                String::new()
+            }
         );
     }
     Ok(())

@@ -48,18 +48,29 @@ pub struct RolloutOutputs {
 }
 
 fn f32s(bytes: &[u8]) -> Vec<f32> {
-    bytes.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect()
+    bytes
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect()
 }
 
 /// Reads `obs.image`, `obs.state`, `noise` and the metadata from an io.safetensors file.
 pub fn read_inputs(path: &Path) -> Result<RolloutInputs> {
     let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-    let (_, meta) = SafeTensors::read_metadata(&bytes).map_err(|e| anyhow!("{}: {e}", path.display()))?;
+    let (_, meta) =
+        SafeTensors::read_metadata(&bytes).map_err(|e| anyhow!("{}: {e}", path.display()))?;
     let st = SafeTensors::deserialize(&bytes).map_err(|e| anyhow!("{}: {e}", path.display()))?;
     let get = |k: &str, dt: Dtype, rank: usize| -> Result<(Vec<usize>, Vec<u8>)> {
-        let t = st.tensor(k).map_err(|_| anyhow!("{}: missing tensor `{k}`", path.display()))?;
+        let t = st
+            .tensor(k)
+            .map_err(|_| anyhow!("{}: missing tensor `{k}`", path.display()))?;
         if t.dtype() != dt || t.shape().len() != rank {
-            bail!("{}: `{k}` must be {dt:?} of rank {rank}, found {:?} {:?}", path.display(), t.dtype(), t.shape());
+            bail!(
+                "{}: `{k}` must be {dt:?} of rank {rank}, found {:?} {:?}",
+                path.display(),
+                t.dtype(),
+                t.shape()
+            );
         }
         Ok((t.shape().to_vec(), t.data().to_vec()))
     };
@@ -69,9 +80,17 @@ pub fn read_inputs(path: &Path) -> Result<RolloutInputs> {
     if ish[3] != 3 || ssh[0] != ish[0] {
         bail!("obs.image must be [S, H, W, 3] and obs.state [S, state_dim] with the same S");
     }
-    let md: HashMap<String, String> = meta.metadata().clone().unwrap_or_default().into_iter().collect();
+    let md: HashMap<String, String> = meta
+        .metadata()
+        .clone()
+        .unwrap_or_default()
+        .into_iter()
+        .collect();
     let ddim_steps = match md.get("ddim_steps") {
-        Some(s) => Some(s.parse().with_context(|| format!("metadata ddim_steps = {s:?} is not an integer"))?),
+        Some(s) => Some(
+            s.parse()
+                .with_context(|| format!("metadata ddim_steps = {s:?} is not an integer"))?,
+        ),
         None => None,
     };
     Ok(RolloutInputs {
@@ -97,10 +116,17 @@ pub fn run(policy: &mut Policy<'_>, io: &RolloutInputs) -> Result<RolloutOutputs
     }
     let (h, w) = (cfg.image.height as usize, cfg.image.width as usize);
     if io.image_hw != (h, w) {
-        bail!("obs.image frames are {:?}, the policy expects {h}x{w}", io.image_hw);
+        bail!(
+            "obs.image frames are {:?}, the policy expects {h}x{w}",
+            io.image_hw
+        );
     }
     if io.state_dim != cfg.state_dim as usize {
-        bail!("obs.state has {} values per step, the policy expects {}", io.state_dim, cfg.state_dim);
+        bail!(
+            "obs.state has {} values per step, the policy expects {}",
+            io.state_dim,
+            cfg.state_dim
+        );
     }
     let chunk_len = cfg.chunk_len();
     if io.noise.len() != io.chunks * chunk_len {
@@ -115,7 +141,11 @@ pub fn run(policy: &mut Policy<'_>, io: &RolloutInputs) -> Result<RolloutOutputs
         let due = policy.queued_actions() == 0;
         let noise = if due {
             if out.chunks >= io.chunks {
-                bail!("step {s} needs chunk {} but the inputs hold only {} noise tensors", out.chunks, io.chunks);
+                bail!(
+                    "step {s} needs chunk {} but the inputs hold only {} noise tensors",
+                    out.chunks,
+                    io.chunks
+                );
             }
             Some(&io.noise[out.chunks * chunk_len..(out.chunks + 1) * chunk_len])
         } else {
@@ -125,7 +155,9 @@ pub fn run(policy: &mut Policy<'_>, io: &RolloutInputs) -> Result<RolloutOutputs
             image: &io.images[s * frame..(s + 1) * frame],
             state: &io.states[s * io.state_dim..(s + 1) * io.state_dim],
         };
-        let info = policy.select_action(&obs, noise, &mut act).map_err(|e| anyhow!("step {s}: {e}"))?;
+        let info = policy
+            .select_action(&obs, noise, &mut act)
+            .map_err(|e| anyhow!("step {s}: {e}"))?;
         out.action.extend_from_slice(&act);
         out.frames_encoded += info.frames_encoded as usize;
         if info.chunk_computed {
@@ -141,7 +173,12 @@ pub fn run(policy: &mut Policy<'_>, io: &RolloutInputs) -> Result<RolloutOutputs
 }
 
 /// Writes the outputs as safetensors (`action`, `chunk`, `features`, `global_cond`).
-pub fn write_outputs(path: &Path, cfg: &wrist_runtime::config::ModelConfig, steps: usize, o: &RolloutOutputs) -> Result<()> {
+pub fn write_outputs(
+    path: &Path,
+    cfg: &wrist_runtime::config::ModelConfig,
+    steps: usize,
+    o: &RolloutOutputs,
+) -> Result<()> {
     let (a, hz, n_obs, f, g) = (
         cfg.action_dim as usize,
         cfg.horizon as usize,
@@ -156,15 +193,29 @@ pub fn write_outputs(path: &Path, cfg: &wrist_runtime::config::ModelConfig, step
         ("features", vec![k, n_obs, f], &o.features),
         ("global_cond", vec![k, g], &o.global_cond),
     ];
-    let bytes: Vec<(String, Vec<usize>, Vec<u8>)> =
-        items.into_iter().map(|(n, s, d)| (n.to_string(), s, d.iter().flat_map(|v| v.to_le_bytes()).collect())).collect();
+    let bytes: Vec<(String, Vec<usize>, Vec<u8>)> = items
+        .into_iter()
+        .map(|(n, s, d)| {
+            (
+                n.to_string(),
+                s,
+                d.iter().flat_map(|v| v.to_le_bytes()).collect(),
+            )
+        })
+        .collect();
     let views: Vec<(String, safetensors::tensor::TensorView<'_>)> = bytes
         .iter()
-        .map(|(n, s, b)| Ok((n.clone(), safetensors::tensor::TensorView::new(Dtype::F32, s.clone(), b)?)))
+        .map(|(n, s, b)| {
+            Ok((
+                n.clone(),
+                safetensors::tensor::TensorView::new(Dtype::F32, s.clone(), b)?,
+            ))
+        })
         .collect::<Result<_, safetensors::SafeTensorError>>()?;
     let mut md = HashMap::new();
     md.insert("steps".to_string(), steps.to_string());
     md.insert("chunks".to_string(), k.to_string());
-    safetensors::tensor::serialize_to_file(views, Some(md), path).with_context(|| format!("writing {}", path.display()))?;
+    safetensors::tensor::serialize_to_file(views, Some(md), path)
+        .with_context(|| format!("writing {}", path.display()))?;
     Ok(())
 }

@@ -10,7 +10,11 @@ use wrist_runtime::config::MAX_DDIM_STEPS;
 /// β_i = min(1 − ᾱ((i+1)/N)/ᾱ(i/N), 0.999) with ᾱ(τ) = cos²((τ + 0.008)/1.008 · π/2), in f64,
 /// stored as f32.
 pub fn betas_squaredcos_cap_v2(n: usize) -> Vec<f32> {
-    let abar = |t: f64| ((t + 0.008) / 1.008 * std::f64::consts::PI / 2.0).cos().powi(2);
+    let abar = |t: f64| {
+        ((t + 0.008) / 1.008 * std::f64::consts::PI / 2.0)
+            .cos()
+            .powi(2)
+    };
     (0..n)
         .map(|i| {
             let t1 = i as f64 / n as f64;
@@ -41,10 +45,14 @@ pub fn leading_timesteps(num_train: usize, n: usize) -> Vec<usize> {
 /// The fixed DDIM table for `n` steps.
 pub fn ddim_schedule(num_train: usize, n: usize) -> Result<DdimSchedule, String> {
     if n == 0 || n > num_train {
-        return Err(format!("--ddim-steps {n} must be in 1..={num_train} (num_train_timesteps)"));
+        return Err(format!(
+            "--ddim-steps {n} must be in 1..={num_train} (num_train_timesteps)"
+        ));
     }
     if n > MAX_DDIM_STEPS {
-        return Err(format!("--ddim-steps {n}: at most {MAX_DDIM_STEPS} steps fit in a blob"));
+        return Err(format!(
+            "--ddim-steps {n}: at most {MAX_DDIM_STEPS} steps fit in a blob"
+        ));
     }
     let ac = alphas_cumprod(&betas_squaredcos_cap_v2(num_train));
     let ratio = num_train / n;
@@ -65,7 +73,10 @@ pub fn ddim_schedule(num_train: usize, n: usize) -> Result<DdimSchedule, String>
         };
         steps.push(st).map_err(|_| "too many steps".to_string())?;
     }
-    Ok(DdimSchedule { num_train_timesteps: num_train as u32, steps })
+    Ok(DdimSchedule {
+        num_train_timesteps: num_train as u32,
+        steps,
+    })
 }
 
 #[cfg(test)]
@@ -86,8 +97,14 @@ mod tests {
 
     #[test]
     fn timesteps_leading() {
-        assert_eq!(leading_timesteps(100, 10), vec![90, 80, 70, 60, 50, 40, 30, 20, 10, 0]);
-        assert_eq!(leading_timesteps(100, 8), vec![84, 72, 60, 48, 36, 24, 12, 0]);
+        assert_eq!(
+            leading_timesteps(100, 10),
+            vec![90, 80, 70, 60, 50, 40, 30, 20, 10, 0]
+        );
+        assert_eq!(
+            leading_timesteps(100, 8),
+            vec![84, 72, 60, 48, 36, 24, 12, 0]
+        );
         assert_eq!(leading_timesteps(100, 30)[..3], [87, 84, 81]);
     }
 
@@ -97,11 +114,14 @@ mod tests {
         let first = s.steps[0];
         assert_eq!(first.timestep, 90);
         assert_eq!(first.alpha_prod.to_bits(), 0x3ca0_1b86);
-        assert!((first.sqrt_beta_prod - 0.990_179_598).abs() < 1e-9);
-        assert!((first.sqrt_alpha_prod - 0.139_801_189).abs() < 1e-9);
-        assert!((first.sqrt_alpha_prod_prev - 0.291_798_204).abs() < 1e-9);
+        assert!((first.sqrt_beta_prod as f64 - 0.990_179_598f64).abs() < 1e-9);
+        assert!((first.sqrt_alpha_prod as f64 - 0.139_801_189f64).abs() < 1e-9);
+        assert!((first.sqrt_alpha_prod_prev as f64 - 0.291_798_204f64).abs() < 1e-9);
         let last = s.steps[9];
-        assert_eq!((last.timestep, last.alpha_prod_prev, last.direction_coef), (0, 1.0, 0.0));
+        assert_eq!(
+            (last.timestep, last.alpha_prod_prev, last.direction_coef),
+            (0, 1.0, 0.0)
+        );
         assert!(ddim_schedule(100, 0).is_err() && ddim_schedule(100, 101).is_err());
     }
 }

@@ -25,7 +25,11 @@ fn fnv1a64(s: &str) -> u64 {
 pub fn generate(name: &str, shape: &[usize], seed: u64) -> Vec<f32> {
     let n: usize = shape.iter().product();
     let key = fnv1a64(name) ^ seed;
-    let scale = if shape.len() >= 2 { (1.0f64 / ((n / shape[0]) as f64).sqrt()) as f32 } else { 0.0 };
+    let scale = if shape.len() >= 2 {
+        (1.0f64 / ((n / shape[0]) as f64).sqrt()) as f32
+    } else {
+        0.0
+    };
     (0..n)
         .map(|i| {
             let mut z = key.wrapping_add((i as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15));
@@ -55,23 +59,46 @@ pub fn kept(name: &str) -> bool {
 /// Rebuilds `model.safetensors` from a skeleton: the original header verbatim, kept buffers
 /// copied from the skeleton (in data-offset order), everything else generated with `seed`.
 pub fn materialize(skeleton: &[u8], seed: u64) -> Result<Vec<u8>, ConvertError> {
-    let err = |why: &str| ConvertError::Safetensors { file: "model.skeleton".into(), why: why.into() };
+    let err = |why: &str| ConvertError::Safetensors {
+        file: "model.skeleton".into(),
+        why: why.into(),
+    };
     if skeleton.len() < 8 {
         return Err(err("shorter than 8 bytes"));
     }
     let hl = u64::from_le_bytes(skeleton[..8].try_into().expect("8 bytes")) as usize;
-    let hdr = skeleton.get(8..8 + hl).ok_or_else(|| err("header length past the end"))?;
+    let hdr = skeleton
+        .get(8..8 + hl)
+        .ok_or_else(|| err("header length past the end"))?;
     let v: Value = serde_json::from_slice(hdr).map_err(|e| err(&e.to_string()))?;
-    let obj = v.as_object().ok_or_else(|| err("header is not an object"))?;
+    let obj = v
+        .as_object()
+        .ok_or_else(|| err("header is not an object"))?;
     let mut entries = Vec::new();
     for (name, e) in obj {
         if name == "__metadata__" {
             continue;
         }
-        let shape: Vec<usize> = e["shape"].as_array().ok_or_else(|| err("shape"))?.iter().map(|d| d.as_u64().unwrap_or(0) as usize).collect();
-        let off = e["data_offsets"].as_array().ok_or_else(|| err("data_offsets"))?;
-        let (a, b) = (off[0].as_u64().unwrap_or(0) as usize, off[1].as_u64().unwrap_or(0) as usize);
-        entries.push((a, b, name.clone(), shape, e["dtype"].as_str().unwrap_or("").to_string()));
+        let shape: Vec<usize> = e["shape"]
+            .as_array()
+            .ok_or_else(|| err("shape"))?
+            .iter()
+            .map(|d| d.as_u64().unwrap_or(0) as usize)
+            .collect();
+        let off = e["data_offsets"]
+            .as_array()
+            .ok_or_else(|| err("data_offsets"))?;
+        let (a, b) = (
+            off[0].as_u64().unwrap_or(0) as usize,
+            off[1].as_u64().unwrap_or(0) as usize,
+        );
+        entries.push((
+            a,
+            b,
+            name.clone(),
+            shape,
+            e["dtype"].as_str().unwrap_or("").to_string(),
+        ));
     }
     entries.sort();
     let total = entries.iter().map(|e| e.1).max().unwrap_or(0);
@@ -81,7 +108,9 @@ pub fn materialize(skeleton: &[u8], seed: u64) -> Result<Vec<u8>, ConvertError> 
     for (a, b, name, shape, dtype) in &entries {
         let dst = &mut out[8 + hl + a..8 + hl + b];
         if kept(name) {
-            let src = skeleton.get(cursor..cursor + (b - a)).ok_or_else(|| err("skeleton lacks a kept buffer"))?;
+            let src = skeleton
+                .get(cursor..cursor + (b - a))
+                .ok_or_else(|| err("skeleton lacks a kept buffer"))?;
             dst.copy_from_slice(src);
             cursor += b - a;
         } else {
@@ -99,26 +128,55 @@ pub fn materialize(skeleton: &[u8], seed: u64) -> Result<Vec<u8>, ConvertError> 
 /// Push-T statistics (the values LeRobot's Push-T config uses, as in the golden cases).
 pub fn pusht_stats() -> BTreeMap<String, (Vec<usize>, Vec<f32>)> {
     let mut m = BTreeMap::new();
-    m.insert("observation.image.mean".into(), (vec![3, 1, 1], vec![0.5; 3]));
-    m.insert("observation.image.std".into(), (vec![3, 1, 1], vec![0.5; 3]));
-    m.insert("observation.state.min".into(), (vec![2], vec![13.456_424, 32.938_293]));
-    m.insert("observation.state.max".into(), (vec![2], vec![496.146_18, 510.957_9]));
+    m.insert(
+        "observation.image.mean".into(),
+        (vec![3, 1, 1], vec![0.5; 3]),
+    );
+    m.insert(
+        "observation.image.std".into(),
+        (vec![3, 1, 1], vec![0.5; 3]),
+    );
+    m.insert(
+        "observation.state.min".into(),
+        (vec![2], vec![13.456_424, 32.938_293]),
+    );
+    m.insert(
+        "observation.state.max".into(),
+        (vec![2], vec![496.146_18, 510.957_9]),
+    );
     m.insert("action.min".into(), (vec![2], vec![12.0, 25.0]));
     m.insert("action.max".into(), (vec![2], vec![511.0, 511.0]));
     m
 }
 
-fn write_f32_safetensors(path: &Path, tensors: &BTreeMap<String, (Vec<usize>, Vec<f32>)>) -> Result<(), ConvertError> {
+fn write_f32_safetensors(
+    path: &Path,
+    tensors: &BTreeMap<String, (Vec<usize>, Vec<f32>)>,
+) -> Result<(), ConvertError> {
     let bytes: Vec<(String, Vec<usize>, Vec<u8>)> = tensors
         .iter()
-        .map(|(k, (s, d))| (k.clone(), s.clone(), d.iter().flat_map(|v| v.to_le_bytes()).collect()))
+        .map(|(k, (s, d))| {
+            (
+                k.clone(),
+                s.clone(),
+                d.iter().flat_map(|v| v.to_le_bytes()).collect(),
+            )
+        })
         .collect();
     let views: Vec<(String, safetensors::tensor::TensorView<'_>)> = bytes
         .iter()
-        .map(|(k, s, b)| (k.clone(), safetensors::tensor::TensorView::new(safetensors::Dtype::F32, s.clone(), b).expect("sizes match")))
+        .map(|(k, s, b)| {
+            (
+                k.clone(),
+                safetensors::tensor::TensorView::new(safetensors::Dtype::F32, s.clone(), b)
+                    .expect("sizes match"),
+            )
+        })
         .collect();
-    safetensors::tensor::serialize_to_file(views, None, path)
-        .map_err(|e| ConvertError::Io { path: path.display().to_string(), why: e.to_string() })
+    safetensors::tensor::serialize_to_file(views, None, path).map_err(|e| ConvertError::Io {
+        path: path.display().to_string(),
+        why: e.to_string(),
+    })
 }
 
 /// The Push-T config of the `pusht-small` golden case (LeRobot 0.6.1 config.json), with
@@ -132,10 +190,17 @@ pub const PUSHT_POSTPROCESSOR_JSON: &str = include_str!("../assets/policy_postpr
 /// Writes an untrained LeRobot-format checkpoint for the Push-T config with `down_dims` into
 /// `dir` (config.json, model.safetensors from the generator with `seed`, processor files with
 /// the Push-T statistics). GroupNorm configs only.
-pub fn synth_pusht_checkpoint(dir: &Path, down_dims: &[usize], seed: u64) -> Result<(), ConvertError> {
+pub fn synth_pusht_checkpoint(
+    dir: &Path,
+    down_dims: &[usize],
+    seed: u64,
+) -> Result<(), ConvertError> {
     let mut cfg: Value = serde_json::from_str(PUSHT_CONFIG_JSON).expect("asset is JSON");
     cfg["down_dims"] = Value::from(down_dims.to_vec());
-    let io = |p: &Path, e: std::io::Error| ConvertError::Io { path: p.display().to_string(), why: e.to_string() };
+    let io = |p: &Path, e: std::io::Error| ConvertError::Io {
+        path: p.display().to_string(),
+        why: e.to_string(),
+    };
     std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;
     let text = serde_json::to_string_pretty(&cfg).expect("serialises");
     std::fs::write(dir.join("config.json"), &text).map_err(|e| io(dir, e))?;
@@ -145,7 +210,12 @@ pub fn synth_pusht_checkpoint(dir: &Path, down_dims: &[usize], seed: u64) -> Res
     for (name, shape) in crate::write::tensor_list(m, 1)? {
         if name == "unet.step_embedding" {
             let e = m.unet.step_embed_dim as usize;
-            for (k, s) in [("1.weight", vec![4 * e, e]), ("1.bias", vec![4 * e]), ("3.weight", vec![e, 4 * e]), ("3.bias", vec![e])] {
+            for (k, s) in [
+                ("1.weight", vec![4 * e, e]),
+                ("1.bias", vec![4 * e]),
+                ("3.weight", vec![e, 4 * e]),
+                ("3.bias", vec![e]),
+            ] {
                 let key = format!("diffusion.unet.diffusion_step_encoder.{k}");
                 let v = generate(&key, &s, seed);
                 tensors.insert(key, (s, v));
@@ -158,15 +228,37 @@ pub fn synth_pusht_checkpoint(dir: &Path, down_dims: &[usize], seed: u64) -> Res
     }
     let (fh, fw) = m.feature_map_hw();
     let grid: Vec<f32> = (0..fh * fw)
-        .flat_map(|p| [wrist_runtime::encoder::grid_coord(fw, p % fw), wrist_runtime::encoder::grid_coord(fh, p / fw)])
+        .flat_map(|p| {
+            [
+                wrist_runtime::encoder::grid_coord(fw, p % fw),
+                wrist_runtime::encoder::grid_coord(fh, p / fw),
+            ]
+        })
         .collect();
-    tensors.insert("diffusion.rgb_encoder.pool.pos_grid".into(), (vec![fh * fw, 2], grid));
+    tensors.insert(
+        "diffusion.rgb_encoder.pool.pos_grid".into(),
+        (vec![fh * fw, 2], grid),
+    );
     write_f32_safetensors(&dir.join("model.safetensors"), &tensors)?;
-    std::fs::write(dir.join("policy_preprocessor.json"), PUSHT_PREPROCESSOR_JSON).map_err(|e| io(dir, e))?;
-    std::fs::write(dir.join("policy_postprocessor.json"), PUSHT_POSTPROCESSOR_JSON).map_err(|e| io(dir, e))?;
+    std::fs::write(
+        dir.join("policy_preprocessor.json"),
+        PUSHT_PREPROCESSOR_JSON,
+    )
+    .map_err(|e| io(dir, e))?;
+    std::fs::write(
+        dir.join("policy_postprocessor.json"),
+        PUSHT_POSTPROCESSOR_JSON,
+    )
+    .map_err(|e| io(dir, e))?;
     let stats = pusht_stats();
-    write_f32_safetensors(&dir.join("policy_preprocessor_step_3_normalizer_processor.safetensors"), &stats)?;
-    write_f32_safetensors(&dir.join("policy_postprocessor_step_0_unnormalizer_processor.safetensors"), &stats)?;
+    write_f32_safetensors(
+        &dir.join("policy_preprocessor_step_3_normalizer_processor.safetensors"),
+        &stats,
+    )?;
+    write_f32_safetensors(
+        &dir.join("policy_postprocessor_step_0_unnormalizer_processor.safetensors"),
+        &stats,
+    )?;
     Ok(())
 }
 
@@ -178,9 +270,13 @@ mod tests {
         // fan_in 4 → scale 0.5; 1-D weight → 1 ± 0.1; bias → ±0.1; running_var → 1 ± 0.5
         let m = generate("a.weight", &[2, 4], 1);
         assert!(m.iter().all(|v| v.abs() <= 0.5));
-        assert!(generate("a.weight", &[5], 1).iter().all(|v| (v - 1.0).abs() <= 0.1));
+        assert!(generate("a.weight", &[5], 1)
+            .iter()
+            .all(|v| (v - 1.0).abs() <= 0.1));
         assert!(generate("a.bias", &[5], 1).iter().all(|v| v.abs() <= 0.1));
-        assert!(generate("bn.running_var", &[5], 1).iter().all(|v| (v - 1.0).abs() <= 0.5));
+        assert!(generate("bn.running_var", &[5], 1)
+            .iter()
+            .all(|v| (v - 1.0).abs() <= 0.5));
         assert_ne!(generate("a.bias", &[5], 1), generate("a.bias", &[5], 2));
         assert_eq!(generate("a.bias", &[5], 1), generate("a.bias", &[5], 1));
     }

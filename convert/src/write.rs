@@ -10,7 +10,8 @@ use std::collections::BTreeSet;
 use std::path::Path;
 use wrist_runtime::arena::plan;
 use wrist_runtime::blob::{
-    pack_shape, Blob, DType, DdimSchedule, Header, NormStats, TensorEntry, FORMAT_VERSION, MAGIC, PREAMBLE_LEN, WEIGHT_ALIGN,
+    pack_shape, Blob, DType, DdimSchedule, Header, NormStats, TensorEntry, FORMAT_VERSION, MAGIC,
+    PREAMBLE_LEN, WEIGHT_ALIGN,
 };
 use wrist_runtime::config::{BackboneNorm, ModelConfig};
 use wrist_runtime::encoder::grid_coord;
@@ -32,7 +33,10 @@ impl<'a> TensorSource<'a> for Collector {
 }
 
 /// The tensors (name, shape) a config's blob holds, in order.
-pub fn tensor_list(cfg: &ModelConfig, n_steps: usize) -> Result<Vec<(String, Vec<usize>)>, ConvertError> {
+pub fn tensor_list(
+    cfg: &ModelConfig,
+    n_steps: usize,
+) -> Result<Vec<(String, Vec<usize>)>, ConvertError> {
     let mut c = Collector::default();
     bind_model(&mut c, cfg, n_steps)?;
     Ok(c.list)
@@ -59,7 +63,9 @@ pub fn write_blob(mut header: Header, tensors: &[OutTensor]) -> Vec<u8> {
         offsets.push(off);
         off = align(off + t.data.len() * 4);
     }
-    let weights_len = tensors.last().map_or(0, |t| offsets[offsets.len() - 1] + t.data.len() * 4);
+    let weights_len = tensors
+        .last()
+        .map_or(0, |t| offsets[offsets.len() - 1] + t.data.len() * 4);
     let mut hdr = postcard::to_allocvec(&header).expect("header serialises");
     for (t, &o) in tensors.iter().zip(&offsets) {
         let e = TensorEntry {
@@ -133,7 +139,12 @@ fn bn_for_conv(conv: &str) -> Option<String> {
 
 /// Folds eval-mode BatchNorm into the preceding bias-free conv (f64 arithmetic, rounded once):
 /// s = γ/√(var + 1e-5); W' = W·s (per output channel); b' = β − mean·s.
-fn fold_bn(model: &Tensors, conv: &str, bn: &str, shape: &[usize]) -> Result<(Vec<f32>, Vec<f32>), ConvertError> {
+fn fold_bn(
+    model: &Tensors,
+    conv: &str,
+    bn: &str,
+    shape: &[usize],
+) -> Result<(Vec<f32>, Vec<f32>), ConvertError> {
     let cout = shape[0];
     let w = model.require_shape(&format!("diffusion.{conv}.weight"), shape)?;
     let g = model.require_shape(&format!("diffusion.{bn}.weight"), &[cout])?;
@@ -141,14 +152,22 @@ fn fold_bn(model: &Tensors, conv: &str, bn: &str, shape: &[usize]) -> Result<(Ve
     let m = model.require_shape(&format!("diffusion.{bn}.running_mean"), &[cout])?;
     let v = model.require_shape(&format!("diffusion.{bn}.running_var"), &[cout])?;
     if let Some(i) = v.data.iter().position(|&x| x < 0.0) {
-        return Err(ConvertError::NonFinite { file: model.path.display().to_string(), key: format!("diffusion.{bn}.running_var (negative)"), index: i });
+        return Err(ConvertError::NonFinite {
+            file: model.path.display().to_string(),
+            key: format!("diffusion.{bn}.running_var (negative)"),
+            index: i,
+        });
     }
     let per = w.data.len() / cout;
     let mut wf = Vec::with_capacity(w.data.len());
     let mut bf = Vec::with_capacity(cout);
     for o in 0..cout {
         let s = g.data[o] as f64 / (v.data[o] as f64 + 1e-5).sqrt();
-        wf.extend(w.data[o * per..(o + 1) * per].iter().map(|&x| (x as f64 * s) as f32));
+        wf.extend(
+            w.data[o * per..(o + 1) * per]
+                .iter()
+                .map(|&x| (x as f64 * s) as f32),
+        );
         bf.push((b.data[o] as f64 - m.data[o] as f64 * s) as f32);
     }
     Ok((wf, bf))
@@ -169,8 +188,10 @@ fn ignorable(key: &str) -> bool {
 /// Converts a LeRobot `pretrained_model/` folder.
 pub fn convert_dir(dir: &Path, opts: &ConvertOptions) -> Result<Converted, ConvertError> {
     let cfg_path = dir.join("config.json");
-    let text = std::fs::read_to_string(&cfg_path)
-        .map_err(|e| ConvertError::Io { path: cfg_path.display().to_string(), why: e.to_string() })?;
+    let text = std::fs::read_to_string(&cfg_path).map_err(|e| ConvertError::Io {
+        path: cfg_path.display().to_string(),
+        why: e.to_string(),
+    })?;
     let config = parse_config(&text)?;
     let model = Tensors::open(&dir.join("model.safetensors"))?;
     let stats = read_stats(dir, &config, &model)?;
@@ -178,11 +199,21 @@ pub fn convert_dir(dir: &Path, opts: &ConvertOptions) -> Result<Converted, Conve
 }
 
 /// Converts already-opened parts (the checkpoint folder's contents).
-pub fn convert_parts(config: ParsedConfig, model: &Tensors, stats: Stats, opts: &ConvertOptions) -> Result<Converted, ConvertError> {
+pub fn convert_parts(
+    config: ParsedConfig,
+    model: &Tensors,
+    stats: Stats,
+    opts: &ConvertOptions,
+) -> Result<Converted, ConvertError> {
     let m = &config.model;
-    let ddim_steps = opts.ddim_steps.unwrap_or_else(|| config.scheduler.default_ddim_steps());
+    let ddim_steps = opts
+        .ddim_steps
+        .unwrap_or_else(|| config.scheduler.default_ddim_steps());
     let schedule: DdimSchedule = ddim_schedule(config.scheduler.num_train_timesteps, ddim_steps)
-        .map_err(|why| ConvertError::BadField { field: "ddim steps".into(), why })?;
+        .map_err(|why| ConvertError::BadField {
+            field: "ddim steps".into(),
+            why,
+        })?;
     let mut warnings = config.warnings.clone();
     warnings.extend(stats.warnings.iter().cloned());
 
@@ -192,12 +223,20 @@ pub fn convert_parts(config: ParsedConfig, model: &Tensors, stats: Stats, opts: 
     let grid_key = format!("diffusion.{prefix}.pool.pos_grid");
     if let Some(g) = model.get(&grid_key)? {
         if g.shape != [fh * fw, 2] {
-            return Err(ConvertError::Shape { key: grid_key, expected: vec![fh * fw, 2], found: g.shape });
+            return Err(ConvertError::Shape {
+                key: grid_key,
+                expected: vec![fh * fw, 2],
+                found: g.shape,
+            });
         }
         for p in 0..fh * fw {
             let want = [grid_coord(fw, p % fw), grid_coord(fh, p / fw)];
-            if (g.data[2 * p] - want[0]).abs() > 1e-6 || (g.data[2 * p + 1] - want[1]).abs() > 1e-6 {
-                return Err(ConvertError::BadField { field: grid_key, why: "values differ from linspace(-1, 1) grid".into() });
+            if (g.data[2 * p] - want[0]).abs() > 1e-6 || (g.data[2 * p + 1] - want[1]).abs() > 1e-6
+            {
+                return Err(ConvertError::BadField {
+                    field: grid_key,
+                    why: "values differ from linspace(-1, 1) grid".into(),
+                });
             }
         }
     } else if let Some(t) = model.get(&format!("diffusion.{prefix}.pool.temperature"))? {
@@ -210,7 +249,11 @@ pub fn convert_parts(config: ParsedConfig, model: &Tensors, stats: Stats, opts: 
         }
     }
     if !model.contains(&format!("diffusion.{prefix}.backbone.0.weight")) {
-        let other = if m.encoder.separate_per_camera { "rgb_encoder.backbone.0.weight" } else { "rgb_encoder.0.backbone.0.weight" };
+        let other = if m.encoder.separate_per_camera {
+            "rgb_encoder.backbone.0.weight"
+        } else {
+            "rgb_encoder.0.backbone.0.weight"
+        };
         if model.contains(&format!("diffusion.{other}")) {
             return Err(ConvertError::BadField {
                 field: "use_separate_rgb_encoder_per_camera".into(),
@@ -236,7 +279,10 @@ pub fn convert_parts(config: ParsedConfig, model: &Tensors, stats: Stats, opts: 
             }
             let ts: Vec<usize> = schedule.steps.iter().map(|s| s.timestep as usize).collect();
             step_embedding_table(&ts, e, &w1.data, &b1.data, &w2.data, &b2.data)
-        } else if m.encoder.norm == BackboneNorm::FoldedBatchNorm && bn_for_conv(name.trim_end_matches(".weight")).is_some() && name.ends_with(".weight") {
+        } else if m.encoder.norm == BackboneNorm::FoldedBatchNorm
+            && bn_for_conv(name.trim_end_matches(".weight")).is_some()
+            && name.ends_with(".weight")
+        {
             let conv = name.trim_end_matches(".weight");
             let bn = bn_for_conv(conv).expect("checked");
             let (w, b) = fold_bn(model, conv, &bn, shape)?;
@@ -246,7 +292,9 @@ pub fn convert_parts(config: ParsedConfig, model: &Tensors, stats: Stats, opts: 
             used.insert(format!("diffusion.{conv}.weight"));
             bias_cache = Some((format!("{conv}.bias"), b));
             w
-        } else if m.encoder.norm == BackboneNorm::FoldedBatchNorm && bias_cache.as_ref().is_some_and(|(n, _)| n == name) {
+        } else if m.encoder.norm == BackboneNorm::FoldedBatchNorm
+            && bias_cache.as_ref().is_some_and(|(n, _)| n == name)
+        {
             bias_cache.take().expect("checked").1
         } else {
             let key = format!("diffusion.{name}");
@@ -254,16 +302,32 @@ pub fn convert_parts(config: ParsedConfig, model: &Tensors, stats: Stats, opts: 
             used.insert(key);
             t.data
         };
-        out.push(OutTensor { name: name.clone(), shape: shape.clone(), data });
+        out.push(OutTensor {
+            name: name.clone(),
+            shape: shape.clone(),
+            data,
+        });
     }
-    let unused: Vec<String> = model.names().into_iter().filter(|k| !used.contains(k) && !ignorable(k)).collect();
+    let unused: Vec<String> = model
+        .names()
+        .into_iter()
+        .filter(|k| !used.contains(k) && !ignorable(k))
+        .collect();
     if !unused.is_empty() {
-        warnings.push(format!("{} checkpoint tensors not used (is this the right config?): {}", unused.len(), unused.join(", ")));
+        warnings.push(format!(
+            "{} checkpoint tensors not used (is this the right config?): {}",
+            unused.len(),
+            unused.join(", ")
+        ));
     }
 
     let header = Header {
         model: m.clone(),
-        norm: NormStats { image: stats.image.clone(), state: stats.state.clone(), action: stats.action.clone() },
+        norm: NormStats {
+            image: stats.image.clone(),
+            state: stats.state.clone(),
+            action: stats.action.clone(),
+        },
         schedule,
         arena_bytes: plan(m).total_bytes as u64,
         tensor_count: 0,
@@ -273,7 +337,17 @@ pub fn convert_parts(config: ParsedConfig, model: &Tensors, stats: Stats, opts: 
     let aligned = crate::AlignedBytes::from_slice(&blob);
     let parsed = Blob::parse(aligned.as_slice())?;
     let mut src = BlobSource::new(&parsed);
-    bind_model(&mut src, &parsed.header.model, parsed.header.schedule.steps.len())?;
+    bind_model(
+        &mut src,
+        &parsed.header.model,
+        parsed.header.schedule.steps.len(),
+    )?;
     src.finish()?;
-    Ok(Converted { blob, config, ddim_steps, stats_source: stats.source, warnings })
+    Ok(Converted {
+        blob,
+        config,
+        ddim_steps,
+        stats_source: stats.source,
+        warnings,
+    })
 }

@@ -102,8 +102,15 @@ pub fn encoder_plan(cfg: &ModelConfig) -> EncoderPlan {
     }
     // post-pool map, keypoint logits and the 2K keypoints also live in the block buffers
     let k = cfg.encoder.num_keypoints as usize;
-    blk = blk.max(64 * sh[1] * sw[1]).max(k * sh[5] * sw[5]).max(2 * k);
-    EncoderPlan { img: 3 * eh * ew, a: stem.max(blk), b: blk }
+    blk = blk
+        .max(64 * sh[1] * sw[1])
+        .max(k * sh[5] * sw[5])
+        .max(2 * k);
+    EncoderPlan {
+        img: 3 * eh * ew,
+        a: stem.max(blk),
+        b: blk,
+    }
 }
 
 /// UNet scratch for `cfg`.
@@ -118,18 +125,21 @@ pub fn unet_plan(cfg: &ModelConfig) -> UnetPlan {
     let mut skips = 0usize;
     let mut film = 0usize;
     let film_of = |c: usize| if u.film_scale { 2 * c } else { c };
-    let block = |cin: usize, cout: usize, t: usize, act: &mut usize, col: &mut usize, film: &mut usize| {
-        *act = (*act).max(cin * t).max(cout * t);
-        *col = (*col).max(cin * k * t).max(cout * k * t).max(cin * t);
-        *film = (*film).max(film_of(cout));
-    };
-    let mut ts = [0usize; 8];
+    let block =
+        |cin: usize, cout: usize, t: usize, act: &mut usize, col: &mut usize, film: &mut usize| {
+            *act = (*act).max(cin * t).max(cout * t);
+            *col = (*col).max(cin * k * t).max(cout * k * t).max(cin * t);
+            *film = (*film).max(film_of(cout));
+        };
     for l in 0..levels {
-        let cin = if l == 0 { a } else { u.down_dims[l - 1] as usize };
+        let cin = if l == 0 {
+            a
+        } else {
+            u.down_dims[l - 1] as usize
+        };
         let c = u.down_dims[l] as usize;
         block(cin, c, t, &mut act, &mut col, &mut film);
         block(c, c, t, &mut act, &mut col, &mut film);
-        ts[l] = t;
         if l > 0 {
             skips += c * t;
         }
@@ -153,7 +163,13 @@ pub fn unet_plan(cfg: &ModelConfig) -> UnetPlan {
     block(d0, d0, t, &mut act, &mut col, &mut film);
     col = col.max(d0 * t);
     act = act.max(a * t);
-    UnetPlan { cond: cfg.cond_dim(), film, col, skips, act }
+    UnetPlan {
+        cond: cfg.cond_dim(),
+        film,
+        col,
+        skips,
+        act,
+    }
 }
 
 fn round_up(n: usize, to: usize) -> usize {

@@ -197,24 +197,38 @@ impl<'a> Blob<'a> {
     pub fn parse(bytes: &'a [u8]) -> Result<Self, Error> {
         let got = bytes.len() as u64;
         if bytes.len() < PREAMBLE_LEN + 4 {
-            return Err(Error::Truncated { what: "preamble", needed: (PREAMBLE_LEN + 4) as u64, got });
+            return Err(Error::Truncated {
+                what: "preamble",
+                needed: (PREAMBLE_LEN + 4) as u64,
+                got,
+            });
         }
         if bytes[..8] != MAGIC {
             return Err(Error::BadMagic);
         }
         let version = u32_at(bytes, 8);
         if version != FORMAT_VERSION {
-            return Err(Error::UnsupportedVersion { found: version, supported: FORMAT_VERSION });
+            return Err(Error::UnsupportedVersion {
+                found: version,
+                supported: FORMAT_VERSION,
+            });
         }
         let header_len = u32_at(bytes, 12) as u64;
         let weights_offset = u64_at(bytes, 16);
         let weights_len = u64_at(bytes, 24);
         if header_len > MAX_HEADER_LEN as u64 {
-            return Err(Error::InvalidField { field: "header_len", reason: "larger than 1 MiB" });
+            return Err(Error::InvalidField {
+                field: "header_len",
+                reason: "larger than 1 MiB",
+            });
         }
         let header_end = PREAMBLE_LEN as u64 + header_len;
         if header_end > got {
-            return Err(Error::Truncated { what: "header", needed: header_end, got });
+            return Err(Error::Truncated {
+                what: "header",
+                needed: header_end,
+                got,
+            });
         }
         if weights_offset < header_end || weights_offset % WEIGHT_ALIGN as u64 != 0 {
             return Err(Error::InvalidField {
@@ -225,9 +239,16 @@ impl<'a> Blob<'a> {
         let total = weights_offset
             .checked_add(weights_len)
             .and_then(|v| v.checked_add(4))
-            .ok_or(Error::InvalidField { field: "weights_len", reason: "overflows" })?;
+            .ok_or(Error::InvalidField {
+                field: "weights_len",
+                reason: "overflows",
+            })?;
         if total > got {
-            return Err(Error::Truncated { what: "weight section and checksum", needed: total, got });
+            return Err(Error::Truncated {
+                what: "weight section and checksum",
+                needed: total,
+                got,
+            });
         }
         if total != got {
             return Err(Error::InvalidField {
@@ -242,7 +263,10 @@ impl<'a> Blob<'a> {
             return Err(Error::Checksum { stored, computed });
         }
         if (bytes.as_ptr() as usize) % BLOB_ALIGN != 0 {
-            return Err(Error::Misaligned { what: "blob", align: BLOB_ALIGN as u32 });
+            return Err(Error::Misaligned {
+                what: "blob",
+                align: BLOB_ALIGN as u32,
+            });
         }
         Self::parse_sections(
             &bytes[PREAMBLE_LEN..header_end as usize],
@@ -251,10 +275,20 @@ impl<'a> Blob<'a> {
         )
     }
 
-    fn parse_sections(header_bytes: &'a [u8], weights: &'a [u8], total_len: usize) -> Result<Self, Error> {
-        let (header, table) = postcard::take_from_bytes::<Header>(header_bytes).map_err(decode_err)?;
+    fn parse_sections(
+        header_bytes: &'a [u8],
+        weights: &'a [u8],
+        total_len: usize,
+    ) -> Result<Self, Error> {
+        let (header, table) =
+            postcard::take_from_bytes::<Header>(header_bytes).map_err(decode_err)?;
         validate_header(&header)?;
-        let blob = Blob { header, table, weights, total_len };
+        let blob = Blob {
+            header,
+            table,
+            weights,
+            total_len,
+        };
         // Walk the whole table once: every entry decodes, lies in the section, is aligned,
         // ascending and of the length its shape implies; nothing is left over.
         let mut end = 0u64;
@@ -271,8 +305,13 @@ impl<'a> Blob<'a> {
                 .iter()
                 .try_fold(1u64, |acc, &d| acc.checked_mul(d as u64))
                 .ok_or(Error::TensorBounds { index: idx })?;
-            let want_len = numel.checked_mul(e.dtype.size() as u64).ok_or(Error::TensorBounds { index: idx })?;
-            let stop = e.offset.checked_add(e.len).ok_or(Error::TensorBounds { index: idx })?;
+            let want_len = numel
+                .checked_mul(e.dtype.size() as u64)
+                .ok_or(Error::TensorBounds { index: idx })?;
+            let stop = e
+                .offset
+                .checked_add(e.len)
+                .ok_or(Error::TensorBounds { index: idx })?;
             if e.len != want_len
                 || e.offset % WEIGHT_ALIGN as u64 != 0
                 || e.offset < end
@@ -287,14 +326,20 @@ impl<'a> Blob<'a> {
             return Err(Error::HeaderDecode("bytes left after the tensor table"));
         }
         if count != blob.header.tensor_count {
-            return Err(Error::TensorCount { expected: blob.header.tensor_count, got: count });
+            return Err(Error::TensorCount {
+                expected: blob.header.tensor_count,
+                got: count,
+            });
         }
         Ok(blob)
     }
 
     /// The tensor table, decoded lazily (already validated by [`Blob::parse`]).
     pub fn tensors(&self) -> TensorIter<'a> {
-        TensorIter { rest: self.table, left: self.header.tensor_count }
+        TensorIter {
+            rest: self.table,
+            left: self.header.tensor_count,
+        }
     }
 
     /// The weight section.
@@ -308,7 +353,7 @@ impl<'a> Blob<'a> {
     }
 
     /// Total blob length in bytes.
-    pub fn len(&self) -> usize {
+    pub fn total_len(&self) -> usize {
         self.total_len
     }
 }
@@ -377,7 +422,9 @@ fn check_norm(n: &Norm, field: &'static str, len: usize) -> Result<(), Error> {
 
 /// Checks every header field (config limits, statistics, schedule).
 pub fn validate_header(h: &Header) -> Result<(), Error> {
-    h.model.validate().map_err(|(field, reason)| bad(field, reason))?;
+    h.model
+        .validate()
+        .map_err(|(field, reason)| bad(field, reason))?;
     let m = &h.model;
     check_norm(&h.norm.image, "norm.image", crate::config::IMAGE_CHANNELS)?;
     check_norm(&h.norm.state, "norm.state", m.state_dim as usize)?;
@@ -392,7 +439,10 @@ pub fn validate_header(h: &Header) -> Result<(), Error> {
     let mut prev_t = u32::MAX;
     for st in &s.steps {
         if st.timestep >= s.num_train_timesteps || st.timestep >= prev_t {
-            return Err(bad("schedule.steps", "timesteps must be below num_train_timesteps and strictly decreasing"));
+            return Err(bad(
+                "schedule.steps",
+                "timesteps must be below num_train_timesteps and strictly decreasing",
+            ));
         }
         prev_t = st.timestep;
         let vals = [
@@ -404,10 +454,16 @@ pub fn validate_header(h: &Header) -> Result<(), Error> {
             st.direction_coef,
         ];
         if vals.iter().any(|v| !v.is_finite() || *v < 0.0) {
-            return Err(bad("schedule.steps", "coefficients must be finite and non-negative"));
+            return Err(bad(
+                "schedule.steps",
+                "coefficients must be finite and non-negative",
+            ));
         }
         if st.sqrt_alpha_prod == 0.0 || st.sqrt_beta_prod == 0.0 {
-            return Err(bad("schedule.steps", "sqrt(alpha_prod) and sqrt(1-alpha_prod) must be positive"));
+            return Err(bad(
+                "schedule.steps",
+                "sqrt(alpha_prod) and sqrt(1-alpha_prod) must be positive",
+            ));
         }
     }
     if h.tensor_count > MAX_TENSORS {

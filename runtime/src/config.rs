@@ -71,7 +71,7 @@ pub enum Norm {
 
 impl Norm {
     /// Number of elements the statistics cover (`None` for identity).
-    pub fn len(&self) -> Option<usize> {
+    pub fn stats_len(&self) -> Option<usize> {
         match self {
             Norm::Identity => None,
             Norm::MeanStd { mean, .. } => Some(mean.len()),
@@ -289,7 +289,10 @@ impl ModelConfig {
             return Err(("n_groups", "must be positive"));
         }
         if u.down_dims[0] % 8 != 0 {
-            return Err(("down_dims", "down_dims[0] must be a multiple of 8 (final GroupNorm uses 8 groups)"));
+            return Err((
+                "down_dims",
+                "down_dims[0] must be a multiple of 8 (final GroupNorm uses 8 groups)",
+            ));
         }
         if u.kernel_size == 0 || u.kernel_size % 2 == 0 || u.kernel_size > 15 {
             return Err(("kernel_size", "must be odd and at most 15"));

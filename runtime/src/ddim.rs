@@ -11,7 +11,13 @@ use crate::config::PredictionType;
 /// - epsilon: x̂₀ = (x_t − √(1−ᾱ_t)·ε̂)/√ᾱ_t, ε = ε̂
 /// - sample:  x̂₀ = model output, ε = (x_t − √ᾱ_t·x̂₀)/√(1−ᾱ_t) (from the unclipped x̂₀)
 /// - then x̂₀ is clamped to ±clip (if set) and x_prev = √ᾱ_prev·x̂₀ + √(1−ᾱ_prev)·ε.
-pub fn step(st: &DdimStep, pred: PredictionType, clip: Option<f32>, model_out: &[f32], sample: &mut [f32]) {
+pub fn step(
+    st: &DdimStep,
+    pred: PredictionType,
+    clip: Option<f32>,
+    model_out: &[f32],
+    sample: &mut [f32],
+) {
     for (x, &m) in sample.iter_mut().zip(model_out) {
         let (x0, eps) = match pred {
             PredictionType::Epsilon => ((*x - st.sqrt_beta_prod * m) / st.sqrt_alpha_prod, m),
@@ -35,6 +41,7 @@ pub fn step(st: &DdimStep, pred: PredictionType, clip: Option<f32>, model_out: &
 }
 
 #[cfg(test)]
+#[allow(clippy::excessive_precision)] // values quoted from the spec's 10-step table
 mod tests {
     use super::*;
     fn st() -> DdimStep {
@@ -66,7 +73,11 @@ mod tests {
     }
     #[test]
     fn clip_applies_to_x0_only() {
-        let s = DdimStep { sqrt_alpha_prod_prev: 1.0, direction_coef: 0.0, ..st() };
+        let s = DdimStep {
+            sqrt_alpha_prod_prev: 1.0,
+            direction_coef: 0.0,
+            ..st()
+        };
         let mut a = [5.0f32];
         step(&s, PredictionType::Sample, Some(1.0), &[3.0], &mut a);
         assert_eq!(a[0], 1.0);

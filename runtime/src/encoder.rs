@@ -4,7 +4,9 @@
 #![forbid(unsafe_code)]
 
 use crate::arena::EncoderPlan;
-use crate::config::{backbone_groups, BackboneNorm, ModelConfig, Norm, IMAGE_CHANNELS, LAYER_CHANNELS};
+use crate::config::{
+    backbone_groups, BackboneNorm, ModelConfig, Norm, IMAGE_CHANNELS, LAYER_CHANNELS,
+};
 use crate::error::Error;
 use crate::kernels::conv2d::Conv2dShape;
 use crate::kernels::{conv2d, group_norm, linear, max_pool2d_3x3s2p1, relu_inplace};
@@ -44,14 +46,29 @@ impl<'a> ConvNorm<'a> {
     ) -> Result<Self, Error> {
         let w = src.take(&tname!("{conv}.weight"), &[cout, cin, k, k])?;
         let (b, gn) = match norm {
-            BackboneNorm::FoldedBatchNorm => (Some(src.take(&tname!("{conv}.bias"), &[cout])?), None),
+            BackboneNorm::FoldedBatchNorm => {
+                (Some(src.take(&tname!("{conv}.bias"), &[cout])?), None)
+            }
             BackboneNorm::GroupNorm => {
                 let g = src.take(&tname!("{bn}.weight"), &[cout])?;
                 let be = src.take(&tname!("{bn}.bias"), &[cout])?;
                 (None, Some((g, be)))
             }
         };
-        Ok(ConvNorm { shape: Conv2dShape { cin, h: 0, w: 0, cout, k, stride, pad }, w, b, gn })
+        Ok(ConvNorm {
+            shape: Conv2dShape {
+                cin,
+                h: 0,
+                w: 0,
+                cout,
+                k,
+                stride,
+                pad,
+            },
+            w,
+            b,
+            gn,
+        })
     }
 
     /// conv → norm, into `y`; returns the output (h, w).
@@ -93,10 +110,24 @@ pub struct Encoder<'a> {
 impl<'a> Encoder<'a> {
     /// Takes the encoder's tensors from `src`, in order, under `prefix` (`rgb_encoder` or
     /// `rgb_encoder.<i>`).
-    pub fn bind<S: TensorSource<'a>>(src: &mut S, cfg: &ModelConfig, prefix: &str) -> Result<Self, Error> {
+    pub fn bind<S: TensorSource<'a>>(
+        src: &mut S,
+        cfg: &ModelConfig,
+        prefix: &str,
+    ) -> Result<Self, Error> {
         let norm = cfg.encoder.norm;
         let bb = tname!("{prefix}.backbone");
-        let stem = ConvNorm::bind(src, norm, &tname!("{bb}.0"), &tname!("{bb}.1"), IMAGE_CHANNELS, 64, 7, 2, 3)?;
+        let stem = ConvNorm::bind(
+            src,
+            norm,
+            &tname!("{bb}.0"),
+            &tname!("{bb}.1"),
+            IMAGE_CHANNELS,
+            64,
+            7,
+            2,
+            3,
+        )?;
         let mut blocks = [None; 8];
         let mut cin = 64;
         for (layer, &c) in LAYER_CHANNELS.iter().enumerate() {
@@ -105,8 +136,28 @@ impl<'a> Encoder<'a> {
                 let stride = if first { 2 } else { 1 };
                 let p = tname!("{bb}.{}.{b}", layer + 4);
                 let bin = if b == 0 { cin } else { c };
-                let conv1 = ConvNorm::bind(src, norm, &tname!("{p}.conv1"), &tname!("{p}.bn1"), bin, c, 3, stride, 1)?;
-                let conv2 = ConvNorm::bind(src, norm, &tname!("{p}.conv2"), &tname!("{p}.bn2"), c, c, 3, 1, 1)?;
+                let conv1 = ConvNorm::bind(
+                    src,
+                    norm,
+                    &tname!("{p}.conv1"),
+                    &tname!("{p}.bn1"),
+                    bin,
+                    c,
+                    3,
+                    stride,
+                    1,
+                )?;
+                let conv2 = ConvNorm::bind(
+                    src,
+                    norm,
+                    &tname!("{p}.conv2"),
+                    &tname!("{p}.bn2"),
+                    c,
+                    c,
+                    3,
+                    1,
+                    1,
+                )?;
                 let downsample = if first {
                     Some(ConvNorm::bind(
                         src,
@@ -122,7 +173,11 @@ impl<'a> Encoder<'a> {
                 } else {
                     None
                 };
-                blocks[layer * 2 + b] = Some(BasicBlock { conv1, conv2, downsample });
+                blocks[layer * 2 + b] = Some(BasicBlock {
+                    conv1,
+                    conv2,
+                    downsample,
+                });
             }
             cin = c;
         }
@@ -132,7 +187,15 @@ impl<'a> Encoder<'a> {
         let out_w = src.take(&tname!("{prefix}.out.weight"), &[2 * k, 2 * k])?;
         let out_b = src.take(&tname!("{prefix}.out.bias"), &[2 * k])?;
         let blocks = blocks.map(|b| b.expect("all eight blocks are bound above"));
-        Ok(Encoder { stem, blocks, kp_w, kp_b, out_w, out_b, keypoints: k })
+        Ok(Encoder {
+            stem,
+            blocks,
+            kp_w,
+            kp_b,
+            out_w,
+            out_b,
+            keypoints: k,
+        })
     }
 
     /// Encodes one u8 HWC frame into `out` (2K features). `work` is the encoder scratch of
@@ -205,11 +268,21 @@ impl<'a> Encoder<'a> {
         let k = self.keypoints;
         let hw = hh * ww;
         let logits = &mut h[..k * hw];
-        let s = Conv2dShape { cin: 512, h: hh, w: ww, cout: k, k: 1, stride: 1, pad: 0 };
+        let s = Conv2dShape {
+            cin: 512,
+            h: hh,
+            w: ww,
+            cout: k,
+            k: 1,
+            stride: 1,
+            pad: 0,
+        };
         conv2d(&x[..512 * hw], s, self.kp_w, Some(self.kp_b), logits);
         let kps = &mut o[..2 * k];
         for (j, row) in logits.chunks_exact_mut(hw).enumerate() {
-            let m = row.iter().fold(f32::NEG_INFINITY, |m, &v| if v > m { v } else { m });
+            let m = row
+                .iter()
+                .fold(f32::NEG_INFINITY, |m, &v| if v > m { v } else { m });
             let mut sum = 0.0f32;
             for v in row.iter_mut() {
                 *v = libm::expf(*v - m);
@@ -248,7 +321,10 @@ mod tests {
     use super::grid_coord;
     #[test]
     fn linspace_grid() {
-        assert_eq!([grid_coord(3, 0), grid_coord(3, 1), grid_coord(3, 2)], [-1.0, 0.0, 1.0]);
+        assert_eq!(
+            [grid_coord(3, 0), grid_coord(3, 1), grid_coord(3, 2)],
+            [-1.0, 0.0, 1.0]
+        );
         assert_eq!([grid_coord(2, 0), grid_coord(2, 1)], [-1.0, 1.0]);
         // numpy.linspace(-1, 1, 7).astype(np.float32)[1] == -0.6666667
         assert_eq!(grid_coord(7, 1), -0.666_666_7_f32);

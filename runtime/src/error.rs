@@ -208,7 +208,11 @@ impl defmt::Format for Error {
             Error::ArenaTooSmall { needed, got } => {
                 defmt::write!(f, "ArenaTooSmall({=u64}, {=u64})", needed, got)
             }
-            Error::InputSize { what, expected, got } => {
+            Error::InputSize {
+                what,
+                expected,
+                got,
+            } => {
                 defmt::write!(f, "InputSize({=str}, {=u32}, {=u32})", what, expected, got)
             }
             Error::NonFiniteInput { what, index } => {

@@ -95,19 +95,35 @@ fn regions<'m>(mem: &'m mut [f32], p: &Plan) -> Regions<'m> {
     let (model_out, r) = r.split_at_mut(p.noise - p.model_out);
     let (noise, r) = r.split_at_mut(p.actions - p.noise);
     let (actions, work) = r.split_at_mut(p.work - p.actions);
-    Regions { states, features, cond, chunk, model_out, noise, actions, work }
+    Regions {
+        states,
+        features,
+        cond,
+        chunk,
+        model_out,
+        noise,
+        actions,
+        work,
+    }
 }
 
 fn check_finite(what: &'static str, v: &[f32]) -> Result<(), Error> {
     match v.iter().position(|x| !x.is_finite()) {
-        Some(i) => Err(Error::NonFiniteInput { what, index: i as u32 }),
+        Some(i) => Err(Error::NonFiniteInput {
+            what,
+            index: i as u32,
+        }),
         None => Ok(()),
     }
 }
 
 fn check_len(what: &'static str, expected: usize, got: usize) -> Result<(), Error> {
     if expected != got {
-        return Err(Error::InputSize { what, expected: expected as u32, got: got.min(u32::MAX as usize) as u32 });
+        return Err(Error::InputSize {
+            what,
+            expected: expected as u32,
+            got: got.min(u32::MAX as usize) as u32,
+        });
     }
     Ok(())
 }
@@ -127,16 +143,25 @@ impl<'a> Policy<'a> {
             });
         }
         if arena.len() < p.total_bytes {
-            return Err(Error::ArenaTooSmall { needed: p.total_bytes as u64, got: arena.len() as u64 });
+            return Err(Error::ArenaTooSmall {
+                needed: p.total_bytes as u64,
+                got: arena.len() as u64,
+            });
         }
         if arena.as_ptr() as usize % 4 != 0 {
-            return Err(Error::Misaligned { what: "arena", align: 4 });
+            return Err(Error::Misaligned {
+                what: "arena",
+                align: 4,
+            });
         }
         let mut src = BlobSource::new(&parsed);
         let (encoder, unet) = bind_model(&mut src, cfg, parsed.header.schedule.steps.len())?;
         src.finish()?;
         let (frames, rest) = arena[..p.total_bytes].split_at_mut(p.frame_bytes);
-        let mem = f32_view_mut(rest).ok_or(Error::Misaligned { what: "arena", align: 4 })?;
+        let mem = f32_view_mut(rest).ok_or(Error::Misaligned {
+            what: "arena",
+            align: 4,
+        })?;
         let obs = ObsQueue::new(cfg.n_obs_steps as usize);
         let actions = ActionQueue::new(cfg.n_action_steps as usize);
         Ok(Policy {
@@ -198,7 +223,11 @@ impl<'a> Policy<'a> {
     ) -> Result<StepInfo, Error> {
         let cfg = &self.header.model;
         let (s_dim, a_dim) = (cfg.state_dim as usize, cfg.action_dim as usize);
-        let (chunk_len, n_obs, n_act) = (cfg.chunk_len(), cfg.n_obs_steps as usize, cfg.n_action_steps as usize);
+        let (chunk_len, n_obs, n_act) = (
+            cfg.chunk_len(),
+            cfg.n_obs_steps as usize,
+            cfg.n_action_steps as usize,
+        );
         check_len("image", self.plan.frame_len, obs.image.len())?;
         check_len("state", s_dim, obs.state.len())?;
         check_finite("state", obs.state)?;
@@ -218,10 +247,17 @@ impl<'a> Policy<'a> {
             let p = (push.first + j) % cap;
             let fl = self.plan.frame_len;
             self.frames[p * fl..(p + 1) * fl].copy_from_slice(obs.image);
-            normalize_vec(&self.header.norm.state, obs.state, &mut r.states[p * s_dim..(p + 1) * s_dim]);
+            normalize_vec(
+                &self.header.norm.state,
+                obs.state,
+                &mut r.states[p * s_dim..(p + 1) * s_dim],
+            );
         }
 
-        let mut info = StepInfo { chunk_computed: false, frames_encoded: 0 };
+        let mut info = StepInfo {
+            chunk_computed: false,
+            frames_encoded: 0,
+        };
         if self.actions.is_empty() {
             info.frames_encoded = self.encode_queue();
             self.fill_cond_from_queue();
@@ -241,7 +277,12 @@ impl<'a> Policy<'a> {
         let slot = match self.actions.pop() {
             Some(s) => s,
             // unreachable: the queue was refilled above when empty
-            None => return Err(Error::InvalidField { field: "n_action_steps", reason: "zero" }),
+            None => {
+                return Err(Error::InvalidField {
+                    field: "n_action_steps",
+                    reason: "zero",
+                })
+            }
         };
         let r = regions(self.mem, &self.plan);
         for (i, a) in action.iter_mut().enumerate() {
@@ -306,15 +347,34 @@ impl<'a> Policy<'a> {
         let r = regions(self.mem, &self.plan);
         r.chunk[..n].copy_from_slice(&r.noise[..n]);
         for (i, st) in self.header.schedule.steps.iter().enumerate() {
-            self.unet.forward(cfg, &self.plan.unet, i, &r.chunk[..n], &r.cond[..g], r.work, &mut r.model_out[..n]);
-            ddim::step(st, cfg.prediction, cfg.clip_sample, &r.model_out[..n], &mut r.chunk[..n]);
+            self.unet.forward(
+                cfg,
+                &self.plan.unet,
+                i,
+                &r.chunk[..n],
+                &r.cond[..g],
+                r.work,
+                &mut r.model_out[..n],
+            );
+            ddim::step(
+                st,
+                cfg.prediction,
+                cfg.clip_sample,
+                &r.model_out[..n],
+                &mut r.chunk[..n],
+            );
         }
     }
 
     /// LeRobot `predict_action_chunk` on empty queues: encodes `window` (n_obs_steps
     /// observations, oldest first), denoises from `noise` and writes the normalised chunk
     /// (horizon × action_dim) into `chunk`. The queues are not touched.
-    pub fn predict_chunk(&mut self, window: &[Observation<'_>], noise: &[f32], chunk: &mut [f32]) -> Result<(), Error> {
+    pub fn predict_chunk(
+        &mut self,
+        window: &[Observation<'_>],
+        noise: &[f32],
+        chunk: &mut [f32],
+    ) -> Result<(), Error> {
         let cfg = &self.header.model;
         let (s, f) = (cfg.state_dim as usize, cfg.feature_dim());
         let chunk_len = cfg.chunk_len();
@@ -330,7 +390,11 @@ impl<'a> Policy<'a> {
         let r = regions(self.mem, &self.plan);
         for (i, o) in window.iter().enumerate() {
             let base = i * (s + f);
-            normalize_vec(&self.header.norm.state, o.state, &mut r.cond[base..base + s]);
+            normalize_vec(
+                &self.header.norm.state,
+                o.state,
+                &mut r.cond[base..base + s],
+            );
             self.encoder.forward(
                 cfg,
                 &self.header.norm.image,
@@ -364,6 +428,34 @@ impl<'a> Policy<'a> {
         &self.mem[base..base + f]
     }
 
+    /// One UNet call at DDIM step index `step` on `sample` (horizon × action_dim) with the last
+    /// chunk's global_cond, into `out`; for latency budgeting and diagnostics.
+    pub fn unet_step(&mut self, step: usize, sample: &[f32], out: &mut [f32]) -> Result<(), Error> {
+        let cfg = &self.header.model;
+        let n = cfg.chunk_len();
+        check_len("sample", n, sample.len())?;
+        check_len("model output", n, out.len())?;
+        if step >= self.header.schedule.steps.len() {
+            return Err(Error::InputSize {
+                what: "step index (must be below the DDIM step count)",
+                expected: self.header.schedule.steps.len() as u32,
+                got: step as u32,
+            });
+        }
+        let g = cfg.global_cond_dim();
+        let r = regions(self.mem, &self.plan);
+        self.unet.forward(
+            cfg,
+            &self.plan.unet,
+            step,
+            sample,
+            &r.cond[..g],
+            r.work,
+            out,
+        );
+        Ok(())
+    }
+
     /// Encodes one frame (u8 HWC) into `out` (feature_dim values), outside the queues; for
     /// diagnostics such as NC metrics on encoder features.
     pub fn encode_frame(&mut self, image: &[u8], out: &mut [f32]) -> Result<(), Error> {
@@ -371,7 +463,14 @@ impl<'a> Policy<'a> {
         check_len("image", self.plan.frame_len, image.len())?;
         check_len("feature output", cfg.feature_dim(), out.len())?;
         let r = regions(self.mem, &self.plan);
-        self.encoder.forward(cfg, &self.header.norm.image, &self.plan.encoder, image, r.work, out);
+        self.encoder.forward(
+            cfg,
+            &self.header.norm.image,
+            &self.plan.encoder,
+            image,
+            r.work,
+            out,
+        );
         Ok(())
     }
 }

@@ -36,7 +36,13 @@ pub struct PushPlan {
 impl ObsQueue {
     /// An empty queue of `cap` (1..=MAX_OBS_STEPS) slots.
     pub const fn new(cap: usize) -> Self {
-        ObsQueue { cap, len: 0, head: 0, frame_id: [0; MAX_OBS_STEPS], encoded: [None; MAX_OBS_STEPS] }
+        ObsQueue {
+            cap,
+            len: 0,
+            head: 0,
+            frame_id: [0; MAX_OBS_STEPS],
+            encoded: [None; MAX_OBS_STEPS],
+        }
     }
     /// Empties the queue.
     pub fn clear(&mut self) {
@@ -99,7 +105,11 @@ pub struct ActionQueue {
 impl ActionQueue {
     /// An empty queue of `cap` slots.
     pub const fn new(cap: usize) -> Self {
-        ActionQueue { cap, len: 0, head: 0 }
+        ActionQueue {
+            cap,
+            len: 0,
+            head: 0,
+        }
     }
     /// Empties the queue.
     pub fn clear(&mut self) {
@@ -166,6 +176,9 @@ mod tests {
         let mut a = ActionQueue::new(3);
         assert_eq!(a.pop(), None);
         a.fill();
-        assert_eq!([a.pop(), a.pop(), a.pop(), a.pop()], [Some(0), Some(1), Some(2), None]);
+        assert_eq!(
+            [a.pop(), a.pop(), a.pop(), a.pop()],
+            [Some(0), Some(1), Some(2), None]
+        );
     }
 }

@@ -5,7 +5,7 @@
 //! u₁ = ((w₁ >> 40) + 1)·2⁻²⁴ ∈ (0, 1], u₂ = (w₂ >> 40)·2⁻²⁴ ∈ [0, 1),
 //! r = √(−2 ln u₁), z₀ = r·cos(2πu₂), z₁ = r·sin(2πu₂), computed in f64 with libm and rounded
 //! to f32; values are produced in the order z₀, z₁, z₀', z₁', ….
-//! Test vectors are in this file's tests.
+//! Test vector (seed 0): -0.45275763, 0.20776607, 2.650605, -0.49042335, -0.988604, 1.8721013.
 #![forbid(unsafe_code)]
 
 /// Seeded standard-normal generator.
@@ -56,6 +56,25 @@ mod tests {
         assert_eq!(r.next_u64(), 0xE220_A839_7B1D_CDAF);
         assert_eq!(r.next_u64(), 0x6E78_9E6A_A1B9_65F4);
         assert_eq!(r.next_u64(), 0x06C4_5D18_8009_454F);
+    }
+    #[test]
+    fn normal_test_vector_seed_0() {
+        // Computed independently from the documented recipe (Python float64 math, rounded to
+        // f32): -0.45275763, 0.20776607, 2.650605, -0.49042335, -0.988604, 1.8721013.
+        let mut v = [0.0f32; 6];
+        NoiseRng::new(0).fill_normal(&mut v);
+        let bits = v.map(f32::to_bits);
+        assert_eq!(
+            bits,
+            [
+                0xbee7_cfd9,
+                0x3e54_c0a1,
+                0x4029_a383,
+                0xbefb_18c5,
+                0xbf7d_1527,
+                0x3fef_a104
+            ]
+        );
     }
     #[test]
     fn normal_vectors_fixed_by_seed() {

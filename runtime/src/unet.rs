@@ -1,6 +1,6 @@
 //! ConditionalUnet1D as LeRobot builds it (`DiffusionConditionalUnet1d`), for any `down_dims`,
 //! kernel size, `n_groups`, step embedding size and FiLM mode, with its quirks: skips pushed
-//! after each level's two blocks and popped LIFO, the level-0 skip never used, both... every up
+//! after each level's two blocks and popped LIFO, the level-0 skip never used, every up
 //! level upsampling (the `is_last` test never fires there), and the final Conv1dBlock always
 //! using 8 groups.
 //!
@@ -58,7 +58,18 @@ impl<'a> Conv1dBlock<'a> {
     }
     fn run(&self, x: &[f32], t: usize, col: &mut [f32], y: &mut [f32]) {
         let y = &mut y[..self.cout * t];
-        conv1d(&x[..self.cin * t], self.cin, t, self.w, Some(self.b), self.k, 1, self.k / 2, col, y);
+        conv1d(
+            &x[..self.cin * t],
+            self.cin,
+            t,
+            self.w,
+            Some(self.b),
+            self.k,
+            1,
+            self.k / 2,
+            col,
+            y,
+        );
         group_norm(y, self.cout, self.groups, self.gn_w, self.gn_b, GN_EPS);
         mish_inplace(y);
     }
@@ -76,12 +87,21 @@ pub struct ResBlock<'a> {
 }
 
 impl<'a> ResBlock<'a> {
-    fn bind<S: TensorSource<'a>>(src: &mut S, cfg: &ModelConfig, p: &str, cin: usize, cout: usize) -> Result<Self, Error> {
+    fn bind<S: TensorSource<'a>>(
+        src: &mut S,
+        cfg: &ModelConfig,
+        p: &str,
+        cin: usize,
+        cout: usize,
+    ) -> Result<Self, Error> {
         let u = &cfg.unet;
         let (k, g) = (u.kernel_size as usize, u.n_groups as usize);
         let conv1 = Conv1dBlock::bind(src, &tname!("{p}.conv1"), cin, cout, k, g)?;
         let film_out = if u.film_scale { 2 * cout } else { cout };
-        let film_w = src.take(&tname!("{p}.cond_encoder.1.weight"), &[film_out, cfg.cond_dim()])?;
+        let film_w = src.take(
+            &tname!("{p}.cond_encoder.1.weight"),
+            &[film_out, cfg.cond_dim()],
+        )?;
         let film_b = src.take(&tname!("{p}.cond_encoder.1.bias"), &[film_out])?;
         let conv2 = Conv1dBlock::bind(src, &tname!("{p}.conv2"), cout, cout, k, g)?;
         let residual = if cin != cout {
@@ -92,7 +112,14 @@ impl<'a> ResBlock<'a> {
         } else {
             None
         };
-        Ok(ResBlock { conv1, conv2, film_w, film_b, residual, film_scale: u.film_scale })
+        Ok(ResBlock {
+            conv1,
+            conv2,
+            film_w,
+            film_b,
+            residual,
+            film_scale: u.film_scale,
+        })
     }
 
     /// x (cin, t) → y (cout, t). `mcond` is Mish(cond); `h` and `film` are scratch.
@@ -175,7 +202,11 @@ pub struct Unet<'a> {
 impl<'a> Unet<'a> {
     /// Takes the UNet's tensors from `src`, in order. `n_steps` is the DDIM step count (rows of
     /// the precomputed step embedding).
-    pub fn bind<S: TensorSource<'a>>(src: &mut S, cfg: &ModelConfig, n_steps: usize) -> Result<Self, Error> {
+    pub fn bind<S: TensorSource<'a>>(
+        src: &mut S,
+        cfg: &ModelConfig,
+        n_steps: usize,
+    ) -> Result<Self, Error> {
         let u = &cfg.unet;
         let e = u.step_embed_dim as usize;
         let step_embedding = src.take("unet.step_embedding", &[n_steps, e])?;
@@ -197,7 +228,11 @@ impl<'a> Unet<'a> {
                 None
             };
             // capacity: levels ≤ MAX_LEVELS (validated)
-            let _ = down.push(DownLevel { blocks: [b0, b1], down: dn, ch: c });
+            let _ = down.push(DownLevel {
+                blocks: [b0, b1],
+                down: dn,
+                ch: c,
+            });
         }
         let dl = dims[levels - 1];
         let mid = [
@@ -212,16 +247,30 @@ impl<'a> Unet<'a> {
             let b1 = ResBlock::bind(src, cfg, &tname!("unet.up_modules.{i}.1"), dout, dout)?;
             let up_w = src.take(&tname!("unet.up_modules.{i}.2.weight"), &[dout, dout, 4])?;
             let up_b = src.take(&tname!("unet.up_modules.{i}.2.bias"), &[dout])?;
-            let _ = up.push(UpLevel { blocks: [b0, b1], up_w, up_b, ch: dout });
+            let _ = up.push(UpLevel {
+                blocks: [b0, b1],
+                up_w,
+                up_b,
+                ch: dout,
+            });
         }
         let d0 = dims[0];
         let k = u.kernel_size as usize;
         let final_block = Conv1dBlock::bind(src, "unet.final_conv.0", d0, d0, k, FINAL_GROUPS)?;
         let final_w = src.take("unet.final_conv.1.weight", &[a, d0, 1])?;
         let final_b = src.take("unet.final_conv.1.bias", &[a])?;
-        Ok(Unet { step_embedding, down, mid, up, final_block, final_w, final_b })
+        Ok(Unet {
+            step_embedding,
+            down,
+            mid,
+            up,
+            final_block,
+            final_w,
+            final_b,
+        })
     }
 
+    #[allow(clippy::too_many_arguments)]
     /// One UNet call at DDIM step `step`: `sample` (horizon, A) → `out` (horizon, A).
     /// `global_cond` has `cfg.global_cond_dim()` entries; `work` is the UNet scratch.
     pub fn forward(
@@ -276,7 +325,18 @@ impl<'a> Unet<'a> {
             }
             if let Some((w, b)) = lv.down {
                 let to = t / 2;
-                conv1d(&x[..n], lv.ch, t, w, Some(b), 3, 2, 1, col, &mut y[..lv.ch * to]);
+                conv1d(
+                    &x[..n],
+                    lv.ch,
+                    t,
+                    w,
+                    Some(b),
+                    3,
+                    2,
+                    1,
+                    col,
+                    &mut y[..lv.ch * to],
+                );
                 core::mem::swap(&mut x, &mut y);
                 t = to;
             }
@@ -294,7 +354,14 @@ impl<'a> Unet<'a> {
                 blk.run(x, t, mcond, &mut Scratch { h, film, col }, y);
                 core::mem::swap(&mut x, &mut y);
             }
-            conv_transpose1d_k4s2p1(&x[..lv.ch * t], lv.ch, t, lv.up_w, lv.up_b, &mut y[..lv.ch * 2 * t]);
+            conv_transpose1d_k4s2p1(
+                &x[..lv.ch * t],
+                lv.ch,
+                t,
+                lv.up_w,
+                lv.up_b,
+                &mut y[..lv.ch * 2 * t],
+            );
             core::mem::swap(&mut x, &mut y);
             t *= 2;
             ch = lv.ch;
@@ -302,7 +369,18 @@ impl<'a> Unet<'a> {
         let _ = used;
         self.final_block.run(x, t, col, y);
         let d0 = self.final_block.cout;
-        conv1d(&y[..d0 * t], d0, t, self.final_w, Some(self.final_b), 1, 1, 0, col, &mut h[..a * t]);
+        conv1d(
+            &y[..d0 * t],
+            d0,
+            t,
+            self.final_w,
+            Some(self.final_b),
+            1,
+            1,
+            0,
+            col,
+            &mut h[..a * t],
+        );
         // (A, T) → (T, A)
         for tt in 0..t {
             for c in 0..a {

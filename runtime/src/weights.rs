@@ -42,12 +42,20 @@ pub struct BlobSource<'a> {
 impl<'a> BlobSource<'a> {
     /// Starts at the first tensor of `blob`.
     pub fn new(blob: &Blob<'a>) -> Self {
-        BlobSource { weights: blob.weights(), iter: blob.tensors(), index: 0, count: blob.header.tensor_count }
+        BlobSource {
+            weights: blob.weights(),
+            iter: blob.tensors(),
+            index: 0,
+            count: blob.header.tensor_count,
+        }
     }
     /// Checks that every tensor was used.
     pub fn finish(self) -> Result<(), Error> {
         if self.index != self.count {
-            return Err(Error::TensorCount { expected: self.index, got: self.count });
+            return Err(Error::TensorCount {
+                expected: self.index,
+                got: self.count,
+            });
         }
         Ok(())
     }
@@ -59,7 +67,10 @@ impl<'a> TensorSource<'a> for BlobSource<'a> {
         let e = match self.iter.next() {
             Some(e) => e?,
             None => {
-                return Err(Error::TensorCount { expected: index + 1, got: self.count })
+                return Err(Error::TensorCount {
+                    expected: index + 1,
+                    got: self.count,
+                })
             }
         };
         self.index += 1;
@@ -68,7 +79,11 @@ impl<'a> TensorSource<'a> for BlobSource<'a> {
         }
         let want = pack_shape(shape).ok_or(Error::TensorBounds { index })?;
         if e.shape != want {
-            return Err(Error::TensorShape { index, expected: want, got: e.shape });
+            return Err(Error::TensorShape {
+                index,
+                expected: want,
+                got: e.shape,
+            });
         }
         match e.dtype {
             DType::F32 => {
@@ -84,7 +99,9 @@ impl<'a> TensorSource<'a> for BlobSource<'a> {
 /// `None` when the slice is not 4-byte aligned or its length is not a multiple of 4.
 pub fn f32_view(bytes: &[u8]) -> Option<&[f32]> {
     #[cfg(target_endian = "big")]
-    compile_error!("wrist-runtime reads little-endian weights in place; big-endian targets are not supported");
+    compile_error!(
+        "wrist-runtime reads little-endian weights in place; big-endian targets are not supported"
+    );
     if bytes.as_ptr() as usize % core::mem::align_of::<f32>() != 0 || bytes.len() % 4 != 0 {
         return None;
     }

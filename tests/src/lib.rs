@@ -37,8 +37,11 @@ impl Case {
 /// Rebuilds fixture `name`.
 pub fn materialize(name: &str) -> Result<Case> {
     let src = policy_fixtures().join(name);
-    let meta: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(src.join("meta.json"))?)?;
-    let seed = meta["seed"].as_u64().ok_or_else(|| anyhow!("meta.json lacks seed"))?;
+    let meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(src.join("meta.json"))?)?;
+    let seed = meta["seed"]
+        .as_u64()
+        .ok_or_else(|| anyhow!("meta.json lacks seed"))?;
     let tmp = tempfile::tempdir()?;
     let dst = tmp.path().join("pretrained_model");
     std::fs::create_dir_all(&dst)?;
@@ -54,12 +57,21 @@ pub fn materialize(name: &str) -> Result<Case> {
     let model = wgen::materialize(&skel, seed)?;
     let want = std::fs::read_to_string(src.join("pretrained_model/model.safetensors.sha256"))?;
     let want = want.split_whitespace().next().unwrap_or("").to_string();
-    let got = Sha256::digest(&model).iter().map(|b| format!("{b:02x}")).collect::<String>();
+    let got = Sha256::digest(&model)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect::<String>();
     if got != want {
-        return Err(anyhow!("{name}: regenerated model.safetensors sha256 {got} != recorded {want}"));
+        return Err(anyhow!(
+            "{name}: regenerated model.safetensors sha256 {got} != recorded {want}"
+        ));
     }
     std::fs::write(dst.join("model.safetensors"), model)?;
-    Ok(Case { tmp, name: name.to_string(), meta })
+    Ok(Case {
+        tmp,
+        name: name.to_string(),
+        meta,
+    })
 }
 
 /// Expected outputs of a case.
@@ -82,7 +94,13 @@ pub fn expected(io: &Path) -> Result<Expected> {
     let st = SafeTensors::deserialize(&bytes).map_err(|e| anyhow!("{e}"))?;
     let get = |k: &str| -> Result<(Vec<usize>, Vec<f32>)> {
         let t = st.tensor(k).map_err(|_| anyhow!("missing {k}"))?;
-        Ok((t.shape().to_vec(), t.data().chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect()))
+        Ok((
+            t.shape().to_vec(),
+            t.data()
+                .chunks_exact(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect(),
+        ))
     };
     let (cs, chunk) = get("expected.chunk")?;
     Ok(Expected {
@@ -99,7 +117,16 @@ pub fn max_abs_diff(a: &[f32], b: &[f32]) -> f64 {
     if a.len() != b.len() {
         return f64::INFINITY;
     }
-    a.iter().zip(b).map(|(x, y)| if x.is_nan() || y.is_nan() { f64::INFINITY } else { (*x as f64 - *y as f64).abs() }).fold(0.0, f64::max)
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| {
+            if x.is_nan() || y.is_nan() {
+                f64::INFINITY
+            } else {
+                (*x as f64 - *y as f64).abs()
+            }
+        })
+        .fold(0.0, f64::max)
 }
 
 /// The acceptance bounds of the core issue (absolute; the chunk and action bounds scale with
@@ -120,7 +147,11 @@ impl Bounds {
     pub fn for_reference(e: &Expected) -> Self {
         let mc = e.chunk.iter().fold(0.0f64, |m, v| m.max(v.abs() as f64));
         let ma = e.action.iter().fold(0.0f64, |m, v| m.max(v.abs() as f64));
-        Bounds { features: 1e-4, chunk: 1e-4 * mc.max(1.0), action: 0.05 * (ma / 512.0).max(1.0) }
+        Bounds {
+            features: 1e-4,
+            chunk: 1e-4 * mc.max(1.0),
+            action: 0.05 * (ma / 512.0).max(1.0),
+        }
     }
 }
 
@@ -139,10 +170,18 @@ pub struct Errors {
 
 /// Converts a checkpoint folder with `--ddim-steps` from the inputs, runs the rollout and
 /// measures errors against the expected tensors.
-pub fn run_golden(model_dir: &Path, io: &Path) -> Result<(Errors, Bounds, rollout::RolloutOutputs)> {
+pub fn run_golden(
+    model_dir: &Path,
+    io: &Path,
+) -> Result<(Errors, Bounds, rollout::RolloutOutputs)> {
     let inputs = rollout::read_inputs(io)?;
-    let conv = wrist_convert::convert_dir(model_dir, &wrist_convert::ConvertOptions { ddim_steps: inputs.ddim_steps })
-        .with_context(|| format!("converting {}", model_dir.display()))?;
+    let conv = wrist_convert::convert_dir(
+        model_dir,
+        &wrist_convert::ConvertOptions {
+            ddim_steps: inputs.ddim_steps,
+        },
+    )
+    .with_context(|| format!("converting {}", model_dir.display()))?;
     let blob = AlignedBytes::from_slice(&conv.blob);
     let need = wrist_runtime::Policy::arena_bytes(blob.as_slice())?;
     let mut arena = AlignedBytes::zeroed(need);
@@ -150,7 +189,11 @@ pub fn run_golden(model_dir: &Path, io: &Path) -> Result<(Errors, Bounds, rollou
     let out = rollout::run(&mut p, &inputs)?;
     let e = expected(io)?;
     if out.chunks != e.chunks {
-        return Err(anyhow!("computed {} chunks, reference {}", out.chunks, e.chunks));
+        return Err(anyhow!(
+            "computed {} chunks, reference {}",
+            out.chunks,
+            e.chunks
+        ));
     }
     let errs = Errors {
         features: max_abs_diff(&out.features, &e.features),
@@ -168,7 +211,13 @@ pub fn assert_within(case: &str, e: &Errors, b: &Bounds) {
         e.features, b.features, e.global_cond, b.features, e.chunk, b.chunk, e.action, b.action
     );
     println!("{msg}");
-    assert!(e.features <= b.features && e.global_cond <= b.features && e.chunk <= b.chunk && e.action <= b.action, "{msg}");
+    assert!(
+        e.features <= b.features
+            && e.global_cond <= b.features
+            && e.chunk <= b.chunk
+            && e.action <= b.action,
+        "{msg}"
+    );
 }
 
 /// A small untrained Push-T policy (down_dims 8,16) synthesised with the weight generator, as a
@@ -176,7 +225,12 @@ pub fn assert_within(case: &str, e: &Errors, b: &Bounds) {
 pub fn tiny_checkpoint() -> Result<(tempfile::TempDir, Vec<u8>)> {
     let tmp = tempfile::tempdir()?;
     wgen::synth_pusht_checkpoint(tmp.path(), &[8, 16], 3)?;
-    let c = wrist_convert::convert_dir(tmp.path(), &wrist_convert::ConvertOptions { ddim_steps: Some(4) })?;
+    let c = wrist_convert::convert_dir(
+        tmp.path(),
+        &wrist_convert::ConvertOptions {
+            ddim_steps: Some(4),
+        },
+    )?;
     Ok((tmp, c.blob))
 }
 
@@ -184,7 +238,10 @@ pub fn tiny_checkpoint() -> Result<(tempfile::TempDir, Vec<u8>)> {
 /// section, with a valid CRC: for hostile-header tests that must get past the checksum.
 pub fn rebuild_blob(
     blob: &[u8],
-    edit: impl FnOnce(&mut wrist_runtime::blob::Header, &mut Vec<wrist_runtime::blob::TensorEntry<'static>>),
+    edit: impl FnOnce(
+        &mut wrist_runtime::blob::Header,
+        &mut Vec<wrist_runtime::blob::TensorEntry<'static>>,
+    ),
 ) -> Vec<u8> {
     use wrist_runtime::blob::{Blob, PREAMBLE_LEN, WEIGHT_ALIGN};
     let a = AlignedBytes::from_slice(blob);

@@ -10,13 +10,21 @@ use wrist_tests::{assert_within, materialize, run_golden};
 fn read_all(p: &Path) -> BTreeMap<String, (safetensors::Dtype, Vec<usize>, Vec<u8>)> {
     let b = std::fs::read(p).unwrap();
     let st = safetensors::SafeTensors::deserialize(&b).unwrap();
-    st.tensors().into_iter().map(|(k, t)| (k, (t.dtype(), t.shape().to_vec(), t.data().to_vec()))).collect()
+    st.tensors()
+        .into_iter()
+        .map(|(k, t)| (k, (t.dtype(), t.shape().to_vec(), t.data().to_vec())))
+        .collect()
 }
 
 fn write_all(p: &Path, m: &BTreeMap<String, (safetensors::Dtype, Vec<usize>, Vec<u8>)>) {
     let views: Vec<(String, safetensors::tensor::TensorView<'_>)> = m
         .iter()
-        .map(|(k, (d, s, b))| (k.clone(), safetensors::tensor::TensorView::new(*d, s.clone(), b).unwrap()))
+        .map(|(k, (d, s, b))| {
+            (
+                k.clone(),
+                safetensors::tensor::TensorView::new(*d, s.clone(), b).unwrap(),
+            )
+        })
         .collect();
     safetensors::tensor::serialize_to_file(views, None, p).unwrap();
 }
@@ -34,10 +42,17 @@ fn legacy_layout_with_in_model_statistics() {
     for (k, v) in &pre {
         let (feat, stat) = k.rsplit_once('.').unwrap();
         let buf = feat.replace('.', "_");
-        let prefix = if feat == "action" { "normalize_targets" } else { "normalize_inputs" };
+        let prefix = if feat == "action" {
+            "normalize_targets"
+        } else {
+            "normalize_inputs"
+        };
         model.insert(format!("{prefix}.buffer_{buf}.{stat}"), v.clone());
         if feat == "action" {
-            model.insert(format!("unnormalize_outputs.buffer_{buf}.{stat}"), v.clone());
+            model.insert(
+                format!("unnormalize_outputs.buffer_{buf}.{stat}"),
+                v.clone(),
+            );
         }
     }
     write_all(&dir.join("model.safetensors"), &model);
@@ -47,7 +62,13 @@ fn legacy_layout_with_in_model_statistics() {
             std::fs::remove_file(f.path()).unwrap();
         }
     }
-    let conv = convert_dir(&dir, &ConvertOptions { ddim_steps: Some(10) }).unwrap();
+    let conv = convert_dir(
+        &dir,
+        &ConvertOptions {
+            ddim_steps: Some(10),
+        },
+    )
+    .unwrap();
     assert_eq!(conv.stats_source, StatsSource::InModel);
     let (e, b, _) = run_golden(&dir, &c.io_path()).unwrap();
     assert_within("legacy-layout(pusht-small)", &e, &b);
@@ -83,22 +104,37 @@ fn unsupported_settings_are_refused_by_name() {
     }
     // two cameras
     let mut v: serde_json::Value = serde_json::from_str(&config_text()).unwrap();
-    v["input_features"]["observation.images.wrist"] = json!({"type": "VISUAL", "shape": [3, 96, 96]});
+    v["input_features"]["observation.images.wrist"] =
+        json!({"type": "VISUAL", "shape": [3, 96, 96]});
     let e = parse_config(&v.to_string()).unwrap_err();
-    assert!(matches!(&e, ConvertError::Unsupported { setting, .. } if setting == "input_features"), "{e}");
+    assert!(
+        matches!(&e, ConvertError::Unsupported { setting, .. } if setting == "input_features"),
+        "{e}"
+    );
     assert!(e.to_string().contains("camera"), "{e}");
     // environment state
     let mut v: serde_json::Value = serde_json::from_str(&config_text()).unwrap();
     v["input_features"]["observation.environment_state"] = json!({"type": "ENV", "shape": [16]});
-    assert!(matches!(parse_config(&v.to_string()), Err(ConvertError::Unsupported { .. })));
+    assert!(matches!(
+        parse_config(&v.to_string()),
+        Err(ConvertError::Unsupported { .. })
+    ));
     // missing field: never a default
     let mut v: serde_json::Value = serde_json::from_str(&config_text()).unwrap();
     v.as_object_mut().unwrap().remove("horizon");
-    assert!(matches!(parse_config(&v.to_string()), Err(ConvertError::MissingField(f)) if f == "horizon"));
+    assert!(
+        matches!(parse_config(&v.to_string()), Err(ConvertError::MissingField(f)) if f == "horizon")
+    );
     // horizon not a multiple of 2^levels
-    assert!(matches!(parse_config(&with("horizon", json!(12))), Err(ConvertError::BadField { .. })));
+    assert!(matches!(
+        parse_config(&with("horizon", json!(12))),
+        Err(ConvertError::BadField { .. })
+    ));
     // crop larger than the image
-    assert!(matches!(parse_config(&with("crop_shape", json!([100, 84]))), Err(ConvertError::BadField { .. })));
+    assert!(matches!(
+        parse_config(&with("crop_shape", json!([100, 84]))),
+        Err(ConvertError::BadField { .. })
+    ));
 }
 
 #[test]
@@ -111,7 +147,11 @@ fn missing_tensor_and_wrong_shape_name_the_key() {
     v["kernel_size"] = serde_json::json!(3);
     std::fs::write(dir.join("config.json"), v.to_string()).unwrap();
     match convert_dir(dir, &ConvertOptions::default()) {
-        Err(ConvertError::Shape { key, expected, found }) => {
+        Err(ConvertError::Shape {
+            key,
+            expected,
+            found,
+        }) => {
             assert_eq!(key, "diffusion.unet.down_modules.0.0.conv1.block.0.weight");
             assert_eq!((expected, found), (vec![8, 2, 3], vec![8, 2, 5]));
         }
@@ -124,18 +164,38 @@ fn missing_tensor_and_wrong_shape_name_the_key() {
     write_all(&dir.join("model.safetensors"), &m);
     match convert_dir(dir, &ConvertOptions::default()) {
         Err(e @ ConvertError::MissingKey { .. }) => {
-            assert!(e.to_string().contains("diffusion.unet.mid_modules.1.cond_encoder.1.bias"), "{e}")
+            assert!(
+                e.to_string()
+                    .contains("diffusion.unet.mid_modules.1.cond_encoder.1.bias"),
+                "{e}"
+            )
         }
         other => panic!("{other:?}"),
     }
     // NaN in a weight
     let mut m = read_all(&dir.join("model.safetensors"));
-    m.insert("diffusion.unet.mid_modules.1.cond_encoder.1.bias".into(), (safetensors::Dtype::F32, vec![32], [f32::NAN; 32].iter().flat_map(|v| v.to_le_bytes()).collect()));
+    m.insert(
+        "diffusion.unet.mid_modules.1.cond_encoder.1.bias".into(),
+        (
+            safetensors::Dtype::F32,
+            vec![32],
+            [f32::NAN; 32]
+                .iter()
+                .flat_map(|v| v.to_le_bytes())
+                .collect(),
+        ),
+    );
     write_all(&dir.join("model.safetensors"), &m);
-    assert!(matches!(convert_dir(dir, &ConvertOptions::default()), Err(ConvertError::NonFinite { index: 0, .. })));
+    assert!(matches!(
+        convert_dir(dir, &ConvertOptions::default()),
+        Err(ConvertError::NonFinite { index: 0, .. })
+    ));
     // garbage safetensors
     std::fs::write(dir.join("model.safetensors"), b"not a safetensors file").unwrap();
-    assert!(matches!(convert_dir(dir, &ConvertOptions::default()), Err(ConvertError::Safetensors { .. })));
+    assert!(matches!(
+        convert_dir(dir, &ConvertOptions::default()),
+        Err(ConvertError::Safetensors { .. })
+    ));
 }
 
 #[test]
@@ -144,15 +204,34 @@ fn ddim_steps_default_and_override() {
     // Push-T config says DDPM → 10 DDIM steps by default
     let c = convert_dir(tmp.path(), &ConvertOptions::default()).unwrap();
     assert_eq!(c.ddim_steps, 10);
-    let c = convert_dir(tmp.path(), &ConvertOptions { ddim_steps: Some(25) }).unwrap();
+    let c = convert_dir(
+        tmp.path(),
+        &ConvertOptions {
+            ddim_steps: Some(25),
+        },
+    )
+    .unwrap();
     assert_eq!(c.ddim_steps, 25);
-    assert!(convert_dir(tmp.path(), &ConvertOptions { ddim_steps: Some(101) }).is_err());
+    assert!(convert_dir(
+        tmp.path(),
+        &ConvertOptions {
+            ddim_steps: Some(101)
+        }
+    )
+    .is_err());
     // a DDIM config with num_inference_steps uses it
-    let mut v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(tmp.path().join("config.json")).unwrap()).unwrap();
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(tmp.path().join("config.json")).unwrap())
+            .unwrap();
     v["noise_scheduler_type"] = serde_json::json!("DDIM");
     v["num_inference_steps"] = serde_json::json!(7);
     std::fs::write(tmp.path().join("config.json"), v.to_string()).unwrap();
-    assert_eq!(convert_dir(tmp.path(), &ConvertOptions::default()).unwrap().ddim_steps, 7);
+    assert_eq!(
+        convert_dir(tmp.path(), &ConvertOptions::default())
+            .unwrap()
+            .ddim_steps,
+        7
+    );
 }
 
 /// MAC counts of `wrist inspect` equal the spec's (shared/spec/lerobot-diffusion.md §6, measured
@@ -160,7 +239,11 @@ fn ddim_steps_default_and_override() {
 #[test]
 fn mac_counts_match_spec() {
     let mut v: serde_json::Value = serde_json::from_str(&config_text()).unwrap();
-    for (dims, per_step) in [([512, 1024, 2048], 1_169_522_688u64), ([256, 512, 1024], 294_371_328), ([64, 128, 256], 19_230_720)] {
+    for (dims, per_step) in [
+        ([512, 1024, 2048], 1_169_522_688u64),
+        ([256, 512, 1024], 294_371_328),
+        ([64, 128, 256], 19_230_720),
+    ] {
         v["down_dims"] = serde_json::json!(dims);
         let cfg = parse_config(&v.to_string()).unwrap().model;
         let m = wrist_convert::inspect::macs(&cfg);

@@ -42,7 +42,9 @@ fn select_action_allocates_nothing() {
     let mut arena = AlignedBytes::zeroed(need);
     let mut p = Policy::new(blob.as_slice(), arena.as_mut_slice()).unwrap();
     let cfg = p.config().clone();
-    let frames: Vec<Vec<u8>> = (0..20).map(|s| vec![(s * 11) as u8; cfg.image.frame_bytes()]).collect();
+    let frames: Vec<Vec<u8>> = (0..20)
+        .map(|s| vec![(s * 11) as u8; cfg.image.frame_bytes()])
+        .collect();
     let noise = vec![0.25f32; cfg.chunk_len()];
     let mut chunk = vec![0.0f32; cfg.chunk_len()];
     let mut act = [0.0f32; 2];
@@ -50,13 +52,35 @@ fn select_action_allocates_nothing() {
     let mut chunks = 0;
     for (s, f) in frames.iter().enumerate() {
         let state = [s as f32 * 10.0, 200.0];
-        let info = p.select_action(&Observation { image: f, state: &state }, if s % 3 == 0 { Some(&noise) } else { None }, &mut act).unwrap();
+        let info = p
+            .select_action(
+                &Observation {
+                    image: f,
+                    state: &state,
+                },
+                if s % 3 == 0 { Some(&noise) } else { None },
+                &mut act,
+            )
+            .unwrap();
         chunks += info.chunk_computed as usize;
     }
-    let w = [Observation { image: &frames[0], state: &[1.0, 2.0] }, Observation { image: &frames[1], state: &[3.0, 4.0] }];
+    let w = [
+        Observation {
+            image: &frames[0],
+            state: &[1.0, 2.0],
+        },
+        Observation {
+            image: &frames[1],
+            state: &[3.0, 4.0],
+        },
+    ];
     p.predict_chunk(&w, &noise, &mut chunk).unwrap();
     p.reset();
     ARMED.store(false, Ordering::SeqCst);
     assert_eq!(chunks, 3);
-    assert_eq!(COUNT.load(Ordering::SeqCst), 0, "heap allocations during control");
+    assert_eq!(
+        COUNT.load(Ordering::SeqCst),
+        0,
+        "heap allocations during control"
+    );
 }

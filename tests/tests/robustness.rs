@@ -42,7 +42,13 @@ fn wrong_version() {
     let mut b = blob().to_vec();
     b[8..12].copy_from_slice(&(FORMAT_VERSION + 1).to_le_bytes());
     fix_crc(&mut b);
-    assert_eq!(load(&b), Err(Error::UnsupportedVersion { found: FORMAT_VERSION + 1, supported: FORMAT_VERSION }));
+    assert_eq!(
+        load(&b),
+        Err(Error::UnsupportedVersion {
+            found: FORMAT_VERSION + 1,
+            supported: FORMAT_VERSION
+        })
+    );
 }
 
 #[test]
@@ -52,7 +58,9 @@ fn corrupted_byte_fails_checksum() {
         let mut b = b0.to_vec();
         b[pos] ^= 0x40;
         match load(&b) {
-            Err(Error::Checksum { .. }) | Err(Error::InvalidField { .. }) | Err(Error::Truncated { .. }) => {}
+            Err(Error::Checksum { .. })
+            | Err(Error::InvalidField { .. })
+            | Err(Error::Truncated { .. }) => {}
             other => panic!("flip at {pos}: {other:?}"),
         }
     }
@@ -69,14 +77,37 @@ fn truncated_at_every_section_boundary() {
     let header_end = PREAMBLE_LEN + u32::from_le_bytes(b[12..16].try_into().unwrap()) as usize;
     let woff = u64_at(b, 16);
     let wlen = u64_at(b, 24);
-    for cut in [0, 1, 8, 31, 32, 33, header_end - 1, header_end, woff, woff + 1, woff + wlen / 2, woff + wlen, b.len() - 1] {
+    for cut in [
+        0,
+        1,
+        8,
+        31,
+        32,
+        33,
+        header_end - 1,
+        header_end,
+        woff,
+        woff + 1,
+        woff + wlen / 2,
+        woff + wlen,
+        b.len() - 1,
+    ] {
         let r = load(&b[..cut]);
-        assert!(matches!(r, Err(Error::Truncated { .. })), "cut at {cut}: {r:?}");
+        assert!(
+            matches!(r, Err(Error::Truncated { .. })),
+            "cut at {cut}: {r:?}"
+        );
     }
     // trailing garbage is refused too
     let mut long = b.to_vec();
     long.extend_from_slice(&[0; 8]);
-    assert!(matches!(load(&long), Err(Error::InvalidField { field: "weights_len", .. })));
+    assert!(matches!(
+        load(&long),
+        Err(Error::InvalidField {
+            field: "weights_len",
+            ..
+        })
+    ));
 }
 
 #[test]
@@ -87,19 +118,28 @@ fn misaligned_blob_and_arena() {
     let mut arena = AlignedBytes::zeroed(64 << 20);
     assert_eq!(
         Policy::new(&shifted.as_slice()[1..], arena.as_mut_slice()).err(),
-        Some(Error::Misaligned { what: "blob", align: 4 })
+        Some(Error::Misaligned {
+            what: "blob",
+            align: 4
+        })
     );
     let a = AlignedBytes::from_slice(b);
     let need = Policy::arena_bytes(a.as_slice()).unwrap();
     let mut arena = AlignedBytes::zeroed(need + 1);
     assert_eq!(
         Policy::new(a.as_slice(), &mut arena.as_mut_slice()[1..]).err(),
-        Some(Error::Misaligned { what: "arena", align: 4 })
+        Some(Error::Misaligned {
+            what: "arena",
+            align: 4
+        })
     );
     let mut small = AlignedBytes::zeroed(need - 1);
     assert_eq!(
         Policy::new(a.as_slice(), small.as_mut_slice()).err(),
-        Some(Error::ArenaTooSmall { needed: need as u64, got: need as u64 - 1 })
+        Some(Error::ArenaTooSmall {
+            needed: need as u64,
+            got: need as u64 - 1
+        })
     );
 }
 
@@ -126,10 +166,28 @@ fn hostile_headers() {
     assert!(matches!(r, Err(Error::TensorBounds { index: 2 })), "{r:?}");
     // absurd arena size
     let r = load(&rebuild_blob(b, |h, _| h.arena_bytes = u64::MAX));
-    assert!(matches!(r, Err(Error::InvalidField { field: "arena_bytes", .. })), "{r:?}");
+    assert!(
+        matches!(
+            r,
+            Err(Error::InvalidField {
+                field: "arena_bytes",
+                ..
+            })
+        ),
+        "{r:?}"
+    );
     // arena size that disagrees with the plan
     let r = load(&rebuild_blob(b, |h, _| h.arena_bytes -= 4));
-    assert!(matches!(r, Err(Error::InvalidField { field: "arena_bytes", .. })), "{r:?}");
+    assert!(
+        matches!(
+            r,
+            Err(Error::InvalidField {
+                field: "arena_bytes",
+                ..
+            })
+        ),
+        "{r:?}"
+    );
     // tensor count that disagrees with the table
     let r = load(&rebuild_blob(b, |_, e| {
         e.pop();
@@ -146,31 +204,84 @@ fn hostile_headers() {
     let r = load(&rebuild_blob(b, |_, e| {
         e[0].shape = [64, 3, 49, 1];
     }));
-    assert!(matches!(r, Err(Error::TensorShape { index: 0, .. })), "{r:?}");
+    assert!(
+        matches!(r, Err(Error::TensorShape { index: 0, .. })),
+        "{r:?}"
+    );
     // config fields out of range
     let r = load(&rebuild_blob(b, |h, _| h.model.horizon = 15));
-    assert!(matches!(r, Err(Error::InvalidField { field: "horizon", .. })), "{r:?}");
+    assert!(
+        matches!(
+            r,
+            Err(Error::InvalidField {
+                field: "horizon",
+                ..
+            })
+        ),
+        "{r:?}"
+    );
     let r = load(&rebuild_blob(b, |h, _| h.model.n_obs_steps = 0));
-    assert!(matches!(r, Err(Error::InvalidField { field: "n_obs_steps", .. })), "{r:?}");
-    let r = load(&rebuild_blob(b, |h, _| h.schedule.steps[0].sqrt_alpha_prod = f32::NAN));
-    assert!(matches!(r, Err(Error::InvalidField { field: "schedule.steps", .. })), "{r:?}");
+    assert!(
+        matches!(
+            r,
+            Err(Error::InvalidField {
+                field: "n_obs_steps",
+                ..
+            })
+        ),
+        "{r:?}"
+    );
+    let r = load(&rebuild_blob(b, |h, _| {
+        h.schedule.steps[0].sqrt_alpha_prod = f32::NAN
+    }));
+    assert!(
+        matches!(
+            r,
+            Err(Error::InvalidField {
+                field: "schedule.steps",
+                ..
+            })
+        ),
+        "{r:?}"
+    );
     let r = load(&rebuild_blob(b, |h, _| h.schedule.steps.clear()));
-    assert!(matches!(r, Err(Error::InvalidField { field: "schedule.steps", .. })), "{r:?}");
+    assert!(
+        matches!(
+            r,
+            Err(Error::InvalidField {
+                field: "schedule.steps",
+                ..
+            })
+        ),
+        "{r:?}"
+    );
     let r = load(&rebuild_blob(b, |h, _| {
         if let wrist_runtime::config::Norm::MinMax { min, .. } = &mut h.norm.state {
             min[0] = f32::INFINITY;
         }
     }));
-    assert!(matches!(r, Err(Error::NonFiniteWeight { what: "norm.state" })), "{r:?}");
+    assert!(
+        matches!(r, Err(Error::NonFiniteWeight { what: "norm.state" })),
+        "{r:?}"
+    );
     // header_len pointing past the blob
     let mut h = b.to_vec();
     h[12..16].copy_from_slice(&u32::MAX.to_le_bytes());
     fix_crc(&mut h);
-    assert!(matches!(load(&h), Err(Error::InvalidField { field: "header_len", .. })));
+    assert!(matches!(
+        load(&h),
+        Err(Error::InvalidField {
+            field: "header_len",
+            ..
+        })
+    ));
     let mut h = b.to_vec();
     h[12..16].copy_from_slice(&(1u32 << 19).to_le_bytes());
     fix_crc(&mut h);
-    assert!(matches!(load(&h), Err(Error::Truncated { .. }) | Err(Error::InvalidField { .. })));
+    assert!(matches!(
+        load(&h),
+        Err(Error::Truncated { .. }) | Err(Error::InvalidField { .. })
+    ));
 }
 
 /// Tiny xorshift for reproducible mutations.
@@ -221,28 +332,109 @@ fn bad_inputs_are_typed_errors_and_lose_nothing() {
     let cfg = p.config().clone();
     let img = frame(&cfg, 100);
     let mut act = [0.0f32; 2];
-    let good = Observation { image: &img, state: &[200.0, 300.0] };
+    let good = Observation {
+        image: &img,
+        state: &[200.0, 300.0],
+    };
     let short = &img[..img.len() - 3];
     let cases: Vec<(Observation<'_>, Option<Vec<f32>>, Error)> = vec![
-        (Observation { image: short, ..good }, None, Error::InputSize { what: "image", expected: img.len() as u32, got: short.len() as u32 }),
-        (Observation { state: &[1.0], ..good }, None, Error::InputSize { what: "state", expected: 2, got: 1 }),
-        (Observation { state: &[f32::NAN, 1.0], ..good }, None, Error::NonFiniteInput { what: "state", index: 0 }),
-        (Observation { state: &[1.0, f32::INFINITY], ..good }, None, Error::NonFiniteInput { what: "state", index: 1 }),
-        (good, Some(vec![0.0; 3]), Error::InputSize { what: "noise", expected: cfg.chunk_len() as u32, got: 3 }),
-        (good, Some({ let mut n = vec![0.0; cfg.chunk_len()]; n[5] = f32::NEG_INFINITY; n }), Error::NonFiniteInput { what: "noise", index: 5 }),
+        (
+            Observation {
+                image: short,
+                ..good
+            },
+            None,
+            Error::InputSize {
+                what: "image",
+                expected: img.len() as u32,
+                got: short.len() as u32,
+            },
+        ),
+        (
+            Observation {
+                state: &[1.0],
+                ..good
+            },
+            None,
+            Error::InputSize {
+                what: "state",
+                expected: 2,
+                got: 1,
+            },
+        ),
+        (
+            Observation {
+                state: &[f32::NAN, 1.0],
+                ..good
+            },
+            None,
+            Error::NonFiniteInput {
+                what: "state",
+                index: 0,
+            },
+        ),
+        (
+            Observation {
+                state: &[1.0, f32::INFINITY],
+                ..good
+            },
+            None,
+            Error::NonFiniteInput {
+                what: "state",
+                index: 1,
+            },
+        ),
+        (
+            good,
+            Some(vec![0.0; 3]),
+            Error::InputSize {
+                what: "noise",
+                expected: cfg.chunk_len() as u32,
+                got: 3,
+            },
+        ),
+        (
+            good,
+            Some({
+                let mut n = vec![0.0; cfg.chunk_len()];
+                n[5] = f32::NEG_INFINITY;
+                n
+            }),
+            Error::NonFiniteInput {
+                what: "noise",
+                index: 5,
+            },
+        ),
     ];
     for (obs, noise, want) in &cases {
         assert_eq!(p.select_action(obs, noise.as_deref(), &mut act), Err(*want));
         let msg = want.to_string();
         assert!(!msg.is_empty());
     }
-    assert_eq!(p.select_action(&good, None, &mut [0.0; 3]), Err(Error::InputSize { what: "action output", expected: 2, got: 3 }));
+    assert_eq!(
+        p.select_action(&good, None, &mut [0.0; 3]),
+        Err(Error::InputSize {
+            what: "action output",
+            expected: 2,
+            got: 3
+        })
+    );
     // After the errors the policy behaves exactly like a fresh one.
-    let noise: Vec<f32> = (0..cfg.chunk_len()).map(|i| (i as f32 * 0.37).sin()).collect();
+    let noise: Vec<f32> = (0..cfg.chunk_len())
+        .map(|i| (i as f32 * 0.37).sin())
+        .collect();
     let mut seq_a = Vec::new();
     for s in 0..10 {
         let im = frame(&cfg, 60 + 10 * s as u8);
-        p.select_action(&Observation { image: &im, state: &[100.0 + s as f32, 250.0] }, Some(&noise), &mut act).unwrap();
+        p.select_action(
+            &Observation {
+                image: &im,
+                state: &[100.0 + s as f32, 250.0],
+            },
+            Some(&noise),
+            &mut act,
+        )
+        .unwrap();
         seq_a.extend_from_slice(&act);
     }
     let mut arena2 = AlignedBytes::zeroed(need);
@@ -250,12 +442,31 @@ fn bad_inputs_are_typed_errors_and_lose_nothing() {
     let mut seq_b = Vec::new();
     for s in 0..10 {
         let im = frame(&cfg, 60 + 10 * s as u8);
-        q.select_action(&Observation { image: &im, state: &[100.0 + s as f32, 250.0] }, Some(&noise), &mut act).unwrap();
+        q.select_action(
+            &Observation {
+                image: &im,
+                state: &[100.0 + s as f32, 250.0],
+            },
+            Some(&noise),
+            &mut act,
+        )
+        .unwrap();
         seq_b.extend_from_slice(&act);
     }
-    assert_eq!(seq_a, seq_b, "bitwise equal after rejected inputs, and across instances");
+    assert_eq!(
+        seq_a, seq_b,
+        "bitwise equal after rejected inputs, and across instances"
+    );
     // Out-of-range states are allowed (normalised values outside [-1, 1]).
-    p.select_action(&Observation { image: &img, state: &[5000.0, -300.0] }, None, &mut act).unwrap();
+    p.select_action(
+        &Observation {
+            image: &img,
+            state: &[5000.0, -300.0],
+        },
+        None,
+        &mut act,
+    )
+    .unwrap();
     assert!(act.iter().all(|v| v.is_finite()));
 }
 
@@ -274,7 +485,15 @@ fn deterministic_across_runs_and_instances() {
             p.reset();
             for s in 0..9 {
                 let im = frame(&cfg, 30 + 20 * s as u8);
-                p.select_action(&Observation { image: &im, state: &[50.0 * s as f32, 10.0 * rep as f32] }, None, &mut act).unwrap();
+                p.select_action(
+                    &Observation {
+                        image: &im,
+                        state: &[50.0 * s as f32, 10.0 * rep as f32],
+                    },
+                    None,
+                    &mut act,
+                )
+                .unwrap();
                 out.extend(act.iter().map(|v| v.to_bits()));
             }
         }
@@ -292,12 +511,31 @@ fn predict_chunk_equals_select_action_chunk() {
     let mut arena = AlignedBytes::zeroed(need);
     let mut p = Policy::new(a.as_slice(), arena.as_mut_slice()).unwrap();
     let cfg = p.config().clone();
-    let noise: Vec<f32> = (0..cfg.chunk_len()).map(|i| (i as f32 * 0.71).cos()).collect();
+    let noise: Vec<f32> = (0..cfg.chunk_len())
+        .map(|i| (i as f32 * 0.71).cos())
+        .collect();
     let f0 = frame(&cfg, 90);
     let mut act = [0.0f32; 2];
-    p.select_action(&Observation { image: &f0, state: &[120.0, 140.0] }, Some(&noise), &mut act).unwrap();
+    p.select_action(
+        &Observation {
+            image: &f0,
+            state: &[120.0, 140.0],
+        },
+        Some(&noise),
+        &mut act,
+    )
+    .unwrap();
     let from_queue = p.last_chunk().to_vec();
-    let w = [Observation { image: &f0, state: &[120.0, 140.0] }, Observation { image: &f0, state: &[120.0, 140.0] }];
+    let w = [
+        Observation {
+            image: &f0,
+            state: &[120.0, 140.0],
+        },
+        Observation {
+            image: &f0,
+            state: &[120.0, 140.0],
+        },
+    ];
     let mut chunk = vec![0.0; cfg.chunk_len()];
     p.predict_chunk(&w, &noise, &mut chunk).unwrap();
     assert_eq!(chunk, from_queue);

@@ -27,20 +27,21 @@ pub fn relu_inplace(x: &mut [f32]) {
 mod tests {
     use super::*;
     #[test]
-    fn mish_values() {
-        // Reference values: x * tanh(log1p(exp(x))) in float64, rounded to f32.
-        let cases: [(f32, f64); 5] = [
-            (0.0, 0.0),
-            (1.0, 0.865_098_388_677_5),
-            (-1.0, -0.303_401_368_330_1),
-            (5.0, 4.999_329_299_739),
-            (-20.0, -4.122_307_244_877e-8),
-        ];
-        for (x, want) in cases {
+    fn mish_matches_f64_reference() {
+        // Reference: the same formula in float64 (libm's f64 functions), rounded once.
+        let mut x = -30.0f32;
+        while x < 30.0 {
+            let r = x as f64 * libm::tanh(libm::log1p(libm::exp(x as f64)));
             let got = mish(x) as f64;
-            assert!((got - want).abs() <= 2e-7 * want.abs().max(1e-6), "mish({x}) = {got}, want {want}");
+            assert!(
+                (got - r).abs() <= 4.0 * f32::EPSILON as f64 * r.abs().max(1e-30),
+                "mish({x}) = {got}, want {r}"
+            );
+            x += 0.013;
         }
+        assert_eq!(mish(0.0), 0.0);
         assert_eq!(mish(100.0), 100.0);
+        assert!(mish(-200.0) == 0.0 || mish(-200.0).abs() < 1e-30);
     }
     #[test]
     fn relu() {

@@ -37,7 +37,11 @@ pub fn conv1d(
         for i in 0..cin {
             for kk in 0..k {
                 let pos = (j * stride + kk) as isize - pad as isize;
-                cj[i * k + kk] = if pos >= 0 && (pos as usize) < t { x[i * t + pos as usize] } else { 0.0 };
+                cj[i * k + kk] = if pos >= 0 && (pos as usize) < t {
+                    x[i * t + pos as usize]
+                } else {
+                    0.0
+                };
             }
         }
     }
@@ -53,7 +57,14 @@ pub fn conv1d(
 /// ConvTranspose1d(c_in → c_out, kernel 4, stride 2, padding 1): y (c_out, 2t),
 /// y[o, j] = b[o] + Σ_i Σ_κ x[i, n]·W[i, o, κ] over j = 2n − 1 + κ. `w` is (c_in, c_out, 4) as
 /// PyTorch stores it.
-pub fn conv_transpose1d_k4s2p1(x: &[f32], cin: usize, t: usize, w: &[f32], b: &[f32], y: &mut [f32]) {
+pub fn conv_transpose1d_k4s2p1(
+    x: &[f32],
+    cin: usize,
+    t: usize,
+    w: &[f32],
+    b: &[f32],
+    y: &mut [f32],
+) {
     let cout = b.len();
     let to = 2 * t;
     debug_assert_eq!(x.len(), cin * t);
@@ -102,7 +113,18 @@ mod tests {
             let t_out = (t + 2 * pad - k) / stride + 1;
             let mut col = [0.0; 256];
             let mut y = [0.0; 64];
-            conv1d(&x, cin, t, &w[..cout * cin * k], Some(&b), k, stride, pad, &mut col, &mut y[..cout * t_out]);
+            conv1d(
+                &x,
+                cin,
+                t,
+                &w[..cout * cin * k],
+                Some(&b),
+                k,
+                stride,
+                pad,
+                &mut col,
+                &mut y[..cout * t_out],
+            );
             for o in 0..cout {
                 for j in 0..t_out {
                     let mut acc = b[o] as f64;
@@ -114,7 +136,10 @@ mod tests {
                             }
                         }
                     }
-                    assert!((y[o * t_out + j] as f64 - acc).abs() < 1e-5, "k{k} s{stride}");
+                    assert!(
+                        (y[o * t_out + j] as f64 - acc).abs() < 1e-5,
+                        "k{k} s{stride}"
+                    );
                 }
             }
         }

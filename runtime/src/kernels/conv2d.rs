@@ -41,7 +41,11 @@ fn valid_range(n_out: usize, n_in: usize, kk: usize, s: usize, p: usize) -> (usi
     // o·s + kk ≥ p  ⇔  o ≥ ceil((p − kk)/s)
     let lo = if kk >= p { 0 } else { (p - kk).div_ceil(s) };
     // o·s + kk − p ≤ n_in − 1  ⇔  o ≤ (n_in − 1 + p − kk)/s
-    let hi = if n_in + p < kk + 1 { 0 } else { ((n_in - 1 + p - kk) / s + 1).min(n_out) };
+    let hi = if n_in + p < kk + 1 {
+        0
+    } else {
+        ((n_in - 1 + p - kk) / s + 1).min(n_out)
+    };
     (lo.min(hi), hi)
 }
 
@@ -126,13 +130,26 @@ mod tests {
         let wt: [f32; 3 * 2 * 49] = core::array::from_fn(|i| ((i * 13 % 11) as f32 - 5.0) * 0.05);
         let b = [0.1, -0.2, 0.3];
         for (k, stride, pad) in [(7, 2, 3), (3, 1, 1), (3, 2, 1), (1, 2, 0), (1, 1, 0)] {
-            let s = Conv2dShape { cin: 2, h: 9, w: 11, cout: 3, k, stride, pad };
+            let s = Conv2dShape {
+                cin: 2,
+                h: 9,
+                w: 11,
+                cout: 3,
+                k,
+                stride,
+                pad,
+            };
             let n = s.out_len();
             let mut y = [0.0f32; 512];
             conv2d(&x, s, &wt[..3 * 2 * k * k], Some(&b), &mut y[..n]);
             let want = naive(&x, s, &wt[..3 * 2 * k * k], Some(&b));
             for i in 0..n {
-                assert!((y[i] - want[i]).abs() < 1e-5, "k{k} s{stride} p{pad} at {i}: {} vs {}", y[i], want[i]);
+                assert!(
+                    (y[i] - want[i]).abs() < 1e-5,
+                    "k{k} s{stride} p{pad} at {i}: {} vs {}",
+                    y[i],
+                    want[i]
+                );
             }
         }
     }

@@ -3,7 +3,14 @@
 /// GroupNorm in place over `x` laid out (C, L): `groups` groups of C/groups consecutive channels;
 /// statistics per group over (C/groups)·L values, biased variance, accumulated in f64;
 /// y = (x − μ)·rstd·γ_c + β_c with rstd = 1/√(σ² + eps).
-pub fn group_norm(x: &mut [f32], channels: usize, groups: usize, gamma: &[f32], beta: &[f32], eps: f32) {
+pub fn group_norm(
+    x: &mut [f32],
+    channels: usize,
+    groups: usize,
+    gamma: &[f32],
+    beta: &[f32],
+    eps: f32,
+) {
     let l = x.len() / channels;
     let cpg = channels / groups;
     debug_assert_eq!(x.len(), channels * l);
@@ -12,7 +19,11 @@ pub fn group_norm(x: &mut [f32], channels: usize, groups: usize, gamma: &[f32], 
         let block = &mut x[g * cpg * l..(g + 1) * cpg * l];
         let n = block.len() as f64;
         let mean = block.iter().map(|&v| v as f64).sum::<f64>() / n;
-        let var = block.iter().map(|&v| (v as f64 - mean) * (v as f64 - mean)).sum::<f64>() / n;
+        let var = block
+            .iter()
+            .map(|&v| (v as f64 - mean) * (v as f64 - mean))
+            .sum::<f64>()
+            / n;
         let rstd = (1.0 / libm::sqrt(var + eps as f64)) as f32;
         let mean = mean as f32;
         for (ci, row) in block.chunks_exact_mut(l).enumerate() {
@@ -33,7 +44,16 @@ mod tests {
         let mut x = [1.0, 2.0, 3.0, 4.0, 10.0, 10.0, 20.0, 20.0];
         group_norm(&mut x, 4, 2, &[1.0; 4], &[0.0, 0.0, 1.0, 1.0], 0.0);
         let s = (1.25f32).sqrt();
-        let want = [-1.5 / s, -0.5 / s, 0.5 / s, 1.5 / s, -1.0 + 1.0, -1.0 + 1.0, 2.0, 2.0];
+        let want = [
+            -1.5 / s,
+            -0.5 / s,
+            0.5 / s,
+            1.5 / s,
+            -1.0 + 1.0,
+            -1.0 + 1.0,
+            2.0,
+            2.0,
+        ];
         for (a, b) in x.iter().zip(want) {
             assert!((a - b).abs() < 1e-6, "{x:?}");
         }
