@@ -526,6 +526,9 @@ fn hv(
         .map_err(|_| ConvertError::Stats("statistics longer than 32 values".into()))
 }
 
+/// Two statistics of a feature (mean/std or min/max).
+type StatPair = (Vec<f32>, Vec<f32>);
+
 /// Looks up one statistic (`mean`, `min`, …) of a feature.
 type StatLookup<'a> = dyn Fn(&str) -> Result<Option<Vec<f32>>, ConvertError> + 'a;
 
@@ -548,44 +551,40 @@ fn make_norm(
             None => Ok(None),
         }
     };
+    // Both statistics present → the mode; neither → identity (LeRobot passes a feature without
+    // statistics through); one of the two → an error.
+    let mut pair = |a: &str, b: &str| -> Result<Option<StatPair>, ConvertError> {
+        match (need(a)?, need(b)?) {
+            (Some(x), Some(y)) => Ok(Some((x, y))),
+            (None, None) => {
+                warnings.push(format!(
+                    "no statistics for `{key}`: it passes through unnormalised (as LeRobot does)"
+                ));
+                Ok(None)
+            }
+            _ => Err(ConvertError::Stats(format!(
+                "`{key}` uses {mode} but lacks {a} or {b}"
+            ))),
+        }
+    };
     Ok(match mode {
         "IDENTITY" => Norm::Identity,
-        "MEAN_STD" => {
-            match (need("mean")?, need("std")?) {
-                (Some(m), Some(s)) => Norm::MeanStd {
-                    mean: hv(&m)?,
-                    std: hv(&s)?,
-                    eps,
-                },
-                (None, None) => {
-                    warnings.push(format!("no statistics for `{key}`: it passes through unnormalised (as LeRobot does)"));
-                    Norm::Identity
-                }
-                _ => {
-                    return Err(ConvertError::Stats(format!(
-                        "`{key}` uses MEAN_STD but lacks mean or std"
-                    )))
-                }
-            }
-        }
-        "MIN_MAX" => {
-            match (need("min")?, need("max")?) {
-                (Some(a), Some(b)) => Norm::MinMax {
-                    min: hv(&a)?,
-                    max: hv(&b)?,
-                    eps,
-                },
-                (None, None) => {
-                    warnings.push(format!("no statistics for `{key}`: it passes through unnormalised (as LeRobot does)"));
-                    Norm::Identity
-                }
-                _ => {
-                    return Err(ConvertError::Stats(format!(
-                        "`{key}` uses MIN_MAX but lacks min or max"
-                    )))
-                }
-            }
-        }
+        "MEAN_STD" => match pair("mean", "std")? {
+            Some((m, s)) => Norm::MeanStd {
+                mean: hv(&m)?,
+                std: hv(&s)?,
+                eps,
+            },
+            None => Norm::Identity,
+        },
+        "MIN_MAX" => match pair("min", "max")? {
+            Some((a, b)) => Norm::MinMax {
+                min: hv(&a)?,
+                max: hv(&b)?,
+                eps,
+            },
+            None => Norm::Identity,
+        },
         other => {
             return Err(unsupported(
                 "normalization mode",

@@ -187,35 +187,20 @@ pub fn write_outputs(
         cfg.global_cond_dim(),
     );
     let k = o.chunks;
-    let items: Vec<(&str, Vec<usize>, &Vec<f32>)> = vec![
-        ("action", vec![steps, a], &o.action),
-        ("chunk", vec![k, hz, a], &o.chunk),
-        ("features", vec![k, n_obs, f], &o.features),
-        ("global_cond", vec![k, g], &o.global_cond),
-    ];
-    let bytes: Vec<(String, Vec<usize>, Vec<u8>)> = items
-        .into_iter()
-        .map(|(n, s, d)| {
-            (
-                n.to_string(),
-                s,
-                d.iter().flat_map(|v| v.to_le_bytes()).collect(),
-            )
-        })
-        .collect();
-    let views: Vec<(String, safetensors::tensor::TensorView<'_>)> = bytes
-        .iter()
-        .map(|(n, s, b)| {
-            Ok((
-                n.clone(),
-                safetensors::tensor::TensorView::new(Dtype::F32, s.clone(), b)?,
-            ))
-        })
-        .collect::<Result<_, safetensors::SafeTensorError>>()?;
+    let mut t = std::collections::BTreeMap::new();
+    t.insert("action".to_string(), (vec![steps, a], o.action.clone()));
+    t.insert("chunk".to_string(), (vec![k, hz, a], o.chunk.clone()));
+    t.insert(
+        "features".to_string(),
+        (vec![k, n_obs, f], o.features.clone()),
+    );
+    t.insert(
+        "global_cond".to_string(),
+        (vec![k, g], o.global_cond.clone()),
+    );
     let mut md = HashMap::new();
     md.insert("steps".to_string(), steps.to_string());
     md.insert("chunks".to_string(), k.to_string());
-    safetensors::tensor::serialize_to_file(views, Some(md), path)
-        .with_context(|| format!("writing {}", path.display()))?;
+    crate::wgen::write_f32_safetensors(path, &t, Some(md))?;
     Ok(())
 }

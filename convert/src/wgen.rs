@@ -149,9 +149,11 @@ pub fn pusht_stats() -> BTreeMap<String, (Vec<usize>, Vec<f32>)> {
     m
 }
 
-fn write_f32_safetensors(
+/// Writes named f32 tensors (name → (shape, values)) as a safetensors file.
+pub fn write_f32_safetensors(
     path: &Path,
     tensors: &BTreeMap<String, (Vec<usize>, Vec<f32>)>,
+    metadata: Option<std::collections::HashMap<String, String>>,
 ) -> Result<(), ConvertError> {
     let bytes: Vec<(String, Vec<usize>, Vec<u8>)> = tensors
         .iter()
@@ -173,7 +175,7 @@ fn write_f32_safetensors(
             )
         })
         .collect();
-    safetensors::tensor::serialize_to_file(views, None, path).map_err(|e| ConvertError::Io {
+    safetensors::tensor::serialize_to_file(views, metadata, path).map_err(|e| ConvertError::Io {
         path: path.display().to_string(),
         why: e.to_string(),
     })
@@ -239,7 +241,7 @@ pub fn synth_pusht_checkpoint(
         "diffusion.rgb_encoder.pool.pos_grid".into(),
         (vec![fh * fw, 2], grid),
     );
-    write_f32_safetensors(&dir.join("model.safetensors"), &tensors)?;
+    write_f32_safetensors(&dir.join("model.safetensors"), &tensors, None)?;
     std::fs::write(
         dir.join("policy_preprocessor.json"),
         PUSHT_PREPROCESSOR_JSON,
@@ -254,10 +256,12 @@ pub fn synth_pusht_checkpoint(
     write_f32_safetensors(
         &dir.join("policy_preprocessor_step_3_normalizer_processor.safetensors"),
         &stats,
+        None,
     )?;
     write_f32_safetensors(
         &dir.join("policy_postprocessor_step_0_unnormalizer_processor.safetensors"),
         &stats,
+        None,
     )?;
     Ok(())
 }
