@@ -408,12 +408,17 @@ pub struct TensorData {
 }
 
 impl Tensors {
-    /// Maps `path` and checks that it parses.
+    /// Reads `path` and checks that it parses.
     pub fn open(path: &Path) -> Result<Self, ConvertError> {
         let bytes = std::fs::read(path).map_err(|e| ConvertError::Io {
             path: path.display().to_string(),
             why: e.to_string(),
         })?;
+        Self::from_bytes(path, bytes)
+    }
+
+    /// Checks that `bytes` parse as safetensors; `path` names them in messages.
+    pub fn from_bytes(path: &Path, bytes: Vec<u8>) -> Result<Self, ConvertError> {
         safetensors::SafeTensors::deserialize(&bytes).map_err(|e| ConvertError::Safetensors {
             file: path.display().to_string(),
             why: e.to_string(),

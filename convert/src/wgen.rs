@@ -56,9 +56,22 @@ pub fn kept(name: &str) -> bool {
     name.ends_with("pos_grid") || name.ends_with("num_batches_tracked")
 }
 
+/// Largest model a skeleton may describe.
+const MAX_MODEL_BYTES: u64 = 4 << 30;
+
 /// Rebuilds `model.safetensors` from a skeleton: the original header verbatim, kept buffers
 /// copied from the skeleton (in data-offset order), everything else generated with `seed`.
 pub fn materialize(skeleton: &[u8], seed: u64) -> Result<Vec<u8>, ConvertError> {
+    materialize_with_limit(skeleton, seed, MAX_MODEL_BYTES)
+}
+
+/// [`materialize`], refusing skeletons that describe more than `max_bytes` of tensor data (so a
+/// hostile header cannot make it allocate more).
+pub fn materialize_with_limit(
+    skeleton: &[u8],
+    seed: u64,
+    max_bytes: u64,
+) -> Result<Vec<u8>, ConvertError> {
     let err = |why: &str| ConvertError::Safetensors {
         file: "model.skeleton".into(),
         why: why.into(),
@@ -66,7 +79,11 @@ pub fn materialize(skeleton: &[u8], seed: u64) -> Result<Vec<u8>, ConvertError> 
     if skeleton.len() < 8 {
         return Err(err("shorter than 8 bytes"));
     }
-    let hl = u64::from_le_bytes(skeleton[..8].try_into().expect("8 bytes")) as usize;
+    let hl = u64::from_le_bytes(skeleton[..8].try_into().expect("8 bytes"));
+    let hl = usize::try_from(hl)
+        .ok()
+        .filter(|&h| h <= skeleton.len() - 8)
+        .ok_or_else(|| err("header length past the end"))?;
     let hdr = skeleton
         .get(8..8 + hl)
         .ok_or_else(|| err("header length past the end"))?;
@@ -83,15 +100,32 @@ pub fn materialize(skeleton: &[u8], seed: u64) -> Result<Vec<u8>, ConvertError> 
             .as_array()
             .ok_or_else(|| err("shape"))?
             .iter()
-            .map(|d| d.as_u64().unwrap_or(0) as usize)
-            .collect();
+            .map(|d| {
+                d.as_u64()
+                    .map(|d| d as usize)
+                    .ok_or_else(|| err("shape entries must be integers"))
+            })
+            .collect::<Result<_, _>>()?;
         let off = e["data_offsets"]
             .as_array()
             .ok_or_else(|| err("data_offsets"))?;
-        let (a, b) = (
-            off[0].as_u64().unwrap_or(0) as usize,
-            off[1].as_u64().unwrap_or(0) as usize,
-        );
+        let (a, b) = match (
+            off.first().and_then(Value::as_u64),
+            off.get(1).and_then(Value::as_u64),
+        ) {
+            (Some(a), Some(b)) if a <= b && b <= max_bytes => (a as usize, b as usize),
+            _ => {
+                return Err(err(
+                    "data_offsets must be [begin, end] with begin <= end <= the size limit",
+                ))
+            }
+        };
+        let numel = shape.iter().try_fold(1usize, |acc, &d| acc.checked_mul(d));
+        if !kept(name) && numel.and_then(|n| n.checked_mul(4)) != Some(b - a) {
+            return Err(err(
+                "a generated tensor's byte length does not match its F32 shape",
+            ));
+        }
         entries.push((
             a,
             b,

@@ -37,6 +37,8 @@ pub const WEIGHT_ALIGN: usize = 64;
 pub const BLOB_ALIGN: usize = 4;
 /// Largest header accepted.
 pub const MAX_HEADER_LEN: usize = 1 << 20;
+/// Largest arena a blob may ask for.
+pub const MAX_ARENA_BYTES: u64 = 1 << 30;
 /// Most tensors a blob may hold.
 pub const MAX_TENSORS: u32 = 4096;
 
@@ -275,6 +277,14 @@ impl<'a> Blob<'a> {
         )
     }
 
+    /// Validates a header (postcard header + tensor table) and a weight section given
+    /// separately, without the preamble or checksum: the checks [`Blob::parse`] makes after the
+    /// CRC. For fuzzing the validation and for tools that already verified the container.
+    pub fn from_sections(header_bytes: &'a [u8], weights: &'a [u8]) -> Result<Self, Error> {
+        let total = PREAMBLE_LEN + header_bytes.len() + weights.len() + 4;
+        Self::parse_sections(header_bytes, weights, total)
+    }
+
     fn parse_sections(
         header_bytes: &'a [u8],
         weights: &'a [u8],
@@ -469,8 +479,14 @@ pub fn validate_header(h: &Header) -> Result<(), Error> {
     if h.tensor_count > MAX_TENSORS {
         return Err(bad("tensor_count", "more than 4096 tensors"));
     }
-    if h.arena_bytes > (1u64 << 40) {
-        return Err(bad("arena_bytes", "absurdly large (over 1 TiB)"));
+    if h.arena_bytes > MAX_ARENA_BYTES {
+        return Err(bad("arena_bytes", "larger than 1 GiB"));
+    }
+    if h.arena_bytes != crate::arena::plan(m).total_bytes as u64 {
+        return Err(bad(
+            "arena_bytes",
+            "does not match this runtime's memory plan for the config",
+        ));
     }
     Ok(())
 }

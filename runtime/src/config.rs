@@ -277,6 +277,10 @@ impl ModelConfig {
         if h % (1usize << levels) != 0 {
             return Err(("horizon", "must be a multiple of 2^len(down_dims)"));
         }
+        // (checked before the divisibility test below: found by fuzzing, a zero divisor)
+        if u.n_groups == 0 {
+            return Err(("n_groups", "must be positive"));
+        }
         for &d in &u.down_dims {
             if d == 0 || d as usize > MAX_UNET_CHANNELS / 2 {
                 return Err(("down_dims", "each must be in 1..=4096"));
@@ -284,9 +288,6 @@ impl ModelConfig {
             if d % u.n_groups as u32 != 0 {
                 return Err(("n_groups", "must divide every down_dims entry"));
             }
-        }
-        if u.n_groups == 0 {
-            return Err(("n_groups", "must be positive"));
         }
         if u.down_dims[0] % 8 != 0 {
             return Err((

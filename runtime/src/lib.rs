@@ -15,6 +15,7 @@
 //! - [`rng`]: the documented portable noise generator.
 #![no_std]
 #![deny(missing_docs)]
+#![deny(unsafe_code)]
 #![warn(clippy::all)]
 
 #[cfg(feature = "std")]

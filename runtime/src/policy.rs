@@ -135,13 +135,8 @@ impl<'a> Policy<'a> {
     pub fn new(blob: &'a [u8], arena: &'a mut [u8]) -> Result<Self, Error> {
         let parsed = Blob::parse(blob)?;
         let cfg = &parsed.header.model;
+        // Blob::parse checked header.arena_bytes == plan(cfg).total_bytes ≤ MAX_ARENA_BYTES.
         let p = plan(cfg);
-        if parsed.header.arena_bytes != p.total_bytes as u64 {
-            return Err(Error::InvalidField {
-                field: "arena_bytes",
-                reason: "does not match this runtime's memory plan for the config",
-            });
-        }
         if arena.len() < p.total_bytes {
             return Err(Error::ArenaTooSmall {
                 needed: p.total_bytes as u64,
@@ -178,7 +173,8 @@ impl<'a> Policy<'a> {
         })
     }
 
-    /// Arena bytes a blob needs (read from its header, after full validation).
+    /// Arena bytes a blob needs (from its header, after full validation: it equals the memory
+    /// plan of the config and is at most [`crate::blob::MAX_ARENA_BYTES`]).
     pub fn arena_bytes(blob: &[u8]) -> Result<usize, Error> {
         Ok(Blob::parse(blob)?.header.arena_bytes as usize)
     }

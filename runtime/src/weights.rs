@@ -97,6 +97,7 @@ impl<'a> TensorSource<'a> for BlobSource<'a> {
 /// Reinterprets little-endian f32 bytes in place.
 ///
 /// `None` when the slice is not 4-byte aligned or its length is not a multiple of 4.
+#[allow(unsafe_code)]
 pub fn f32_view(bytes: &[u8]) -> Option<&[f32]> {
     #[cfg(target_endian = "big")]
     compile_error!(
@@ -114,6 +115,7 @@ pub fn f32_view(bytes: &[u8]) -> Option<&[f32]> {
 /// Reinterprets an aligned byte buffer as f32s for scratch use.
 ///
 /// `None` when the slice is not 4-byte aligned.
+#[allow(unsafe_code)]
 pub fn f32_view_mut(bytes: &mut [u8]) -> Option<&mut [f32]> {
     if bytes.as_ptr() as usize % core::mem::align_of::<f32>() != 0 {
         return None;
@@ -130,4 +132,31 @@ pub fn join(prefix: &str, suffix: &str) -> Name {
     let _ = n.write_str(prefix);
     let _ = n.write_str(suffix);
     n
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[repr(C, align(8))]
+    struct Buf([u8; 24]);
+
+    #[test]
+    fn f32_view_checks_alignment_and_length() {
+        let mut b = Buf([0; 24]);
+        b.0[4..8].copy_from_slice(&1.5f32.to_le_bytes());
+        let v = f32_view(&b.0).expect("aligned");
+        assert_eq!(v.len(), 6);
+        assert_eq!(v[1], 1.5);
+        assert!(f32_view(&b.0[1..9]).is_none(), "misaligned");
+        assert!(f32_view(&b.0[..6]).is_none(), "not a whole number of f32");
+        assert_eq!(f32_view(&b.0[..0]).map(|v| v.len()), Some(0));
+        let m = f32_view_mut(&mut b.0[8..]).expect("aligned");
+        assert_eq!(m.len(), 4);
+        m[0] = -2.0;
+        assert_eq!(&b.0[8..12], &(-2.0f32).to_le_bytes());
+        assert!(f32_view_mut(&mut b.0[2..]).is_none());
+        // a trailing partial element is not exposed
+        assert_eq!(f32_view_mut(&mut b.0[..7]).map(|v| v.len()), Some(1));
+    }
 }

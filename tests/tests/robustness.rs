@@ -220,6 +220,18 @@ fn hostile_headers() {
         ),
         "{r:?}"
     );
+    // regression (fuzzing, blob_header): n_groups 0 was a division by zero in validation
+    let r = load(&rebuild_blob(b, |h, _| h.model.unet.n_groups = 0));
+    assert!(
+        matches!(
+            r,
+            Err(Error::InvalidField {
+                field: "n_groups",
+                ..
+            })
+        ),
+        "{r:?}"
+    );
     let r = load(&rebuild_blob(b, |h, _| h.model.n_obs_steps = 0));
     assert!(
         matches!(
@@ -540,4 +552,92 @@ fn predict_chunk_equals_select_action_chunk() {
     p.predict_chunk(&w, &noise, &mut chunk).unwrap();
     assert_eq!(chunk, from_queue);
     assert!(Blob::parse(a.as_slice()).is_ok());
+}
+
+#[test]
+fn select_action_before_reset_equals_after_reset() {
+    // A new Policy starts in the reset state: calling select_action without reset() first is
+    // allowed and gives the same actions as after an explicit reset().
+    let a = AlignedBytes::from_slice(blob());
+    let need = Policy::arena_bytes(a.as_slice()).unwrap();
+    let noise: Vec<f32> = (0..32).map(|i| (i as f32 * 0.3).sin()).collect();
+    let run = |reset_first: bool| {
+        let mut arena = AlignedBytes::zeroed(need);
+        let mut p = Policy::new(a.as_slice(), arena.as_mut_slice()).unwrap();
+        let cfg = p.config().clone();
+        if reset_first {
+            p.reset();
+        }
+        let mut out = Vec::new();
+        let mut act = [0.0f32; 2];
+        for s in 0..9 {
+            let im = frame(&cfg, 40 + 5 * s as u8);
+            p.select_action(
+                &Observation {
+                    image: &im,
+                    state: &[60.0, 70.0 + s as f32],
+                },
+                Some(&noise),
+                &mut act,
+            )
+            .unwrap();
+            out.extend(act.iter().map(|v| v.to_bits()));
+        }
+        out
+    };
+    assert_eq!(run(false), run(true));
+}
+
+#[test]
+fn wrong_channel_count_is_a_size_error() {
+    // Frames are HWC u8 RGB: a 4-channel (RGBA) or 1-channel frame of the right H×W is refused.
+    let a = AlignedBytes::from_slice(blob());
+    let need = Policy::arena_bytes(a.as_slice()).unwrap();
+    let mut arena = AlignedBytes::zeroed(need);
+    let mut p = Policy::new(a.as_slice(), arena.as_mut_slice()).unwrap();
+    let cfg = p.config().clone();
+    let hw = cfg.image.height as usize * cfg.image.width as usize;
+    let mut act = [0.0f32; 2];
+    for ch in [1usize, 4] {
+        let im = vec![0u8; hw * ch];
+        let r = p.select_action(
+            &Observation {
+                image: &im,
+                state: &[0.0, 0.0],
+            },
+            None,
+            &mut act,
+        );
+        assert_eq!(
+            r,
+            Err(Error::InputSize {
+                what: "image",
+                expected: (hw * 3) as u32,
+                got: (hw * ch) as u32
+            })
+        );
+    }
+}
+
+#[test]
+fn fuzz_regressions_replay() {
+    // Inputs the fuzz targets once crashed on (tests/fixtures/fuzz-regressions), replayed
+    // through the same entry points: each must now give an error, not a panic.
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/fuzz-regressions");
+    let weights = Blob::parse(b_aligned().as_slice())
+        .unwrap()
+        .weights()
+        .to_vec();
+    let w = AlignedBytes::from_slice(&weights);
+    let mut n = 0;
+    for f in std::fs::read_dir(dir).unwrap() {
+        let f = f.unwrap().path();
+        let name = f.file_name().unwrap().to_string_lossy().to_string();
+        let data = std::fs::read(&f).unwrap();
+        if name.starts_with("blob_header-") {
+            assert!(Blob::from_sections(&data, w.as_slice()).is_err(), "{name}");
+            n += 1;
+        }
+    }
+    assert!(n >= 1);
 }

@@ -1,0 +1,33 @@
+#!/usr/bin/env bash
+# Seeds the fuzz corpora from real artefacts: blob headers of converted (untrained) policies,
+# the golden cases' config.json files, and small safetensors files (processor statistics,
+# model skeletons). Run from the repo root; needs the `wrist` binary (cargo build --release).
+set -euo pipefail
+root=$(cd "$(dirname "$0")/.." && pwd)
+wrist="$root/target/release/wrist"
+[ -x "$wrist" ] || cargo build --release -q -p wrist-convert --manifest-path "$root/Cargo.toml"
+c="$root/fuzz/corpus"
+mkdir -p "$c/blob_header" "$c/policy_inference" "$c/config_json" "$c/safetensors_parse"
+tmp=$(mktemp -d); trap 'rm -rf "$tmp"' EXIT
+header() { # blob → its postcard header + tensor table
+  local n; n=$(od -An -tu4 -j12 -N4 "$1" | tr -d ' ')
+  dd if="$1" of="$2" bs=1 skip=32 count="$n" status=none
+}
+i=0
+for spec in "8,16:4" "8,16:10" "8:3" "16,32,64:2" "8,16,32,64:1"; do
+  dims=${spec%%:*}; steps=${spec##*:}
+  "$wrist" synth --out "$tmp/m$i" --down-dims "$dims" --seed 3 >/dev/null
+  "$wrist" convert "$tmp/m$i" -o "$tmp/b$i.blob" --ddim-steps "$steps" >/dev/null
+  header "$tmp/b$i.blob" "$c/blob_header/real_$i"
+  cp "$c/blob_header/real_$i" "$c/policy_inference/real_$i"
+  i=$((i + 1))
+done
+for f in "$root"/tests/fixtures/policy/*/pretrained_model/config.json; do
+  cp "$f" "$c/config_json/$(basename "$(dirname "$(dirname "$f")")").json"
+done
+# small files only (processor statistics): skeletons share the format but are 25-30 KB of JSON,
+# which slows the fuzzer tenfold
+for f in "$root"/tests/fixtures/policy/*/pretrained_model/*.safetensors; do
+  cp "$f" "$c/safetensors_parse/$(basename "$(dirname "$(dirname "$f")")")_$(basename "$f")"
+done
+echo "corpora: $(ls "$c"/* | wc -l) seed files in $c"
