@@ -1,0 +1,92 @@
+//! The freestanding firmware image (firmware-sim/image: #![no_std], #![no_main], no libc, no
+//! heap, static arena, painted stack) is built, run on a blob, and must print exactly the
+//! actions the host runtime computes for the same blob and fixed inputs.
+
+use std::io::Write;
+use std::path::Path;
+use std::process::{Command, Stdio};
+use wrist_convert::AlignedBytes;
+use wrist_runtime::{Observation, Policy};
+
+fn build_image() -> std::path::PathBuf {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../firmware-sim/image");
+    let mut cmd = Command::new(env!("CARGO"));
+    cmd.current_dir(&dir).args(["build", "--release", "-q"]);
+    for (k, _) in std::env::vars() {
+        if k.starts_with("CARGO_") || k == "RUSTFLAGS" || k == "RUSTC_WRAPPER" {
+            cmd.env_remove(k);
+        }
+    }
+    let st = cmd.status().expect("cargo runs");
+    assert!(st.success(), "building the firmware image failed");
+    dir.join("target/x86_64-unknown-linux-gnu/release/wrist-firmware-image")
+}
+
+/// The image's fixed inputs, run through the host runtime.
+fn host_actions(blob: &[u8]) -> Vec<String> {
+    let a = AlignedBytes::from_slice(blob);
+    let mut arena = AlignedBytes::zeroed(Policy::arena_bytes(a.as_slice()).unwrap());
+    let mut p = Policy::new(a.as_slice(), arena.as_mut_slice()).unwrap();
+    let cfg = p.config().clone();
+    let noise: Vec<f32> = (0..cfg.chunk_len())
+        .map(|k| libm::sinf(0.37 * k as f32))
+        .collect();
+    let mut out = Vec::new();
+    let mut act = vec![0.0f32; cfg.action_dim as usize];
+    p.reset();
+    for s in 0..=cfg.n_action_steps as usize {
+        let frame: Vec<u8> = (0..cfg.image.frame_bytes())
+            .map(|i| ((i * 31 + s * 17) % 251) as u8)
+            .collect();
+        let state: Vec<f32> = (0..cfg.state_dim as usize)
+            .map(|j| 100.0 + 10.0 * s as f32 + j as f32)
+            .collect();
+        p.select_action(
+            &Observation {
+                image: &frame,
+                state: &state,
+            },
+            Some(&noise),
+            &mut act,
+        )
+        .unwrap();
+        let mut line = format!("action {s}");
+        for v in &act {
+            line += &format!(" {:08x}", v.to_bits());
+        }
+        out.push(line);
+    }
+    out
+}
+
+#[test]
+fn firmware_image_matches_host_runtime() {
+    let exe = build_image();
+    let (_tmp, blob) = wrist_tests::tiny_checkpoint().unwrap();
+    let mut child = Command::new(&exe)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .spawn()
+        .expect("image runs");
+    child.stdin.take().unwrap().write_all(&blob).unwrap();
+    let out = child.wait_with_output().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout).to_string();
+    println!("{text}");
+    assert!(
+        out.status.success(),
+        "image exited with {:?}: {text}",
+        out.status
+    );
+    let got: Vec<String> = text
+        .lines()
+        .filter(|l| l.starts_with("action "))
+        .map(str::to_string)
+        .collect();
+    assert_eq!(got, host_actions(&blob), "bit-exact actions");
+    let hw = text
+        .lines()
+        .find_map(|l| l.strip_prefix("stack high-water "))
+        .expect("reports the stack");
+    let bytes: usize = hw.split_whitespace().next().unwrap().parse().unwrap();
+    assert!(bytes > 1000 && bytes < 1 << 20, "stack high-water {bytes}");
+}
