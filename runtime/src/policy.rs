@@ -73,6 +73,7 @@ pub struct Policy<'a> {
     actions: ActionQueue,
     rng: NoiseRng,
     next_frame: u32,
+    cache_features: bool,
 }
 
 /// Disjoint views of the f32 region.
@@ -170,6 +171,7 @@ impl<'a> Policy<'a> {
             actions,
             rng: NoiseRng::new(0),
             next_frame: 0,
+            cache_features: true,
         })
     }
 
@@ -201,6 +203,13 @@ impl<'a> Policy<'a> {
     /// Reseeds the built-in noise generator (used when `select_action` gets no noise).
     pub fn set_seed(&mut self, seed: u64) {
         self.rng = NoiseRng::new(seed);
+    }
+
+    /// Turns the per-frame feature cache on (the default) or off. Off, every chunk re-encodes
+    /// every queued frame, exactly as LeRobot does; the actions are identical either way (the
+    /// encoder is a pure function of the frame), only the encoder work differs.
+    pub fn set_feature_cache(&mut self, on: bool) {
+        self.cache_features = on;
     }
 
     /// Actions still queued.
@@ -255,6 +264,9 @@ impl<'a> Policy<'a> {
             frames_encoded: 0,
         };
         if self.actions.is_empty() {
+            if !self.cache_features {
+                self.obs.invalidate_features();
+            }
             info.frames_encoded = self.encode_queue();
             self.fill_cond_from_queue();
             let r = regions(self.mem, &self.plan);
@@ -300,9 +312,13 @@ impl<'a> Policy<'a> {
                 continue;
             }
             let r = regions(self.mem, &self.plan);
-            // Another slot may hold the same frame (copies after reset): reuse its features.
+            // Another slot may hold the same frame (copies after reset): reuse its features
+            // (unless caching is off: then every slot is encoded, as LeRobot does).
             let twin = (0..n_obs).map(|j| self.obs.slot(j)).find(|&q| {
-                q != p && self.obs.frame_id(q) == self.obs.frame_id(p) && self.obs.is_encoded(q)
+                self.cache_features
+                    && q != p
+                    && self.obs.frame_id(q) == self.obs.frame_id(p)
+                    && self.obs.is_encoded(q)
             });
             match twin {
                 Some(q) => r.features.copy_within(q * f..(q + 1) * f, p * f),

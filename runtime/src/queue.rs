@@ -88,6 +88,10 @@ impl ObsQueue {
     pub fn is_encoded(&self, p: usize) -> bool {
         self.encoded[p] == Some(self.frame_id[p])
     }
+    /// Forgets every cached feature (the next chunk re-encodes every queued frame).
+    pub fn invalidate_features(&mut self) {
+        self.encoded = [None; MAX_OBS_STEPS];
+    }
     /// Marks slot `p`'s features as computed for its frame.
     pub fn set_encoded(&mut self, p: usize) {
         self.encoded[p] = Some(self.frame_id[p]);

@@ -174,6 +174,16 @@ pub fn run_golden(
     model_dir: &Path,
     io: &Path,
 ) -> Result<(Errors, Bounds, rollout::RolloutOutputs)> {
+    run_golden_with(model_dir, io, true)
+}
+
+/// [`run_golden`] with the per-frame feature cache on or off (off re-encodes every queued frame
+/// for every chunk, as LeRobot does).
+pub fn run_golden_with(
+    model_dir: &Path,
+    io: &Path,
+    cache: bool,
+) -> Result<(Errors, Bounds, rollout::RolloutOutputs)> {
     let inputs = rollout::read_inputs(io)?;
     let conv = wrist_convert::convert_dir(
         model_dir,
@@ -186,6 +196,7 @@ pub fn run_golden(
     let need = wrist_runtime::Policy::arena_bytes(blob.as_slice())?;
     let mut arena = AlignedBytes::zeroed(need);
     let mut p = wrist_runtime::Policy::new(blob.as_slice(), arena.as_mut_slice())?;
+    p.set_feature_cache(cache);
     let out = rollout::run(&mut p, &inputs)?;
     let e = expected(io)?;
     if out.chunks != e.chunks {

@@ -2,7 +2,7 @@
 //! case's checkpoint (weights regenerated from the skeleton), run the closed rollout, compare
 //! features, global_cond, chunks and actions with the acceptance bounds.
 
-use wrist_tests::{assert_within, materialize, run_golden};
+use wrist_tests::{assert_within, materialize, run_golden, run_golden_with};
 
 fn golden(case: &str) {
     let c = materialize(case).expect("fixture rebuilds");
@@ -49,4 +49,25 @@ fn noclip_ddim5() {
 #[ignore]
 fn pusht_full() {
     golden("pusht-full");
+}
+
+/// Feature caching (each frame encoded once) gives actions identical, bit for bit, to the
+/// re-encoding path (LeRobot's: every queued frame encoded for every chunk), on golden cases.
+#[test]
+fn feature_cache_equals_reencoding() {
+    for (case, cached, reencoded) in [("pusht-small", 5, 6), ("obs3-h32-k3", 4, 6)] {
+        let c = materialize(case).unwrap();
+        let (e1, b, on) = run_golden_with(&c.model_dir(), &c.io_path(), true).unwrap();
+        let (_, _, off) = run_golden_with(&c.model_dir(), &c.io_path(), false).unwrap();
+        assert_within(case, &e1, &b);
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&on.action), bits(&off.action), "{case}: actions");
+        assert_eq!(bits(&on.chunk), bits(&off.chunk), "{case}: chunks");
+        assert_eq!(bits(&on.features), bits(&off.features), "{case}: features");
+        assert_eq!(
+            (on.frames_encoded, off.frames_encoded),
+            (cached, reencoded),
+            "{case}: encoder runs"
+        );
+    }
 }
