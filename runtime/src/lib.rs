@@ -12,7 +12,7 @@
 //! - [`ddim`]: the sampler step. [`normalize`]: LeRobot's (un)normalisation.
 //! - [`queue`]: LeRobot's observation and action queue semantics. [`policy`]: `Policy`, which
 //!   ties them together in a caller-provided arena. [`arena`]: the memory plan.
-//! - [`rng`]: the documented portable noise generator.
+//! - [`rng`]: the documented portable noise generator. [`platform`]: clock/camera/actuator seams.
 #![no_std]
 #![deny(missing_docs)]
 #![deny(unsafe_code)]
@@ -32,6 +32,7 @@ pub mod encoder;
 pub mod error;
 pub mod kernels;
 pub mod normalize;
+pub mod platform;
 pub mod policy;
 pub mod queue;
 pub mod rng;

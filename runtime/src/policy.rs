@@ -13,11 +13,12 @@
 
 use crate::arena::{plan, Plan};
 use crate::blob::{Blob, Header};
-use crate::config::ModelConfig;
+use crate::config::{ModelConfig, MAX_DDIM_STEPS, MAX_OBS_STEPS};
 use crate::ddim;
 use crate::encoder::Encoder;
 use crate::error::Error;
 use crate::normalize::{normalize_vec, unnormalize};
+use crate::platform::{Clock, NoClock};
 use crate::queue::{ActionQueue, ObsQueue};
 use crate::rng::NoiseRng;
 use crate::unet::Unet;
@@ -32,13 +33,24 @@ pub struct Observation<'b> {
     pub state: &'b [f32],
 }
 
-/// What one `select_action` call did.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// What one `select_action` call did, and how long its parts took (by the clock passed to
+/// [`Policy::select_action_timed`]; all zero with [`select_action`](Policy::select_action)).
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub struct StepInfo {
     /// Whether a new chunk was denoised in this call.
     pub chunk_computed: bool,
     /// Frames run through the encoder in this call.
     pub frames_encoded: u32,
+    /// Microseconds of each encoder run of this call.
+    pub encode_us: heapless::Vec<u32, MAX_OBS_STEPS>,
+    /// Microseconds of each denoising step (UNet call + DDIM update) of this call.
+    pub step_us: heapless::Vec<u32, MAX_DDIM_STEPS>,
+    /// Microseconds of the whole chunk (encoding, conditioning, denoising), 0 without a chunk.
+    pub chunk_us: u32,
+}
+
+fn elapsed(c: &impl Clock, t0: u64) -> u32 {
+    c.now_us().saturating_sub(t0).min(u32::MAX as u64) as u32
 }
 
 /// The encoder prefix for the checkpoint's key layout.
@@ -226,6 +238,18 @@ impl<'a> Policy<'a> {
         noise: Option<&[f32]>,
         action: &mut [f32],
     ) -> Result<StepInfo, Error> {
+        self.select_action_timed(obs, noise, action, &NoClock)
+    }
+
+    /// [`select_action`](Policy::select_action), timing the encoder runs, each denoising step
+    /// and the chunk with `clock`.
+    pub fn select_action_timed<C: Clock>(
+        &mut self,
+        obs: &Observation<'_>,
+        noise: Option<&[f32]>,
+        action: &mut [f32],
+        clock: &C,
+    ) -> Result<StepInfo, Error> {
         let cfg = &self.header.model;
         let (s_dim, a_dim) = (cfg.state_dim as usize, cfg.action_dim as usize);
         let (chunk_len, n_obs, n_act) = (
@@ -259,28 +283,27 @@ impl<'a> Policy<'a> {
             );
         }
 
-        let mut info = StepInfo {
-            chunk_computed: false,
-            frames_encoded: 0,
-        };
+        let mut info = StepInfo::default();
         if self.actions.is_empty() {
+            let t0 = clock.now_us();
             if !self.cache_features {
                 self.obs.invalidate_features();
             }
-            info.frames_encoded = self.encode_queue();
+            self.encode_queue(clock, &mut info);
             self.fill_cond_from_queue();
             let r = regions(self.mem, &self.plan);
             match noise {
                 Some(n) => r.noise[..n.len()].copy_from_slice(n),
                 None => self.rng.fill_normal(&mut r.noise[..chunk_len]),
             }
-            self.denoise();
+            self.denoise(clock, &mut info);
             let r = regions(self.mem, &self.plan);
             let start = (n_obs - 1) * a_dim;
             let n = n_act * a_dim;
             r.actions[..n].copy_from_slice(&r.chunk[start..start + n]);
             self.actions.fill();
             info.chunk_computed = true;
+            info.chunk_us = elapsed(clock, t0);
         }
         let slot = match self.actions.pop() {
             Some(s) => s,
@@ -300,12 +323,11 @@ impl<'a> Policy<'a> {
     }
 
     /// Encodes the queued frames whose features are not cached; returns how many it ran.
-    fn encode_queue(&mut self) -> u32 {
+    fn encode_queue<C: Clock>(&mut self, clock: &C, info: &mut StepInfo) {
         let cfg = &self.header.model;
         let f = cfg.feature_dim();
         let fl = self.plan.frame_len;
         let n_obs = self.obs.capacity();
-        let mut ran = 0;
         for i in 0..n_obs {
             let p = self.obs.slot(i);
             if self.obs.is_encoded(p) {
@@ -323,6 +345,7 @@ impl<'a> Policy<'a> {
             match twin {
                 Some(q) => r.features.copy_within(q * f..(q + 1) * f, p * f),
                 None => {
+                    let t0 = clock.now_us();
                     self.encoder.forward(
                         cfg,
                         &self.header.norm.image,
@@ -331,12 +354,13 @@ impl<'a> Policy<'a> {
                         r.work,
                         &mut r.features[p * f..(p + 1) * f],
                     );
-                    ran += 1;
+                    info.frames_encoded += 1;
+                    // capacity n_obs_steps ≤ MAX_OBS_STEPS
+                    let _ = info.encode_us.push(elapsed(clock, t0));
                 }
             }
             self.obs.set_encoded(p);
         }
-        ran
     }
 
     fn fill_cond_from_queue(&mut self) {
@@ -352,13 +376,14 @@ impl<'a> Policy<'a> {
     }
 
     /// Runs the DDIM loop from the noise region into the chunk region.
-    fn denoise(&mut self) {
+    fn denoise<C: Clock>(&mut self, clock: &C, info: &mut StepInfo) {
         let cfg = &self.header.model;
         let n = cfg.chunk_len();
         let g = cfg.global_cond_dim();
         let r = regions(self.mem, &self.plan);
         r.chunk[..n].copy_from_slice(&r.noise[..n]);
         for (i, st) in self.header.schedule.steps.iter().enumerate() {
+            let t0 = clock.now_us();
             self.unet.forward(
                 cfg,
                 &self.plan.unet,
@@ -375,6 +400,8 @@ impl<'a> Policy<'a> {
                 &r.model_out[..n],
                 &mut r.chunk[..n],
             );
+            // capacity: steps ≤ MAX_DDIM_STEPS
+            let _ = info.step_us.push(elapsed(clock, t0));
         }
     }
 
@@ -417,7 +444,7 @@ impl<'a> Policy<'a> {
             );
         }
         r.noise[..noise.len()].copy_from_slice(noise);
-        self.denoise();
+        self.denoise(&NoClock, &mut StepInfo::default());
         let r = regions(self.mem, &self.plan);
         chunk.copy_from_slice(&r.chunk[..chunk_len]);
         Ok(())
