@@ -1,0 +1,20 @@
+//! `firmware-sim`: a Push-T simulator faithful to gym-pusht 0.1.8.
+//!
+//! * [`rng`]: numpy SeedSequence/PCG64/Generator, bit-exact resets.
+//! * [`geom`]: constants, block geometry, keypoints, coverage (exact convex clipping), reward.
+//! * [`physics`]: the Chipmunk 7 subset Push-T uses (GJK/EPA, contact clipping, arbiter cache,
+//!   warm starting, slop/bias position correction, damping 0).
+//! * [`env`]: the environment (reset, step, observations, info).
+//! * [`render`]: pygame/cv2-exact 512×512 frame and 96×96 observation.
+//! * [`golden`]: reading the gym-pusht golden data and checking against it (`check-golden`).
+
+pub mod env;
+pub mod geom;
+pub mod golden;
+pub mod physics;
+pub mod render;
+pub mod rng;
+pub mod vec2;
+
+pub use env::{BodyState, PushT, StepInfo};
+pub use render::{Frame512, Obs96};
