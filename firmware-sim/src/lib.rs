@@ -6,11 +6,15 @@
 //!   warm starting, slop/bias position correction, damping 0).
 //! * [`env`]: the environment (reset, step, observations, info).
 //! * [`render`]: pygame/cv2-exact 512×512 frame and 96×96 observation.
+//! * [`device`]: the device loop (the runtime drives the simulator under a deadline).
+//! * [`media`]: GIF of an episode, PNG plots.
 //! * [`golden`]: reading the gym-pusht golden data and checking against it (`check-golden`).
 
+pub mod device;
 pub mod env;
 pub mod geom;
 pub mod golden;
+pub mod media;
 pub mod physics;
 pub mod render;
 pub mod rng;

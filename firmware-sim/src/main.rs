@@ -1,37 +1,244 @@
-//! `firmware-sim check-golden <dir>`: checks this simulator against gym-pusht golden data.
+//! `firmware-sim`: the Push-T device loop (the main job) and the simulator's golden checks.
+//!
+//! `firmware-sim` (no arguments) runs Push-T episodes with the default policy, an UNTRAINED
+//! Push-T-shaped policy built from the deterministic weight generator on first run, and prints
+//! the summary. `firmware-sim check-golden <dir>` checks the simulator against gym-pusht data.
 
-use std::path::PathBuf;
+use anyhow::{bail, Context, Result};
+use clap::{Parser, Subcommand, ValueEnum};
+use firmware_sim::device::{self, Driver, LoopConfig};
+use firmware_sim::media;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use wrist_convert::{convert_dir, wgen, AlignedBytes, ConvertOptions};
+use wrist_runtime::Policy;
 
-fn usage() -> ExitCode {
-    eprintln!("usage: firmware-sim check-golden <dir>");
-    ExitCode::from(2)
+#[global_allocator]
+static ALLOC: device::CountingAlloc = device::CountingAlloc;
+
+#[derive(Parser)]
+#[command(
+    name = "firmware-sim",
+    version,
+    about = "Push-T device loop for wrist policies, and gym-pusht golden checks"
+)]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Option<Cmd>,
+    #[command(flatten)]
+    run: RunArgs,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Run episodes with a policy (or the scripted mover) under a control deadline (the default).
+    Run(RunArgs),
+    /// Check the simulator against a folder in the gym-pusht golden format.
+    CheckGolden {
+        /// The folder.
+        dir: PathBuf,
+    },
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum DriverKind {
+    /// The diffusion policy on the no_std runtime.
+    Policy,
+    /// The state-based scripted mover (checks the loop and the metric without a policy).
+    Scripted,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum Size {
+    /// down_dims (64, 128, 256): 16.1 M parameters.
+    Small,
+    /// down_dims (512, 1024, 2048): the Push-T checkpoint size, 262.7 M parameters.
+    Pusht,
+}
+
+#[derive(clap::Args, Clone)]
+struct RunArgs {
+    /// Policy blob (default: the untrained default policy, generated on first run).
+    #[arg(long)]
+    blob: Option<PathBuf>,
+    /// Episodes.
+    #[arg(long, default_value_t = 3)]
+    episodes: usize,
+    /// Seed of the first episode (episode i uses seed + i).
+    #[arg(long, default_value_t = 100_000)]
+    seed: u64,
+    /// Control-step compute deadline in milliseconds (the control period is 100 ms).
+    #[arg(long, default_value_t = 100.0)]
+    deadline_ms: f64,
+    /// DDIM steps (the default policy is built with it; a given blob must have been converted with it).
+    #[arg(long)]
+    ddim_steps: Option<usize>,
+    /// Who acts.
+    #[arg(long, value_enum, default_value_t = DriverKind::Policy)]
+    driver: DriverKind,
+    /// Size of the default policy.
+    #[arg(long, value_enum, default_value_t = Size::Small)]
+    policy_size: Size,
+    /// Write the summary and every latency sample as JSON.
+    #[arg(long)]
+    report: Option<PathBuf>,
+    /// Write the first episode as a GIF (512 render with the action target).
+    #[arg(long)]
+    gif: Option<PathBuf>,
+    /// Write PNG plots (latency histogram, coverage over time) into this folder.
+    #[arg(long)]
+    plots: Option<PathBuf>,
+}
+
+/// The default policy: an untrained Push-T checkpoint from the weight generator, converted once
+/// and cached next to the executable.
+fn default_blob(size: Size, ddim: usize) -> Result<PathBuf> {
+    let dims: &[usize] = match size {
+        Size::Small => &[64, 128, 256],
+        Size::Pusht => &[512, 1024, 2048],
+    };
+    let tag = dims
+        .iter()
+        .map(|d| d.to_string())
+        .collect::<Vec<_>>()
+        .join("_");
+    let dir = std::env::current_exe()?
+        .parent()
+        .map(Path::to_path_buf)
+        .unwrap_or_else(std::env::temp_dir);
+    let blob = dir.join(format!("wrist-default-policy-{tag}-ddim{ddim}.blob"));
+    if !blob.exists() {
+        eprintln!("building the default policy (untrained, generator seed 1, down_dims {dims:?}, DDIM {ddim}) → {}", blob.display());
+        let ck = dir.join(format!("wrist-default-checkpoint-{tag}"));
+        wgen::synth_pusht_checkpoint(&ck, dims, 1)?;
+        let c = convert_dir(
+            &ck,
+            &ConvertOptions {
+                ddim_steps: Some(ddim),
+            },
+        )?;
+        std::fs::write(&blob, &c.blob)?;
+        let _ = std::fs::remove_dir_all(&ck);
+    }
+    Ok(blob)
+}
+
+fn run(a: RunArgs) -> Result<()> {
+    let cfg = LoopConfig {
+        episodes: a.episodes,
+        seed: a.seed,
+        deadline_us: (a.deadline_ms * 1000.0) as u64,
+        max_steps: 300,
+        record_first_episode: a.gif.is_some(),
+    };
+    let mut summary = match a.driver {
+        DriverKind::Scripted => device::run(Driver::Scripted, &cfg)?,
+        DriverKind::Policy => {
+            let (path, untrained) = match &a.blob {
+                Some(p) => (p.clone(), false),
+                None => (
+                    default_blob(a.policy_size, a.ddim_steps.unwrap_or(10))?,
+                    true,
+                ),
+            };
+            let bytes =
+                AlignedBytes::read(&path).with_context(|| format!("reading {}", path.display()))?;
+            let need = Policy::arena_bytes(bytes.as_slice())
+                .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+            // The arena is allocated once, before the first control step.
+            let mut arena = AlignedBytes::zeroed(need);
+            let mut p = Policy::new(bytes.as_slice(), arena.as_mut_slice())
+                .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+            let steps = p.header().schedule.steps.len();
+            if let Some(d) = a.ddim_steps {
+                if d != steps {
+                    bail!("{} was converted with {steps} DDIM steps; re-run `wrist convert --ddim-steps {d}`", path.display());
+                }
+            }
+            let m = p.config();
+            println!(
+                "policy {}{}: down_dims {:?}, DDIM {} steps, {} obs steps, {} action steps",
+                path.display(),
+                if untrained {
+                    " — UNTRAINED (random weights from the deterministic generator): the coverage is not meaningful, the latency and memory are"
+                } else {
+                    ""
+                },
+                m.unet.down_dims.as_slice(),
+                steps,
+                m.n_obs_steps,
+                m.n_action_steps
+            );
+            let mut s = device::run(Driver::Policy(&mut p), &cfg)?;
+            s.blob_bytes = bytes.as_slice().len();
+            s
+        }
+    };
+    print!("{}", device::format_summary(&summary));
+    if let Some(r) = &a.report {
+        std::fs::write(r, serde_json::to_string_pretty(&summary)?)?;
+        println!("report → {}", r.display());
+    }
+    if let Some(g) = &a.gif {
+        media::write_gif(g, &summary.frames, 512, 512, 10)?;
+        println!("gif ({} frames) → {}", summary.frames.len(), g.display());
+    }
+    if let Some(d) = &a.plots {
+        std::fs::create_dir_all(d)?;
+        let l = &summary.latencies;
+        let ms = |v: &[u32]| v.iter().map(|&x| x as f64 / 1000.0).collect::<Vec<_>>();
+        media::histogram_png(
+            &d.join("control_step_latency_ms.png"),
+            &ms(&l.control_step_us),
+        )?;
+        if !l.chunk_us.is_empty() {
+            media::histogram_png(&d.join("chunk_latency_ms.png"), &ms(&l.chunk_us))?;
+        }
+        let cov: Vec<Vec<f64>> = summary
+            .episodes
+            .iter()
+            .map(|e| e.coverage.clone())
+            .collect();
+        media::coverage_png(&d.join("coverage.png"), &cov, cfg.max_steps as usize)?;
+        println!("plots → {}", d.display());
+    }
+    summary.frames.clear();
+    Ok(())
 }
 
 fn main() -> ExitCode {
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    match args.as_slice() {
-        [cmd, dir] if cmd == "check-golden" => {
-            match firmware_sim::golden::check_dir(&PathBuf::from(dir)) {
-                Ok(lines) => {
-                    let mut fail = 0;
-                    for l in &lines {
-                        println!("{l}");
-                        fail += (!l.pass) as usize;
-                    }
-                    println!("{} checks, {} failed", lines.len(), fail);
-                    if fail == 0 {
-                        ExitCode::SUCCESS
-                    } else {
-                        ExitCode::FAILURE
-                    }
+    let cli = Cli::parse();
+    match cli.cmd {
+        Some(Cmd::CheckGolden { dir }) => match firmware_sim::golden::check_dir(&dir) {
+            Ok(lines) => {
+                let mut fail = 0;
+                for l in &lines {
+                    println!("{l}");
+                    fail += (!l.pass) as usize;
                 }
-                Err(e) => {
-                    eprintln!("error: {e:#}");
-                    ExitCode::from(2)
+                println!("{} checks, {} failed", lines.len(), fail);
+                if fail == 0 {
+                    ExitCode::SUCCESS
+                } else {
+                    ExitCode::FAILURE
                 }
             }
+            Err(e) => {
+                eprintln!("error: {e:#}");
+                ExitCode::from(2)
+            }
+        },
+        Some(Cmd::Run(a)) => report(run(a)),
+        None => report(run(cli.run)),
+    }
+}
+
+fn report(r: Result<()>) -> ExitCode {
+    match r {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
         }
-        _ => usage(),
     }
 }

@@ -1,0 +1,395 @@
+//! The device loop: the no_std runtime driving the Push-T simulator as firmware would, at a
+//! 10 Hz control clock, with per-step compute time measured against a deadline.
+//!
+//! Each control step: the camera (the simulator's 96×96 `pixels`) and the robot state
+//! (`agent_pos`) are read, `select_action` runs (computing a chunk inside this step when the
+//! action queue is empty, as LeRobot does), its wall time is checked against the deadline (a miss
+//! is counted and reported, never hidden), and the action is sent to the simulator. The arena is
+//! allocated once, before the first step; heap allocations inside `select_action` are counted by
+//! [`CountingAlloc`] (installed by the `firmware-sim` binary) and must stay 0.
+
+use crate::env::PushT;
+use crate::render::{Frame512, Obs96};
+use serde::Serialize;
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::Instant;
+use wrist_runtime::platform::Clock;
+use wrist_runtime::{Observation, Policy};
+
+/// A global allocator that counts allocations while armed.
+pub struct CountingAlloc;
+
+static ARMED: AtomicBool = AtomicBool::new(false);
+static ALLOCS: AtomicU64 = AtomicU64::new(0);
+
+// SAFETY: every call is forwarded unchanged to the system allocator; counting has no effect on
+// the memory handed out.
+unsafe impl GlobalAlloc for CountingAlloc {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        if ARMED.load(Ordering::Relaxed) {
+            ALLOCS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: forwarded with the caller's layout.
+        unsafe { System.alloc(l) }
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        // SAFETY: forwarded with the caller's pointer and layout.
+        unsafe { System.dealloc(p, l) }
+    }
+    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
+        if ARMED.load(Ordering::Relaxed) {
+            ALLOCS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: forwarded with the caller's arguments.
+        unsafe { System.realloc(p, l, n) }
+    }
+}
+
+/// Allocations counted while armed so far (0 unless [`CountingAlloc`] is the global allocator).
+pub fn allocations_counted() -> u64 {
+    ALLOCS.load(Ordering::Relaxed)
+}
+
+/// The host clock.
+pub struct StdClock(Instant);
+impl Default for StdClock {
+    fn default() -> Self {
+        StdClock(Instant::now())
+    }
+}
+impl Clock for StdClock {
+    fn now_us(&self) -> u64 {
+        self.0.elapsed().as_micros() as u64
+    }
+}
+
+/// Who acts.
+pub enum Driver<'p, 'a> {
+    /// The diffusion policy on the runtime.
+    Policy(&'p mut Policy<'a>),
+    /// The scripted, state-based mover of the golden data: c = block centre of gravity,
+    /// d = unit(c → (256, 256)), q = c − 70d; target q while the pusher is more than 20 px from
+    /// q, else c + 40d.
+    Scripted,
+}
+
+/// Loop settings.
+#[derive(Clone, Debug)]
+pub struct LoopConfig {
+    /// Episodes to run.
+    pub episodes: usize,
+    /// Seed of the first episode (episode i uses seed + i).
+    pub seed: u64,
+    /// Control-step compute deadline, microseconds.
+    pub deadline_us: u64,
+    /// Episode step limit (gym-pusht: 300).
+    pub max_steps: u32,
+    /// Keep the 512×512 frames (with the action target) of the first episode.
+    pub record_first_episode: bool,
+}
+
+/// One episode.
+#[derive(Clone, Debug, Serialize)]
+pub struct Episode {
+    /// Reset seed.
+    pub seed: u64,
+    /// Steps taken.
+    pub steps: u32,
+    /// Coverage after the last step.
+    pub final_coverage: f64,
+    /// Best coverage reached.
+    pub max_coverage: f64,
+    /// gym-pusht's success: coverage > 0.95 within the step limit.
+    pub success: bool,
+    /// Coverage after every step.
+    pub coverage: Vec<f64>,
+    /// Steps whose compute exceeded the deadline.
+    pub deadline_misses: u32,
+}
+
+/// Latency samples, microseconds.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct Latencies {
+    /// One encoder run each.
+    pub encoder_us: Vec<u32>,
+    /// One denoising step (UNet + DDIM update) each.
+    pub denoise_step_us: Vec<u32>,
+    /// One whole chunk each.
+    pub chunk_us: Vec<u32>,
+    /// One control step's compute (select_action) each.
+    pub control_step_us: Vec<u32>,
+    /// Rendering the observation (simulator side, not firmware) each.
+    pub render_us: Vec<u32>,
+    /// One simulator step each.
+    pub sim_step_us: Vec<u32>,
+}
+
+/// Percentiles of a sample.
+#[derive(Clone, Copy, Debug, Default, Serialize)]
+pub struct Pcts {
+    /// Samples.
+    pub n: usize,
+    /// Median.
+    pub p50: u32,
+    /// 99th percentile (nearest rank).
+    pub p99: u32,
+    /// Maximum.
+    pub max: u32,
+}
+
+/// Nearest-rank percentiles.
+pub fn pcts(v: &[u32]) -> Pcts {
+    if v.is_empty() {
+        return Pcts::default();
+    }
+    let mut s = v.to_vec();
+    s.sort_unstable();
+    let rank = |p: f64| s[((p * s.len() as f64).ceil() as usize).clamp(1, s.len()) - 1];
+    Pcts {
+        n: s.len(),
+        p50: rank(0.5),
+        p99: rank(0.99),
+        max: s[s.len() - 1],
+    }
+}
+
+/// Everything a run measured.
+#[derive(Clone, Debug, Serialize)]
+pub struct Summary {
+    /// What drove the block.
+    pub driver: String,
+    /// Episodes.
+    pub episodes: Vec<Episode>,
+    /// Latency samples.
+    pub latencies: Latencies,
+    /// Deadline, microseconds.
+    pub deadline_us: u64,
+    /// Deadline misses over all episodes.
+    pub deadline_misses: u32,
+    /// Control steps over all episodes.
+    pub control_steps: u32,
+    /// Arena bytes (0 for the scripted driver).
+    pub arena_bytes: usize,
+    /// Blob bytes (0 for the scripted driver).
+    pub blob_bytes: usize,
+    /// Heap allocations inside `select_action` over the whole run.
+    pub heap_allocations_during_control: u64,
+    /// 512×512 RGB frames of the first episode with the action target (not serialised).
+    #[serde(skip)]
+    pub frames: Vec<Vec<u8>>,
+}
+
+/// gym-pusht's `render()` marker (`cv2.drawMarker(MARKER_CROSS)`, red), at the 512 scale:
+/// size int(8/96·512) = 42, thickness int(512/96) = 5.
+pub fn draw_action_marker(rgb: &mut [u8], target: [f64; 2]) {
+    let (cx, cy) = (target[0] as i64, target[1] as i64);
+    let half = 21i64;
+    let t = 5i64;
+    for d in -half..=half {
+        for w in -(t / 2)..=(t / 2) {
+            for (x, y) in [(cx + d, cy + w), (cx + w, cy + d)] {
+                if (0..512).contains(&x) && (0..512).contains(&y) {
+                    let i = ((y * 512 + x) * 3) as usize;
+                    rgb[i..i + 3].copy_from_slice(&[255, 0, 0]);
+                }
+            }
+        }
+    }
+}
+
+/// The scripted mover's action.
+pub fn scripted_action(env: &PushT) -> [f64; 2] {
+    let b = env.body_state();
+    let c = [b.block_cog_world.x, b.block_cog_world.y];
+    let mut d = [256.0 - c[0], 256.0 - c[1]];
+    let n = (d[0] * d[0] + d[1] * d[1]).sqrt() + 1e-9;
+    d = [d[0] / n, d[1] / n];
+    let q = [c[0] - 70.0 * d[0], c[1] - 70.0 * d[1]];
+    let a = env.agent_pos();
+    if ((a[0] - q[0]).powi(2) + (a[1] - q[1]).powi(2)).sqrt() > 20.0 {
+        q
+    } else {
+        [c[0] + 40.0 * d[0], c[1] + 40.0 * d[1]]
+    }
+}
+
+/// Runs the episodes.
+pub fn run(mut driver: Driver<'_, '_>, cfg: &LoopConfig) -> Result<Summary, wrist_runtime::Error> {
+    let clock = StdClock::default();
+    let mut env = PushT::new();
+    let mut frame = Frame512::new();
+    let mut obs: Obs96 = [0; 96 * 96 * 3];
+    let mut lat = Latencies::default();
+    let mut episodes = Vec::new();
+    let mut frames = Vec::new();
+    let (arena_bytes, blob_bytes, name) = match &driver {
+        Driver::Policy(p) => (p.plan().total_bytes, 0, "policy".to_string()),
+        Driver::Scripted => (0, 0, "scripted mover".to_string()),
+    };
+    let mut act = [0.0f32; 2];
+    let allocs_before = allocations_counted();
+    for e in 0..cfg.episodes {
+        let seed = cfg.seed + e as u64;
+        env.reset(Some(seed));
+        if let Driver::Policy(p) = &mut driver {
+            p.reset();
+            p.set_seed(seed);
+        }
+        let mut ep = Episode {
+            seed,
+            steps: 0,
+            final_coverage: 0.0,
+            max_coverage: 0.0,
+            success: false,
+            coverage: Vec::new(),
+            deadline_misses: 0,
+        };
+        for _ in 0..cfg.max_steps {
+            let t = clock.now_us();
+            let agent = env.pixels_agent_pos(&mut frame, &mut obs);
+            lat.render_us.push((clock.now_us() - t) as u32);
+            let target = match &mut driver {
+                Driver::Policy(p) => {
+                    let state = [agent[0] as f32, agent[1] as f32];
+                    let t0 = clock.now_us();
+                    ARMED.store(true, Ordering::SeqCst);
+                    let r = p.select_action_timed(
+                        &Observation {
+                            image: &obs,
+                            state: &state,
+                        },
+                        None,
+                        &mut act,
+                        &clock,
+                    );
+                    ARMED.store(false, Ordering::SeqCst);
+                    let info = r?;
+                    let dt = clock.now_us() - t0;
+                    lat.control_step_us.push(dt as u32);
+                    lat.encoder_us.extend_from_slice(&info.encode_us);
+                    lat.denoise_step_us.extend_from_slice(&info.step_us);
+                    if info.chunk_computed {
+                        lat.chunk_us.push(info.chunk_us);
+                    }
+                    if dt > cfg.deadline_us {
+                        ep.deadline_misses += 1;
+                    }
+                    [act[0] as f64, act[1] as f64]
+                }
+                Driver::Scripted => {
+                    let t0 = clock.now_us();
+                    let a = scripted_action(&env);
+                    let dt = clock.now_us() - t0;
+                    lat.control_step_us.push(dt as u32);
+                    if dt > cfg.deadline_us {
+                        ep.deadline_misses += 1;
+                    }
+                    a
+                }
+            };
+            if cfg.record_first_episode && e == 0 {
+                env.render_512(&mut frame);
+                let mut rgb = frame.px.clone();
+                draw_action_marker(&mut rgb, target);
+                frames.push(rgb);
+            }
+            let t = clock.now_us();
+            let info = env.step(target);
+            lat.sim_step_us.push((clock.now_us() - t) as u32);
+            ep.steps += 1;
+            ep.coverage.push(info.coverage);
+            ep.max_coverage = ep.max_coverage.max(info.coverage);
+            ep.final_coverage = info.coverage;
+            if info.terminated {
+                ep.success = true;
+                break;
+            }
+        }
+        episodes.push(ep);
+    }
+    let misses = episodes.iter().map(|e| e.deadline_misses).sum();
+    let steps = episodes.iter().map(|e| e.steps).sum();
+    Ok(Summary {
+        driver: name,
+        episodes,
+        latencies: lat,
+        deadline_us: cfg.deadline_us,
+        deadline_misses: misses,
+        control_steps: steps,
+        arena_bytes,
+        blob_bytes,
+        heap_allocations_during_control: allocations_counted() - allocs_before,
+        frames,
+    })
+}
+
+fn ms(us: u32) -> String {
+    format!("{:.2} ms", us as f64 / 1000.0)
+}
+
+/// The human summary.
+pub fn format_summary(s: &Summary) -> String {
+    use std::fmt::Write;
+    let mut o = String::new();
+    let _ = writeln!(o, "driver: {}", s.driver);
+    for e in &s.episodes {
+        let _ = writeln!(
+            o,
+            "  episode seed {:>6}: {:>3} steps, final coverage {:.3}, max {:.3}, success {}, deadline misses {}",
+            e.seed, e.steps, e.final_coverage, e.max_coverage, e.success, e.deadline_misses
+        );
+    }
+    let n = s.episodes.len().max(1) as f64;
+    let succ = s.episodes.iter().filter(|e| e.success).count();
+    let _ = writeln!(
+        o,
+        "  success {}/{} ({:.0}%), mean final coverage {:.3}, mean max coverage {:.3}",
+        succ,
+        s.episodes.len(),
+        100.0 * succ as f64 / n,
+        s.episodes.iter().map(|e| e.final_coverage).sum::<f64>() / n,
+        s.episodes.iter().map(|e| e.max_coverage).sum::<f64>() / n
+    );
+    let _ = writeln!(o, "latency (p50 / p99 / max, samples):");
+    let l = &s.latencies;
+    for (k, v) in [
+        ("encoder, one frame", &l.encoder_us),
+        ("one denoising step", &l.denoise_step_us),
+        ("whole chunk", &l.chunk_us),
+        ("control step (compute)", &l.control_step_us),
+        ("render 96x96 (sim)", &l.render_us),
+        ("sim step (sim)", &l.sim_step_us),
+    ] {
+        let p = pcts(v);
+        if p.n > 0 {
+            let _ = writeln!(
+                o,
+                "  {k:<24} {:>10} / {:>10} / {:>10}  ({} samples)",
+                ms(p.p50),
+                ms(p.p99),
+                ms(p.max),
+                p.n
+            );
+        }
+    }
+    let _ = writeln!(
+        o,
+        "deadline {} ms: {} misses in {} control steps ({:.1}%)",
+        s.deadline_us as f64 / 1000.0,
+        s.deadline_misses,
+        s.control_steps,
+        100.0 * s.deadline_misses as f64 / s.control_steps.max(1) as f64
+    );
+    let _ = writeln!(
+        o,
+        "arena {} bytes, blob {} bytes",
+        s.arena_bytes, s.blob_bytes
+    );
+    let _ = writeln!(
+        o,
+        "heap allocations during control: {}",
+        s.heap_allocations_during_control
+    );
+    o
+}
