@@ -51,6 +51,16 @@ pub fn allocations_counted() -> u64 {
     ALLOCS.load(Ordering::Relaxed)
 }
 
+/// Runs `f` with the allocation counter armed; returns its result and the allocations it made
+/// (always 0 unless [`CountingAlloc`] is the global allocator).
+pub fn count_allocations<R>(f: impl FnOnce() -> R) -> (R, u64) {
+    let before = allocations_counted();
+    ARMED.store(true, Ordering::SeqCst);
+    let r = f();
+    ARMED.store(false, Ordering::SeqCst);
+    (r, allocations_counted() - before)
+}
+
 /// The host clock.
 pub struct StdClock(Instant);
 impl Default for StdClock {
@@ -228,7 +238,7 @@ pub fn run(mut driver: Driver<'_, '_>, cfg: &LoopConfig) -> Result<Summary, wris
         Driver::Scripted => (0, 0, "scripted mover".to_string()),
     };
     let mut act = [0.0f32; 2];
-    let allocs_before = allocations_counted();
+    let mut control_allocs = 0u64;
     for e in 0..cfg.episodes {
         let seed = cfg.seed + e as u64;
         env.reset(Some(seed));
@@ -253,17 +263,18 @@ pub fn run(mut driver: Driver<'_, '_>, cfg: &LoopConfig) -> Result<Summary, wris
                 Driver::Policy(p) => {
                     let state = [agent[0] as f32, agent[1] as f32];
                     let t0 = clock.now_us();
-                    ARMED.store(true, Ordering::SeqCst);
-                    let r = p.select_action_timed(
-                        &Observation {
-                            image: &obs,
-                            state: &state,
-                        },
-                        None,
-                        &mut act,
-                        &clock,
-                    );
-                    ARMED.store(false, Ordering::SeqCst);
+                    let (r, n) = count_allocations(|| {
+                        p.select_action_timed(
+                            &Observation {
+                                image: &obs,
+                                state: &state,
+                            },
+                            None,
+                            &mut act,
+                            &clock,
+                        )
+                    });
+                    control_allocs += n;
                     let info = r?;
                     let dt = clock.now_us() - t0;
                     lat.control_step_us.push(dt as u32);
@@ -319,7 +330,7 @@ pub fn run(mut driver: Driver<'_, '_>, cfg: &LoopConfig) -> Result<Summary, wris
         control_steps: steps,
         arena_bytes,
         blob_bytes,
-        heap_allocations_during_control: allocations_counted() - allocs_before,
+        heap_allocations_during_control: control_allocs,
         frames,
     })
 }
