@@ -24,6 +24,7 @@ fn build(dims: &[usize]) -> AlignedBytes {
         &tmp,
         &ConvertOptions {
             ddim_steps: Some(10),
+            ..Default::default()
         },
     )
     .expect("convert");

@@ -2,6 +2,7 @@
 //! `diffusion_step_encoder(t)` = Linear(4E→E)(Mish(Linear(E→4E)(sinusoidal(t)))).
 
 use wrist_runtime::kernels::{linear, mish_inplace};
+use wrist_runtime::weights::Weights;
 
 /// `DiffusionSinusoidalPosEmb(dim)(t)` in float32 as torch computes it: c = ln(10000)/(half−1)
 /// in f64, freq_i = exp(f32(i)·f32(−c)) in f32, arg = f32(t)·freq_i, [sin(arg…), cos(arg…)].
@@ -36,9 +37,9 @@ pub fn step_embedding_table(
     let mut y = vec![0.0f32; dim];
     for &t in timesteps {
         let e = sinusoidal(dim, t);
-        linear(&e, w1, Some(b1), &mut hidden);
+        linear(&e, &Weights::F32(w1), Some(b1), &mut hidden);
         mish_inplace(&mut hidden);
-        linear(&hidden, w2, Some(b2), &mut y);
+        linear(&hidden, &Weights::F32(w2), Some(b2), &mut y);
         out.extend_from_slice(&y);
     }
     out

@@ -10,8 +10,10 @@ pub mod embed;
 pub mod error;
 pub mod inspect;
 pub mod lerobot;
+pub mod quant;
 pub mod rollout;
 pub mod schedule;
+pub mod verify;
 pub mod wgen;
 pub mod write;
 

@@ -20,6 +20,23 @@ struct Cli {
     cmd: Option<Cmd>,
 }
 
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum Weights {
+    F32,
+    F16,
+    I8,
+}
+
+impl From<Weights> for wrist_convert::quant::WeightType {
+    fn from(w: Weights) -> Self {
+        match w {
+            Weights::F32 => Self::F32,
+            Weights::F16 => Self::F16,
+            Weights::I8 => Self::I8,
+        }
+    }
+}
+
 #[derive(Subcommand)]
 enum Cmd {
     /// Convert a LeRobot pretrained_model folder into a blob.
@@ -32,6 +49,25 @@ enum Cmd {
         /// DDIM steps (default: the config's num_inference_steps when it says DDIM, else 10).
         #[arg(long)]
         ddim_steps: Option<usize>,
+        /// Stored type of the conv/linear weights (biases, norms and tables stay f32).
+        #[arg(long, value_enum, default_value_t = Weights::F32)]
+        weights: Weights,
+        /// Keep the weights whose names start with these prefixes in f32 (comma-separated), e.g.
+        /// `rgb_encoder.backbone.0.,unet.final_conv.`.
+        #[arg(long, value_delimiter = ',')]
+        keep_f32: Vec<String>,
+    },
+    /// Compare a (quantised) blob with the f32 path: per-layer SQNR, features, chunk and action
+    /// errors on a rollout; exits non-zero outside the bounds.
+    Verify {
+        /// The blob to check.
+        blob: PathBuf,
+        /// The f32 blob of the same policy, or its pretrained_model folder.
+        #[arg(long)]
+        against: PathBuf,
+        /// io.safetensors rollout inputs (obs.image, obs.state, noise).
+        #[arg(long)]
+        inputs: PathBuf,
     },
     /// Show a blob's config, tensors by stage, arena bytes and MACs.
     Inspect {
@@ -90,9 +126,18 @@ fn main() -> Result<()> {
             dir,
             out,
             ddim_steps,
+            weights,
+            keep_f32,
         } => {
             let t = Instant::now();
-            let c = convert_dir(&dir, &ConvertOptions { ddim_steps })?;
+            let c = convert_dir(
+                &dir,
+                &ConvertOptions {
+                    ddim_steps,
+                    weights: weights.into(),
+                    keep_f32: keep_f32.clone(),
+                },
+            )?;
             for w in &c.warnings {
                 eprintln!("warning: {w}");
             }
@@ -105,6 +150,37 @@ fn main() -> Result<()> {
                 c.stats_source,
                 t.elapsed().as_secs_f64()
             );
+        }
+        Cmd::Verify {
+            blob,
+            against,
+            inputs,
+        } => {
+            let q = std::fs::read(&blob).with_context(|| format!("reading {}", blob.display()))?;
+            let io = rollout::read_inputs(&inputs)?;
+            let reference = if against.is_dir() {
+                let steps = Blob::parse(AlignedBytes::from_slice(&q).as_slice())
+                    .map_err(|e| anyhow!("{}: {e}", blob.display()))?
+                    .header
+                    .schedule
+                    .steps
+                    .len();
+                convert_dir(
+                    &against,
+                    &ConvertOptions {
+                        ddim_steps: Some(steps),
+                        ..Default::default()
+                    },
+                )?
+                .blob
+            } else {
+                std::fs::read(&against).with_context(|| format!("reading {}", against.display()))?
+            };
+            let r = wrist_convert::verify::verify(&q, &reference, &io)?;
+            print!("{}", wrist_convert::verify::format(&r));
+            if !r.pass() {
+                std::process::exit(1);
+            }
         }
         Cmd::Inspect { blob } => {
             let bytes = load(&blob)?;

@@ -243,7 +243,7 @@ pub fn synth_pusht_checkpoint(
     let parsed = crate::lerobot::parse_config(&text)?;
     let m = &parsed.model;
     let mut tensors = BTreeMap::new();
-    for (name, shape) in crate::write::tensor_list(m, 1)? {
+    for crate::write::TensorSpec { name, shape, .. } in crate::write::tensor_list(m, 1)? {
         if name == "unet.step_embedding" {
             let e = m.unet.step_embed_dim as usize;
             for (k, s) in [

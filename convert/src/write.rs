@@ -5,6 +5,7 @@
 use crate::embed::step_embedding_table;
 use crate::error::ConvertError;
 use crate::lerobot::{parse_config, read_stats, ParsedConfig, Stats, StatsSource, Tensors};
+use crate::quant::{quantize_i8, to_f16, WeightType};
 use crate::schedule::ddim_schedule;
 use std::collections::BTreeSet;
 use std::path::Path;
@@ -16,30 +17,96 @@ use wrist_runtime::blob::{
 use wrist_runtime::config::{BackboneNorm, ModelConfig};
 use wrist_runtime::encoder::grid_coord;
 use wrist_runtime::policy::{bind_model, encoder_prefix};
-use wrist_runtime::weights::{BlobSource, TensorSource};
+use wrist_runtime::weights::{BlobSource, TensorSource, Weights};
 
-/// Records the (name, shape) sequence the runtime binds.
+/// One tensor the runtime binds: name, shape and, for a layer weight that may be quantised,
+/// its output-channel axis.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct TensorSpec {
+    /// Name.
+    pub name: String,
+    /// Shape.
+    pub shape: Vec<usize>,
+    /// Output-channel axis of a quantisable weight; `None` for biases, norms, tables.
+    pub weight_axis: Option<usize>,
+}
+
+/// Records the sequence of tensors the runtime binds.
 #[derive(Default)]
 pub struct Collector {
     /// In bind order.
-    pub list: Vec<(String, Vec<usize>)>,
+    pub list: Vec<TensorSpec>,
 }
 
 impl<'a> TensorSource<'a> for Collector {
     fn take(&mut self, name: &str, shape: &[usize]) -> Result<&'a [f32], wrist_runtime::Error> {
-        self.list.push((name.to_string(), shape.to_vec()));
+        self.list.push(TensorSpec {
+            name: name.to_string(),
+            shape: shape.to_vec(),
+            weight_axis: None,
+        });
         Ok(&[])
+    }
+    fn take_weights(
+        &mut self,
+        name: &str,
+        shape: &[usize],
+        axis: usize,
+    ) -> Result<Weights<'a>, wrist_runtime::Error> {
+        self.list.push(TensorSpec {
+            name: name.to_string(),
+            shape: shape.to_vec(),
+            weight_axis: Some(axis),
+        });
+        Ok(Weights::F32(&[]))
     }
 }
 
-/// The tensors (name, shape) a config's blob holds, in order.
-pub fn tensor_list(
-    cfg: &ModelConfig,
-    n_steps: usize,
-) -> Result<Vec<(String, Vec<usize>)>, ConvertError> {
+/// The tensors a config's blob holds, in order (quantised weights are each followed by their
+/// `.scale` tensor in the blob; this list has the logical tensors).
+pub fn tensor_list(cfg: &ModelConfig, n_steps: usize) -> Result<Vec<TensorSpec>, ConvertError> {
     let mut c = Collector::default();
     bind_model(&mut c, cfg, n_steps)?;
     Ok(c.list)
+}
+
+/// Stored values of a tensor.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Stored {
+    /// f32.
+    F32(Vec<f32>),
+    /// f16 bits.
+    F16(Vec<u16>),
+    /// i8 (its scales are the next tensor).
+    I8(Vec<i8>),
+}
+
+impl Stored {
+    fn dtype(&self) -> DType {
+        match self {
+            Stored::F32(_) => DType::F32,
+            Stored::F16(_) => DType::F16,
+            Stored::I8(_) => DType::I8,
+        }
+    }
+    fn byte_len(&self) -> usize {
+        match self {
+            Stored::F32(v) => 4 * v.len(),
+            Stored::F16(v) => 2 * v.len(),
+            Stored::I8(v) => v.len(),
+        }
+    }
+    fn write(&self, out: &mut Vec<u8>) {
+        match self {
+            Stored::F32(v) => v
+                .iter()
+                .for_each(|x| out.extend_from_slice(&x.to_le_bytes())),
+            Stored::F16(v) => v
+                .iter()
+                .for_each(|x| out.extend_from_slice(&x.to_le_bytes())),
+            Stored::I8(v) => out.extend(v.iter().map(|&x| x as u8)),
+        }
+    }
 }
 
 /// One tensor ready to be written.
@@ -50,7 +117,7 @@ pub struct OutTensor {
     /// Shape.
     pub shape: Vec<usize>,
     /// Values.
-    pub data: Vec<f32>,
+    pub data: Stored,
 }
 
 /// Serialises a blob from a header (its `tensor_count` is set here) and tensors.
@@ -61,19 +128,19 @@ pub fn write_blob(mut header: Header, tensors: &[OutTensor]) -> Vec<u8> {
     let mut off = 0usize;
     for t in tensors {
         offsets.push(off);
-        off = align(off + t.data.len() * 4);
+        off = align(off + t.data.byte_len());
     }
     let weights_len = tensors
         .last()
-        .map_or(0, |t| offsets[offsets.len() - 1] + t.data.len() * 4);
+        .map_or(0, |t| offsets[offsets.len() - 1] + t.data.byte_len());
     let mut hdr = postcard::to_allocvec(&header).expect("header serialises");
     for (t, &o) in tensors.iter().zip(&offsets) {
         let e = TensorEntry {
             name: &t.name,
-            dtype: DType::F32,
+            dtype: t.data.dtype(),
             shape: pack_shape(&t.shape).expect("rank ≤ 4"),
             offset: o as u64,
-            len: (t.data.len() * 4) as u64,
+            len: t.data.byte_len() as u64,
         };
         hdr.extend(postcard::to_allocvec(&e).expect("entry serialises"));
     }
@@ -88,9 +155,7 @@ pub fn write_blob(mut header: Header, tensors: &[OutTensor]) -> Vec<u8> {
     out.resize(weights_offset, 0);
     for (t, &o) in tensors.iter().zip(&offsets) {
         out.resize(weights_offset + o, 0);
-        for v in &t.data {
-            out.extend_from_slice(&v.to_le_bytes());
-        }
+        t.data.write(&mut out);
     }
     let crc = wrist_runtime::crc::crc32(&out);
     out.extend_from_slice(&crc.to_le_bytes());
@@ -102,6 +167,11 @@ pub fn write_blob(mut header: Header, tensors: &[OutTensor]) -> Vec<u8> {
 pub struct ConvertOptions {
     /// DDIM steps; `None` takes the config's default ([`crate::lerobot::SchedulerConfig::default_ddim_steps`]).
     pub ddim_steps: Option<usize>,
+    /// Stored type of the layer weights (conv and linear); biases, norms, tables stay f32.
+    pub weights: WeightType,
+    /// Weights whose name starts with one of these stay f32 (per-stage overrides, e.g.
+    /// `rgb_encoder.backbone.0.` for the first conv, `unet.final_conv.` for the last block).
+    pub keep_f32: Vec<String>,
 }
 
 /// What `convert` produced and noticed.
@@ -266,7 +336,8 @@ pub fn convert_parts(
     let mut used = BTreeSet::new();
     let mut out = Vec::with_capacity(list.len());
     let mut bias_cache: Option<(String, Vec<f32>)> = None;
-    for (name, shape) in &list {
+    for spec in &list {
+        let (name, shape) = (&spec.name, &spec.shape);
         let data = if name == "unet.step_embedding" {
             let e = m.unet.step_embed_dim as usize;
             let k = |s: &str| format!("diffusion.unet.diffusion_step_encoder.{s}");
@@ -302,11 +373,39 @@ pub fn convert_parts(
             used.insert(key);
             t.data
         };
-        out.push(OutTensor {
-            name: name.clone(),
-            shape: shape.clone(),
-            data,
-        });
+        let keep = opts.keep_f32.iter().any(|p| name.starts_with(p.as_str()));
+        match (spec.weight_axis, opts.weights) {
+            (Some(axis), WeightType::I8) if !keep => {
+                let (q, scale) = quantize_i8(&data, shape, axis);
+                out.push(OutTensor {
+                    name: name.clone(),
+                    shape: shape.clone(),
+                    data: Stored::I8(q),
+                });
+                out.push(OutTensor {
+                    name: format!("{name}.scale"),
+                    shape: vec![shape[axis]],
+                    data: Stored::F32(scale),
+                });
+            }
+            (Some(_), WeightType::F16) if !keep => {
+                let h = to_f16(&data).map_err(|i| ConvertError::Unsupported {
+                    setting: "--weights f16".into(),
+                    value: format!("{name}[{i}] = {}", data[i]),
+                    why: "the weight does not fit in f16 (|w| > 65504); keep this tensor in f32 with --keep-f32".into(),
+                })?;
+                out.push(OutTensor {
+                    name: name.clone(),
+                    shape: shape.clone(),
+                    data: Stored::F16(h),
+                });
+            }
+            _ => out.push(OutTensor {
+                name: name.clone(),
+                shape: shape.clone(),
+                data: Stored::F32(data),
+            }),
+        }
     }
     let unused: Vec<String> = model
         .names()

@@ -13,8 +13,7 @@ pub fn real_blob() -> &'static [u8] {
         let c = convert_dir(
             &dir,
             &ConvertOptions {
-                ddim_steps: Some(4),
-            },
+                ddim_steps: Some(4), ..Default::default() },
         )
         .expect("convert");
         let _ = std::fs::remove_dir_all(&dir);

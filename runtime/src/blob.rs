@@ -53,6 +53,11 @@ pub struct AlignedBlob<T: ?Sized>(pub T);
 pub enum DType {
     /// IEEE binary32, little endian.
     F32,
+    /// IEEE binary16, little endian (weights only; converted to f32 inside the kernels).
+    F16,
+    /// Signed 8-bit, symmetric per-output-channel: value = q · scale[channel]; the scales are
+    /// the next tensor, `<name>.scale` (F32, one per output channel). Weights only.
+    I8,
 }
 
 impl DType {
@@ -60,6 +65,8 @@ impl DType {
     pub const fn size(self) -> usize {
         match self {
             DType::F32 => 4,
+            DType::F16 => 2,
+            DType::I8 => 1,
         }
     }
 }

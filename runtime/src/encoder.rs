@@ -12,7 +12,7 @@ use crate::kernels::conv2d::Conv2dShape;
 use crate::kernels::{conv2d, group_norm, linear, max_pool2d_3x3s2p1, relu_inplace};
 use crate::normalize::normalize;
 use crate::tname;
-use crate::weights::TensorSource;
+use crate::weights::{TensorSource, Weights};
 
 /// GroupNorm/BatchNorm eps in the trunk.
 const NORM_EPS: f32 = 1e-5;
@@ -24,7 +24,7 @@ pub struct ConvNorm<'a> {
     /// Geometry (input sizes are filled in at run time).
     pub shape: Conv2dShape,
     /// (cout, cin, k, k).
-    pub w: &'a [f32],
+    pub w: Weights<'a>,
     /// Folded BatchNorm bias.
     pub b: Option<&'a [f32]>,
     /// GroupNorm (γ, β).
@@ -44,7 +44,7 @@ impl<'a> ConvNorm<'a> {
         stride: usize,
         pad: usize,
     ) -> Result<Self, Error> {
-        let w = src.take(&tname!("{conv}.weight"), &[cout, cin, k, k])?;
+        let w = src.take_weights(&tname!("{conv}.weight"), &[cout, cin, k, k], 0)?;
         let (b, gn) = match norm {
             BackboneNorm::FoldedBatchNorm => {
                 (Some(src.take(&tname!("{conv}.bias"), &[cout])?), None)
@@ -76,7 +76,7 @@ impl<'a> ConvNorm<'a> {
         let s = Conv2dShape { h, w, ..self.shape };
         let (ho, wo) = s.out_hw();
         let y = &mut y[..s.out_len()];
-        conv2d(x, s, self.w, self.b, y);
+        conv2d(x, s, &self.w, self.b, y);
         if let Some((g, b)) = self.gn {
             group_norm(y, s.cout, backbone_groups(s.cout), g, b, NORM_EPS);
         }
@@ -100,9 +100,9 @@ pub struct BasicBlock<'a> {
 pub struct Encoder<'a> {
     stem: ConvNorm<'a>,
     blocks: [BasicBlock<'a>; 8],
-    kp_w: &'a [f32],
+    kp_w: Weights<'a>,
     kp_b: &'a [f32],
-    out_w: &'a [f32],
+    out_w: Weights<'a>,
     out_b: &'a [f32],
     keypoints: usize,
 }
@@ -182,9 +182,9 @@ impl<'a> Encoder<'a> {
             cin = c;
         }
         let k = cfg.encoder.num_keypoints as usize;
-        let kp_w = src.take(&tname!("{prefix}.pool.nets.weight"), &[k, 512, 1, 1])?;
+        let kp_w = src.take_weights(&tname!("{prefix}.pool.nets.weight"), &[k, 512, 1, 1], 0)?;
         let kp_b = src.take(&tname!("{prefix}.pool.nets.bias"), &[k])?;
-        let out_w = src.take(&tname!("{prefix}.out.weight"), &[2 * k, 2 * k])?;
+        let out_w = src.take_weights(&tname!("{prefix}.out.weight"), &[2 * k, 2 * k], 0)?;
         let out_b = src.take(&tname!("{prefix}.out.bias"), &[2 * k])?;
         let blocks = blocks.map(|b| b.expect("all eight blocks are bound above"));
         Ok(Encoder {
@@ -277,7 +277,7 @@ impl<'a> Encoder<'a> {
             stride: 1,
             pad: 0,
         };
-        conv2d(&x[..512 * hw], s, self.kp_w, Some(self.kp_b), logits);
+        conv2d(&x[..512 * hw], s, &self.kp_w, Some(self.kp_b), logits);
         let kps = &mut o[..2 * k];
         for (j, row) in logits.chunks_exact_mut(hw).enumerate() {
             let m = row
@@ -298,7 +298,7 @@ impl<'a> Encoder<'a> {
             kps[2 * j + 1] = ey;
         }
         let out = &mut out[..2 * k];
-        linear(kps, self.out_w, Some(self.out_b), out);
+        linear(kps, &self.out_w, Some(self.out_b), out);
         relu_inplace(out);
     }
 }

@@ -31,6 +31,7 @@ pub mod ddim;
 pub mod encoder;
 pub mod error;
 pub mod kernels;
+pub mod nc;
 pub mod normalize;
 pub mod platform;
 pub mod policy;

@@ -15,7 +15,7 @@ use crate::config::{ModelConfig, MAX_LEVELS};
 use crate::error::Error;
 use crate::kernels::{conv1d, conv_transpose1d_k4s2p1, group_norm, linear, mish_inplace};
 use crate::tname;
-use crate::weights::TensorSource;
+use crate::weights::{TensorSource, Weights};
 use heapless::Vec;
 
 /// GroupNorm eps in the UNet.
@@ -26,7 +26,7 @@ pub const FINAL_GROUPS: usize = 8;
 /// Conv1d(k, same padding) → GroupNorm → Mish.
 #[derive(Clone, Copy, Debug)]
 pub struct Conv1dBlock<'a> {
-    w: &'a [f32],
+    w: Weights<'a>,
     b: &'a [f32],
     gn_w: &'a [f32],
     gn_b: &'a [f32],
@@ -46,7 +46,7 @@ impl<'a> Conv1dBlock<'a> {
         groups: usize,
     ) -> Result<Self, Error> {
         Ok(Conv1dBlock {
-            w: src.take(&tname!("{p}.block.0.weight"), &[cout, cin, k])?,
+            w: src.take_weights(&tname!("{p}.block.0.weight"), &[cout, cin, k], 0)?,
             b: src.take(&tname!("{p}.block.0.bias"), &[cout])?,
             gn_w: src.take(&tname!("{p}.block.1.weight"), &[cout])?,
             gn_b: src.take(&tname!("{p}.block.1.bias"), &[cout])?,
@@ -62,7 +62,7 @@ impl<'a> Conv1dBlock<'a> {
             &x[..self.cin * t],
             self.cin,
             t,
-            self.w,
+            &self.w,
             Some(self.b),
             self.k,
             1,
@@ -80,9 +80,9 @@ impl<'a> Conv1dBlock<'a> {
 pub struct ResBlock<'a> {
     conv1: Conv1dBlock<'a>,
     conv2: Conv1dBlock<'a>,
-    film_w: &'a [f32],
+    film_w: Weights<'a>,
     film_b: &'a [f32],
-    residual: Option<(&'a [f32], &'a [f32])>,
+    residual: Option<(Weights<'a>, &'a [f32])>,
     film_scale: bool,
 }
 
@@ -98,15 +98,16 @@ impl<'a> ResBlock<'a> {
         let (k, g) = (u.kernel_size as usize, u.n_groups as usize);
         let conv1 = Conv1dBlock::bind(src, &tname!("{p}.conv1"), cin, cout, k, g)?;
         let film_out = if u.film_scale { 2 * cout } else { cout };
-        let film_w = src.take(
+        let film_w = src.take_weights(
             &tname!("{p}.cond_encoder.1.weight"),
             &[film_out, cfg.cond_dim()],
+            0,
         )?;
         let film_b = src.take(&tname!("{p}.cond_encoder.1.bias"), &[film_out])?;
         let conv2 = Conv1dBlock::bind(src, &tname!("{p}.conv2"), cout, cout, k, g)?;
         let residual = if cin != cout {
             Some((
-                src.take(&tname!("{p}.residual_conv.weight"), &[cout, cin, 1])?,
+                src.take_weights(&tname!("{p}.residual_conv.weight"), &[cout, cin, 1], 0)?,
                 src.take(&tname!("{p}.residual_conv.bias"), &[cout])?,
             ))
         } else {
@@ -129,7 +130,7 @@ impl<'a> ResBlock<'a> {
         let h = &mut s.h[..n];
         self.conv1.run(x, t, s.col, h);
         let film = &mut s.film[..self.film_b.len()];
-        linear(mcond, self.film_w, Some(self.film_b), film);
+        linear(mcond, &self.film_w, Some(self.film_b), film);
         for c in 0..cout {
             let row = &mut h[c * t..(c + 1) * t];
             if self.film_scale {
@@ -149,7 +150,7 @@ impl<'a> ResBlock<'a> {
         match self.residual {
             Some((w, b)) => {
                 let cin = self.conv1.cin;
-                conv1d(&x[..cin * t], cin, t, w, Some(b), 1, 1, 0, s.col, h);
+                conv1d(&x[..cin * t], cin, t, &w, Some(b), 1, 1, 0, s.col, h);
                 for (a, r) in y.iter_mut().zip(h.iter()) {
                     *a += *r;
                 }
@@ -174,7 +175,7 @@ struct Scratch<'s> {
 #[derive(Clone, Copy, Debug)]
 pub struct DownLevel<'a> {
     blocks: [ResBlock<'a>; 2],
-    down: Option<(&'a [f32], &'a [f32])>,
+    down: Option<(Weights<'a>, &'a [f32])>,
     ch: usize,
 }
 
@@ -182,7 +183,7 @@ pub struct DownLevel<'a> {
 #[derive(Clone, Copy, Debug)]
 pub struct UpLevel<'a> {
     blocks: [ResBlock<'a>; 2],
-    up_w: &'a [f32],
+    up_w: Weights<'a>,
     up_b: &'a [f32],
     ch: usize,
 }
@@ -195,7 +196,7 @@ pub struct Unet<'a> {
     mid: [ResBlock<'a>; 2],
     up: Vec<UpLevel<'a>, MAX_LEVELS>,
     final_block: Conv1dBlock<'a>,
-    final_w: &'a [f32],
+    final_w: Weights<'a>,
     final_b: &'a [f32],
 }
 
@@ -221,7 +222,7 @@ impl<'a> Unet<'a> {
             let b1 = ResBlock::bind(src, cfg, &tname!("unet.down_modules.{l}.1"), c, c)?;
             let dn = if l + 1 < levels {
                 Some((
-                    src.take(&tname!("unet.down_modules.{l}.2.weight"), &[c, c, 3])?,
+                    src.take_weights(&tname!("unet.down_modules.{l}.2.weight"), &[c, c, 3], 0)?,
                     src.take(&tname!("unet.down_modules.{l}.2.bias"), &[c])?,
                 ))
             } else {
@@ -245,7 +246,9 @@ impl<'a> Unet<'a> {
             let (dout, din) = (dims[levels - 2 - i], dims[levels - 1 - i]);
             let b0 = ResBlock::bind(src, cfg, &tname!("unet.up_modules.{i}.0"), 2 * din, dout)?;
             let b1 = ResBlock::bind(src, cfg, &tname!("unet.up_modules.{i}.1"), dout, dout)?;
-            let up_w = src.take(&tname!("unet.up_modules.{i}.2.weight"), &[dout, dout, 4])?;
+            // ConvTranspose1d stores (C_in, C_out, 4): the output channel is axis 1
+            let up_w =
+                src.take_weights(&tname!("unet.up_modules.{i}.2.weight"), &[dout, dout, 4], 1)?;
             let up_b = src.take(&tname!("unet.up_modules.{i}.2.bias"), &[dout])?;
             let _ = up.push(UpLevel {
                 blocks: [b0, b1],
@@ -257,7 +260,7 @@ impl<'a> Unet<'a> {
         let d0 = dims[0];
         let k = u.kernel_size as usize;
         let final_block = Conv1dBlock::bind(src, "unet.final_conv.0", d0, d0, k, FINAL_GROUPS)?;
-        let final_w = src.take("unet.final_conv.1.weight", &[a, d0, 1])?;
+        let final_w = src.take_weights("unet.final_conv.1.weight", &[a, d0, 1], 0)?;
         let final_b = src.take("unet.final_conv.1.bias", &[a])?;
         Ok(Unet {
             step_embedding,
@@ -329,7 +332,7 @@ impl<'a> Unet<'a> {
                     &x[..n],
                     lv.ch,
                     t,
-                    w,
+                    &w,
                     Some(b),
                     3,
                     2,
@@ -358,7 +361,7 @@ impl<'a> Unet<'a> {
                 &x[..lv.ch * t],
                 lv.ch,
                 t,
-                lv.up_w,
+                &lv.up_w,
                 lv.up_b,
                 &mut y[..lv.ch * 2 * t],
             );
@@ -373,7 +376,7 @@ impl<'a> Unet<'a> {
             &y[..d0 * t],
             d0,
             t,
-            self.final_w,
+            &self.final_w,
             Some(self.final_b),
             1,
             1,

@@ -27,8 +27,82 @@ macro_rules! tname {
 
 /// Answers the binders' requests for tensors.
 pub trait TensorSource<'a> {
-    /// The next tensor, which must be called `name` and have shape `shape`.
+    /// The next tensor, which must be called `name`, have shape `shape` and be F32.
     fn take(&mut self, name: &str, shape: &[usize]) -> Result<&'a [f32], Error>;
+    /// The next tensor, a layer's weight that may be stored as F32, F16 or I8 (then followed by
+    /// `<name>.scale`, one f32 per index of axis `axis`, its output-channel axis).
+    fn take_weights(
+        &mut self,
+        name: &str,
+        shape: &[usize],
+        axis: usize,
+    ) -> Result<Weights<'a>, Error> {
+        let _ = axis;
+        self.take(name, shape).map(Weights::F32)
+    }
+}
+
+/// A layer's weights as stored: f32, f16 bits, or i8 with per-channel scales. Kernels read them
+/// through [`Weights::get`] and [`Weights::dot_row`], converting in registers (never into an
+/// f32 copy).
+#[derive(Clone, Copy, Debug)]
+pub enum Weights<'a> {
+    /// IEEE binary32.
+    F32(&'a [f32]),
+    /// IEEE binary16 bits.
+    F16(&'a [u16]),
+    /// value[i] = q[i] · scale[(i / inner) % scale.len()].
+    I8 {
+        /// Quantised values.
+        q: &'a [i8],
+        /// One scale per output channel.
+        scale: &'a [f32],
+        /// Elements per step of the channel axis (product of the dimensions after it).
+        inner: usize,
+    },
+}
+
+impl Default for Weights<'_> {
+    fn default() -> Self {
+        Weights::F32(&[])
+    }
+}
+
+impl<'a> Weights<'a> {
+    /// Number of elements.
+    pub fn len(&self) -> usize {
+        match self {
+            Weights::F32(w) => w.len(),
+            Weights::F16(w) => w.len(),
+            Weights::I8 { q, .. } => q.len(),
+        }
+    }
+    /// Whether there are no elements.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    /// Element `i`, as f32.
+    #[inline(always)]
+    pub fn get(&self, i: usize) -> f32 {
+        match self {
+            Weights::F32(w) => w[i],
+            Weights::F16(w) => half::f16::from_bits(w[i]).to_f32(),
+            Weights::I8 { q, scale, inner } => q[i] as f32 * scale[(i / inner) % scale.len()],
+        }
+    }
+    /// Σ_j W[o·n + j]·x[j] for row `o` of length n = x.len(), when the channel axis is axis 0
+    /// (each row has one scale).
+    #[inline]
+    pub fn dot_row(&self, o: usize, x: &[f32]) -> f32 {
+        let n = x.len();
+        match self {
+            Weights::F32(w) => crate::kernels::dot(&w[o * n..(o + 1) * n], x),
+            Weights::F16(w) => crate::kernels::linear::dot_f16(&w[o * n..(o + 1) * n], x),
+            Weights::I8 { q, scale, .. } => {
+                crate::kernels::linear::dot_i8(&q[o * n..(o + 1) * n], x) * scale[o]
+            }
+        }
+    }
 }
 
 /// A [`TensorSource`] over a validated blob.
@@ -61,8 +135,13 @@ impl<'a> BlobSource<'a> {
     }
 }
 
-impl<'a> TensorSource<'a> for BlobSource<'a> {
-    fn take(&mut self, name: &str, shape: &[usize]) -> Result<&'a [f32], Error> {
+impl<'a> BlobSource<'a> {
+    /// The next entry, checked for name and shape.
+    fn next_entry(
+        &mut self,
+        name: &str,
+        shape: &[usize],
+    ) -> Result<(u32, crate::blob::TensorEntry<'a>), Error> {
         let index = self.index;
         let e = match self.iter.next() {
             Some(e) => e?,
@@ -85,13 +164,78 @@ impl<'a> TensorSource<'a> for BlobSource<'a> {
                 got: e.shape,
             });
         }
+        Ok((index, e))
+    }
+
+    fn bytes(&self, e: &crate::blob::TensorEntry<'a>) -> &'a [u8] {
+        &self.weights[e.offset as usize..(e.offset + e.len) as usize]
+    }
+}
+
+impl<'a> TensorSource<'a> for BlobSource<'a> {
+    fn take(&mut self, name: &str, shape: &[usize]) -> Result<&'a [f32], Error> {
+        let (index, e) = self.next_entry(name, shape)?;
         match e.dtype {
-            DType::F32 => {
-                let bytes = &self.weights[e.offset as usize..(e.offset + e.len) as usize];
-                f32_view(bytes).ok_or(Error::TensorBounds { index })
+            DType::F32 => f32_view(self.bytes(&e)).ok_or(Error::TensorBounds { index }),
+            _ => Err(Error::InvalidField {
+                field: "tensor dtype",
+                reason: "biases, norms and tables must be F32",
+            }),
+        }
+    }
+
+    fn take_weights(
+        &mut self,
+        name: &str,
+        shape: &[usize],
+        axis: usize,
+    ) -> Result<Weights<'a>, Error> {
+        let (index, e) = self.next_entry(name, shape)?;
+        let bytes = self.bytes(&e);
+        match e.dtype {
+            DType::F32 => f32_view(bytes)
+                .map(Weights::F32)
+                .ok_or(Error::TensorBounds { index }),
+            DType::F16 => u16_view(bytes)
+                .map(Weights::F16)
+                .ok_or(Error::TensorBounds { index }),
+            DType::I8 => {
+                let q = i8_view(bytes);
+                let channels = shape.get(axis).copied().unwrap_or(1);
+                let inner: usize = shape.iter().skip(axis + 1).product();
+                let scale = self.take(&crate::weights::join(name, ".scale"), &[channels])?;
+                if let Some(i) = scale.iter().position(|s| !s.is_finite()) {
+                    let _ = i;
+                    return Err(Error::NonFiniteWeight { what: "i8 scale" });
+                }
+                Ok(Weights::I8 {
+                    q,
+                    scale,
+                    inner: inner.max(1),
+                })
             }
         }
     }
+}
+
+/// Reinterprets little-endian u16 (f16 bit) bytes in place; `None` unless 2-byte aligned and
+/// of even length.
+#[allow(unsafe_code)]
+pub fn u16_view(bytes: &[u8]) -> Option<&[u16]> {
+    if bytes.as_ptr() as usize % core::mem::align_of::<u16>() != 0 || bytes.len() % 2 != 0 {
+        return None;
+    }
+    // SAFETY: aligned for u16 (checked), a whole number of u16s, every bit pattern is a valid
+    // u16, and the slice borrows `bytes` immutably for the same lifetime.
+    Some(unsafe { core::slice::from_raw_parts(bytes.as_ptr() as *const u16, bytes.len() / 2) })
+}
+
+/// Reinterprets bytes as i8 in place.
+#[allow(unsafe_code)]
+pub fn i8_view(bytes: &[u8]) -> &[i8] {
+    // SAFETY: i8 and u8 have the same size and alignment and every bit pattern is valid; the
+    // slice borrows `bytes` immutably for the same lifetime.
+    unsafe { core::slice::from_raw_parts(bytes.as_ptr() as *const i8, bytes.len()) }
 }
 
 /// Reinterprets little-endian f32 bytes in place.

@@ -189,6 +189,7 @@ pub fn run_golden_with(
         model_dir,
         &wrist_convert::ConvertOptions {
             ddim_steps: inputs.ddim_steps,
+            ..Default::default()
         },
     )
     .with_context(|| format!("converting {}", model_dir.display()))?;
@@ -240,6 +241,7 @@ pub fn tiny_checkpoint() -> Result<(tempfile::TempDir, Vec<u8>)> {
         tmp.path(),
         &wrist_convert::ConvertOptions {
             ddim_steps: Some(4),
+            ..Default::default()
         },
     )?;
     Ok((tmp, c.blob))

@@ -66,6 +66,7 @@ fn legacy_layout_with_in_model_statistics() {
         &dir,
         &ConvertOptions {
             ddim_steps: Some(10),
+            ..Default::default()
         },
     )
     .unwrap();
@@ -208,6 +209,7 @@ fn ddim_steps_default_and_override() {
         tmp.path(),
         &ConvertOptions {
             ddim_steps: Some(25),
+            ..Default::default()
         },
     )
     .unwrap();
@@ -215,7 +217,8 @@ fn ddim_steps_default_and_override() {
     assert!(convert_dir(
         tmp.path(),
         &ConvertOptions {
-            ddim_steps: Some(101)
+            ddim_steps: Some(101),
+            ..Default::default()
         }
     )
     .is_err());

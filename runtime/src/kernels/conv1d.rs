@@ -1,7 +1,7 @@
 //! 1-D convolutions for the UNet: Conv1d (any odd k, stride 1 or 2, "same" padding or 1) and
 //! ConvTranspose1d(k 4, s 2, p 1).
 
-use super::linear::dot;
+use crate::weights::Weights;
 
 /// Elements of the im2col scratch `conv1d` needs.
 pub const fn conv1d_scratch(cin: usize, k: usize, t_out: usize) -> usize {
@@ -17,7 +17,7 @@ pub fn conv1d(
     x: &[f32],
     cin: usize,
     t: usize,
-    w: &[f32],
+    w: &Weights<'_>,
     b: Option<&[f32]>,
     k: usize,
     stride: usize,
@@ -46,10 +46,9 @@ pub fn conv1d(
         }
     }
     for o in 0..cout {
-        let row = &w[o * ck..(o + 1) * ck];
         let bo = b.map_or(0.0, |b| b[o]);
         for j in 0..t_out {
-            y[o * t_out + j] = dot(row, &col[j * ck..(j + 1) * ck]) + bo;
+            y[o * t_out + j] = w.dot_row(o, &col[j * ck..(j + 1) * ck]) + bo;
         }
     }
 }
@@ -61,7 +60,7 @@ pub fn conv_transpose1d_k4s2p1(
     x: &[f32],
     cin: usize,
     t: usize,
-    w: &[f32],
+    w: &Weights<'_>,
     b: &[f32],
     y: &mut [f32],
 ) {
@@ -76,7 +75,13 @@ pub fn conv_transpose1d_k4s2p1(
     for i in 0..cin {
         let xr = &x[i * t..(i + 1) * t];
         for o in 0..cout {
-            let wk = &w[(i * cout + o) * 4..(i * cout + o) * 4 + 4];
+            let base = (i * cout + o) * 4;
+            let wk = [
+                w.get(base),
+                w.get(base + 1),
+                w.get(base + 2),
+                w.get(base + 3),
+            ];
             let yr = &mut y[o * to..(o + 1) * to];
             // even outputs 2m: κ=1 from n=m, κ=3 from n=m−1; odd 2m+1: κ=2 from n=m, κ=0 from n=m+1
             for m in 0..t {
@@ -117,7 +122,7 @@ mod tests {
                 &x,
                 cin,
                 t,
-                &w[..cout * cin * k],
+                &Weights::F32(&w[..cout * cin * k]),
                 Some(&b),
                 k,
                 stride,
@@ -152,7 +157,7 @@ mod tests {
         let w: [f32; 24] = core::array::from_fn(|i| ((i * 7 % 11) as f32 - 5.0) * 0.1);
         let b = [0.1, 0.2, 0.3];
         let mut y = [0.0; 24];
-        conv_transpose1d_k4s2p1(&x, cin, t, &w, &b, &mut y);
+        conv_transpose1d_k4s2p1(&x, cin, t, &Weights::F32(&w), &b, &mut y);
         for o in 0..cout {
             for j in 0..2 * t {
                 let mut acc = b[o] as f64;

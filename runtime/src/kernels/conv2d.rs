@@ -1,6 +1,8 @@
 //! 2-D convolution (direct), for the ResNet18 trunk: 7×7/2, 3×3/1, 3×3/2, 1×1/2 and the 1×1
 //! keypoint conv.
 
+use crate::weights::Weights;
+
 /// Shape of a conv2d call.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Conv2dShape {
@@ -49,24 +51,49 @@ fn valid_range(n_out: usize, n_in: usize, kk: usize, s: usize, p: usize) -> (usi
     (lo.min(hi), hi)
 }
 
-/// y = conv2d(x, w) + b. `x` is (cin, h, w), `wt` is (cout, cin, k, k), `b` has cout entries,
-/// `y` is (cout, ho, wo).
-pub fn conv2d(x: &[f32], s: Conv2dShape, wt: &[f32], b: Option<&[f32]>, y: &mut [f32]) {
+/// y = conv2d(x, w) + b. `x` is (cin, h, w), `wt` is (cout, cin, k, k) in any stored type,
+/// `b` has cout entries, `y` is (cout, ho, wo).
+pub fn conv2d(x: &[f32], s: Conv2dShape, wt: &Weights<'_>, b: Option<&[f32]>, y: &mut [f32]) {
+    match *wt {
+        Weights::F32(w) => conv2d_with(x, s, w.len(), |i| w[i], b, y),
+        Weights::F16(w) => {
+            conv2d_with(x, s, w.len(), |i| half::f16::from_bits(w[i]).to_f32(), b, y)
+        }
+        Weights::I8 { q, scale, inner } => conv2d_with(
+            x,
+            s,
+            q.len(),
+            |i| q[i] as f32 * scale[(i / inner) % scale.len()],
+            b,
+            y,
+        ),
+    }
+}
+
+#[inline(always)]
+fn conv2d_with(
+    x: &[f32],
+    s: Conv2dShape,
+    wlen: usize,
+    wt: impl Fn(usize) -> f32,
+    b: Option<&[f32]>,
+    y: &mut [f32],
+) {
     let (ho, wo) = s.out_hw();
     let (h, w, k) = (s.h, s.w, s.k);
     debug_assert_eq!(x.len(), s.cin * h * w);
-    debug_assert_eq!(wt.len(), s.cout * s.cin * k * k);
+    debug_assert_eq!(wlen, s.cout * s.cin * k * k);
     debug_assert_eq!(y.len(), s.cout * ho * wo);
     for o in 0..s.cout {
         let yp = &mut y[o * ho * wo..(o + 1) * ho * wo];
         yp.fill(b.map_or(0.0, |b| b[o]));
         for ci in 0..s.cin {
             let xp = &x[ci * h * w..(ci + 1) * h * w];
-            let wk = &wt[(o * s.cin + ci) * k * k..(o * s.cin + ci + 1) * k * k];
+            let wbase = (o * s.cin + ci) * k * k;
             for ky in 0..k {
                 let (oy0, oy1) = valid_range(ho, h, ky, s.stride, s.pad);
                 for kx in 0..k {
-                    let wv = wk[ky * k + kx];
+                    let wv = wt(wbase + ky * k + kx);
                     let (ox0, ox1) = valid_range(wo, w, kx, s.stride, s.pad);
                     if ox0 >= ox1 {
                         continue;
@@ -141,7 +168,13 @@ mod tests {
             };
             let n = s.out_len();
             let mut y = [0.0f32; 512];
-            conv2d(&x, s, &wt[..3 * 2 * k * k], Some(&b), &mut y[..n]);
+            conv2d(
+                &x,
+                s,
+                &Weights::F32(&wt[..3 * 2 * k * k]),
+                Some(&b),
+                &mut y[..n],
+            );
             let want = naive(&x, s, &wt[..3 * 2 * k * k], Some(&b));
             for i in 0..n {
                 assert!(

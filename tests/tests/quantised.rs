@@ -1,0 +1,150 @@
+//! Quantised blobs (f16, i8 per-output-channel weights): the kernels that widen f16/i8 weights
+//! in registers compute what the f32 kernels compute on the dequantised weights, the blob sizes
+//! (all-i8 ≤ 26 %, all-f16 ≤ 51 % of f32, padding included), and the layout (scales follow i8
+//! weights; biases, norms and tables stay f32).
+//!
+//! Fidelity against LeRobot is measured, not asserted here yet (see tests/tests/quant_measure.rs
+//! and README): on these random-weight policies the i8 error is not within the 5 px target.
+
+use wrist_convert::quant::WeightType;
+use wrist_convert::verify::{dequantize_blob, weight_type};
+use wrist_convert::{convert_dir, AlignedBytes, ConvertOptions};
+use wrist_runtime::blob::{Blob, DType};
+use wrist_runtime::{Observation, Policy};
+use wrist_tests::materialize;
+
+fn conv(dir: &std::path::Path, w: WeightType) -> Vec<u8> {
+    convert_dir(
+        dir,
+        &ConvertOptions {
+            ddim_steps: Some(10),
+            weights: w,
+            ..Default::default()
+        },
+    )
+    .unwrap()
+    .blob
+}
+
+/// Encoder features, one UNet call, and a whole chunk, on fixed inputs.
+fn outputs(blob: &[u8]) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+    let a = AlignedBytes::from_slice(blob);
+    let mut arena = AlignedBytes::zeroed(Policy::arena_bytes(a.as_slice()).unwrap());
+    let mut p = Policy::new(a.as_slice(), arena.as_mut_slice()).unwrap();
+    let cfg = p.config().clone();
+    let frame: Vec<u8> = (0..cfg.image.frame_bytes())
+        .map(|i| ((i * 7) % 251) as u8)
+        .collect();
+    let mut feat = vec![0.0; cfg.feature_dim()];
+    p.encode_frame(&frame, &mut feat).unwrap();
+    let noise: Vec<f32> = (0..cfg.chunk_len())
+        .map(|i| (i as f32 * 0.37).sin())
+        .collect();
+    let mut chunk = vec![0.0; cfg.chunk_len()];
+    let w = [
+        Observation {
+            image: &frame,
+            state: &[100.0, 200.0],
+        },
+        Observation {
+            image: &frame,
+            state: &[110.0, 190.0],
+        },
+    ];
+    p.predict_chunk(&w, &noise, &mut chunk).unwrap();
+    let mut eps = vec![0.0; cfg.chunk_len()];
+    p.unet_step(0, &noise, &mut eps).unwrap();
+    (feat, eps, chunk)
+}
+
+fn rel_err(a: &[f32], b: &[f32]) -> f64 {
+    let scale = b
+        .iter()
+        .fold(0.0f64, |m, v| m.max(v.abs() as f64))
+        .max(1e-6);
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (*x as f64 - *y as f64).abs())
+        .fold(0.0, f64::max)
+        / scale
+}
+
+#[test]
+fn quantised_kernels_equal_dequantised_f32_and_sizes() {
+    let c = materialize("pusht-small").unwrap();
+    let f32b = conv(&c.model_dir(), WeightType::F32);
+    for (w, max_ratio) in [(WeightType::F16, 0.51), (WeightType::I8, 0.26)] {
+        let q = conv(&c.model_dir(), w);
+        let ratio = q.len() as f64 / f32b.len() as f64;
+        assert!(ratio <= max_ratio, "{w:?}: {ratio}");
+        let a = AlignedBytes::from_slice(&q);
+        let parsed = Blob::parse(a.as_slice()).unwrap();
+        assert_eq!(weight_type(&parsed), w);
+        // layout: every i8 weight is followed by its f32 scales; biases stay f32
+        let entries: Vec<_> = parsed.tensors().map(|e| e.unwrap()).collect();
+        for (i, e) in entries.iter().enumerate() {
+            if e.dtype == DType::I8 {
+                assert_eq!(entries[i + 1].name, format!("{}.scale", e.name));
+                assert_eq!(entries[i + 1].dtype, DType::F32);
+            }
+            if e.name.ends_with(".bias") || e.name == "unet.step_embedding" {
+                assert_eq!(e.dtype, DType::F32, "{}", e.name);
+            }
+        }
+        let (fq, eq, cq) = outputs(&q);
+        let (fd, ed, cd) = outputs(&dequantize_blob(&q).unwrap());
+        // Same values, different summation order (scale applied after the dot product): the
+        // differences are rounding-level in one call; the chunk (10 chained calls) stays close.
+        assert!(
+            rel_err(&fq, &fd) < 1e-5,
+            "{w:?} features {}",
+            rel_err(&fq, &fd)
+        );
+        assert!(
+            rel_err(&eq, &ed) < 1e-5,
+            "{w:?} unet step {}",
+            rel_err(&eq, &ed)
+        );
+        assert!(
+            rel_err(&cq, &cd) < 1e-3,
+            "{w:?} chunk {}",
+            rel_err(&cq, &cd)
+        );
+        // and the quantised path differs from f32 by far more than that: the weights really are quantised
+        let (ff, _, _) = outputs(&f32b);
+        assert!(rel_err(&fq, &ff) > 1e-5, "{w:?}");
+    }
+}
+
+#[test]
+fn keep_f32_overrides() {
+    let c = materialize("two-level").unwrap();
+    let q = convert_dir(
+        &c.model_dir(),
+        &ConvertOptions {
+            ddim_steps: Some(10),
+            weights: WeightType::I8,
+            keep_f32: vec!["unet.final_conv.".into(), "rgb_encoder.backbone.0.".into()],
+        },
+    )
+    .unwrap()
+    .blob;
+    let a = AlignedBytes::from_slice(&q);
+    let b = Blob::parse(a.as_slice()).unwrap();
+    let layer_weights: Vec<String> = wrist_convert::write::tensor_list(&b.header.model, 10)
+        .unwrap()
+        .into_iter()
+        .filter(|s| s.weight_axis.is_some())
+        .map(|s| s.name)
+        .collect();
+    let mut seen = 0;
+    for e in b.tensors().map(|e| e.unwrap()) {
+        if layer_weights.contains(&e.name.to_string()) {
+            let kept = e.name.starts_with("unet.final_conv.")
+                || e.name.starts_with("rgb_encoder.backbone.0.");
+            assert_eq!(e.dtype == DType::F32, kept, "{}", e.name);
+            seen += 1;
+        }
+    }
+    assert_eq!(seen, layer_weights.len());
+}
