@@ -82,6 +82,8 @@ pub enum Driver<'p, 'a> {
     /// d = unit(c → (256, 256)), q = c − 70d; target q while the pusher is more than 20 px from
     /// q, else c + 40d.
     Scripted,
+    /// The state-based MPC expert (`crate::expert`), re-seeded with every episode's seed.
+    Expert(&'p mut crate::expert::Expert),
 }
 
 /// Loop settings.
@@ -236,6 +238,7 @@ pub fn run(mut driver: Driver<'_, '_>, cfg: &LoopConfig) -> Result<Summary, wris
     let (arena_bytes, blob_bytes, name) = match &driver {
         Driver::Policy(p) => (p.plan().total_bytes, 0, "policy".to_string()),
         Driver::Scripted => (0, 0, "scripted mover".to_string()),
+        Driver::Expert(_) => (0, 0, "MPC expert (cross-entropy method)".to_string()),
     };
     let mut act = [0.0f32; 2];
     let mut control_allocs = 0u64;
@@ -245,6 +248,9 @@ pub fn run(mut driver: Driver<'_, '_>, cfg: &LoopConfig) -> Result<Summary, wris
         if let Driver::Policy(p) = &mut driver {
             p.reset();
             p.set_seed(seed);
+        }
+        if let Driver::Expert(x) = &mut driver {
+            x.reset(seed);
         }
         let mut ep = Episode {
             seed,
@@ -291,6 +297,16 @@ pub fn run(mut driver: Driver<'_, '_>, cfg: &LoopConfig) -> Result<Summary, wris
                 Driver::Scripted => {
                     let t0 = clock.now_us();
                     let a = scripted_action(&env);
+                    let dt = clock.now_us() - t0;
+                    lat.control_step_us.push(dt as u32);
+                    if dt > cfg.deadline_us {
+                        ep.deadline_misses += 1;
+                    }
+                    a
+                }
+                Driver::Expert(x) => {
+                    let t0 = clock.now_us();
+                    let a = x.act(&env);
                     let dt = clock.now_us() - t0;
                     lat.control_step_us.push(dt as u32);
                     if dt > cfg.deadline_us {

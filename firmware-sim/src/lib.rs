@@ -8,15 +8,21 @@
 //! * [`render`]: pygame/cv2-exact 512×512 frame and 96×96 observation.
 //! * [`device`]: the device loop (the runtime drives the simulator under a deadline).
 //! * [`media`]: GIF of an episode, PNG plots.
+//! * [`expert`]: the sampling-based MPC expert (cross-entropy method on the simulator itself).
+//! * [`dataset`]: LeRobot v3.0 demonstration datasets (parquet, PNG image features).
 //! * [`golden`]: reading the gym-pusht golden data and checking against it (`check-golden`).
 
+pub mod dataset;
 pub mod device;
 pub mod env;
+pub mod expert;
 pub mod geom;
 pub mod golden;
 pub mod media;
+pub mod nc_report;
 pub mod physics;
 pub mod render;
+pub mod repo;
 pub mod rng;
 pub mod vec2;
 

@@ -33,6 +33,12 @@ struct Cli {
 enum Cmd {
     /// Run episodes with a policy (or the scripted mover) under a control deadline (the default).
     Run(RunArgs),
+    /// Neural-collapse metrics (CDNV, STDNorm, STDAngle) of a blob's encoder features over RePo classes.
+    NcReport(firmware_sim::nc_report::NcReportArgs),
+    /// Run the MPC expert for N seeded episodes; print success rate, coverage and decision time.
+    Expert(firmware_sim::expert::ExpertArgs),
+    /// Record expert demonstrations as a LeRobot v3.0 dataset (parquet, PNG image features).
+    Record(firmware_sim::dataset::RecordArgs),
     /// Check the simulator against a folder in the gym-pusht golden format.
     CheckGolden {
         /// The folder.
@@ -46,6 +52,8 @@ enum DriverKind {
     Policy,
     /// The state-based scripted mover (checks the loop and the metric without a policy).
     Scripted,
+    /// The state-based MPC expert (cross-entropy method on the simulator itself).
+    Expert,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -115,6 +123,7 @@ fn default_blob(size: Size, ddim: usize) -> Result<PathBuf> {
             &ck,
             &ConvertOptions {
                 ddim_steps: Some(ddim),
+                ..Default::default()
             },
         )?;
         std::fs::write(&blob, &c.blob)?;
@@ -133,6 +142,10 @@ fn run(a: RunArgs) -> Result<()> {
     };
     let mut summary = match a.driver {
         DriverKind::Scripted => device::run(Driver::Scripted, &cfg)?,
+        DriverKind::Expert => {
+            let mut x = firmware_sim::expert::Expert::new(Default::default(), a.seed);
+            device::run(Driver::Expert(&mut x), &cfg)?
+        }
         DriverKind::Policy => {
             let (path, untrained) = match &a.blob {
                 Some(p) => (p.clone(), false),
@@ -229,6 +242,9 @@ fn main() -> ExitCode {
             }
         },
         Some(Cmd::Run(a)) => report(run(a)),
+        Some(Cmd::NcReport(a)) => report(firmware_sim::nc_report::run_cli(&a)),
+        Some(Cmd::Expert(a)) => report(firmware_sim::expert::run_cli(&a)),
+        Some(Cmd::Record(a)) => report(firmware_sim::dataset::run_cli(&a)),
         None => report(run(cli.run)),
     }
 }

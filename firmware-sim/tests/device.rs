@@ -15,6 +15,7 @@ fn tiny_blob() -> Vec<u8> {
         tmp.path(),
         &ConvertOptions {
             ddim_steps: Some(4),
+            ..Default::default()
         },
     )
     .unwrap()

@@ -1,0 +1,889 @@
+//! Demonstration datasets in the LeRobot dataset format v3.0 (what lerobot 0.6.1 loads).
+//!
+//! ```text
+//! <out>/meta/info.json                                codebase_version "v3.0", fps 10, features, totals, paths
+//! <out>/meta/stats.json                               min/max/mean/std/count/q01..q99 of every feature
+//! <out>/meta/tasks.parquet                            task_index, task (pandas index "task")
+//! <out>/meta/episodes/chunk-000/file-000.parquet      one row per episode: tasks, length, data file, index range
+//! <out>/data/chunk-CCC/file-FFF.parquet               one row per frame, one row group per episode
+//! <out>/meta/wrist_record.json                        (wrist's own) the reset seed and outcome of every episode
+//! ```
+//!
+//! Frame columns (the layout of LeRobot's `pusht` image dataset): `observation.image` (the 96×96
+//! observation, PNG-encoded, as the Hugging Face `Image` struct `{bytes, path}`: lossless, no
+//! video), `observation.state` (agent position, float32 ×2), `action` (absolute pusher target,
+//! float32 ×2), `next.reward`, `next.done`, `next.success`, `timestamp` (frame_index / fps),
+//! `frame_index`, `episode_index`, `index`, `task_index`. Frame t is the observation before action
+//! t; `next.*` describe the step that action t took. The parquet files carry the `huggingface`
+//! feature metadata `datasets` writes; columns are nullable with the nesting pyarrow writes
+//! (`fixed_size_list` is read back as a list and cast by LeRobot's features).
+//!
+//! Not written: the per-episode `stats/...` columns of the episodes file (LeRobot drops them on
+//! load; only dataset aggregation reads them). The global statistics are exact (all frames, all
+//! pixels), quantiles by linear interpolation (numpy's default).
+
+use crate::env::PushT;
+use crate::expert::{self, ExpertConfig, ExpertEpisode};
+use crate::render::{Frame512, Obs96, OBS};
+use anyhow::{bail, ensure, Context, Result};
+use parquet::basic::{Compression, LogicalType, Repetition, Type as PhysicalType};
+use parquet::data_type::{BoolType, ByteArray, ByteArrayType, FloatType, Int64Type};
+use parquet::file::metadata::KeyValue;
+use parquet::file::properties::WriterProperties;
+use parquet::file::writer::SerializedFileWriter;
+use parquet::schema::types::{Type, TypePtr};
+use serde_json::{json, Value};
+use std::fs::File;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+/// Frames per second of Push-T (`metadata["render_fps"]`).
+pub const FPS: u32 = 10;
+/// The task string of LeRobot's `pusht` dataset.
+pub const TASK: &str = "Push the T-shaped block onto the T-shaped target.";
+/// LeRobot's `DEFAULT_CHUNK_SIZE` (files per chunk folder).
+pub const CHUNKS_SIZE: usize = 1000;
+/// LeRobot's `DEFAULT_DATA_FILE_SIZE_IN_MB`: a data file is closed once it passes this size.
+pub const DATA_FILE_SIZE_IN_MB: usize = 100;
+
+/// One recorded frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Frame {
+    /// 96×96×3 RGB, row-major HWC (the simulator's `pixels`).
+    pub image: Vec<u8>,
+    /// Agent position.
+    pub state: [f32; 2],
+    /// Absolute pusher target.
+    pub action: [f32; 2],
+    /// Reward of the step this action took.
+    pub reward: f32,
+    /// The episode ends after this step.
+    pub done: bool,
+    /// Coverage > 0.95 after this step.
+    pub success: bool,
+}
+
+/// One recorded episode.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RecordedEpisode {
+    /// Reset seed.
+    pub seed: u64,
+    /// Frames.
+    pub frames: Vec<Frame>,
+}
+
+/// Replays `actions` from `reset(seed)`, rendering the observation before every action.
+pub fn replay(seed: u64, actions: &[[f64; 2]]) -> RecordedEpisode {
+    let mut env = PushT::new();
+    env.reset(Some(seed));
+    let mut frame = Frame512::new();
+    let mut obs: Obs96 = [0; OBS * OBS * 3];
+    let mut frames = Vec::with_capacity(actions.len());
+    for (t, a) in actions.iter().enumerate() {
+        let agent = env.pixels_agent_pos(&mut frame, &mut obs);
+        let info = env.step(*a);
+        frames.push(Frame {
+            image: obs.to_vec(),
+            state: [agent[0] as f32, agent[1] as f32],
+            action: [a[0] as f32, a[1] as f32],
+            reward: info.reward as f32,
+            done: info.terminated || info.truncated || t + 1 == actions.len(),
+            success: info.terminated,
+        });
+    }
+    RecordedEpisode { seed, frames }
+}
+
+/// Encodes a 96×96 RGB observation as PNG (lossless).
+pub fn encode_png(rgb: &[u8]) -> Result<Vec<u8>> {
+    let mut out = Vec::new();
+    {
+        let mut e = png::Encoder::new(&mut out, OBS as u32, OBS as u32);
+        e.set_color(png::ColorType::Rgb);
+        e.set_depth(png::BitDepth::Eight);
+        let mut w = e.write_header()?;
+        w.write_image_data(rgb)?;
+    }
+    Ok(out)
+}
+
+/// Decodes a PNG written by [`encode_png`] (or PIL) into 96×96 RGB.
+pub fn decode_png(bytes: &[u8]) -> Result<Vec<u8>> {
+    let mut d = png::Decoder::new(bytes);
+    d.set_transformations(png::Transformations::EXPAND);
+    let mut r = d.read_info()?;
+    let mut buf = vec![0; r.output_buffer_size()];
+    let info = r.next_frame(&mut buf)?;
+    ensure!(
+        info.width as usize == OBS
+            && info.height as usize == OBS
+            && info.color_type == png::ColorType::Rgb
+            && info.bit_depth == png::BitDepth::Eight,
+        "not a 96×96 RGB8 PNG: {}×{} {:?} {:?}",
+        info.width,
+        info.height,
+        info.color_type,
+        info.bit_depth
+    );
+    buf.truncate(info.buffer_size());
+    Ok(buf)
+}
+
+// ---------------------------------------------------------------- parquet schema helpers
+
+fn prim(name: &str, t: PhysicalType, logical: Option<LogicalType>) -> TypePtr {
+    Arc::new(
+        Type::primitive_type_builder(name, t)
+            .with_repetition(Repetition::OPTIONAL)
+            .with_logical_type(logical)
+            .build()
+            .expect("valid primitive"),
+    )
+}
+
+/// pyarrow's list nesting: `optional group name (LIST) { repeated group list { optional T element } }`.
+fn list_of(name: &str, t: PhysicalType, logical: Option<LogicalType>) -> TypePtr {
+    let list = Type::group_type_builder("list")
+        .with_repetition(Repetition::REPEATED)
+        .with_fields(vec![prim("element", t, logical)])
+        .build()
+        .expect("valid list");
+    Arc::new(
+        Type::group_type_builder(name)
+            .with_repetition(Repetition::OPTIONAL)
+            .with_logical_type(Some(LogicalType::List))
+            .with_fields(vec![Arc::new(list)])
+            .build()
+            .expect("valid list group"),
+    )
+}
+
+fn image_struct(name: &str) -> TypePtr {
+    Arc::new(
+        Type::group_type_builder(name)
+            .with_repetition(Repetition::OPTIONAL)
+            .with_fields(vec![
+                prim("bytes", PhysicalType::BYTE_ARRAY, None),
+                prim("path", PhysicalType::BYTE_ARRAY, Some(LogicalType::String)),
+            ])
+            .build()
+            .expect("valid struct"),
+    )
+}
+
+fn message(fields: Vec<TypePtr>) -> Arc<Type> {
+    Arc::new(
+        Type::group_type_builder("schema")
+            .with_fields(fields)
+            .build()
+            .expect("valid message"),
+    )
+}
+
+fn props(kv: Vec<KeyValue>) -> Arc<WriterProperties> {
+    Arc::new(
+        WriterProperties::builder()
+            .set_compression(Compression::UNCOMPRESSED)
+            .set_dictionary_enabled(false)
+            .set_key_value_metadata(Some(kv))
+            .build(),
+    )
+}
+
+/// One leaf column's values with their definition/repetition levels.
+enum Leaf {
+    Bytes(Vec<ByteArray>, Vec<i16>, Option<Vec<i16>>),
+    F32(Vec<f32>, Vec<i16>, Option<Vec<i16>>),
+    I64(Vec<i64>, Vec<i16>, Option<Vec<i16>>),
+    Bool(Vec<bool>, Vec<i16>, Option<Vec<i16>>),
+}
+
+fn f32_lists(rows: impl Iterator<Item = [f32; 2]>) -> Leaf {
+    let (mut v, mut d, mut r) = (Vec::new(), Vec::new(), Vec::new());
+    for x in rows {
+        v.extend_from_slice(&x);
+        d.extend_from_slice(&[3, 3]);
+        r.extend_from_slice(&[0, 1]);
+    }
+    Leaf::F32(v, d, Some(r))
+}
+
+fn i64s(v: Vec<i64>) -> Leaf {
+    let d = vec![1; v.len()];
+    Leaf::I64(v, d, None)
+}
+
+fn write_row_group<W: std::io::Write + Send>(
+    w: &mut SerializedFileWriter<W>,
+    leaves: Vec<Leaf>,
+) -> Result<()> {
+    let mut rg = w.next_row_group()?;
+    let mut it = leaves.into_iter();
+    while let Some(mut col) = rg.next_column()? {
+        let leaf = it.next().context("fewer leaves than columns")?;
+        match leaf {
+            Leaf::Bytes(v, d, r) => {
+                col.typed::<ByteArrayType>()
+                    .write_batch(&v, Some(&d), r.as_deref())?;
+            }
+            Leaf::F32(v, d, r) => {
+                col.typed::<FloatType>()
+                    .write_batch(&v, Some(&d), r.as_deref())?;
+            }
+            Leaf::I64(v, d, r) => {
+                col.typed::<Int64Type>()
+                    .write_batch(&v, Some(&d), r.as_deref())?;
+            }
+            Leaf::Bool(v, d, r) => {
+                col.typed::<BoolType>()
+                    .write_batch(&v, Some(&d), r.as_deref())?;
+            }
+        }
+        col.close()?;
+    }
+    ensure!(it.next().is_none(), "more leaves than columns");
+    rg.close()?;
+    Ok(())
+}
+
+/// The LeRobot feature dictionary of the frame columns (`info.json` → `features`).
+pub fn features() -> Value {
+    let scalar = |dt: &str| json!({"dtype": dt, "shape": [1], "names": null});
+    json!({
+        "observation.image": {"dtype": "image", "shape": [OBS, OBS, 3], "names": ["height", "width", "channel"]},
+        "observation.state": {"dtype": "float32", "shape": [2], "names": {"motors": ["x", "y"]}},
+        "action": {"dtype": "float32", "shape": [2], "names": {"motors": ["x", "y"]}},
+        "next.reward": scalar("float32"),
+        "next.done": scalar("bool"),
+        "next.success": scalar("bool"),
+        "timestamp": scalar("float32"),
+        "frame_index": scalar("int64"),
+        "episode_index": scalar("int64"),
+        "index": scalar("int64"),
+        "task_index": scalar("int64"),
+    })
+}
+
+/// Column order of the data files (that of `features()`).
+pub const DATA_COLUMNS: [&str; 11] = [
+    "observation.image",
+    "observation.state",
+    "action",
+    "next.reward",
+    "next.done",
+    "next.success",
+    "timestamp",
+    "frame_index",
+    "episode_index",
+    "index",
+    "task_index",
+];
+
+/// The `huggingface` schema metadata `datasets` writes for these features.
+fn hf_metadata() -> String {
+    let v = |dt: &str| json!({"dtype": dt, "_type": "Value"});
+    let l2 =
+        json!({"feature": {"dtype": "float32", "_type": "Value"}, "length": 2, "_type": "List"});
+    let mut f = serde_json::Map::new();
+    f.insert("observation.image".into(), json!({"_type": "Image"}));
+    f.insert("observation.state".into(), l2.clone());
+    f.insert("action".into(), l2);
+    for (k, dt) in [
+        ("next.reward", "float32"),
+        ("next.done", "bool"),
+        ("next.success", "bool"),
+        ("timestamp", "float32"),
+        ("frame_index", "int64"),
+        ("episode_index", "int64"),
+        ("index", "int64"),
+        ("task_index", "int64"),
+    ] {
+        f.insert(k.into(), v(dt));
+    }
+    json!({"info": {"features": f}}).to_string()
+}
+
+fn data_schema() -> Arc<Type> {
+    use PhysicalType as P;
+    message(vec![
+        image_struct("observation.image"),
+        list_of("observation.state", P::FLOAT, None),
+        list_of("action", P::FLOAT, None),
+        prim("next.reward", P::FLOAT, None),
+        prim("next.done", P::BOOLEAN, None),
+        prim("next.success", P::BOOLEAN, None),
+        prim("timestamp", P::FLOAT, None),
+        prim("frame_index", P::INT64, None),
+        prim("episode_index", P::INT64, None),
+        prim("index", P::INT64, None),
+        prim("task_index", P::INT64, None),
+    ])
+}
+
+/// Where an episode's frames went.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct EpisodeEntry {
+    pub episode_index: usize,
+    pub length: usize,
+    pub chunk_index: usize,
+    pub file_index: usize,
+    pub from_index: usize,
+    pub to_index: usize,
+}
+
+/// Running statistics of one feature (all values kept for exact quantiles).
+#[derive(Default)]
+struct Acc {
+    dims: Vec<Vec<f64>>,
+}
+
+impl Acc {
+    fn push(&mut self, xs: &[f64]) {
+        if self.dims.is_empty() {
+            self.dims = vec![Vec::new(); xs.len()];
+        }
+        for (d, x) in self.dims.iter_mut().zip(xs) {
+            d.push(*x);
+        }
+    }
+}
+
+/// numpy's default (linear) quantile of sorted values.
+fn quantile(s: &[f64], q: f64) -> f64 {
+    if s.is_empty() {
+        return 0.0;
+    }
+    let pos = q * (s.len() - 1) as f64;
+    let i = pos.floor() as usize;
+    let f = pos - i as f64;
+    if i + 1 < s.len() {
+        s[i] + f * (s[i + 1] - s[i])
+    } else {
+        s[i]
+    }
+}
+
+/// min/max/mean/std (population)/quantiles of each dimension of `v`.
+fn stats_of(dims: &[Vec<f64>], count: usize) -> Value {
+    let mut o = serde_json::Map::new();
+    let names = [
+        "min", "max", "mean", "std", "q01", "q10", "q50", "q90", "q99",
+    ];
+    let mut cols: Vec<Vec<f64>> = vec![Vec::new(); names.len()];
+    for d in dims {
+        let mut s = d.clone();
+        s.sort_by(|a, b| a.total_cmp(b));
+        let n = s.len().max(1) as f64;
+        let mean = s.iter().sum::<f64>() / n;
+        let var = s.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
+        let vals = [
+            s.first().copied().unwrap_or(0.0),
+            s.last().copied().unwrap_or(0.0),
+            mean,
+            var.sqrt(),
+            quantile(&s, 0.01),
+            quantile(&s, 0.10),
+            quantile(&s, 0.50),
+            quantile(&s, 0.90),
+            quantile(&s, 0.99),
+        ];
+        for (c, v) in cols.iter_mut().zip(vals) {
+            c.push(v);
+        }
+    }
+    for (n, c) in names.iter().zip(cols) {
+        o.insert((*n).into(), json!(c));
+    }
+    o.insert("count".into(), json!([count]));
+    Value::Object(o)
+}
+
+/// Writes a LeRobot v3.0 dataset to `out` (which must not exist or be empty).
+pub struct DatasetWriter {
+    root: PathBuf,
+    writer: Option<SerializedFileWriter<File>>,
+    file_index: usize,
+    episodes: Vec<EpisodeEntry>,
+    seeds: Vec<u64>,
+    total_frames: usize,
+    /// Image pixel values per channel, as 256-bin histograms (exact statistics at no memory cost).
+    image_hist: [[u64; 256]; 3],
+    accs: Vec<(&'static str, Acc)>,
+    file_bytes_limit: u64,
+}
+
+impl DatasetWriter {
+    /// Starts a dataset in `root`.
+    pub fn create(root: &Path) -> Result<Self> {
+        if root.exists() && std::fs::read_dir(root)?.next().is_some() {
+            bail!("{} exists and is not empty", root.display());
+        }
+        std::fs::create_dir_all(root.join("meta/episodes/chunk-000"))?;
+        let names = [
+            "observation.state",
+            "action",
+            "next.reward",
+            "next.done",
+            "next.success",
+            "timestamp",
+            "frame_index",
+            "episode_index",
+            "index",
+            "task_index",
+        ];
+        Ok(DatasetWriter {
+            root: root.to_path_buf(),
+            writer: None,
+            file_index: 0,
+            episodes: Vec::new(),
+            seeds: Vec::new(),
+            total_frames: 0,
+            image_hist: [[0; 256]; 3],
+            accs: names.iter().map(|n| (*n, Acc::default())).collect(),
+            file_bytes_limit: (DATA_FILE_SIZE_IN_MB as u64) << 20,
+        })
+    }
+
+    fn data_path(chunk: usize, file: usize) -> String {
+        format!("data/chunk-{chunk:03}/file-{file:03}.parquet")
+    }
+
+    fn open_file(&mut self) -> Result<()> {
+        let rel = Self::data_path(self.file_index / CHUNKS_SIZE, self.file_index % CHUNKS_SIZE);
+        let p = self.root.join(&rel);
+        std::fs::create_dir_all(p.parent().expect("has a parent"))?;
+        let f = File::create(&p).with_context(|| format!("creating {}", p.display()))?;
+        self.writer = Some(SerializedFileWriter::new(
+            f,
+            data_schema(),
+            props(vec![KeyValue::new("huggingface".into(), hf_metadata())]),
+        )?);
+        Ok(())
+    }
+
+    /// Appends one episode (one row group).
+    pub fn add_episode(&mut self, ep: &RecordedEpisode) -> Result<()> {
+        ensure!(
+            !ep.frames.is_empty(),
+            "episode seed {} has no frames",
+            ep.seed
+        );
+        if let Some(w) = &self.writer {
+            if w.bytes_written() as u64 >= self.file_bytes_limit {
+                self.writer.take().expect("open").close()?;
+                self.file_index += 1;
+            }
+        }
+        if self.writer.is_none() {
+            self.open_file()?;
+        }
+        let e = self.episodes.len();
+        let n = ep.frames.len();
+        let from = self.total_frames;
+        let mut pngs = Vec::with_capacity(n);
+        for f in &ep.frames {
+            ensure!(f.image.len() == OBS * OBS * 3, "frame is not 96×96×3");
+            pngs.push(ByteArray::from(encode_png(&f.image)?));
+            for px in f.image.chunks_exact(3) {
+                for (h, &v) in self.image_hist.iter_mut().zip(px) {
+                    h[v as usize] += 1;
+                }
+            }
+        }
+        let ts: Vec<f32> = (0..n).map(|i| i as f32 / FPS as f32).collect();
+        let leaves = vec![
+            Leaf::Bytes(pngs, vec![2; n], None),
+            Leaf::Bytes(Vec::new(), vec![1; n], None),
+            f32_lists(ep.frames.iter().map(|f| f.state)),
+            f32_lists(ep.frames.iter().map(|f| f.action)),
+            Leaf::F32(
+                ep.frames.iter().map(|f| f.reward).collect(),
+                vec![1; n],
+                None,
+            ),
+            Leaf::Bool(ep.frames.iter().map(|f| f.done).collect(), vec![1; n], None),
+            Leaf::Bool(
+                ep.frames.iter().map(|f| f.success).collect(),
+                vec![1; n],
+                None,
+            ),
+            Leaf::F32(ts.clone(), vec![1; n], None),
+            i64s((0..n as i64).collect()),
+            i64s(vec![e as i64; n]),
+            i64s((from as i64..(from + n) as i64).collect()),
+            i64s(vec![0; n]),
+        ];
+        write_row_group(self.writer.as_mut().expect("open"), leaves)?;
+        for (i, f) in ep.frames.iter().enumerate() {
+            let vals: [&[f64]; 10] = [
+                &[f.state[0] as f64, f.state[1] as f64],
+                &[f.action[0] as f64, f.action[1] as f64],
+                &[f.reward as f64],
+                &[f.done as u8 as f64],
+                &[f.success as u8 as f64],
+                &[ts[i] as f64],
+                &[i as f64],
+                &[e as f64],
+                &[(from + i) as f64],
+                &[0.0],
+            ];
+            for ((_, a), v) in self.accs.iter_mut().zip(vals) {
+                a.push(v);
+            }
+        }
+        self.episodes.push(EpisodeEntry {
+            episode_index: e,
+            length: n,
+            chunk_index: self.file_index / CHUNKS_SIZE,
+            file_index: self.file_index % CHUNKS_SIZE,
+            from_index: from,
+            to_index: from + n,
+        });
+        self.seeds.push(ep.seed);
+        self.total_frames += n;
+        Ok(())
+    }
+
+    fn write_tasks(&self) -> Result<()> {
+        use PhysicalType as P;
+        let schema = message(vec![
+            prim("task_index", P::INT64, None),
+            prim("task", P::BYTE_ARRAY, Some(LogicalType::String)),
+        ]);
+        let pandas = json!({
+            "index_columns": ["task"],
+            "column_indexes": [{"name": null, "field_name": null, "pandas_type": "unicode", "numpy_type": "object", "metadata": {"encoding": "UTF-8"}}],
+            "columns": [
+                {"name": "task_index", "field_name": "task_index", "pandas_type": "int64", "numpy_type": "int64", "metadata": null},
+                {"name": "task", "field_name": "task", "pandas_type": "unicode", "numpy_type": "object", "metadata": null}
+            ],
+            "attributes": {},
+            "creator": {"library": "wrist firmware-sim", "version": env!("CARGO_PKG_VERSION")},
+            "pandas_version": "2.3.3"
+        });
+        let f = File::create(self.root.join("meta/tasks.parquet"))?;
+        let mut w = SerializedFileWriter::new(
+            f,
+            schema,
+            props(vec![KeyValue::new("pandas".into(), pandas.to_string())]),
+        )?;
+        write_row_group(
+            &mut w,
+            vec![
+                i64s(vec![0]),
+                Leaf::Bytes(vec![ByteArray::from(TASK)], vec![1], None),
+            ],
+        )?;
+        w.close()?;
+        Ok(())
+    }
+
+    fn write_episodes(&self) -> Result<()> {
+        use PhysicalType as P;
+        let int_cols = [
+            "episode_index",
+            "length",
+            "data/chunk_index",
+            "data/file_index",
+            "dataset_from_index",
+            "dataset_to_index",
+            "meta/episodes/chunk_index",
+            "meta/episodes/file_index",
+        ];
+        let mut fields = vec![prim(int_cols[0], P::INT64, None)];
+        fields.push(list_of("tasks", P::BYTE_ARRAY, Some(LogicalType::String)));
+        for c in &int_cols[1..] {
+            fields.push(prim(c, P::INT64, None));
+        }
+        let f = File::create(self.root.join("meta/episodes/chunk-000/file-000.parquet"))?;
+        let mut w = SerializedFileWriter::new(f, message(fields), props(Vec::new()))?;
+        let n = self.episodes.len();
+        let col = |g: fn(&EpisodeEntry) -> usize| {
+            i64s(self.episodes.iter().map(|e| g(e) as i64).collect())
+        };
+        let leaves = vec![
+            col(|e| e.episode_index),
+            Leaf::Bytes(vec![ByteArray::from(TASK); n], vec![3; n], Some(vec![0; n])),
+            col(|e| e.length),
+            col(|e| e.chunk_index),
+            col(|e| e.file_index),
+            col(|e| e.from_index),
+            col(|e| e.to_index),
+            i64s(vec![0; n]),
+            i64s(vec![0; n]),
+        ];
+        write_row_group(&mut w, leaves)?;
+        w.close()?;
+        Ok(())
+    }
+
+    fn image_stats(&self) -> Value {
+        let mut o = serde_json::Map::new();
+        let total: u64 = self.image_hist[0].iter().sum();
+        let mut cols: Vec<Vec<f64>> = vec![Vec::new(); 9];
+        for h in &self.image_hist {
+            let n = total.max(1) as f64;
+            let lo = h.iter().position(|&c| c > 0).unwrap_or(0) as f64 / 255.0;
+            let hi = h.iter().rposition(|&c| c > 0).unwrap_or(0) as f64 / 255.0;
+            let mean = h
+                .iter()
+                .enumerate()
+                .map(|(v, &c)| v as f64 / 255.0 * c as f64)
+                .sum::<f64>()
+                / n;
+            let var = h
+                .iter()
+                .enumerate()
+                .map(|(v, &c)| (v as f64 / 255.0 - mean).powi(2) * c as f64)
+                .sum::<f64>()
+                / n;
+            // Linear-interpolated quantile over the sorted pixel values (from the histogram).
+            let at = |k: u64| -> f64 {
+                let mut acc = 0u64;
+                for (v, &c) in h.iter().enumerate() {
+                    acc += c;
+                    if acc > k {
+                        return v as f64 / 255.0;
+                    }
+                }
+                1.0
+            };
+            let q = |p: f64| {
+                let pos = p * (total.max(1) - 1) as f64;
+                let i = pos.floor() as u64;
+                let f = pos - i as f64;
+                let a = at(i);
+                let b = if i + 1 < total { at(i + 1) } else { a };
+                a + f * (b - a)
+            };
+            let vals = [
+                lo,
+                hi,
+                mean,
+                var.sqrt(),
+                q(0.01),
+                q(0.10),
+                q(0.50),
+                q(0.90),
+                q(0.99),
+            ];
+            for (c, v) in cols.iter_mut().zip(vals) {
+                c.push(v);
+            }
+        }
+        for (n, c) in [
+            "min", "max", "mean", "std", "q01", "q10", "q50", "q90", "q99",
+        ]
+        .iter()
+        .zip(cols)
+        {
+            o.insert(
+                (*n).into(),
+                json!(c.iter().map(|x| json!([[x]])).collect::<Vec<_>>()),
+            );
+        }
+        o.insert("count".into(), json!([self.total_frames]));
+        Value::Object(o)
+    }
+
+    /// Closes the data file and writes the metadata; returns the episode index.
+    pub fn finish(mut self, expert: &ExpertConfig) -> Result<Vec<EpisodeEntry>> {
+        ensure!(!self.episodes.is_empty(), "no episodes recorded");
+        if let Some(w) = self.writer.take() {
+            w.close()?;
+        }
+        self.write_tasks()?;
+        self.write_episodes()?;
+        let mut stats = serde_json::Map::new();
+        stats.insert("observation.image".into(), self.image_stats());
+        for (name, acc) in &self.accs {
+            stats.insert((*name).into(), stats_of(&acc.dims, self.total_frames));
+        }
+        std::fs::write(
+            self.root.join("meta/stats.json"),
+            serde_json::to_string_pretty(&Value::Object(stats))?,
+        )?;
+        let info = json!({
+            "codebase_version": "v3.0",
+            "fps": FPS,
+            "features": features(),
+            "total_episodes": self.episodes.len(),
+            "total_frames": self.total_frames,
+            "total_tasks": 1,
+            "chunks_size": CHUNKS_SIZE,
+            "data_files_size_in_mb": DATA_FILE_SIZE_IN_MB,
+            "video_files_size_in_mb": 200,
+            "data_path": "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet",
+            "video_path": null,
+            "robot_type": "2d pointer",
+            "splits": {"train": format!("0:{}", self.episodes.len())},
+        });
+        std::fs::write(
+            self.root.join("meta/info.json"),
+            serde_json::to_string_pretty(&info)?,
+        )?;
+        let rec = json!({
+            "generator": "wrist firmware-sim record (MPC expert, cross-entropy method on the simulator)",
+            "simulator": "firmware-sim, faithful to gym-pusht 0.1.8 (PushT-v0, obs_type pixels_agent_pos)",
+            "expert_config": format!("{expert:?}"),
+            "episodes": self.episodes.iter().zip(&self.seeds).map(|(e, s)| json!({"episode_index": e.episode_index, "seed": s, "length": e.length})).collect::<Vec<_>>(),
+        });
+        std::fs::write(
+            self.root.join("meta/wrist_record.json"),
+            serde_json::to_string_pretty(&rec)?,
+        )?;
+        Ok(self.episodes)
+    }
+}
+
+// ---------------------------------------------------------------- reading back (tests, checks)
+
+/// A data file read back: the frames of every row, with their indices.
+#[derive(Clone, Debug, Default)]
+pub struct ReadBack {
+    /// Frames in row order.
+    pub frames: Vec<Frame>,
+    /// (episode_index, frame_index, index, task_index, timestamp) per row.
+    pub indices: Vec<(i64, i64, i64, i64, f32)>,
+    /// Row groups in the file.
+    pub row_groups: usize,
+    /// The `huggingface` metadata.
+    pub hf_metadata: Option<String>,
+}
+
+/// Reads a data file written by [`DatasetWriter`] with the parquet crate's record reader.
+pub fn read_data_file(path: &Path) -> Result<ReadBack> {
+    use parquet::file::reader::{FileReader, SerializedFileReader};
+    use parquet::record::{Field, ListAccessor, RowAccessor};
+    let r = SerializedFileReader::new(File::open(path)?)?;
+    let md = r.metadata();
+    let mut out = ReadBack {
+        row_groups: md.num_row_groups(),
+        hf_metadata: md
+            .file_metadata()
+            .key_value_metadata()
+            .and_then(|kv| kv.iter().find(|k| k.key == "huggingface"))
+            .and_then(|k| k.value.clone()),
+        ..Default::default()
+    };
+    let names: Vec<String> = md
+        .file_metadata()
+        .schema_descr()
+        .root_schema()
+        .get_fields()
+        .iter()
+        .map(|f| f.name().to_string())
+        .collect();
+    ensure!(names == DATA_COLUMNS, "columns {names:?}");
+    for row in r.get_row_iter(None)? {
+        let row = row?;
+        let img = row.get_group(0)?;
+        let png = img.get_bytes(0)?.data().to_vec();
+        let pair = |i: usize| -> Result<[f32; 2]> {
+            let l = row.get_list(i)?;
+            ensure!(l.len() == 2, "list of {} values", l.len());
+            Ok([l.get_float(0)?, l.get_float(1)?])
+        };
+        if !matches!(img.get_column_iter().nth(1), Some((_, Field::Null))) {
+            bail!("image path is not null");
+        }
+        out.frames.push(Frame {
+            image: decode_png(&png)?,
+            state: pair(1)?,
+            action: pair(2)?,
+            reward: row.get_float(3)?,
+            done: row.get_bool(4)?,
+            success: row.get_bool(5)?,
+        });
+        out.indices.push((
+            row.get_long(8)?,
+            row.get_long(7)?,
+            row.get_long(9)?,
+            row.get_long(10)?,
+            row.get_float(6)?,
+        ));
+    }
+    Ok(out)
+}
+
+// ---------------------------------------------------------------- CLI
+
+/// `firmware-sim record`.
+#[derive(clap::Args, Clone, Debug)]
+pub struct RecordArgs {
+    /// Episodes to record.
+    #[arg(long, default_value_t = 100)]
+    pub episodes: usize,
+    /// Output folder (must not exist or be empty).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Reset seed of the first episode (episode i uses seed + i).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Step limit per episode (gym-pusht: 300).
+    #[arg(long, default_value_t = 300)]
+    pub max_steps: u32,
+    /// Also keep episodes the expert did not solve (default: skip them and report their seeds).
+    #[arg(long)]
+    pub keep_failures: bool,
+    /// Worker threads for the expert (0: all cores).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+}
+
+/// Records `episodes` expert episodes from `seed` into `out`; returns the episode index and the
+/// expert episodes (failures included).
+pub fn record(
+    out: &Path,
+    cfg: &ExpertConfig,
+    seeds: &[u64],
+    max_steps: u32,
+    keep_failures: bool,
+    threads: usize,
+) -> Result<(Vec<EpisodeEntry>, Vec<ExpertEpisode>)> {
+    let mut w = DatasetWriter::create(out)?;
+    let eps = expert::run_episodes(cfg, seeds, max_steps, threads);
+    for e in &eps {
+        if !e.success && !keep_failures {
+            continue;
+        }
+        let rec = replay(e.seed, &e.actions);
+        w.add_episode(&rec)?;
+    }
+    let idx = w.finish(cfg)?;
+    Ok((idx, eps))
+}
+
+/// Runs `firmware-sim record`.
+pub fn run_cli(a: &RecordArgs) -> Result<()> {
+    let cfg = ExpertConfig::default();
+    let seeds: Vec<u64> = (0..a.episodes as u64).map(|i| a.seed + i).collect();
+    let t = std::time::Instant::now();
+    let (idx, eps) = record(
+        &a.out,
+        &cfg,
+        &seeds,
+        a.max_steps,
+        a.keep_failures,
+        expert::threads_or_all(a.threads),
+    )?;
+    let frames: usize = idx.iter().map(|e| e.length).sum();
+    let failed: Vec<u64> = eps.iter().filter(|e| !e.success).map(|e| e.seed).collect();
+    println!(
+        "recorded {} episodes ({} frames) of seeds {}..={} into {} in {:.1} s",
+        idx.len(),
+        frames,
+        seeds.first().copied().unwrap_or(0),
+        seeds.last().copied().unwrap_or(0),
+        a.out.display(),
+        t.elapsed().as_secs_f64()
+    );
+    if !failed.is_empty() {
+        println!(
+            "{} unsolved episodes {}: seeds {failed:?}",
+            failed.len(),
+            if a.keep_failures { "kept" } else { "skipped" }
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,146 @@
+//! The LeRobot v3.0 dataset writer: schema, metadata, frames equal the simulator's renders,
+//! round trip through the parquet reader.
+
+use firmware_sim::dataset::{
+    decode_png, encode_png, read_data_file, record, replay, DatasetWriter, DATA_COLUMNS,
+};
+use firmware_sim::expert::ExpertConfig;
+use firmware_sim::render::{Frame512, OBS};
+use firmware_sim::PushT;
+use serde_json::Value;
+use std::path::PathBuf;
+
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("wrist-dataset-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+#[test]
+fn png_round_trip_is_lossless() {
+    let mut env = PushT::new();
+    env.reset(Some(5));
+    let mut f = Frame512::new();
+    let mut o = [0u8; OBS * OBS * 3];
+    env.pixels(&mut f, &mut o);
+    assert_eq!(decode_png(&encode_png(&o).unwrap()).unwrap(), o.to_vec());
+}
+
+#[test]
+fn recorded_dataset_has_the_v3_layout_and_round_trips() {
+    let out = scratch("record");
+    let cfg = ExpertConfig::default();
+    let seeds = [0u64, 1, 2];
+    let (idx, eps) = record(&out, &cfg, &seeds, 300, true, 2).unwrap();
+    assert_eq!(idx.len(), 3);
+    assert!(eps.iter().all(|e| e.success));
+
+    // info.json
+    let info: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("meta/info.json")).unwrap())
+            .unwrap();
+    assert_eq!(info["codebase_version"], "v3.0");
+    assert_eq!(info["fps"], 10);
+    assert_eq!(info["total_episodes"], 3);
+    let total: usize = eps.iter().map(|e| e.steps as usize).sum();
+    assert_eq!(info["total_frames"], total);
+    assert_eq!(info["video_path"], Value::Null);
+    assert_eq!(info["features"]["observation.image"]["dtype"], "image");
+    let keys: Vec<&str> = info["features"]
+        .as_object()
+        .unwrap()
+        .keys()
+        .map(|k| k.as_str())
+        .collect();
+    let mut want = DATA_COLUMNS.to_vec();
+    want.sort();
+    let mut got = keys.clone();
+    got.sort();
+    assert_eq!(got, want);
+    assert_eq!(info["splits"]["train"], "0:3");
+
+    // stats.json: every feature, image stats of shape (3, 1, 1), action bounds from the data.
+    let stats: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("meta/stats.json")).unwrap())
+            .unwrap();
+    for k in DATA_COLUMNS {
+        for s in ["min", "max", "mean", "std", "count", "q01", "q99"] {
+            assert!(!stats[k][s].is_null(), "{k}/{s}");
+        }
+    }
+    assert_eq!(
+        stats["observation.image"]["mean"].as_array().unwrap().len(),
+        3
+    );
+    assert!(stats["observation.image"]["mean"][0][0][0]
+        .as_f64()
+        .is_some());
+    assert_eq!(stats["observation.image"]["count"][0], total);
+    let amin = stats["action"]["min"][0].as_f64().unwrap();
+    let want_min = eps
+        .iter()
+        .flat_map(|e| e.actions.iter().map(|a| a[0] as f32 as f64))
+        .fold(f64::INFINITY, f64::min);
+    assert_eq!(amin, want_min);
+
+    assert!(out.join("meta/tasks.parquet").exists());
+    assert!(out
+        .join("meta/episodes/chunk-000/file-000.parquet")
+        .exists());
+
+    // data: one row group per episode; every frame equals the simulator's render before that
+    // action, the actions and states equal the expert's (as float32).
+    let rb = read_data_file(&out.join("data/chunk-000/file-000.parquet")).unwrap();
+    assert_eq!(rb.row_groups, 3);
+    assert!(rb.hf_metadata.unwrap().contains("\"Image\""));
+    assert_eq!(rb.frames.len(), total);
+    let mut row = 0;
+    for (e, ep) in eps.iter().enumerate() {
+        assert_eq!(idx[e].from_index, row);
+        assert_eq!(idx[e].length, ep.actions.len());
+        let mut env = PushT::new();
+        env.reset(Some(ep.seed));
+        let mut f = Frame512::new();
+        let mut o = [0u8; OBS * OBS * 3];
+        for (t, a) in ep.actions.iter().enumerate() {
+            let agent = env.pixels_agent_pos(&mut f, &mut o);
+            let fr = &rb.frames[row];
+            assert_eq!(fr.image, o.to_vec(), "episode {e} frame {t}");
+            assert_eq!(fr.state, [agent[0] as f32, agent[1] as f32]);
+            assert_eq!(fr.action, [a[0] as f32, a[1] as f32]);
+            let info = env.step(*a);
+            assert_eq!(fr.reward, info.reward as f32);
+            assert_eq!(fr.success, info.terminated);
+            assert_eq!(fr.done, t + 1 == ep.actions.len());
+            assert_eq!(
+                rb.indices[row],
+                (e as i64, t as i64, row as i64, 0, t as f32 / 10.0)
+            );
+            row += 1;
+        }
+        assert!(rb.frames[row - 1].success);
+    }
+    std::fs::remove_dir_all(&out).unwrap();
+}
+
+#[test]
+fn writer_refuses_a_non_empty_folder_and_empty_datasets() {
+    let out = scratch("refuse");
+    std::fs::create_dir_all(&out).unwrap();
+    std::fs::write(out.join("x"), b"x").unwrap();
+    assert!(DatasetWriter::create(&out).is_err());
+    std::fs::remove_dir_all(&out).unwrap();
+    let w = DatasetWriter::create(&out).unwrap();
+    assert!(w.finish(&ExpertConfig::default()).is_err());
+    std::fs::remove_dir_all(&out).unwrap();
+}
+
+#[test]
+fn replay_marks_the_last_frame_done() {
+    let r = replay(4, &[[200.0, 200.0], [210.0, 210.0], [220.0, 220.0]]);
+    assert_eq!(r.frames.len(), 3);
+    assert_eq!(
+        r.frames.iter().map(|f| f.done).collect::<Vec<_>>(),
+        [false, false, true]
+    );
+}
