@@ -96,6 +96,9 @@ struct RunArgs {
     /// Write PNG plots (latency histogram, coverage over time) into this folder.
     #[arg(long)]
     plots: Option<PathBuf>,
+    /// Skip the comparison line (the MPC expert on the same seeds).
+    #[arg(long)]
+    no_expert_comparison: bool,
 }
 
 /// The default policy: an untrained Push-T checkpoint from the weight generator, converted once
@@ -188,6 +191,26 @@ fn run(a: RunArgs) -> Result<()> {
         }
     };
     print!("{}", device::format_summary(&summary));
+    if !a.no_expert_comparison && !matches!(a.driver, DriverKind::Expert) {
+        // What success looks like in this simulator: the expert on the same seeds.
+        let ecfg = LoopConfig {
+            record_first_episode: false,
+            ..cfg.clone()
+        };
+        let mut x = firmware_sim::expert::Expert::new(Default::default(), a.seed);
+        let e = device::run(Driver::Expert(&mut x), &ecfg)?;
+        let n = e.episodes.len().max(1) as f64;
+        let succ = e.episodes.iter().filter(|x| x.success).count();
+        let dec = device::pcts(&e.latencies.control_step_us);
+        println!(
+            "comparison — MPC expert on the same seeds: success {}/{}, mean final coverage {:.3}, mean max coverage {:.3}, decision p50 {:.1} ms",
+            succ,
+            e.episodes.len(),
+            e.episodes.iter().map(|x| x.final_coverage).sum::<f64>() / n,
+            e.episodes.iter().map(|x| x.max_coverage).sum::<f64>() / n,
+            dec.p50 as f64 / 1000.0
+        );
+    }
     if let Some(r) = &a.report {
         std::fs::write(r, serde_json::to_string_pretty(&summary)?)?;
         println!("report → {}", r.display());
