@@ -78,7 +78,7 @@ impl Default for ExpertConfig {
 /// SplitMix64 with Box–Muller normals (the sampler of the expert).
 #[derive(Clone, Debug)]
 pub struct SplitMix64 {
-    state: u64,
+    bits: wrist_runtime::rng::NoiseRng,
     spare: Option<f64>,
 }
 
@@ -86,17 +86,14 @@ impl SplitMix64 {
     /// A generator seeded with `seed`.
     pub fn new(seed: u64) -> Self {
         SplitMix64 {
-            state: seed,
+            bits: wrist_runtime::rng::NoiseRng::new(seed),
             spare: None,
         }
     }
     /// The next 64 random bits.
     pub fn next_u64(&mut self) -> u64 {
-        self.state = self.state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.state;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
+        // the runtime's SplitMix64 word stream (same sequence as before)
+        self.bits.next_u64()
     }
     /// Uniform in (0, 1].
     pub fn uniform(&mut self) -> f64 {
