@@ -1,6 +1,7 @@
 //! Latency of one chunk (n_obs_steps new frames encoded + the DDIM loop), one encoder call and
-//! one UNet step, for the small (64,128,256) and the full Push-T (512,1024,2048) configs, with
-//! untrained weights from the deterministic generator (latency does not depend on the values).
+//! one UNet step, for the small (64,128,256) and the full Push-T (512,1024,2048) configs, each
+//! with f32, f16 and i8 weights (groups `<config>/<weights>`), with untrained weights from the
+//! deterministic generator (latency does not depend on the values).
 //!
 //! `cargo bench -p wrist-benches --bench chunk` (set `WRIST_BENCH_SKIP_FULL=1` to skip the
 //! 1 GB full-size policy).
@@ -8,32 +9,39 @@
 use criterion::{criterion_group, criterion_main, Criterion};
 use std::hint::black_box;
 use std::time::Duration;
+use wrist_convert::quant::WeightType;
 use wrist_convert::{convert_dir, wgen, AlignedBytes, ConvertOptions};
 use wrist_runtime::{Observation, Policy};
 
-fn build(dims: &[usize]) -> AlignedBytes {
-    let tmp = std::env::temp_dir().join(format!(
-        "wrist-bench-{}",
-        dims.iter()
-            .map(|d| d.to_string())
-            .collect::<Vec<_>>()
-            .join("_")
-    ));
+const WEIGHTS: [(WeightType, &str); 3] = [
+    (WeightType::F32, "f32"),
+    (WeightType::F16, "f16"),
+    (WeightType::I8, "i8"),
+];
+
+/// Synthesises the checkpoint once and benches each weight type's blob in turn (one blob in
+/// memory at a time).
+fn bench_config(c: &mut Criterion, name: &str, dims: &[usize]) {
+    let tmp = std::env::temp_dir().join(format!("wrist-bench-{name}"));
     wgen::synth_pusht_checkpoint(&tmp, dims, 1).expect("synthesise");
-    let c = convert_dir(
-        &tmp,
-        &ConvertOptions {
-            ddim_steps: Some(10),
-            ..Default::default()
-        },
-    )
-    .expect("convert");
+    for (weights, wname) in WEIGHTS {
+        let conv = convert_dir(
+            &tmp,
+            &ConvertOptions {
+                ddim_steps: Some(10),
+                weights,
+                ..Default::default()
+            },
+        )
+        .expect("convert");
+        let blob = AlignedBytes::from_slice(&conv.blob);
+        drop(conv);
+        bench_blob(c, &format!("{name}/{wname}"), dims, &blob);
+    }
     let _ = std::fs::remove_dir_all(&tmp);
-    AlignedBytes::from_slice(&c.blob)
 }
 
-fn bench_config(c: &mut Criterion, name: &str, dims: &[usize]) {
-    let blob = build(dims);
+fn bench_blob(c: &mut Criterion, name: &str, dims: &[usize], blob: &AlignedBytes) {
     let need = Policy::arena_bytes(blob.as_slice()).unwrap();
     let mut arena = AlignedBytes::zeroed(need);
     let mut p = Policy::new(blob.as_slice(), arena.as_mut_slice()).unwrap();

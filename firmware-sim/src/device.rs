@@ -118,6 +118,8 @@ pub struct Episode {
     pub coverage: Vec<f64>,
     /// Steps whose compute exceeded the deadline.
     pub deadline_misses: u32,
+    /// Block pose after every step: origin x, y (px) and raw angle (rad).
+    pub block_pose: Vec<[f64; 3]>,
 }
 
 /// Latency samples, microseconds.
@@ -260,6 +262,7 @@ pub fn run(mut driver: Driver<'_, '_>, cfg: &LoopConfig) -> Result<Summary, wris
             success: false,
             coverage: Vec::new(),
             deadline_misses: 0,
+            block_pose: Vec::new(),
         };
         for _ in 0..cfg.max_steps {
             let t = clock.now_us();
@@ -326,6 +329,9 @@ pub fn run(mut driver: Driver<'_, '_>, cfg: &LoopConfig) -> Result<Summary, wris
             lat.sim_step_us.push((clock.now_us() - t) as u32);
             ep.steps += 1;
             ep.coverage.push(info.coverage);
+            let b = env.body_state();
+            ep.block_pose
+                .push([b.block_pos.x, b.block_pos.y, b.block_angle]);
             ep.max_coverage = ep.max_coverage.max(info.coverage);
             ep.final_coverage = info.coverage;
             if info.terminated {
@@ -349,6 +355,15 @@ pub fn run(mut driver: Driver<'_, '_>, cfg: &LoopConfig) -> Result<Summary, wris
         heap_allocations_during_control: control_allocs,
         frames,
     })
+}
+
+/// The first step (0-based index into `block_pose`) at which the two episodes' block positions
+/// are more than `tol_px` apart; `None` if they never are over the steps both took.
+pub fn first_block_divergence(a: &Episode, b: &Episode, tol_px: f64) -> Option<usize> {
+    a.block_pose
+        .iter()
+        .zip(&b.block_pose)
+        .position(|(p, q)| (p[0] - q[0]).hypot(p[1] - q[1]) > tol_px)
 }
 
 fn ms(us: u32) -> String {

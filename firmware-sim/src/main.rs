@@ -39,6 +39,9 @@ enum Cmd {
     Expert(firmware_sim::expert::ExpertArgs),
     /// Record expert demonstrations as a LeRobot v3.0 dataset (parquet, PNG image features).
     Record(firmware_sim::dataset::RecordArgs),
+    /// Closed loop with two blobs of the same policy on the same seeds: per seed, the first step
+    /// at which the block positions differ by more than --tol-px, and the final coverages.
+    CompareBlobs(CompareBlobsArgs),
     /// Check the simulator against a folder in the gym-pusht golden format.
     CheckGolden {
         /// The folder.
@@ -99,6 +102,112 @@ struct RunArgs {
     /// Skip the comparison line (the MPC expert on the same seeds).
     #[arg(long)]
     no_expert_comparison: bool,
+}
+
+#[derive(clap::Args, Clone)]
+struct CompareBlobsArgs {
+    /// The reference blob (e.g. f32).
+    #[arg(long)]
+    blob: PathBuf,
+    /// The blob compared with it (e.g. i8 or f16 of the same policy).
+    #[arg(long)]
+    blob_b: PathBuf,
+    /// Episodes (seeds seed, seed+1, …).
+    #[arg(long, default_value_t = 20)]
+    episodes: usize,
+    /// Seed of the first episode.
+    #[arg(long, default_value_t = 100_000)]
+    seed: u64,
+    /// Episode step limit.
+    #[arg(long, default_value_t = 300)]
+    max_steps: u32,
+    /// Block-position distance (px) that counts as diverged.
+    #[arg(long, default_value_t = 1.0)]
+    tol_px: f64,
+}
+
+fn load_blob(path: &Path) -> Result<(AlignedBytes, AlignedBytes)> {
+    let bytes = AlignedBytes::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let need = Policy::arena_bytes(bytes.as_slice())
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    Ok((bytes, AlignedBytes::zeroed(need)))
+}
+
+fn compare_blobs(a: CompareBlobsArgs) -> Result<()> {
+    let (ba, mut aa) = load_blob(&a.blob)?;
+    let (bb, mut ab) = load_blob(&a.blob_b)?;
+    let mut pa = Policy::new(ba.as_slice(), aa.as_mut_slice())
+        .map_err(|e| anyhow::anyhow!("{}: {e}", a.blob.display()))?;
+    let mut pb = Policy::new(bb.as_slice(), ab.as_mut_slice())
+        .map_err(|e| anyhow::anyhow!("{}: {e}", a.blob_b.display()))?;
+    println!(
+        "A = {} ({} bytes), B = {} ({} bytes); {} episodes from seed {}, {} steps max, diverged = block position > {} px apart",
+        a.blob.display(),
+        ba.as_slice().len(),
+        a.blob_b.display(),
+        bb.as_slice().len(),
+        a.episodes,
+        a.seed,
+        a.max_steps,
+        a.tol_px
+    );
+    println!("  seed    first diverged step   cov A   cov B   cov B - A");
+    let mut firsts = Vec::new();
+    let mut dcov = Vec::new();
+    for e in 0..a.episodes {
+        let cfg = LoopConfig {
+            episodes: 1,
+            seed: a.seed + e as u64,
+            deadline_us: u64::MAX,
+            max_steps: a.max_steps,
+            record_first_episode: false,
+        };
+        let ea = device::run(Driver::Policy(&mut pa), &cfg)?
+            .episodes
+            .remove(0);
+        let eb = device::run(Driver::Policy(&mut pb), &cfg)?
+            .episodes
+            .remove(0);
+        let first = device::first_block_divergence(&ea, &eb, a.tol_px).map(|i| i + 1);
+        let d = eb.final_coverage - ea.final_coverage;
+        println!(
+            "  {:>6}  {:>19}   {:.3}   {:.3}   {:+.3}",
+            cfg.seed,
+            first.map_or("never".to_string(), |s| s.to_string()),
+            ea.final_coverage,
+            eb.final_coverage,
+            d
+        );
+        firsts.push(first);
+        dcov.push(d.abs());
+    }
+    // Median over all episodes, "never" counting as later than any step.
+    let mut keys: Vec<u32> = firsts
+        .iter()
+        .map(|f| f.map_or(u32::MAX, |s| s as u32))
+        .collect();
+    keys.sort_unstable();
+    let median = |k: &[u32]| -> String {
+        if k.is_empty() {
+            return "-".into();
+        }
+        let (lo, hi) = (k[(k.len() - 1) / 2], k[k.len() / 2]);
+        match (lo, hi) {
+            (u32::MAX, _) => "never".into(),
+            (l, u32::MAX) => format!("{l}/never"),
+            (l, h) => format!("{}", (l as f64 + h as f64) / 2.0),
+        }
+    };
+    let never = firsts.iter().filter(|f| f.is_none()).count();
+    println!(
+        "summary: median first-divergence step {} ({} of {} never diverged), mean |cov B - A| {:.4}, max {:.4}",
+        median(&keys),
+        never,
+        firsts.len(),
+        dcov.iter().sum::<f64>() / dcov.len().max(1) as f64,
+        dcov.iter().cloned().fold(0.0, f64::max)
+    );
+    Ok(())
 }
 
 /// The default policy: an untrained Push-T checkpoint from the weight generator, converted once
@@ -265,6 +374,7 @@ fn main() -> ExitCode {
             }
         },
         Some(Cmd::Run(a)) => report(run(a)),
+        Some(Cmd::CompareBlobs(a)) => report(compare_blobs(a)),
         Some(Cmd::NcReport(a)) => report(firmware_sim::nc_report::run_cli(&a)),
         Some(Cmd::Expert(a)) => report(firmware_sim::expert::run_cli(&a)),
         Some(Cmd::Record(a)) => report(firmware_sim::dataset::run_cli(&a)),
