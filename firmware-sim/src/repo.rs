@@ -37,8 +37,7 @@
 //! axis, i.e. one class.
 
 use crate::env::PushT;
-use crate::geom::{AGENT_RADIUS, BLOCK_SHAPES, GOAL_POSE};
-use crate::vec2::V2;
+use crate::geom::{AGENT_RADIUS, GOAL_POSE};
 use core::f64::consts::{FRAC_PI_2, PI};
 
 /// Bins per axis the report uses: 2, 4, 6 (8, 64, 216 classes).
@@ -110,30 +109,10 @@ pub fn push_delta(start: [f64; 3], end: [f64; 3]) -> [f64; 3] {
     [xy[0], xy[1], wrap_pi(end[2] - start[2])]
 }
 
-fn seg_dist(p: V2, a: V2, b: V2) -> f64 {
-    let (abx, aby) = (b.x - a.x, b.y - a.y);
-    let (apx, apy) = (p.x - a.x, p.y - a.y);
-    let l2 = abx * abx + aby * aby;
-    let t = if l2 > 0.0 {
-        ((apx * abx + apy * aby) / l2).clamp(0.0, 1.0)
-    } else {
-        0.0
-    };
-    ((apx - t * abx).powi(2) + (apy - t * aby).powi(2)).sqrt()
-}
-
 /// Whether the pusher touches the block: its centre is within `AGENT_RADIUS + CONTACT_TOLERANCE`
 /// of the outline of either box.
 pub fn in_contact(env: &PushT) -> bool {
-    let b = &env.space.block;
-    let p = env.space.agent.position();
-    BLOCK_SHAPES.iter().any(|shape| {
-        (0..4).any(|i| {
-            let a = b.transform.point(shape[i]);
-            let c = b.transform.point(shape[(i + 1) % 4]);
-            seg_dist(p, a, c) <= AGENT_RADIUS + CONTACT_TOLERANCE
-        })
-    })
+    crate::expert::pusher_block_distance(env) <= AGENT_RADIUS + CONTACT_TOLERANCE
 }
 
 /// End (state index) of the push that starts at state `t` of an episode whose states
