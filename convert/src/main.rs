@@ -52,10 +52,14 @@ enum Cmd {
         /// Stored type of the conv/linear weights (biases, norms and tables stay f32).
         #[arg(long, value_enum, default_value_t = Weights::F32)]
         weights: Weights,
-        /// Keep the weights whose names start with these prefixes in f32 (comma-separated), e.g.
+        /// Keep the weights whose names contain one of these (comma-separated) in f32, e.g.
         /// `rgb_encoder.backbone.0.,unet.final_conv.`.
         #[arg(long, value_delimiter = ',')]
         keep_f32: Vec<String>,
+        /// With `--weights i8`: store the weights whose names contain one of these
+        /// (comma-separated) as f16, e.g. `cond_encoder`.
+        #[arg(long, value_delimiter = ',')]
+        keep_f16: Vec<String>,
     },
     /// Compare a (quantised) blob with the f32 path: per-layer SQNR, features, chunk and action
     /// errors on a rollout; exits non-zero outside the bounds.
@@ -128,6 +132,7 @@ fn main() -> Result<()> {
             ddim_steps,
             weights,
             keep_f32,
+            keep_f16,
         } => {
             let t = Instant::now();
             let c = convert_dir(
@@ -136,6 +141,7 @@ fn main() -> Result<()> {
                     ddim_steps,
                     weights: weights.into(),
                     keep_f32: keep_f32.clone(),
+                    keep_f16: keep_f16.clone(),
                 },
             )?;
             for w in &c.warnings {

@@ -169,9 +169,27 @@ pub struct ConvertOptions {
     pub ddim_steps: Option<usize>,
     /// Stored type of the layer weights (conv and linear); biases, norms, tables stay f32.
     pub weights: WeightType,
-    /// Weights whose name starts with one of these stay f32 (per-stage overrides, e.g.
+    /// Weights whose name contains one of these stay f32 (per-stage overrides, e.g.
     /// `rgb_encoder.backbone.0.` for the first conv, `unet.final_conv.` for the last block).
     pub keep_f32: Vec<String>,
+    /// Weights whose name contains one of these are stored as f16 in an i8 blob (no effect on
+    /// f32 or f16 blobs); `keep_f32` wins where both match.
+    pub keep_f16: Vec<String>,
+}
+
+impl ConvertOptions {
+    /// The stored type of the layer weight `name` (a name as the runtime binds it, e.g.
+    /// `unet.final_conv.1.weight`) under these options.
+    pub fn stored_type(&self, name: &str) -> WeightType {
+        let hit = |ps: &[String]| ps.iter().any(|p| name.contains(p.as_str()));
+        if hit(&self.keep_f32) {
+            WeightType::F32
+        } else if self.weights == WeightType::I8 && hit(&self.keep_f16) {
+            WeightType::F16
+        } else {
+            self.weights
+        }
+    }
 }
 
 /// What `convert` produced and noticed.
@@ -373,9 +391,9 @@ pub fn convert_parts(
             used.insert(key);
             t.data
         };
-        let keep = opts.keep_f32.iter().any(|p| name.starts_with(p.as_str()));
-        match (spec.weight_axis, opts.weights) {
-            (Some(axis), WeightType::I8) if !keep => {
+        let stored = opts.stored_type(name);
+        match (spec.weight_axis, stored) {
+            (Some(axis), WeightType::I8) => {
                 let (q, scale) = quantize_i8(&data, shape, axis);
                 out.push(OutTensor {
                     name: name.clone(),
@@ -388,7 +406,7 @@ pub fn convert_parts(
                     data: Stored::F32(scale),
                 });
             }
-            (Some(_), WeightType::F16) if !keep => {
+            (Some(_), WeightType::F16) => {
                 let h = to_f16(&data).map_err(|i| ConvertError::Unsupported {
                     setting: "--weights f16".into(),
                     value: format!("{name}[{i}] = {}", data[i]),

@@ -1,46 +1,95 @@
 //! A measurement harness, not a test: the action, chunk and feature errors of f16/i8 blobs
-//! against the f32 path on a golden case, for chosen `--keep-f32` overrides.
-//! `CASE=pusht-small W=i8 KEEPS=';unet.final_conv.' cargo test --release -p wrist-tests --test quant_measure -- --ignored --nocapture`
-//! (KEEPS: ';'-separated override sets, each ','-separated prefixes; the empty set is all-quantised).
+//! against the f32 path and against LeRobot's reference, on golden cases, for chosen per-stage
+//! overrides.
+//!
+//! `CASES=pusht-small,no-crop W=i8 SETS=';f32:unet.final_conv.;f16:cond_encoder' \
+//!   cargo test --release -p wrist-tests --test quant_measure -- --ignored --nocapture`
+//!
+//! SETS: ';'-separated override sets; each set is '/'-separated `f32:<patterns>` or
+//! `f16:<patterns>` items with ','-separated name substrings (the empty set is all-quantised).
+//! CASES defaults to every golden case but pusht-full.
 use wrist_convert::quant::WeightType;
-use wrist_convert::{convert_dir, rollout, verify, ConvertOptions};
-use wrist_tests::materialize;
+use wrist_convert::{convert_dir, rollout, verify, AlignedBytes, ConvertOptions};
+use wrist_tests::{expected, materialize, max_abs_diff};
+
+const ALL: &[&str] = &[
+    "pusht-small",
+    "pusht-variant",
+    "pusht-batchnorm",
+    "obs3-h32-k3",
+    "nonsquare-crop",
+    "no-crop",
+    "two-level",
+    "noclip-ddim5",
+];
+
+fn parse_set(s: &str) -> (Vec<String>, Vec<String>) {
+    let (mut k32, mut k16) = (Vec::new(), Vec::new());
+    for item in s.split('/').filter(|x| !x.is_empty()) {
+        let (kind, pats) = item.split_once(':').expect("f32:... or f16:...");
+        let pats = pats.split(',').filter(|x| !x.is_empty()).map(String::from);
+        match kind {
+            "f32" => k32.extend(pats),
+            "f16" => k16.extend(pats),
+            _ => panic!("unknown override kind {kind}"),
+        }
+    }
+    (k32, k16)
+}
 
 #[test]
 #[ignore]
 fn measure() {
-    let case = std::env::var("CASE").unwrap_or("pusht-small".into());
-    let c = materialize(&case).unwrap();
-    let io = rollout::read_inputs(&c.io_path()).unwrap();
-    let conv = |w, keep: &[&str]| {
-        convert_dir(
-            &c.model_dir(),
-            &ConvertOptions {
-                ddim_steps: io.ddim_steps,
-                weights: w,
-                keep_f32: keep.iter().map(|s| s.to_string()).collect(),
-            },
-        )
-        .unwrap()
-        .blob
+    let cases: Vec<String> = match std::env::var("CASES") {
+        Ok(c) if !c.is_empty() => c.split(',').map(String::from).collect(),
+        _ => ALL.iter().map(|s| s.to_string()).collect(),
     };
-    let f = conv(WeightType::F32, &[]);
-    let blocks: Vec<String> = std::env::var("KEEPS")
-        .unwrap_or_default()
-        .split(';')
-        .map(|s| s.to_string())
-        .collect();
     let w = if std::env::var("W").as_deref() == Ok("f16") {
         WeightType::F16
     } else {
         WeightType::I8
     };
-    {
-        for kk in &blocks {
-            let keep: Vec<&str> = kk.split(',').filter(|x| !x.is_empty()).collect();
-            let keep = &keep[..];
-            let v = verify::verify(&conv(w, keep), &f, &io).unwrap();
-            println!("{case} {w:?} keep {keep:?}: features {:.2e} chunk {:.2e} action {:.3} px size {:.1}%", v.features, v.chunk, v.action_px, 100.0 * v.bytes.0 as f64 / v.bytes.1 as f64);
+    let sets: Vec<String> = std::env::var("SETS")
+        .unwrap_or_default()
+        .split(';')
+        .map(String::from)
+        .collect();
+    for case in &cases {
+        let c = materialize(case).unwrap();
+        let io = rollout::read_inputs(&c.io_path()).unwrap();
+        let reference = expected(&c.io_path()).unwrap();
+        let conv = |w, k32: Vec<String>, k16: Vec<String>| {
+            convert_dir(
+                &c.model_dir(),
+                &ConvertOptions {
+                    ddim_steps: io.ddim_steps,
+                    weights: w,
+                    keep_f32: k32,
+                    keep_f16: k16,
+                },
+            )
+            .unwrap()
+            .blob
+        };
+        let f = conv(WeightType::F32, vec![], vec![]);
+        for set in &sets {
+            let (k32, k16) = parse_set(set);
+            let q = conv(w, k32, k16);
+            let v = verify::verify(&q, &f, &io).unwrap();
+            let a = AlignedBytes::from_slice(&q);
+            let mut arena =
+                AlignedBytes::zeroed(wrist_runtime::Policy::arena_bytes(a.as_slice()).unwrap());
+            let mut p = wrist_runtime::Policy::new(a.as_slice(), arena.as_mut_slice()).unwrap();
+            let out = rollout::run(&mut p, &io).unwrap();
+            let vs_ref = max_abs_diff(&out.action, &reference.action);
+            println!(
+                "{case:16} {w:?} [{set}]: features {:.2e} chunk {:.2e} action vs f32 {:.3} px, vs LeRobot {:.3} px, size {:.1}%",
+                v.features,
+                v.chunk,
+                v.action_px,
+                vs_ref,
+                100.0 * v.bytes.0 as f64 / v.bytes.1 as f64
+            );
         }
     }
 }

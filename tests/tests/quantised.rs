@@ -125,6 +125,7 @@ fn keep_f32_overrides() {
             ddim_steps: Some(10),
             weights: WeightType::I8,
             keep_f32: vec!["unet.final_conv.".into(), "rgb_encoder.backbone.0.".into()],
+            keep_f16: vec!["cond_encoder".into(), "unet.final_conv.".into()],
         },
     )
     .unwrap()
@@ -142,7 +143,15 @@ fn keep_f32_overrides() {
         if layer_weights.contains(&e.name.to_string()) {
             let kept = e.name.starts_with("unet.final_conv.")
                 || e.name.starts_with("rgb_encoder.backbone.0.");
-            assert_eq!(e.dtype == DType::F32, kept, "{}", e.name);
+            let half = !kept && e.name.contains("cond_encoder");
+            let want = if kept {
+                DType::F32
+            } else if half {
+                DType::F16
+            } else {
+                DType::I8
+            };
+            assert_eq!(e.dtype, want, "{}", e.name);
             seen += 1;
         }
     }
