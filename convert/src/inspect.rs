@@ -4,6 +4,7 @@ use std::collections::BTreeMap;
 use std::fmt::Write;
 use wrist_runtime::blob::Blob;
 use wrist_runtime::config::{conv_out, trunk_sides, ModelConfig, LAYER_CHANNELS};
+use wrist_runtime::planner::Phase;
 
 /// Multiply-accumulates per stage.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
@@ -226,17 +227,48 @@ pub fn report(blob: &Blob<'_>) -> String {
         );
     }
     let p = wrist_runtime::arena::plan(m);
+    let g = wrist_runtime::arena::model_graph(m).graph;
+    let persistent = 4 * p.work as u64;
     let _ = writeln!(
         s,
-        "arena: {} bytes (frames {} + f32 {}: queues/cond/chunk {} + scratch {} = max(encoder {}, unet {}))",
+        "arena: {} bytes planned (frames {} + queues/cond/chunk {} + liveness-planned work {}, {} tensors over {} ops)",
         fmt_int(h.arena_bytes),
         fmt_int(p.frame_bytes as u64),
-        fmt_int(4 * p.f32_len as u64),
-        fmt_int(4 * p.work as u64),
-        fmt_int(4 * (p.f32_len - p.work) as u64),
-        fmt_int(4 * p.encoder.total() as u64),
-        fmt_int(4 * p.unet.total() as u64)
+        fmt_int(persistent),
+        fmt_int(4 * p.work_len as u64),
+        g.tensors().len(),
+        g.ops().len()
     );
+    let _ = writeln!(
+        s,
+        "  lower bound {} bytes (most bytes alive at once, at {}); planned / lower bound = {:.4}",
+        fmt_int(p.lower_bound_bytes as u64),
+        g.ops()[p.lower_bound_op],
+        p.total_bytes as f64 / p.lower_bound_bytes as f64
+    );
+    let _ = writeln!(
+        s,
+        "  planned peak at {} ({} bytes of work alive there)",
+        g.ops()[p.peak_op],
+        fmt_int(4 * g.live_at(p.peak_op) as u64)
+    );
+    for ph in [Phase::Encoder, Phase::Unet] {
+        let (live, op) = (0..g.ops().len())
+            .filter(|&i| g.ops()[i].phase == ph)
+            .map(|i| (g.live_at(i), i))
+            .fold((0, 0), |b, x| if x.0 > b.0 { x } else { b });
+        let _ = writeln!(
+            s,
+            "  {:<7} phase: at most {} bytes of work alive at once (at {})",
+            if ph == Phase::Encoder {
+                "encoder"
+            } else {
+                "UNet"
+            },
+            fmt_int(4 * live as u64),
+            g.ops()[op]
+        );
+    }
     let mc = macs(m);
     let _ = writeln!(
         s,

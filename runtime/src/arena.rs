@@ -11,49 +11,392 @@
 //!     model_out horizon × action_dim   UNet output of the current step
 //!     noise     horizon × action_dim   the last chunk's initial noise
 //!     actions   n_action_steps × A     normalised action queue
-//!     work      max(encoder scratch, UNet scratch)   ]
+//!     work      liveness-planned activations of one encoder run / one UNet call ]
 //! ```
+//!
+//! The persistent regions live for the whole program. The work region is laid out by the
+//! liveness-based [`planner`](crate::planner): [`model_graph`] describes the execution order of
+//! one encoder run followed by one UNet call as ops and the tensors each uses (activations and
+//! op-local scratch), and [`planner::greedy`] gives every tensor an offset. The encoder and UNet
+//! never run at the same time, so their tensors share the region. [`encoder`](crate::encoder)
+//! and [`unet`](crate::unet) take their buffers from [`Plan::bufs`] with the ids of
+//! [`EncoderIds`] / [`UnetIds`], so the code that runs and the plan cannot drift apart without
+//! the plan's overlap check or a length assertion failing.
+//!
+//! The lower bound [`Plan::lower_bound_bytes`] is the frames and persistent regions plus the
+//! largest sum of (unpadded) tensor sizes alive at one op; the plan can only exceed it (padding,
+//! fragmentation).
 #![forbid(unsafe_code)]
 
-use crate::config::{conv_out, trunk_sides, ModelConfig, LAYER_CHANNELS};
+use crate::config::{trunk_sides, ModelConfig, LAYER_CHANNELS, MAX_LEVELS};
+use crate::planner::{self, disjoint_mut, Graph, OpLabel, Phase, Tid, MAX_TENSORS, NONE};
 
-/// Encoder scratch, in f32 elements: `img`, `a`, then two buffers of `b`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct EncoderPlan {
-    /// Normalised, cropped CHW input.
-    pub img: usize,
-    /// Stem conv output (the largest activation).
-    pub a: usize,
-    /// Each of the two block buffers.
-    pub b: usize,
+/// Elements of the im2col scratch one conv1d needs (`cin` inputs, kernel `k`, `t_out` outputs).
+/// The only place the planner learns about kernel scratch: when the conv1d kernel needs none,
+/// this returns 0 and the `col` tensors take no space.
+pub const fn conv1d_col(cin: usize, k: usize, t_out: usize) -> usize {
+    crate::kernels::conv1d::conv1d_scratch(cin, k, t_out)
 }
 
-impl EncoderPlan {
-    /// Total elements.
-    pub const fn total(&self) -> usize {
-        self.img + self.a + 2 * self.b
+/// One encoder BasicBlock's tensors.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct EncBlockIds {
+    /// conv1 → norm → ReLU output.
+    pub h: Tid,
+    /// conv2 → norm output, then the block output (residual added, ReLU) in place.
+    pub o: Tid,
+    /// Downsample projection of the identity ([`NONE`] without one).
+    pub d: Tid,
+}
+
+/// The encoder's tensors.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct EncoderIds {
+    /// Normalised, cropped CHW input.
+    pub img: Tid,
+    /// Stem conv → norm → ReLU output.
+    pub stem: Tid,
+    /// Max-pool output.
+    pub pool: Tid,
+    /// The eight BasicBlocks.
+    pub blocks: [EncBlockIds; 8],
+    /// Keypoint conv logits (K, h, w), softmaxed in place.
+    pub logits: Tid,
+    /// The 2K expected keypoint coordinates.
+    pub kps: Tid,
+}
+
+/// One UNet residual block's tensors.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ResIds {
+    /// conv1 scratch.
+    pub col1: Tid,
+    /// conv1 → GN → Mish output, FiLM applied in place.
+    pub h: Tid,
+    /// FiLM linear output.
+    pub film: Tid,
+    /// conv2 scratch.
+    pub col2: Tid,
+    /// conv2 → GN → Mish output, residual added in place: the block output. For the block that
+    /// feeds an up level it is the whole concatenation buffer (the skip is copied behind it).
+    pub y: Tid,
+    /// Residual 1×1 conv scratch ([`NONE`] when cin == cout).
+    pub colr: Tid,
+    /// Residual 1×1 conv output ([`NONE`] when cin == cout).
+    pub r: Tid,
+}
+
+impl ResIds {
+    const EMPTY: ResIds = ResIds {
+        col1: NONE,
+        h: NONE,
+        film: NONE,
+        col2: NONE,
+        y: NONE,
+        colr: NONE,
+        r: NONE,
+    };
+}
+
+/// Most residual blocks in the UNet (two per down level, two mid, two per up level).
+pub const MAX_RES_BLOCKS: usize = 4 * MAX_LEVELS;
+
+/// The UNet's tensors (one call).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct UnetIds {
+    /// Mish([step embedding, global_cond]).
+    pub mcond: Tid,
+    /// The sample transposed to (A, T).
+    pub xin: Tid,
+    /// Residual blocks in execution order: down levels, mid, up levels.
+    pub blocks: [ResIds; MAX_RES_BLOCKS],
+    /// (scratch, output) of each down level's stride-2 conv (all but the last level).
+    pub down: [(Tid, Tid); MAX_LEVELS],
+    /// The skip each up level concatenates (a down level's output, kept alive until then).
+    pub skip: [Tid; MAX_LEVELS],
+    /// Each up level's transposed-conv output (the next up level's concatenation buffer).
+    pub up: [Tid; MAX_LEVELS],
+    /// Final Conv1dBlock scratch.
+    pub fin_col: Tid,
+    /// Final Conv1dBlock output.
+    pub fin_f: Tid,
+    /// Final 1×1 conv scratch.
+    pub fin_col2: Tid,
+    /// Final 1×1 conv output (A, T).
+    pub fin_o: Tid,
+}
+
+/// The model's execution order (one encoder run, then one UNet call) and its tensor ids.
+#[derive(Clone, Debug)]
+pub struct ModelGraph {
+    /// Ops and tensors.
+    pub graph: Graph,
+    /// The encoder's tensors.
+    pub encoder: EncoderIds,
+    /// The UNet's tensors.
+    pub unet: UnetIds,
+}
+
+const X: u8 = u8::MAX;
+
+fn enc_op(g: &mut Graph, stage: &'static str, a: u8, b: u8, kind: &'static str) {
+    g.op(OpLabel {
+        phase: Phase::Encoder,
+        stage,
+        a,
+        b,
+        kind,
+    });
+}
+
+fn unet_op(g: &mut Graph, stage: &'static str, a: u8, b: u8, kind: &'static str) {
+    g.op(OpLabel {
+        phase: Phase::Unet,
+        stage,
+        a,
+        b,
+        kind,
+    });
+}
+
+fn encoder_graph(g: &mut Graph, cfg: &ModelConfig) -> EncoderIds {
+    let (eh, ew) = cfg.image.encoder_hw();
+    let (sh, sw) = (trunk_sides(eh), trunk_sides(ew));
+    enc_op(g, "input", X, X, "normalise+crop");
+    let img = g.def(3 * eh * ew);
+    enc_op(g, "stem", X, X, "conv+norm+relu");
+    g.use_(img);
+    let stem = g.def(64 * sh[0] * sw[0]);
+    enc_op(g, "stem", X, X, "maxpool");
+    g.use_(stem);
+    let pool = g.def(64 * sh[1] * sw[1]);
+    let mut x = pool;
+    let mut blocks = [EncBlockIds {
+        h: NONE,
+        o: NONE,
+        d: NONE,
+    }; 8];
+    for (layer, &c) in LAYER_CHANNELS.iter().enumerate() {
+        let n = c * sh[layer + 2] * sw[layer + 2];
+        for b in 0..2 {
+            let (la, bb) = (layer as u8 + 1, b as u8);
+            enc_op(g, "layer", la, bb, "conv1+norm+relu");
+            g.use_(x);
+            let h = g.def(n);
+            enc_op(g, "layer", la, bb, "conv2+norm");
+            g.use_(h);
+            let o = g.def(n);
+            let d = if b == 0 && layer > 0 {
+                enc_op(g, "layer", la, bb, "downsample+add+relu");
+                g.use_(x);
+                g.use_(o);
+                g.def(n)
+            } else {
+                enc_op(g, "layer", la, bb, "add+relu");
+                g.use_(x);
+                g.use_(o);
+                NONE
+            };
+            blocks[layer * 2 + b] = EncBlockIds { h, o, d };
+            x = o;
+        }
+    }
+    let k = cfg.encoder.num_keypoints as usize;
+    enc_op(g, "softmax", X, X, "keypoint conv");
+    g.use_(x);
+    let logits = g.def(k * sh[5] * sw[5]);
+    enc_op(g, "softmax", X, X, "spatial softmax");
+    g.use_(logits);
+    let kps = g.def(2 * k);
+    enc_op(g, "head", X, X, "linear+relu");
+    g.use_(kps);
+    EncoderIds {
+        img,
+        stem,
+        pool,
+        blocks,
+        logits,
+        kps,
     }
 }
 
-/// UNet scratch, in f32 elements.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct UnetPlan {
-    /// Mish([step embedding, global_cond]).
-    pub cond: usize,
-    /// FiLM output of one block.
-    pub film: usize,
-    /// im2col columns of the largest conv1d.
-    pub col: usize,
-    /// All kept skip activations.
-    pub skips: usize,
-    /// Each of the three rotating activation buffers.
-    pub act: usize,
+/// Geometry of one residual block, for the graph.
+struct Rb {
+    stage: &'static str,
+    a: u8,
+    b: u8,
+    cin: usize,
+    cout: usize,
+    t: usize,
+    /// Elements of the output buffer (cout·t, or the concatenation buffer).
+    y_size: usize,
 }
 
-impl UnetPlan {
-    /// Total elements.
-    pub const fn total(&self) -> usize {
-        self.cond + self.film + self.col + self.skips + 3 * self.act
+fn res_block(g: &mut Graph, cfg: &ModelConfig, mcond: Tid, x: Tid, r: Rb) -> ResIds {
+    let k = cfg.unet.kernel_size as usize;
+    let film_n = if cfg.unet.film_scale {
+        2 * r.cout
+    } else {
+        r.cout
+    };
+    let mut ids = ResIds::EMPTY;
+    unet_op(g, r.stage, r.a, r.b, "conv1+gn+mish");
+    g.use_(x);
+    ids.col1 = g.def(conv1d_col(r.cin, k, r.t));
+    ids.h = g.def(r.cout * r.t);
+    unet_op(g, r.stage, r.a, r.b, "film");
+    g.use_(mcond);
+    g.use_(ids.h);
+    ids.film = g.def(film_n);
+    unet_op(g, r.stage, r.a, r.b, "conv2+gn+mish");
+    g.use_(ids.h);
+    ids.col2 = g.def(conv1d_col(r.cout, k, r.t));
+    ids.y = g.def(r.y_size);
+    if r.cin != r.cout {
+        unet_op(g, r.stage, r.a, r.b, "residual conv+add");
+        g.use_(x);
+        g.use_(ids.y);
+        ids.colr = g.def(conv1d_col(r.cin, 1, r.t));
+        ids.r = g.def(r.cout * r.t);
+    } else {
+        unet_op(g, r.stage, r.a, r.b, "add");
+        g.use_(x);
+        g.use_(ids.y);
+    }
+    ids
+}
+
+fn unet_graph(g: &mut Graph, cfg: &ModelConfig) -> UnetIds {
+    let u = &cfg.unet;
+    let k = u.kernel_size as usize;
+    let levels = u.down_dims.len();
+    let dims = |l: usize| u.down_dims[l] as usize;
+    let a = cfg.action_dim as usize;
+    let mut t = cfg.horizon as usize;
+    unet_op(g, "cond", X, X, "mish");
+    let mcond = g.def(cfg.cond_dim());
+    unet_op(g, "input", X, X, "transpose");
+    let xin = g.def(a * t);
+    let mut ids = UnetIds {
+        mcond,
+        xin,
+        blocks: [ResIds::EMPTY; MAX_RES_BLOCKS],
+        down: [(NONE, NONE); MAX_LEVELS],
+        skip: [NONE; MAX_LEVELS],
+        up: [NONE; MAX_LEVELS],
+        fin_col: NONE,
+        fin_f: NONE,
+        fin_col2: NONE,
+        fin_o: NONE,
+    };
+    let mut skip_of_level = [NONE; MAX_LEVELS];
+    let mut x = xin;
+    let mut blocks = [ResIds::EMPTY; MAX_RES_BLOCKS];
+    let mut bi = 0;
+    let mut block = |g: &mut Graph, x: Tid, r: Rb| {
+        let b = res_block(g, cfg, mcond, x, r);
+        blocks[bi] = b;
+        bi += 1;
+        b.y
+    };
+    for (l, skip) in skip_of_level.iter_mut().enumerate().take(levels) {
+        let cin = if l == 0 { a } else { dims(l - 1) };
+        let c = dims(l);
+        let la = l as u8;
+        let rb = |b: u8, cin: usize| Rb {
+            stage: "down",
+            a: la,
+            b,
+            cin,
+            cout: c,
+            t,
+            y_size: c * t,
+        };
+        x = block(g, x, rb(0, cin));
+        x = block(g, x, rb(1, c));
+        *skip = x;
+        if l + 1 < levels {
+            let to = t / 2;
+            unet_op(g, "down", la, X, "downsample conv");
+            g.use_(x);
+            let col = g.def(conv1d_col(c, 3, to));
+            let out = g.def(c * to);
+            ids.down[l] = (col, out);
+            x = out;
+            t = to;
+        }
+    }
+    let dl = dims(levels - 1);
+    let mid = |b: u8, y_size: usize| Rb {
+        stage: "mid",
+        a: X,
+        b,
+        cin: dl,
+        cout: dl,
+        t,
+        y_size,
+    };
+    x = block(g, x, mid(0, dl * t));
+    // the last mid block writes the first half of up level 0's concatenation buffer
+    let y1 = if levels > 1 { 2 * dl * t } else { dl * t };
+    x = block(g, x, mid(1, y1));
+    for i in 0..levels - 1 {
+        let (dout, din) = (dims(levels - 2 - i), dims(levels - 1 - i));
+        let skip = skip_of_level[levels - 1 - i];
+        ids.skip[i] = skip;
+        let ia = i as u8;
+        unet_op(g, "up", ia, X, "concat skip");
+        g.use_(x);
+        g.use_(skip);
+        let rb = |b: u8, cin: usize| Rb {
+            stage: "up",
+            a: ia,
+            b,
+            cin,
+            cout: dout,
+            t,
+            y_size: dout * t,
+        };
+        x = block(g, x, rb(0, 2 * din));
+        x = block(g, x, rb(1, dout));
+        unet_op(g, "up", ia, X, "upsample convT");
+        g.use_(x);
+        let to = 2 * t;
+        // the next up level concatenates its skip behind this output
+        let size = if i + 2 < levels {
+            2 * dout * to
+        } else {
+            dout * to
+        };
+        ids.up[i] = g.def(size);
+        x = ids.up[i];
+        t = to;
+    }
+    ids.blocks = blocks;
+    let d0 = dims(0);
+    unet_op(g, "final", X, X, "conv+gn+mish");
+    g.use_(x);
+    ids.fin_col = g.def(conv1d_col(d0, k, t));
+    ids.fin_f = g.def(d0 * t);
+    unet_op(g, "final", X, X, "1x1 conv");
+    g.use_(ids.fin_f);
+    ids.fin_col2 = g.def(conv1d_col(d0, 1, t));
+    ids.fin_o = g.def(a * t);
+    unet_op(g, "output", X, X, "transpose");
+    g.use_(ids.fin_o);
+    ids
+}
+
+/// The execution order of one encoder run followed by one UNet call, for `cfg` (which must have
+/// passed [`ModelConfig::validate`]).
+pub fn model_graph(cfg: &ModelConfig) -> ModelGraph {
+    let mut graph = Graph::new();
+    let encoder = encoder_graph(&mut graph, cfg);
+    let unet = unet_graph(&mut graph, cfg);
+    ModelGraph {
+        graph,
+        encoder,
+        unet,
     }
 }
 
@@ -78,97 +421,57 @@ pub struct Plan {
     pub noise: usize,
     /// Action queue.
     pub actions: usize,
-    /// Scratch.
+    /// Start of the planned work region.
     pub work: usize,
+    /// Elements of the work region.
+    pub work_len: usize,
     /// f32 elements in all.
     pub f32_len: usize,
-    /// Encoder scratch layout.
-    pub encoder: EncoderPlan,
-    /// UNet scratch layout.
-    pub unet: UnetPlan,
+    /// The encoder's tensor ids.
+    pub encoder: EncoderIds,
+    /// The UNet's tensor ids.
+    pub unet: UnetIds,
+    /// (offset within the work region, elements) of every tensor of [`model_graph`].
+    pub spans: [(usize, usize); MAX_TENSORS],
     /// Arena bytes needed.
     pub total_bytes: usize,
+    /// Bytes that must be alive at once at the worst op (see the module docs).
+    pub lower_bound_bytes: usize,
+    /// The op of [`model_graph`] where the lower bound is reached.
+    pub lower_bound_op: usize,
+    /// The op where the planned work region reaches its end.
+    pub peak_op: usize,
 }
 
-/// Encoder scratch for `cfg`.
-pub fn encoder_plan(cfg: &ModelConfig) -> EncoderPlan {
-    let (eh, ew) = cfg.image.encoder_hw();
-    let sh = trunk_sides(eh);
-    let sw = trunk_sides(ew);
-    let stem = 64 * sh[0] * sw[0];
-    let mut blk = 0;
-    for (i, &c) in LAYER_CHANNELS.iter().enumerate() {
-        blk = blk.max(c * sh[i + 2] * sw[i + 2]);
-    }
-    // post-pool map, keypoint logits and the 2K keypoints also live in the block buffers
-    let k = cfg.encoder.num_keypoints as usize;
-    blk = blk
-        .max(64 * sh[1] * sw[1])
-        .max(k * sh[5] * sw[5])
-        .max(2 * k);
-    EncoderPlan {
-        img: 3 * eh * ew,
-        a: stem.max(blk),
-        b: blk,
-    }
-}
-
-/// UNet scratch for `cfg`.
-pub fn unet_plan(cfg: &ModelConfig) -> UnetPlan {
-    let u = &cfg.unet;
-    let k = u.kernel_size as usize;
-    let levels = u.down_dims.len();
-    let a = cfg.action_dim as usize;
-    let mut t = cfg.horizon as usize;
-    let mut act = a * t;
-    let mut col = 0usize;
-    let mut skips = 0usize;
-    let mut film = 0usize;
-    let film_of = |c: usize| if u.film_scale { 2 * c } else { c };
-    let block =
-        |cin: usize, cout: usize, t: usize, act: &mut usize, col: &mut usize, film: &mut usize| {
-            *act = (*act).max(cin * t).max(cout * t);
-            *col = (*col).max(cin * k * t).max(cout * k * t).max(cin * t);
-            *film = (*film).max(film_of(cout));
-        };
-    for l in 0..levels {
-        let cin = if l == 0 {
-            a
+impl Plan {
+    /// (offset within the work region, elements) of tensor `t`; (0, 0) for [`NONE`].
+    pub fn span(&self, t: Tid) -> (usize, usize) {
+        if t == NONE {
+            (0, 0)
         } else {
-            u.down_dims[l - 1] as usize
-        };
-        let c = u.down_dims[l] as usize;
-        block(cin, c, t, &mut act, &mut col, &mut film);
-        block(c, c, t, &mut act, &mut col, &mut film);
-        if l > 0 {
-            skips += c * t;
-        }
-        if l + 1 < levels {
-            let to = conv_out(t, 3, 2, 1);
-            col = col.max(c * 3 * to);
-            t = to;
+            self.spans[t as usize]
         }
     }
-    let dl = u.down_dims[levels - 1] as usize;
-    block(dl, dl, t, &mut act, &mut col, &mut film);
-    for i in 0..levels.saturating_sub(1) {
-        let dout = u.down_dims[levels - 2 - i] as usize;
-        let din = u.down_dims[levels - 1 - i] as usize;
-        block(2 * din, dout, t, &mut act, &mut col, &mut film);
-        block(dout, dout, t, &mut act, &mut col, &mut film);
-        t *= 2;
-        act = act.max(dout * t);
+    /// The work-region offsets as a [`planner::Placement`] of [`model_graph`] (for checks such
+    /// as [`planner::conflict`]).
+    pub fn placement(&self) -> planner::Placement {
+        let mut offsets = [0usize; MAX_TENSORS];
+        for (o, s) in offsets.iter_mut().zip(&self.spans) {
+            *o = s.0;
+        }
+        planner::Placement {
+            offsets,
+            extent: self.work_len,
+        }
     }
-    let d0 = u.down_dims[0] as usize;
-    block(d0, d0, t, &mut act, &mut col, &mut film);
-    col = col.max(d0 * t);
-    act = act.max(a * t);
-    UnetPlan {
-        cond: cfg.cond_dim(),
-        film,
-        col,
-        skips,
-        act,
+    /// Disjoint mutable views of tensors `ids` (all alive at one op) in the work region `work`;
+    /// [`NONE`] gives an empty slice.
+    pub fn bufs<'w, const N: usize>(
+        &self,
+        work: &'w mut [f32],
+        ids: [Tid; N],
+    ) -> [&'w mut [f32]; N] {
+        disjoint_mut(work, ids.map(|t| self.span(t)))
     }
 }
 
@@ -181,13 +484,13 @@ pub fn plan(cfg: &ModelConfig) -> Plan {
     let n_obs = cfg.n_obs_steps as usize;
     let frame_len = cfg.image.frame_bytes();
     let frame_bytes = round_up(n_obs * frame_len, 16);
-    let encoder = encoder_plan(cfg);
-    let unet = unet_plan(cfg);
     let chunk_len = cfg.chunk_len();
     let mut off = 0usize;
+    let mut persistent = 0usize;
     let mut take = |n: usize| {
         let o = off;
         off += round_up(n, 4);
+        persistent += n;
         o
     };
     let states = take(n_obs * cfg.state_dim as usize);
@@ -197,8 +500,17 @@ pub fn plan(cfg: &ModelConfig) -> Plan {
     let model_out = take(chunk_len);
     let noise = take(chunk_len);
     let actions = take(cfg.n_action_steps as usize * cfg.action_dim as usize);
-    let work = take(encoder.total().max(unet.total()));
+    let mg = model_graph(cfg);
+    let placed = planner::greedy(&mg.graph);
+    let work = take(placed.extent);
     let f32_len = off;
+    let mut spans = [(0usize, 0usize); MAX_TENSORS];
+    for (i, t) in mg.graph.tensors().iter().enumerate() {
+        spans[i] = (placed.offsets[i], t.size);
+    }
+    let (lb, lower_bound_op) = mg.graph.lower_bound();
+    // `persistent` now also counts the work region; the bound counts exact sizes instead
+    let persistent = persistent - placed.extent;
     Plan {
         frame_bytes,
         frame_len,
@@ -210,9 +522,125 @@ pub fn plan(cfg: &ModelConfig) -> Plan {
         noise,
         actions,
         work,
+        work_len: placed.extent,
         f32_len,
-        encoder,
-        unet,
+        encoder: mg.encoder,
+        unet: mg.unet,
+        spans,
         total_bytes: frame_bytes + 4 * f32_len,
+        lower_bound_bytes: n_obs * frame_len + 4 * (persistent + lb),
+        lower_bound_op,
+        peak_op: planner::peak_op(&mg.graph, &placed),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::*;
+    use heapless::Vec;
+
+    fn cfg(dims: &[u32], h: u16, w: u16, crop: Option<(u16, u16)>, horizon: u16) -> ModelConfig {
+        ModelConfig {
+            n_obs_steps: 2,
+            horizon,
+            n_action_steps: 8,
+            state_dim: 2,
+            action_dim: 2,
+            image: ImageConfig {
+                height: h,
+                width: w,
+                crop,
+            },
+            encoder: EncoderConfig {
+                norm: BackboneNorm::GroupNorm,
+                num_keypoints: 32,
+                separate_per_camera: false,
+            },
+            unet: UnetConfig {
+                down_dims: Vec::from_slice(dims).unwrap(),
+                kernel_size: 5,
+                n_groups: 8,
+                step_embed_dim: 128,
+                film_scale: true,
+            },
+            prediction: PredictionType::Epsilon,
+            clip_sample: Some(1.0),
+        }
+    }
+
+    fn check(c: &ModelConfig) -> Plan {
+        c.validate().unwrap();
+        let mg = model_graph(c);
+        let g = &mg.graph;
+        let p = plan(c);
+        assert_eq!(planner::conflict(g, &p.placement()), None, "{c:?}");
+        for (i, t) in g.tensors().iter().enumerate() {
+            assert!(p.spans[i].0 + t.size <= p.work_len);
+            assert_eq!(p.spans[i].0 % planner::ALIGN_ELEMS, 0);
+        }
+        assert!(p.total_bytes >= p.lower_bound_bytes);
+        assert_eq!(p, plan(c), "deterministic");
+        p
+    }
+
+    #[test]
+    fn capacity_at_four_levels() {
+        let c = cfg(&[32, 64, 128, 256], 96, 96, Some((84, 84)), 32);
+        let mg = model_graph(&c);
+        assert!(mg.graph.tensors().len() <= planner::MAX_TENSORS);
+        assert!(mg.graph.ops().len() <= planner::MAX_OPS);
+        check(&c);
+    }
+
+    #[test]
+    fn sweep() {
+        let dims: [&[u32]; 5] = [
+            &[64],
+            &[64, 128],
+            &[64, 128, 256],
+            &[512, 1024, 2048],
+            &[16, 32, 64, 64],
+        ];
+        for d in dims {
+            for (h, w, crop) in [
+                (96, 96, Some((84, 84))),
+                (96, 96, None),
+                (81, 121, Some((64, 96))),
+                (4, 4, None),
+                (33, 17, Some((31, 9))),
+            ] {
+                for horizon in [16u16, 32, 64] {
+                    let mut c = cfg(d, h, w, crop, horizon);
+                    for k in [1u16, 3, 5] {
+                        c.unet.kernel_size = k;
+                        for kp in [1u16, 32, 64] {
+                            c.encoder.num_keypoints = kp;
+                            check(&c);
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn pusht_size_fits_and_is_near_the_bound() {
+        extern crate std;
+        for dims in [&[64u32, 128, 256][..], &[512, 1024, 2048]] {
+            let c = cfg(dims, 96, 96, Some((84, 84)), 16);
+            let p = check(&c);
+            let g = model_graph(&c).graph;
+            let ratio = p.total_bytes as f64 / p.lower_bound_bytes as f64;
+            std::println!(
+                "down_dims {dims:?}: planned {} B, lower bound {} B (at {}), ratio {ratio:.4}, peak at {}",
+                p.total_bytes,
+                p.lower_bound_bytes,
+                g.ops()[p.lower_bound_op],
+                g.ops()[p.peak_op]
+            );
+            assert!(p.total_bytes <= 1 << 20, "{} B", p.total_bytes);
+            assert!(ratio <= 1.10, "{ratio}");
+        }
     }
 }

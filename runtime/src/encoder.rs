@@ -3,7 +3,7 @@
 //! against the numpy-linspace position grid, interleaved) → Linear(2K, 2K) → ReLU.
 #![forbid(unsafe_code)]
 
-use crate::arena::EncoderPlan;
+use crate::arena::Plan;
 use crate::config::{
     backbone_groups, BackboneNorm, ModelConfig, Norm, IMAGE_CHANNELS, LAYER_CHANNELS,
 };
@@ -198,59 +198,64 @@ impl<'a> Encoder<'a> {
         })
     }
 
-    /// Encodes one u8 HWC frame into `out` (2K features). `work` is the encoder scratch of
-    /// [`EncoderPlan`].
+    /// Encodes one u8 HWC frame into `out` (2K features). `work` is the plan's work region;
+    /// every buffer comes from `plan` ([`crate::arena::EncoderIds`]).
     pub fn forward(
         &self,
         cfg: &ModelConfig,
         norm: &Norm,
-        plan: &EncoderPlan,
+        plan: &Plan,
         frame: &[u8],
         work: &mut [f32],
         out: &mut [f32],
     ) {
+        let ids = &plan.encoder;
         let (eh, ew) = cfg.image.encoder_hw();
         let (top, left) = cfg.image.crop_origin();
         let fw = cfg.image.width as usize;
-        let (img, rest) = work.split_at_mut(plan.img);
-        let (a, rest) = rest.split_at_mut(plan.a);
-        let (b, rest) = rest.split_at_mut(plan.b);
-        let c = &mut rest[..plan.b];
 
         // u8 HWC → f32/255 → normalise → crop, written CHW (normalising first then cropping, as
         // LeRobot does, gives the same values as cropping first).
-        for ch in 0..IMAGE_CHANNELS {
-            for y in 0..eh {
-                let src = &frame[((top + y) * fw + left) * IMAGE_CHANNELS..];
-                let dst = &mut img[(ch * eh + y) * ew..(ch * eh + y + 1) * ew];
-                for (x, d) in dst.iter_mut().enumerate() {
-                    let v = src[x * IMAGE_CHANNELS + ch] as f32 / 255.0;
-                    *d = normalize(norm, ch, v);
+        {
+            let [img] = plan.bufs(work, [ids.img]);
+            for ch in 0..IMAGE_CHANNELS {
+                for y in 0..eh {
+                    let src = &frame[((top + y) * fw + left) * IMAGE_CHANNELS..];
+                    let dst = &mut img[(ch * eh + y) * ew..(ch * eh + y + 1) * ew];
+                    for (x, d) in dst.iter_mut().enumerate() {
+                        let v = src[x * IMAGE_CHANNELS + ch] as f32 / 255.0;
+                        *d = normalize(norm, ch, v);
+                    }
                 }
             }
         }
 
         // Stem: conv 7×7/2 → norm → ReLU → maxpool 3×3/2.
+        let [img, a] = plan.bufs(work, [ids.img, ids.stem]);
         let (h1, w1) = self.stem.run(&img[..IMAGE_CHANNELS * eh * ew], eh, ew, a);
         relu_inplace(&mut a[..64 * h1 * w1]);
         let (hp, wp) = ((h1 - 1) / 2 + 1, (w1 - 1) / 2 + 1);
-        max_pool2d_3x3s2p1(&a[..64 * h1 * w1], 64, h1, w1, &mut b[..64 * hp * wp]);
+        let [a, p] = plan.bufs(work, [ids.stem, ids.pool]);
+        max_pool2d_3x3s2p1(&a[..64 * h1 * w1], 64, h1, w1, &mut p[..64 * hp * wp]);
 
-        // Layers 1–4: x, h, o rotate over b, a, c.
-        let (mut x, h, mut o) = (b, &mut a[..plan.b], c);
+        // Layers 1–4.
+        let mut x = ids.pool;
         let (mut hh, mut ww, mut ch) = (hp, wp, 64usize);
-        for blk in &self.blocks {
+        for (blk, bi) in self.blocks.iter().zip(&ids.blocks) {
             let cout = blk.conv1.shape.cout;
-            let xin = &x[..ch * hh * ww];
-            let (h2, w2) = blk.conv1.run(xin, hh, ww, h);
+            let [xb, h] = plan.bufs(work, [x, bi.h]);
+            let (h2, w2) = blk.conv1.run(&xb[..ch * hh * ww], hh, ww, h);
             let n = cout * h2 * w2;
             relu_inplace(&mut h[..n]);
+            let [h, o] = plan.bufs(work, [bi.h, bi.o]);
             blk.conv2.run(&h[..n], h2, w2, o);
+            let [xb, o, d] = plan.bufs(work, [x, bi.o, bi.d]);
+            let xin = &xb[..ch * hh * ww];
             match &blk.downsample {
                 Some(ds) => {
-                    ds.run(xin, hh, ww, h);
-                    for (ov, hv) in o[..n].iter_mut().zip(&h[..n]) {
-                        *ov += *hv;
+                    ds.run(xin, hh, ww, d);
+                    for (ov, dv) in o[..n].iter_mut().zip(&d[..n]) {
+                        *ov += *dv;
                     }
                 }
                 None => {
@@ -260,14 +265,15 @@ impl<'a> Encoder<'a> {
                 }
             }
             relu_inplace(&mut o[..n]);
-            core::mem::swap(&mut x, &mut o);
+            x = bi.o;
             (hh, ww, ch) = (h2, w2, cout);
         }
 
         // SpatialSoftmax over the (512, hh, ww) map in x.
         let k = self.keypoints;
         let hw = hh * ww;
-        let logits = &mut h[..k * hw];
+        let [xb, logits] = plan.bufs(work, [x, ids.logits]);
+        let logits = &mut logits[..k * hw];
         let s = Conv2dShape {
             cin: 512,
             h: hh,
@@ -277,9 +283,10 @@ impl<'a> Encoder<'a> {
             stride: 1,
             pad: 0,
         };
-        conv2d(&x[..512 * hw], s, &self.kp_w, Some(self.kp_b), logits);
-        let kps = &mut o[..2 * k];
-        for (j, row) in logits.chunks_exact_mut(hw).enumerate() {
+        conv2d(&xb[..512 * hw], s, &self.kp_w, Some(self.kp_b), logits);
+        let [logits, kps] = plan.bufs(work, [ids.logits, ids.kps]);
+        let kps = &mut kps[..2 * k];
+        for (j, row) in logits[..k * hw].chunks_exact_mut(hw).enumerate() {
             let m = row
                 .iter()
                 .fold(f32::NEG_INFINITY, |m, &v| if v > m { v } else { m });
@@ -297,8 +304,9 @@ impl<'a> Encoder<'a> {
             kps[2 * j] = ex;
             kps[2 * j + 1] = ey;
         }
+        let [kps] = plan.bufs(work, [ids.kps]);
         let out = &mut out[..2 * k];
-        linear(kps, &self.out_w, Some(self.out_b), out);
+        linear(&kps[..2 * k], &self.out_w, Some(self.out_b), out);
         relu_inplace(out);
     }
 }

@@ -11,7 +11,8 @@
 //! - [`encoder`]: the ResNet18 trunk, SpatialSoftmax and head. [`unet`]: ConditionalUnet1D.
 //! - [`ddim`]: the sampler step. [`normalize`]: LeRobot's (un)normalisation.
 //! - [`queue`]: LeRobot's observation and action queue semantics. [`policy`]: `Policy`, which
-//!   ties them together in a caller-provided arena. [`arena`]: the memory plan.
+//!   ties them together in a caller-provided arena. [`arena`]: the memory plan, built by the
+//!   liveness-based [`planner`].
 //! - [`rng`]: the documented portable noise generator. [`platform`]: clock/camera/actuator seams.
 #![no_std]
 #![deny(missing_docs)]
@@ -33,6 +34,7 @@ pub mod error;
 pub mod kernels;
 pub mod nc;
 pub mod normalize;
+pub mod planner;
 pub mod platform;
 pub mod policy;
 pub mod queue;

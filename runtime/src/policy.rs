@@ -349,7 +349,7 @@ impl<'a> Policy<'a> {
                     self.encoder.forward(
                         cfg,
                         &self.header.norm.image,
-                        &self.plan.encoder,
+                        &self.plan,
                         &self.frames[p * fl..(p + 1) * fl],
                         r.work,
                         &mut r.features[p * f..(p + 1) * f],
@@ -386,7 +386,7 @@ impl<'a> Policy<'a> {
             let t0 = clock.now_us();
             self.unet.forward(
                 cfg,
-                &self.plan.unet,
+                &self.plan,
                 i,
                 &r.chunk[..n],
                 &r.cond[..g],
@@ -437,7 +437,7 @@ impl<'a> Policy<'a> {
             self.encoder.forward(
                 cfg,
                 &self.header.norm.image,
-                &self.plan.encoder,
+                &self.plan,
                 o.image,
                 r.work,
                 &mut r.cond[base + s..base + s + f],
@@ -483,15 +483,8 @@ impl<'a> Policy<'a> {
         }
         let g = cfg.global_cond_dim();
         let r = regions(self.mem, &self.plan);
-        self.unet.forward(
-            cfg,
-            &self.plan.unet,
-            step,
-            sample,
-            &r.cond[..g],
-            r.work,
-            out,
-        );
+        self.unet
+            .forward(cfg, &self.plan, step, sample, &r.cond[..g], r.work, out);
         Ok(())
     }
 
@@ -502,14 +495,8 @@ impl<'a> Policy<'a> {
         check_len("image", self.plan.frame_len, image.len())?;
         check_len("feature output", cfg.feature_dim(), out.len())?;
         let r = regions(self.mem, &self.plan);
-        self.encoder.forward(
-            cfg,
-            &self.header.norm.image,
-            &self.plan.encoder,
-            image,
-            r.work,
-            out,
-        );
+        self.encoder
+            .forward(cfg, &self.header.norm.image, &self.plan, image, r.work, out);
         Ok(())
     }
 }

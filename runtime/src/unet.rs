@@ -10,10 +10,11 @@
 //! computed once per step.
 #![forbid(unsafe_code)]
 
-use crate::arena::UnetPlan;
+use crate::arena::{Plan, ResIds};
 use crate::config::{ModelConfig, MAX_LEVELS};
 use crate::error::Error;
 use crate::kernels::{conv1d, conv_transpose1d_k4s2p1, group_norm, linear, mish_inplace};
+use crate::planner::Tid;
 use crate::tname;
 use crate::weights::{TensorSource, Weights};
 use heapless::Vec;
@@ -123,14 +124,16 @@ impl<'a> ResBlock<'a> {
         })
     }
 
-    /// x (cin, t) → y (cout, t). `mcond` is Mish(cond); `h` and `film` are scratch.
-    fn run(&self, x: &[f32], t: usize, mcond: &[f32], s: &mut Scratch<'_>, y: &mut [f32]) {
+    /// x (cin, t) → y (cout, t), all buffers taken from `plan` (`ids`, `mcond`: Mish(cond)).
+    fn run(&self, plan: &Plan, work: &mut [f32], ids: &ResIds, x: Tid, t: usize, mcond: Tid) {
         let cout = self.conv1.cout;
+        let cin = self.conv1.cin;
         let n = cout * t;
-        let h = &mut s.h[..n];
-        self.conv1.run(x, t, s.col, h);
-        let film = &mut s.film[..self.film_b.len()];
-        linear(mcond, &self.film_w, Some(self.film_b), film);
+        let [xb, col, h] = plan.bufs(work, [x, ids.col1, ids.h]);
+        self.conv1.run(&xb[..cin * t], t, col, h);
+        let [mc, h, film] = plan.bufs(work, [mcond, ids.h, ids.film]);
+        let film = &mut film[..self.film_b.len()];
+        linear(mc, &self.film_w, Some(self.film_b), film);
         for c in 0..cout {
             let row = &mut h[c * t..(c + 1) * t];
             if self.film_scale {
@@ -145,30 +148,25 @@ impl<'a> ResBlock<'a> {
                 }
             }
         }
-        self.conv2.run(h, t, s.col, y);
-        let y = &mut y[..n];
+        let [h, col, y] = plan.bufs(work, [ids.h, ids.col2, ids.y]);
+        self.conv2.run(&h[..n], t, col, y);
         match self.residual {
             Some((w, b)) => {
-                let cin = self.conv1.cin;
-                conv1d(&x[..cin * t], cin, t, &w, Some(b), 1, 1, 0, s.col, h);
-                for (a, r) in y.iter_mut().zip(h.iter()) {
-                    *a += *r;
+                let [xb, col, r, y] = plan.bufs(work, [x, ids.colr, ids.r, ids.y]);
+                let r = &mut r[..n];
+                conv1d(&xb[..cin * t], cin, t, &w, Some(b), 1, 1, 0, col, r);
+                for (a, rv) in y[..n].iter_mut().zip(r.iter()) {
+                    *a += *rv;
                 }
             }
             None => {
-                for (a, r) in y.iter_mut().zip(&x[..n]) {
-                    *a += *r;
+                let [xb, y] = plan.bufs(work, [x, ids.y]);
+                for (a, rv) in y[..n].iter_mut().zip(&xb[..n]) {
+                    *a += *rv;
                 }
             }
         }
     }
-}
-
-/// Scratch buffers a block needs besides its input and output.
-struct Scratch<'s> {
-    h: &'s mut [f32],
-    film: &'s mut [f32],
-    col: &'s mut [f32],
 }
 
 /// One encoder level: two blocks, then a stride-2 conv (all levels but the last).
@@ -275,61 +273,58 @@ impl<'a> Unet<'a> {
 
     #[allow(clippy::too_many_arguments)]
     /// One UNet call at DDIM step `step`: `sample` (horizon, A) → `out` (horizon, A).
-    /// `global_cond` has `cfg.global_cond_dim()` entries; `work` is the UNet scratch.
+    /// `global_cond` has `cfg.global_cond_dim()` entries; `work` is the plan's work region,
+    /// every buffer comes from `plan` ([`crate::arena::UnetIds`]).
     pub fn forward(
         &self,
         cfg: &ModelConfig,
-        plan: &UnetPlan,
+        plan: &Plan,
         step: usize,
         sample: &[f32],
         global_cond: &[f32],
         work: &mut [f32],
         out: &mut [f32],
     ) {
+        let ids = &plan.unet;
         let t0 = cfg.horizon as usize;
         let a = cfg.action_dim as usize;
         let e = cfg.unet.step_embed_dim as usize;
-        let (mcond, rest) = work.split_at_mut(plan.cond);
-        let (film, rest) = rest.split_at_mut(plan.film);
-        let (col, rest) = rest.split_at_mut(plan.col);
-        let (skips, rest) = rest.split_at_mut(plan.skips);
-        let (b0, rest) = rest.split_at_mut(plan.act);
-        let (b1, rest) = rest.split_at_mut(plan.act);
-        let b2 = &mut rest[..plan.act];
 
         // cond = [step embedding, global_cond]; every block applies Mish to it first.
-        mcond[..e].copy_from_slice(&self.step_embedding[step * e..(step + 1) * e]);
-        mcond[e..e + global_cond.len()].copy_from_slice(global_cond);
-        let mcond = &mut mcond[..e + global_cond.len()];
-        mish_inplace(mcond);
-        let mcond = &*mcond;
+        {
+            let [mcond] = plan.bufs(work, [ids.mcond]);
+            mcond[..e].copy_from_slice(&self.step_embedding[step * e..(step + 1) * e]);
+            mcond[e..e + global_cond.len()].copy_from_slice(global_cond);
+            mish_inplace(&mut mcond[..e + global_cond.len()]);
+        }
 
         // (T, A) → (A, T)
-        for tt in 0..t0 {
-            for c in 0..a {
-                b0[c * t0 + tt] = sample[tt * a + c];
+        {
+            let [xin] = plan.bufs(work, [ids.xin]);
+            for tt in 0..t0 {
+                for c in 0..a {
+                    xin[c * t0 + tt] = sample[tt * a + c];
+                }
             }
         }
-        let (mut x, mut y, h) = (b0, b1, b2);
+        let mut x = ids.xin;
         let mut t = t0;
-        let mut skip_off: Vec<(usize, usize), MAX_LEVELS> = Vec::new();
-        let mut used = 0usize;
+        let mut bi = 0;
         for (l, lv) in self.down.iter().enumerate() {
             for blk in &lv.blocks {
-                blk.run(x, t, mcond, &mut Scratch { h, film, col }, y);
-                core::mem::swap(&mut x, &mut y);
+                let b = &ids.blocks[bi];
+                blk.run(plan, work, b, x, t, ids.mcond);
+                x = b.y;
+                bi += 1;
             }
-            let n = lv.ch * t;
-            if l > 0 {
-                // Level 0's skip is pushed but never popped: no need to keep it.
-                skips[used..used + n].copy_from_slice(&x[..n]);
-                let _ = skip_off.push((used, n));
-                used += n;
-            }
+            // the output stays alive as a skip (level 0's is pushed but never popped)
             if let Some((w, b)) = lv.down {
+                let n = lv.ch * t;
                 let to = t / 2;
+                let (col, o) = ids.down[l];
+                let [xb, col, y] = plan.bufs(work, [x, col, o]);
                 conv1d(
-                    &x[..n],
+                    &xb[..n],
                     lv.ch,
                     t,
                     &w,
@@ -340,40 +335,51 @@ impl<'a> Unet<'a> {
                     col,
                     &mut y[..lv.ch * to],
                 );
-                core::mem::swap(&mut x, &mut y);
+                x = o;
                 t = to;
             }
         }
         for blk in &self.mid {
-            blk.run(x, t, mcond, &mut Scratch { h, film, col }, y);
-            core::mem::swap(&mut x, &mut y);
+            let b = &ids.blocks[bi];
+            blk.run(plan, work, b, x, t, ids.mcond);
+            x = b.y;
+            bi += 1;
         }
         let mut ch = cfg.unet.down_dims[self.down.len() - 1] as usize;
-        for lv in &self.up {
-            let (off, n) = skip_off.pop().unwrap_or((0, 0));
-            // x = cat([x, skip], channels)
-            x[ch * t..ch * t + n].copy_from_slice(&skips[off..off + n]);
-            for blk in &lv.blocks {
-                blk.run(x, t, mcond, &mut Scratch { h, film, col }, y);
-                core::mem::swap(&mut x, &mut y);
+        for (i, lv) in self.up.iter().enumerate() {
+            // x = cat([x, skip], channels): x was written into the front of its buffer
+            {
+                let [xb, sk] = plan.bufs(work, [x, ids.skip[i]]);
+                let n = sk.len();
+                xb[ch * t..ch * t + n].copy_from_slice(sk);
             }
+            for blk in &lv.blocks {
+                let b = &ids.blocks[bi];
+                blk.run(plan, work, b, x, t, ids.mcond);
+                x = b.y;
+                bi += 1;
+            }
+            let [xb, y] = plan.bufs(work, [x, ids.up[i]]);
             conv_transpose1d_k4s2p1(
-                &x[..lv.ch * t],
+                &xb[..lv.ch * t],
                 lv.ch,
                 t,
                 &lv.up_w,
                 lv.up_b,
                 &mut y[..lv.ch * 2 * t],
             );
-            core::mem::swap(&mut x, &mut y);
+            x = ids.up[i];
             t *= 2;
             ch = lv.ch;
         }
-        let _ = used;
-        self.final_block.run(x, t, col, y);
         let d0 = self.final_block.cout;
+        {
+            let [xb, col, f] = plan.bufs(work, [x, ids.fin_col, ids.fin_f]);
+            self.final_block.run(&xb[..d0 * t], t, col, f);
+        }
+        let [f, col, o] = plan.bufs(work, [ids.fin_f, ids.fin_col2, ids.fin_o]);
         conv1d(
-            &y[..d0 * t],
+            &f[..d0 * t],
             d0,
             t,
             &self.final_w,
@@ -382,12 +388,12 @@ impl<'a> Unet<'a> {
             1,
             0,
             col,
-            &mut h[..a * t],
+            &mut o[..a * t],
         );
         // (A, T) → (T, A)
         for tt in 0..t {
             for c in 0..a {
-                out[tt * a + c] = h[c * t + tt];
+                out[tt * a + c] = o[c * t + tt];
             }
         }
     }

@@ -1,0 +1,399 @@
+//! A liveness-based memory planner, as TFLM's `GreedyMemoryPlanner` and ExecuTorch's greedy
+//! planner lay out arenas: the model is described as an execution order of ops, each tensor
+//! (an activation buffer or an op-local scratch) has a size and the first and last op that use
+//! it; tensors are placed largest first, each at the lowest offset where it does not overlap
+//! an already placed tensor whose lifetime overlaps its own.
+//!
+//! Everything here is fixed-capacity (no alloc) and deterministic: the plan is a pure function
+//! of the graph, and the graph a pure function of the model config (`crate::arena`).
+#![forbid(unsafe_code)]
+
+use core::fmt;
+
+/// Most tensors one graph may hold (the model graph has at most 151: 4 UNet levels).
+pub const MAX_TENSORS: usize = 192;
+/// Most ops one graph may hold (the model graph has at most 129).
+pub const MAX_OPS: usize = 192;
+/// Every tensor starts at a multiple of this many f32 elements (16 bytes).
+pub const ALIGN_ELEMS: usize = 4;
+
+/// A tensor's index in its graph.
+pub type Tid = u16;
+/// "No tensor" (an optional buffer that the config does not need).
+pub const NONE: Tid = Tid::MAX;
+
+/// Which part of the model an op belongs to.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum Phase {
+    /// The vision encoder (one image).
+    Encoder,
+    /// One UNet call (one denoising step).
+    Unet,
+}
+
+/// What an op is, for reports: `{stage}{.a}{.b} {kind}`, e.g. `layer2.0 downsample` or
+/// `up.1.0 conv1`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct OpLabel {
+    /// Encoder or UNet.
+    pub phase: Phase,
+    /// Stage name (`stem`, `layer`, `down`, `mid`, `up`, `final`, …).
+    pub stage: &'static str,
+    /// First index (layer, level), or `u8::MAX`.
+    pub a: u8,
+    /// Second index (block), or `u8::MAX`.
+    pub b: u8,
+    /// The op itself (`conv1`, `film`, `maxpool`, …).
+    pub kind: &'static str,
+}
+
+impl OpLabel {
+    const EMPTY: OpLabel = OpLabel {
+        phase: Phase::Encoder,
+        stage: "",
+        a: u8::MAX,
+        b: u8::MAX,
+        kind: "",
+    };
+}
+
+impl fmt::Display for OpLabel {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let ph = match self.phase {
+            Phase::Encoder => "encoder",
+            Phase::Unet => "unet",
+        };
+        write!(f, "{ph} {}", self.stage)?;
+        if self.a != u8::MAX {
+            // the encoder's layers are numbered from 1 as torchvision names them
+            if self.stage == "layer" {
+                write!(f, "{}", self.a)?;
+            } else {
+                write!(f, ".{}", self.a)?;
+            }
+        }
+        if self.b != u8::MAX {
+            write!(f, ".{}", self.b)?;
+        }
+        write!(f, " {}", self.kind)
+    }
+}
+
+/// A tensor: size in f32 elements and the ops (inclusive) over which it is alive.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct TensorInfo {
+    /// f32 elements.
+    pub size: usize,
+    /// Op that defines (writes) it.
+    pub first: u16,
+    /// Last op that reads or writes it.
+    pub last: u16,
+}
+
+impl TensorInfo {
+    /// Whether two lifetimes share an op.
+    pub fn overlaps(&self, o: &TensorInfo) -> bool {
+        self.first <= o.last && o.first <= self.last
+    }
+    /// Size rounded up to [`ALIGN_ELEMS`].
+    pub fn padded(&self) -> usize {
+        self.size.div_ceil(ALIGN_ELEMS) * ALIGN_ELEMS
+    }
+}
+
+/// An execution order: ops and the tensors they use.
+#[derive(Clone, Debug)]
+pub struct Graph {
+    tensors: [TensorInfo; MAX_TENSORS],
+    n_tensors: usize,
+    ops: [OpLabel; MAX_OPS],
+    n_ops: usize,
+}
+
+impl Default for Graph {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Graph {
+    /// An empty graph.
+    pub const fn new() -> Self {
+        Graph {
+            tensors: [TensorInfo {
+                size: 0,
+                first: 0,
+                last: 0,
+            }; MAX_TENSORS],
+            n_tensors: 0,
+            ops: [OpLabel::EMPTY; MAX_OPS],
+            n_ops: 0,
+        }
+    }
+
+    /// Starts the next op; the `def`/`use_` calls that follow belong to it.
+    pub fn op(&mut self, label: OpLabel) {
+        // capacity: the model graph's op count is bounded (see MAX_OPS, tested at 4 levels)
+        self.ops[self.n_ops] = label;
+        self.n_ops += 1;
+    }
+
+    fn cur(&self) -> u16 {
+        self.n_ops.saturating_sub(1) as u16
+    }
+
+    /// Defines a tensor of `size` elements, written by the current op.
+    pub fn def(&mut self, size: usize) -> Tid {
+        let c = self.cur();
+        self.tensors[self.n_tensors] = TensorInfo {
+            size,
+            first: c,
+            last: c,
+        };
+        self.n_tensors += 1;
+        (self.n_tensors - 1) as Tid
+    }
+
+    /// Marks `t` as used by the current op (extends its lifetime).
+    pub fn use_(&mut self, t: Tid) {
+        if t != NONE {
+            let c = self.cur();
+            let ti = &mut self.tensors[t as usize];
+            ti.last = ti.last.max(c);
+        }
+    }
+
+    /// The tensors.
+    pub fn tensors(&self) -> &[TensorInfo] {
+        &self.tensors[..self.n_tensors]
+    }
+
+    /// The ops' labels, in execution order.
+    pub fn ops(&self) -> &[OpLabel] {
+        &self.ops[..self.n_ops]
+    }
+
+    /// Elements of the tensors alive at op `i` (exact sizes).
+    pub fn live_at(&self, i: usize) -> usize {
+        let i = i as u16;
+        self.tensors()
+            .iter()
+            .filter(|t| t.first <= i && i <= t.last)
+            .map(|t| t.size)
+            .sum()
+    }
+
+    /// The lower bound: the largest number of elements alive at one op, and the first op where
+    /// it is reached.
+    pub fn lower_bound(&self) -> (usize, usize) {
+        let mut best = (0, 0);
+        for i in 0..self.n_ops {
+            let l = self.live_at(i);
+            if l > best.0 {
+                best = (l, i);
+            }
+        }
+        best
+    }
+}
+
+/// Offsets (f32 elements) of a graph's tensors, and the extent they need.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Placement {
+    /// `offsets[t]` for every tensor of the graph (0 past its end).
+    pub offsets: [usize; MAX_TENSORS],
+    /// Elements the placement spans (the largest offset + padded size).
+    pub extent: usize,
+}
+
+/// Greedy-by-size, first-fit placement: tensors sorted by size (largest first, ties by index),
+/// each put at the lowest offset (multiple of [`ALIGN_ELEMS`]) where it overlaps no placed
+/// tensor that is alive at the same time.
+pub fn greedy(g: &Graph) -> Placement {
+    let ts = g.tensors();
+    let n = ts.len();
+    let mut order = [0 as Tid; MAX_TENSORS];
+    for (i, o) in order[..n].iter_mut().enumerate() {
+        *o = i as Tid;
+    }
+    order[..n].sort_unstable_by(|&a, &b| {
+        ts[b as usize]
+            .size
+            .cmp(&ts[a as usize].size)
+            .then(a.cmp(&b))
+    });
+    let mut offsets = [0usize; MAX_TENSORS];
+    let mut placed = [0 as Tid; MAX_TENSORS];
+    let mut n_placed = 0;
+    let mut extent = 0;
+    let mut live = [0 as Tid; MAX_TENSORS];
+    for &t in &order[..n] {
+        let ti = ts[t as usize];
+        let sz = ti.padded();
+        if sz == 0 {
+            continue;
+        }
+        let mut m = 0;
+        for &p in &placed[..n_placed] {
+            if ts[p as usize].overlaps(&ti) {
+                live[m] = p;
+                m += 1;
+            }
+        }
+        live[..m].sort_unstable_by_key(|&p| (offsets[p as usize], p));
+        let mut off = 0;
+        for &p in &live[..m] {
+            let po = offsets[p as usize];
+            if po >= off + sz {
+                break;
+            }
+            off = off.max(po + ts[p as usize].padded());
+        }
+        offsets[t as usize] = off;
+        extent = extent.max(off + sz);
+        placed[n_placed] = t;
+        n_placed += 1;
+    }
+    Placement { offsets, extent }
+}
+
+/// The first pair of tensors alive at the same op whose (exact) ranges overlap, if any.
+pub fn conflict(g: &Graph, p: &Placement) -> Option<(Tid, Tid)> {
+    let ts = g.tensors();
+    for (i, a) in ts.iter().enumerate() {
+        for (j, b) in ts.iter().enumerate().skip(i + 1) {
+            if a.size == 0 || b.size == 0 || !a.overlaps(b) {
+                continue;
+            }
+            let (oa, ob) = (p.offsets[i], p.offsets[j]);
+            if oa < ob + b.size && ob < oa + a.size {
+                return Some((i as Tid, j as Tid));
+            }
+        }
+    }
+    None
+}
+
+/// The op where the placement reaches its extent (the first op whose live tensors end highest).
+pub fn peak_op(g: &Graph, p: &Placement) -> usize {
+    let mut best = (0, 0);
+    for i in 0..g.ops().len() {
+        let i16 = i as u16;
+        let top = g
+            .tensors()
+            .iter()
+            .enumerate()
+            .filter(|(_, t)| t.first <= i16 && i16 <= t.last && t.size > 0)
+            .map(|(k, t)| p.offsets[k] + t.padded())
+            .max()
+            .unwrap_or(0);
+        if top > best.0 {
+            best = (top, i);
+        }
+    }
+    best.1
+}
+
+/// Splits `work` into `N` disjoint mutable slices, `spans[i] = (offset, len)` (elements). Zero
+/// lengths give empty slices. Panics if two non-empty spans overlap or one runs past `work`
+/// (a planner bug: the tensors of one op never overlap).
+pub fn disjoint_mut<'w, const N: usize>(
+    work: &'w mut [f32],
+    spans: [(usize, usize); N],
+) -> [&'w mut [f32]; N] {
+    let mut order = [0usize; N];
+    for (i, o) in order.iter_mut().enumerate() {
+        *o = i;
+    }
+    order.sort_unstable_by_key(|&i| spans[i].0);
+    let mut out: [&'w mut [f32]; N] = core::array::from_fn(|_| <&mut [f32]>::default());
+    let mut rest: &'w mut [f32] = work;
+    let mut cur = 0usize;
+    for &i in &order {
+        let (off, len) = spans[i];
+        if len == 0 {
+            continue;
+        }
+        assert!(off >= cur, "planned buffers overlap");
+        let r = core::mem::take(&mut rest);
+        let (_, r) = r.split_at_mut(off - cur);
+        let (a, r) = r.split_at_mut(len);
+        out[i] = a;
+        rest = r;
+        cur = off + len;
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn lbl() -> OpLabel {
+        OpLabel {
+            phase: Phase::Unet,
+            stage: "t",
+            a: u8::MAX,
+            b: u8::MAX,
+            kind: "op",
+        }
+    }
+
+    #[test]
+    fn chain_reuses_memory() {
+        // a → b → c → d, each only alive across its producer and consumer: two buffers suffice
+        let mut g = Graph::new();
+        g.op(lbl());
+        let mut prev = g.def(100);
+        for _ in 0..3 {
+            g.op(lbl());
+            g.use_(prev);
+            prev = g.def(100);
+        }
+        let p = greedy(&g);
+        assert_eq!(conflict(&g, &p), None);
+        assert_eq!(p.extent, 200);
+        assert_eq!(g.lower_bound().0, 200);
+    }
+
+    #[test]
+    fn fills_gaps_first_fit() {
+        let mut g = Graph::new();
+        g.op(lbl());
+        let big = g.def(1000);
+        let small = g.def(8);
+        g.op(lbl());
+        g.use_(small);
+        let mid = g.def(500); // big is dead: goes to offset 0
+        g.op(lbl());
+        g.use_(mid);
+        g.use_(small);
+        let p = greedy(&g);
+        assert_eq!(conflict(&g, &p), None);
+        assert_eq!(p.offsets[big as usize], 0);
+        assert_eq!(p.offsets[mid as usize], 0);
+        assert_eq!(p.offsets[small as usize], 1000);
+        assert_eq!(p.extent, 1008);
+        assert_eq!(peak_op(&g, &p), 0);
+    }
+
+    #[test]
+    fn disjoint_slices() {
+        let mut w = [0.0f32; 32];
+        let [a, b, c] = disjoint_mut(&mut w, [(16, 4), (0, 8), (30, 0)]);
+        assert_eq!((a.len(), b.len(), c.len()), (4, 8, 0));
+        a.fill(1.0);
+        b.fill(2.0);
+        assert_eq!(w[16], 1.0);
+        assert_eq!(w[7], 2.0);
+        assert_eq!(w[8], 0.0);
+    }
+
+    #[test]
+    #[should_panic(expected = "overlap")]
+    fn disjoint_slices_refuse_overlap() {
+        let mut w = [0.0f32; 32];
+        let _ = disjoint_mut(&mut w, [(0, 8), (4, 8)]);
+    }
+}
