@@ -29,7 +29,9 @@
 #![forbid(unsafe_code)]
 
 use crate::config::{trunk_sides, ModelConfig, LAYER_CHANNELS, MAX_LEVELS};
-use crate::planner::{self, disjoint_mut, Graph, OpLabel, Phase, Tid, MAX_TENSORS, NONE};
+use crate::planner::{
+    self, disjoint_mut, Graph, Kind, OpLabel, Phase, Stage, Tid, MAX_TENSORS, NONE,
+};
 
 /// Elements of the im2col scratch one conv1d needs (`cin` inputs, kernel `k`, `t_out` outputs).
 /// The only place the planner learns about kernel scratch: when the conv1d kernel needs none,
@@ -139,7 +141,7 @@ pub struct ModelGraph {
 
 const X: u8 = u8::MAX;
 
-fn enc_op(g: &mut Graph, stage: &'static str, a: u8, b: u8, kind: &'static str) {
+fn enc_op(g: &mut Graph, stage: Stage, a: u8, b: u8, kind: Kind) {
     g.op(OpLabel {
         phase: Phase::Encoder,
         stage,
@@ -149,7 +151,7 @@ fn enc_op(g: &mut Graph, stage: &'static str, a: u8, b: u8, kind: &'static str) 
     });
 }
 
-fn unet_op(g: &mut Graph, stage: &'static str, a: u8, b: u8, kind: &'static str) {
+fn unet_op(g: &mut Graph, stage: Stage, a: u8, b: u8, kind: Kind) {
     g.op(OpLabel {
         phase: Phase::Unet,
         stage,
@@ -162,12 +164,12 @@ fn unet_op(g: &mut Graph, stage: &'static str, a: u8, b: u8, kind: &'static str)
 fn encoder_graph(g: &mut Graph, cfg: &ModelConfig) -> EncoderIds {
     let (eh, ew) = cfg.image.encoder_hw();
     let (sh, sw) = (trunk_sides(eh), trunk_sides(ew));
-    enc_op(g, "input", X, X, "normalise+crop");
+    enc_op(g, Stage::Input, X, X, Kind::NormaliseCrop);
     let img = g.def(3 * eh * ew);
-    enc_op(g, "stem", X, X, "conv+norm+relu");
+    enc_op(g, Stage::Stem, X, X, Kind::ConvNormRelu);
     g.use_(img);
     let stem = g.def(64 * sh[0] * sw[0]);
-    enc_op(g, "stem", X, X, "maxpool");
+    enc_op(g, Stage::Stem, X, X, Kind::Maxpool);
     g.use_(stem);
     let pool = g.def(64 * sh[1] * sw[1]);
     let mut x = pool;
@@ -180,19 +182,19 @@ fn encoder_graph(g: &mut Graph, cfg: &ModelConfig) -> EncoderIds {
         let n = c * sh[layer + 2] * sw[layer + 2];
         for b in 0..2 {
             let (la, bb) = (layer as u8 + 1, b as u8);
-            enc_op(g, "layer", la, bb, "conv1+norm+relu");
+            enc_op(g, Stage::Layer, la, bb, Kind::Conv1NormRelu);
             g.use_(x);
             let h = g.def(n);
-            enc_op(g, "layer", la, bb, "conv2+norm");
+            enc_op(g, Stage::Layer, la, bb, Kind::Conv2Norm);
             g.use_(h);
             let o = g.def(n);
             let d = if b == 0 && layer > 0 {
-                enc_op(g, "layer", la, bb, "downsample+add+relu");
+                enc_op(g, Stage::Layer, la, bb, Kind::DownsampleAddRelu);
                 g.use_(x);
                 g.use_(o);
                 g.def(n)
             } else {
-                enc_op(g, "layer", la, bb, "add+relu");
+                enc_op(g, Stage::Layer, la, bb, Kind::AddRelu);
                 g.use_(x);
                 g.use_(o);
                 NONE
@@ -202,13 +204,13 @@ fn encoder_graph(g: &mut Graph, cfg: &ModelConfig) -> EncoderIds {
         }
     }
     let k = cfg.encoder.num_keypoints as usize;
-    enc_op(g, "softmax", X, X, "keypoint conv");
+    enc_op(g, Stage::Softmax, X, X, Kind::KeypointConv);
     g.use_(x);
     let logits = g.def(k * sh[5] * sw[5]);
-    enc_op(g, "softmax", X, X, "spatial softmax");
+    enc_op(g, Stage::Softmax, X, X, Kind::SpatialSoftmax);
     g.use_(logits);
     let kps = g.def(2 * k);
-    enc_op(g, "head", X, X, "linear+relu");
+    enc_op(g, Stage::Head, X, X, Kind::LinearRelu);
     g.use_(kps);
     EncoderIds {
         img,
@@ -222,7 +224,7 @@ fn encoder_graph(g: &mut Graph, cfg: &ModelConfig) -> EncoderIds {
 
 /// Geometry of one residual block, for the graph.
 struct Rb {
-    stage: &'static str,
+    stage: Stage,
     a: u8,
     b: u8,
     cin: usize,
@@ -240,26 +242,26 @@ fn res_block(g: &mut Graph, cfg: &ModelConfig, mcond: Tid, x: Tid, r: Rb) -> Res
         r.cout
     };
     let mut ids = ResIds::EMPTY;
-    unet_op(g, r.stage, r.a, r.b, "conv1+gn+mish");
+    unet_op(g, r.stage, r.a, r.b, Kind::Conv1GnMish);
     g.use_(x);
     ids.col1 = g.def(conv1d_col(r.cin, k, r.t));
     ids.h = g.def(r.cout * r.t);
-    unet_op(g, r.stage, r.a, r.b, "film");
+    unet_op(g, r.stage, r.a, r.b, Kind::Film);
     g.use_(mcond);
     g.use_(ids.h);
     ids.film = g.def(film_n);
-    unet_op(g, r.stage, r.a, r.b, "conv2+gn+mish");
+    unet_op(g, r.stage, r.a, r.b, Kind::Conv2GnMish);
     g.use_(ids.h);
     ids.col2 = g.def(conv1d_col(r.cout, k, r.t));
     ids.y = g.def(r.y_size);
     if r.cin != r.cout {
-        unet_op(g, r.stage, r.a, r.b, "residual conv+add");
+        unet_op(g, r.stage, r.a, r.b, Kind::ResidualConvAdd);
         g.use_(x);
         g.use_(ids.y);
         ids.colr = g.def(conv1d_col(r.cin, 1, r.t));
         ids.r = g.def(r.cout * r.t);
     } else {
-        unet_op(g, r.stage, r.a, r.b, "add");
+        unet_op(g, r.stage, r.a, r.b, Kind::Add);
         g.use_(x);
         g.use_(ids.y);
     }
@@ -273,9 +275,9 @@ fn unet_graph(g: &mut Graph, cfg: &ModelConfig) -> UnetIds {
     let dims = |l: usize| u.down_dims[l] as usize;
     let a = cfg.action_dim as usize;
     let mut t = cfg.horizon as usize;
-    unet_op(g, "cond", X, X, "mish");
+    unet_op(g, Stage::Cond, X, X, Kind::Mish);
     let mcond = g.def(cfg.cond_dim());
-    unet_op(g, "input", X, X, "transpose");
+    unet_op(g, Stage::Input, X, X, Kind::Transpose);
     let xin = g.def(a * t);
     let mut ids = UnetIds {
         mcond,
@@ -304,7 +306,7 @@ fn unet_graph(g: &mut Graph, cfg: &ModelConfig) -> UnetIds {
         let c = dims(l);
         let la = l as u8;
         let rb = |b: u8, cin: usize| Rb {
-            stage: "down",
+            stage: Stage::Down,
             a: la,
             b,
             cin,
@@ -317,7 +319,7 @@ fn unet_graph(g: &mut Graph, cfg: &ModelConfig) -> UnetIds {
         *skip = x;
         if l + 1 < levels {
             let to = t / 2;
-            unet_op(g, "down", la, X, "downsample conv");
+            unet_op(g, Stage::Down, la, X, Kind::DownsampleConv);
             g.use_(x);
             let col = g.def(conv1d_col(c, 3, to));
             let out = g.def(c * to);
@@ -328,7 +330,7 @@ fn unet_graph(g: &mut Graph, cfg: &ModelConfig) -> UnetIds {
     }
     let dl = dims(levels - 1);
     let mid = |b: u8, y_size: usize| Rb {
-        stage: "mid",
+        stage: Stage::Mid,
         a: X,
         b,
         cin: dl,
@@ -345,11 +347,11 @@ fn unet_graph(g: &mut Graph, cfg: &ModelConfig) -> UnetIds {
         let skip = skip_of_level[levels - 1 - i];
         ids.skip[i] = skip;
         let ia = i as u8;
-        unet_op(g, "up", ia, X, "concat skip");
+        unet_op(g, Stage::Up, ia, X, Kind::ConcatSkip);
         g.use_(x);
         g.use_(skip);
         let rb = |b: u8, cin: usize| Rb {
-            stage: "up",
+            stage: Stage::Up,
             a: ia,
             b,
             cin,
@@ -359,7 +361,7 @@ fn unet_graph(g: &mut Graph, cfg: &ModelConfig) -> UnetIds {
         };
         x = block(g, x, rb(0, 2 * din));
         x = block(g, x, rb(1, dout));
-        unet_op(g, "up", ia, X, "upsample convT");
+        unet_op(g, Stage::Up, ia, X, Kind::UpsampleConvT);
         g.use_(x);
         let to = 2 * t;
         // the next up level concatenates its skip behind this output
@@ -374,15 +376,15 @@ fn unet_graph(g: &mut Graph, cfg: &ModelConfig) -> UnetIds {
     }
     ids.blocks = blocks;
     let d0 = dims(0);
-    unet_op(g, "final", X, X, "conv+gn+mish");
+    unet_op(g, Stage::Final, X, X, Kind::ConvGnMish);
     g.use_(x);
     ids.fin_col = g.def(conv1d_col(d0, k, t));
     ids.fin_f = g.def(d0 * t);
-    unet_op(g, "final", X, X, "1x1 conv");
+    unet_op(g, Stage::Final, X, X, Kind::Conv1x1);
     g.use_(ids.fin_f);
     ids.fin_col2 = g.def(conv1d_col(d0, 1, t));
     ids.fin_o = g.def(a * t);
-    unet_op(g, "output", X, X, "transpose");
+    unet_op(g, Stage::Output, X, X, Kind::Transpose);
     g.use_(ids.fin_o);
     ids
 }
@@ -588,6 +590,8 @@ mod tests {
     fn capacity_at_four_levels() {
         let c = cfg(&[32, 64, 128, 256], 96, 96, Some((84, 84)), 32);
         let mg = model_graph(&c);
+        // the most any config needs (4 levels of distinct widths, action_dim ≠ down_dims[0])
+        assert_eq!((mg.graph.tensors().len(), mg.graph.ops().len()), (133, 108));
         assert!(mg.graph.tensors().len() <= planner::MAX_TENSORS);
         assert!(mg.graph.ops().len() <= planner::MAX_OPS);
         check(&c);
@@ -595,6 +599,8 @@ mod tests {
 
     #[test]
     fn sweep() {
+        extern crate std;
+        let mut worst = (0.0f64, 0, 0, cfg(&[64], 96, 96, None, 16));
         let dims: [&[u32]; 5] = [
             &[64],
             &[64, 128],
@@ -610,18 +616,35 @@ mod tests {
                 (4, 4, None),
                 (33, 17, Some((31, 9))),
             ] {
-                for horizon in [16u16, 32, 64] {
+                for (horizon, a, film_scale) in
+                    [(16u16, 2u16, true), (32, 16, false), (64, 7, true)]
+                {
                     let mut c = cfg(d, h, w, crop, horizon);
+                    // action_dim 16 == down_dims[0] of the last set: no residual conv there
+                    c.action_dim = a;
+                    c.unet.film_scale = film_scale;
                     for k in [1u16, 3, 5] {
                         c.unet.kernel_size = k;
                         for kp in [1u16, 32, 64] {
                             c.encoder.num_keypoints = kp;
-                            check(&c);
+                            let p = check(&c);
+                            let r = p.total_bytes as f64 / p.lower_bound_bytes as f64;
+                            if r > worst.0 {
+                                worst = (r, p.total_bytes, p.lower_bound_bytes, c.clone());
+                            }
                         }
                     }
                 }
             }
         }
+        assert!(worst.0 <= 1.10);
+        std::println!(
+            "worst planned/lower bound over the sweep: {:.4} ({} / {} B) for {:?}",
+            worst.0,
+            worst.1,
+            worst.2,
+            worst.3
+        );
     }
 
     #[test]

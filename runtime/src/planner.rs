@@ -10,10 +10,10 @@
 
 use core::fmt;
 
-/// Most tensors one graph may hold (the model graph has at most 151: 4 UNet levels).
-pub const MAX_TENSORS: usize = 192;
-/// Most ops one graph may hold (the model graph has at most 129).
-pub const MAX_OPS: usize = 192;
+/// Most tensors one graph may hold (the model graph has at most 133: 4 UNet levels).
+pub const MAX_TENSORS: usize = 160;
+/// Most ops one graph may hold (the model graph has at most 108: 4 UNet levels).
+pub const MAX_OPS: usize = 128;
 /// Every tensor starts at a multiple of this many f32 elements (16 bytes).
 pub const ALIGN_ELEMS: usize = 4;
 
@@ -32,29 +32,157 @@ pub enum Phase {
     Unet,
 }
 
-/// What an op is, for reports: `{stage}{.a}{.b} {kind}`, e.g. `layer2.0 downsample` or
-/// `up.1.0 conv1`.
+/// Where in the model an op is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[repr(u8)]
+pub enum Stage {
+    /// `input`.
+    Input,
+    /// `stem`.
+    Stem,
+    /// `layer`.
+    Layer,
+    /// `softmax`.
+    Softmax,
+    /// `head`.
+    Head,
+    /// `cond`.
+    Cond,
+    /// `down`.
+    Down,
+    /// `mid`.
+    Mid,
+    /// `up`.
+    Up,
+    /// `final`.
+    Final,
+    /// `output`.
+    Output,
+}
+
+impl Stage {
+    /// The name reports print.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Stage::Input => "input",
+            Stage::Stem => "stem",
+            Stage::Layer => "layer",
+            Stage::Softmax => "softmax",
+            Stage::Head => "head",
+            Stage::Cond => "cond",
+            Stage::Down => "down",
+            Stage::Mid => "mid",
+            Stage::Up => "up",
+            Stage::Final => "final",
+            Stage::Output => "output",
+        }
+    }
+}
+
+/// What an op does (fused in-place steps joined by `+`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[repr(u8)]
+pub enum Kind {
+    /// `normalise+crop`.
+    NormaliseCrop,
+    /// `conv+norm+relu`.
+    ConvNormRelu,
+    /// `maxpool`.
+    Maxpool,
+    /// `conv1+norm+relu`.
+    Conv1NormRelu,
+    /// `conv2+norm`.
+    Conv2Norm,
+    /// `downsample+add+relu`.
+    DownsampleAddRelu,
+    /// `add+relu`.
+    AddRelu,
+    /// `keypoint conv`.
+    KeypointConv,
+    /// `spatial softmax`.
+    SpatialSoftmax,
+    /// `linear+relu`.
+    LinearRelu,
+    /// `mish`.
+    Mish,
+    /// `transpose`.
+    Transpose,
+    /// `conv1+gn+mish`.
+    Conv1GnMish,
+    /// `film`.
+    Film,
+    /// `conv2+gn+mish`.
+    Conv2GnMish,
+    /// `residual conv+add`.
+    ResidualConvAdd,
+    /// `add`.
+    Add,
+    /// `downsample conv`.
+    DownsampleConv,
+    /// `concat skip`.
+    ConcatSkip,
+    /// `upsample convT`.
+    UpsampleConvT,
+    /// `conv+gn+mish`.
+    ConvGnMish,
+    /// `1x1 conv`.
+    Conv1x1,
+}
+
+impl Kind {
+    /// The name reports print.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Kind::NormaliseCrop => "normalise+crop",
+            Kind::ConvNormRelu => "conv+norm+relu",
+            Kind::Maxpool => "maxpool",
+            Kind::Conv1NormRelu => "conv1+norm+relu",
+            Kind::Conv2Norm => "conv2+norm",
+            Kind::DownsampleAddRelu => "downsample+add+relu",
+            Kind::AddRelu => "add+relu",
+            Kind::KeypointConv => "keypoint conv",
+            Kind::SpatialSoftmax => "spatial softmax",
+            Kind::LinearRelu => "linear+relu",
+            Kind::Mish => "mish",
+            Kind::Transpose => "transpose",
+            Kind::Conv1GnMish => "conv1+gn+mish",
+            Kind::Film => "film",
+            Kind::Conv2GnMish => "conv2+gn+mish",
+            Kind::ResidualConvAdd => "residual conv+add",
+            Kind::Add => "add",
+            Kind::DownsampleConv => "downsample conv",
+            Kind::ConcatSkip => "concat skip",
+            Kind::UpsampleConvT => "upsample convT",
+            Kind::ConvGnMish => "conv+gn+mish",
+            Kind::Conv1x1 => "1x1 conv",
+        }
+    }
+}
+
+/// What an op is, for reports: `{phase} {stage}{a}{.b} {kind}`, e.g. `encoder layer2.0
+/// downsample+add+relu` or `unet up.1.0 conv1+gn+mish`. Five bytes, so a graph stays small on
+/// the stack.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct OpLabel {
     /// Encoder or UNet.
     pub phase: Phase,
-    /// Stage name (`stem`, `layer`, `down`, `mid`, `up`, `final`, …).
-    pub stage: &'static str,
+    /// Stage.
+    pub stage: Stage,
     /// First index (layer, level), or `u8::MAX`.
     pub a: u8,
     /// Second index (block), or `u8::MAX`.
     pub b: u8,
-    /// The op itself (`conv1`, `film`, `maxpool`, …).
-    pub kind: &'static str,
+    /// The op itself.
+    pub kind: Kind,
 }
 
 impl OpLabel {
     const EMPTY: OpLabel = OpLabel {
         phase: Phase::Encoder,
-        stage: "",
+        stage: Stage::Input,
         a: u8::MAX,
         b: u8::MAX,
-        kind: "",
+        kind: Kind::Add,
     };
 }
 
@@ -64,10 +192,10 @@ impl fmt::Display for OpLabel {
             Phase::Encoder => "encoder",
             Phase::Unet => "unet",
         };
-        write!(f, "{ph} {}", self.stage)?;
+        write!(f, "{ph} {}", self.stage.name())?;
         if self.a != u8::MAX {
             // the encoder's layers are numbered from 1 as torchvision names them
-            if self.stage == "layer" {
+            if self.stage == Stage::Layer {
                 write!(f, "{}", self.a)?;
             } else {
                 write!(f, ".{}", self.a)?;
@@ -76,7 +204,7 @@ impl fmt::Display for OpLabel {
         if self.b != u8::MAX {
             write!(f, ".{}", self.b)?;
         }
-        write!(f, " {}", self.kind)
+        write!(f, " {}", self.kind.name())
     }
 }
 
@@ -333,10 +461,10 @@ mod tests {
     fn lbl() -> OpLabel {
         OpLabel {
             phase: Phase::Unet,
-            stage: "t",
+            stage: Stage::Mid,
             a: u8::MAX,
             b: u8::MAX,
-            kind: "op",
+            kind: Kind::Add,
         }
     }
 

@@ -44,3 +44,74 @@ fn golden_configs_plan_without_overlap() {
     }
     assert!(n >= 9, "found {n} golden configs");
 }
+
+/// The same plan with every tensor at its own offset (no reuse at all).
+fn unshared(p: &wrist_runtime::arena::Plan) -> wrist_runtime::arena::Plan {
+    let mut q = *p;
+    let mut off = 0;
+    for s in q.spans.iter_mut() {
+        s.0 = off;
+        off += s.1.div_ceil(4) * 4;
+    }
+    q.work_len = off;
+    q
+}
+
+/// Aliasing check: the encoder and one UNet call give bit-identical outputs with the planned
+/// (shared) offsets and with every tensor in its own buffer, for 1 to 4 UNet levels.
+#[test]
+fn planned_buffers_give_the_unshared_results() {
+    use wrist_runtime::blob::Blob;
+    use wrist_runtime::policy::bind_model;
+    use wrist_runtime::weights::BlobSource;
+    for dims in [&[8usize][..], &[8, 16], &[8, 16, 16, 32]] {
+        let tmp = tempfile::tempdir().unwrap();
+        wrist_convert::wgen::synth_pusht_checkpoint(tmp.path(), dims, 5).unwrap();
+        let c = wrist_convert::convert_dir(
+            tmp.path(),
+            &wrist_convert::ConvertOptions {
+                ddim_steps: Some(2),
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        let bytes = wrist_convert::AlignedBytes::from_slice(&c.blob);
+        let blob = Blob::parse(bytes.as_slice()).unwrap();
+        let cfg = blob.header.model.clone();
+        let mut src = BlobSource::new(&blob);
+        let (enc, unet) = bind_model(&mut src, &cfg, blob.header.schedule.steps.len()).unwrap();
+        let p = plan(&cfg);
+        let q = unshared(&p);
+        assert!(q.work_len > p.work_len);
+        let frame: Vec<u8> = (0..cfg.image.frame_bytes())
+            .map(|i| ((i * 37) % 253) as u8)
+            .collect();
+        let f = cfg.feature_dim();
+        let mut outs = Vec::new();
+        for pl in [&p, &q] {
+            // garbage in the work region: nothing may read a buffer before writing it
+            let mut work = vec![f32::NAN; pl.work_len];
+            let mut feat = vec![0.0f32; f];
+            enc.forward(
+                &cfg,
+                &blob.header.norm.image,
+                pl,
+                &frame,
+                &mut work,
+                &mut feat,
+            );
+            let g: Vec<f32> = (0..cfg.global_cond_dim())
+                .map(|i| feat[i % f] + 0.01 * i as f32)
+                .collect();
+            let sample: Vec<f32> = (0..cfg.chunk_len())
+                .map(|i| libm::sinf(0.3 * i as f32))
+                .collect();
+            let mut out = vec![0.0f32; cfg.chunk_len()];
+            unet.forward(&cfg, pl, 1, &sample, &g, &mut work, &mut out);
+            assert!(out.iter().all(|v| v.is_finite()), "{dims:?}");
+            let bits: Vec<u32> = feat.iter().chain(&out).map(|v| v.to_bits()).collect();
+            outs.push(bits);
+        }
+        assert_eq!(outs[0], outs[1], "{dims:?}");
+    }
+}
