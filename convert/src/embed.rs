@@ -2,7 +2,7 @@
 //! `diffusion_step_encoder(t)` = Linear(4E→E)(Mish(Linear(E→4E)(sinusoidal(t)))).
 
 use wrist_runtime::kernels::{linear, mish_inplace};
-use wrist_runtime::weights::Weights;
+use wrist_runtime::weights::{pack, packed_len, Weights};
 
 /// `DiffusionSinusoidalPosEmb(dim)(t)` in float32 as torch computes it: c = ln(10000)/(half−1)
 /// in f64, freq_i = exp(f32(i)·f32(−c)) in f32, arg = f32(t)·freq_i, [sin(arg…), cos(arg…)].
@@ -35,11 +35,18 @@ pub fn step_embedding_table(
     let mut out = Vec::with_capacity(timesteps.len() * dim);
     let mut hidden = vec![0.0f32; 4 * dim];
     let mut y = vec![0.0f32; dim];
+    // the runtime's linear reads weights packed in panels of output channels
+    let packed = |w: &[f32], shape: [usize; 2]| {
+        let mut p = vec![0.0f32; packed_len(&shape, 0)];
+        assert!(pack(w, &shape, 0, 0.0, &mut p), "step encoder weight shape");
+        p
+    };
+    let (w1, w2) = (packed(w1, [4 * dim, dim]), packed(w2, [dim, 4 * dim]));
     for &t in timesteps {
         let e = sinusoidal(dim, t);
-        linear(&e, &Weights::F32(w1), Some(b1), &mut hidden);
+        linear(&e, &Weights::F32(&w1), Some(b1), &mut hidden);
         mish_inplace(&mut hidden);
-        linear(&hidden, &Weights::F32(w2), Some(b2), &mut y);
+        linear(&hidden, &Weights::F32(&w2), Some(b2), &mut y);
         out.extend_from_slice(&y);
     }
     out

@@ -9,7 +9,7 @@ use crate::AlignedBytes;
 use anyhow::{anyhow, Result};
 use std::collections::HashMap;
 use wrist_runtime::blob::{Blob, DType};
-use wrist_runtime::weights::{f32_view, i8_view, u16_view};
+use wrist_runtime::weights::{f32_view, i8_view, u16_view, unpack};
 use wrist_runtime::Policy;
 
 /// Bounds a blob of a weight type must meet against the f32 path (max abs errors). Set from
@@ -118,7 +118,7 @@ pub fn weight_type(b: &Blob<'_>) -> WeightType {
     t
 }
 
-fn values(b: &Blob<'_>) -> HashMap<String, (DType, Vec<usize>, Vec<u8>)> {
+fn values(b: &Blob<'_>) -> Values {
     b.tensors()
         .flatten()
         .map(|e| {
@@ -133,6 +133,60 @@ fn values(b: &Blob<'_>) -> HashMap<String, (DType, Vec<usize>, Vec<u8>)> {
             )
         })
         .collect()
+}
+
+type Values = HashMap<String, (DType, Vec<usize>, Vec<u8>)>;
+
+/// The logical (PyTorch-order) f32 values a stored tensor stands for: widened from f16, or i8
+/// times its channel's scale, and unpacked from panels when it is a layer weight (`axis`).
+fn logical_f32(
+    v: &Values,
+    name: &str,
+    dt: DType,
+    shape: &[usize],
+    axis: Option<usize>,
+    bytes: &[u8],
+) -> Result<Vec<f32>> {
+    let b = AlignedBytes::from_slice(bytes);
+    let stored: Vec<f32> = match dt {
+        DType::F32 => f32_view(b.as_slice())
+            .ok_or_else(|| anyhow!("{name}: not f32"))?
+            .to_vec(),
+        DType::F16 => u16_view(b.as_slice())
+            .ok_or_else(|| anyhow!("{name}: not f16"))?
+            .iter()
+            .map(|&h| half::f16::from_bits(h).to_f32())
+            .collect(),
+        DType::I8 => {
+            let axis = axis.ok_or_else(|| anyhow!("{name}: i8 but not a layer weight"))?;
+            let (_, _, sb) = v
+                .get(&format!("{name}.scale"))
+                .ok_or_else(|| anyhow!("{name} lacks scales"))?;
+            let sa = AlignedBytes::from_slice(sb);
+            let c = shape[axis];
+            let mut scale = vec![0.0f32; c];
+            let padded = f32_view(sa.as_slice()).unwrap_or(&[]);
+            if !unpack(padded, &[c], 0, &mut scale) {
+                return Err(anyhow!("{name}: bad scale length"));
+            }
+            let pq = i8_view(b.as_slice());
+            let mut q = vec![0i8; shape.iter().product()];
+            if !unpack(pq, shape, axis, &mut q) {
+                return Err(anyhow!("{name}: bad packed length"));
+            }
+            return Ok(dequantize_i8(&q, &scale, shape, axis));
+        }
+    };
+    match axis {
+        None => Ok(stored),
+        Some(axis) => {
+            let mut out = vec![0.0f32; shape.iter().product()];
+            if !unpack(&stored, shape, axis, &mut out) {
+                return Err(anyhow!("{name}: bad packed length"));
+            }
+            Ok(out)
+        }
+    }
 }
 
 fn run(blob: &[u8], io: &RolloutInputs) -> Result<RolloutOutputs> {
@@ -174,34 +228,12 @@ pub fn verify(blob: &[u8], reference: &[u8], io: &RolloutInputs) -> Result<Verif
         let (_, _, rbytes) = rv
             .get(&spec.name)
             .ok_or_else(|| anyhow!("reference lacks {}", spec.name))?;
-        let ra = AlignedBytes::from_slice(rbytes);
-        let w =
-            f32_view(ra.as_slice()).ok_or_else(|| anyhow!("reference {} is not f32", spec.name))?;
-        let bq = AlignedBytes::from_slice(bytes);
-        let wq: Vec<f32> = match dt {
-            DType::F32 => f32_view(bq.as_slice()).unwrap_or(&[]).to_vec(),
-            DType::F16 => u16_view(bq.as_slice())
-                .unwrap_or(&[])
-                .iter()
-                .map(|&h| half::f16::from_bits(h).to_f32())
-                .collect(),
-            DType::I8 => {
-                let (_, _, sb) = qv
-                    .get(&format!("{}.scale", spec.name))
-                    .ok_or_else(|| anyhow!("{} lacks scales", spec.name))?;
-                let sa = AlignedBytes::from_slice(sb);
-                dequantize_i8(
-                    i8_view(bq.as_slice()),
-                    f32_view(sa.as_slice()).unwrap_or(&[]),
-                    shape,
-                    axis,
-                )
-            }
-        };
+        let w = logical_f32(&rv, &spec.name, DType::F32, shape, Some(axis), rbytes)?;
+        let wq = logical_f32(&qv, &spec.name, *dt, shape, Some(axis), bytes)?;
         layers.push(LayerSqnr {
             name: spec.name.clone(),
             dtype: *dt,
-            sqnr_db: sqnr_db(w, &wq),
+            sqnr_db: sqnr_db(&w, &wq),
         });
     }
     let (oq, or) = (run(blob, io)?, run(reference, io)?);
@@ -229,31 +261,11 @@ pub fn dequantize_blob(blob: &[u8]) -> Result<Vec<u8>> {
         let (dt, shape, bytes) = v
             .get(&spec.name)
             .ok_or_else(|| anyhow!("blob lacks {}", spec.name))?;
-        let ba = AlignedBytes::from_slice(bytes);
-        let data: Vec<f32> = match dt {
-            DType::F32 => f32_view(ba.as_slice()).unwrap_or(&[]).to_vec(),
-            DType::F16 => u16_view(ba.as_slice())
-                .unwrap_or(&[])
-                .iter()
-                .map(|&h| half::f16::from_bits(h).to_f32())
-                .collect(),
-            DType::I8 => {
-                let (_, _, sb) = v
-                    .get(&format!("{}.scale", spec.name))
-                    .ok_or_else(|| anyhow!("{} lacks scales", spec.name))?;
-                let sa = AlignedBytes::from_slice(sb);
-                dequantize_i8(
-                    i8_view(ba.as_slice()),
-                    f32_view(sa.as_slice()).unwrap_or(&[]),
-                    shape,
-                    spec.weight_axis.unwrap_or(0),
-                )
-            }
-        };
-        out.push(crate::write::OutTensor {
-            name: spec.name.clone(),
-            shape: shape.clone(),
-            data: crate::write::Stored::F32(data),
+        let data = logical_f32(&v, &spec.name, *dt, shape, spec.weight_axis, bytes)?;
+        let data = crate::write::Stored::F32(data);
+        out.push(match spec.weight_axis {
+            Some(axis) => crate::write::OutTensor::packed(&spec.name, shape, axis, &data),
+            None => crate::write::OutTensor::plain(&spec.name, shape, data),
         });
     }
     Ok(crate::write::write_blob(b.header.clone(), &out))

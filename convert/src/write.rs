@@ -11,13 +11,13 @@ use std::collections::BTreeSet;
 use std::path::Path;
 use wrist_runtime::arena::plan;
 use wrist_runtime::blob::{
-    pack_shape, Blob, DType, DdimSchedule, Header, NormStats, TensorEntry, FORMAT_VERSION, MAGIC,
-    PREAMBLE_LEN, WEIGHT_ALIGN,
+    pack_shape, Blob, DType, DdimSchedule, Header, Layout, NormStats, TensorEntry, FORMAT_VERSION,
+    MAGIC, PREAMBLE_LEN, WEIGHT_ALIGN,
 };
 use wrist_runtime::config::{BackboneNorm, ModelConfig};
 use wrist_runtime::encoder::grid_coord;
 use wrist_runtime::policy::{bind_model, encoder_prefix};
-use wrist_runtime::weights::{BlobSource, TensorSource, Weights};
+use wrist_runtime::weights::{pack, packed_len, BlobSource, TensorSource, Weights};
 
 /// One tensor the runtime binds: name, shape and, for a layer weight that may be quantised,
 /// its output-channel axis.
@@ -114,10 +114,53 @@ impl Stored {
 pub struct OutTensor {
     /// Name.
     pub name: String,
-    /// Shape.
+    /// Logical (PyTorch) shape.
     pub shape: Vec<usize>,
-    /// Values.
+    /// Values, in stored order.
     pub data: Stored,
+    /// Stored order.
+    pub layout: Layout,
+}
+
+impl OutTensor {
+    /// A bias, norm or table: stored row-major as it is.
+    pub fn plain(name: &str, shape: &[usize], data: Stored) -> Self {
+        OutTensor {
+            name: name.to_string(),
+            shape: shape.to_vec(),
+            data,
+            layout: Layout::Plain,
+        }
+    }
+    /// A layer weight (or i8 scale vector) given row-major in its logical `shape`, packed in
+    /// panels of 16 output channels along `axis` ([`wrist_runtime::weights::pack`]).
+    pub fn packed(name: &str, shape: &[usize], axis: usize, data: &Stored) -> Self {
+        let n = packed_len(shape, axis);
+        let bad = || panic!("{name}: no packed layout for shape {shape:?} axis {axis}");
+        let data = match data {
+            Stored::F32(v) => {
+                let mut o = vec![0.0f32; n];
+                pack(v, shape, axis, 0.0, &mut o).then_some(()).unwrap_or_else(bad);
+                Stored::F32(o)
+            }
+            Stored::F16(v) => {
+                let mut o = vec![0u16; n];
+                pack(v, shape, axis, 0, &mut o).then_some(()).unwrap_or_else(bad);
+                Stored::F16(o)
+            }
+            Stored::I8(v) => {
+                let mut o = vec![0i8; n];
+                pack(v, shape, axis, 0, &mut o).then_some(()).unwrap_or_else(bad);
+                Stored::I8(o)
+            }
+        };
+        OutTensor {
+            name: name.to_string(),
+            shape: shape.to_vec(),
+            data,
+            layout: Layout::Panels { axis: axis as u8 },
+        }
+    }
 }
 
 /// Serialises a blob from a header (its `tensor_count` is set here) and tensors.
@@ -138,6 +181,7 @@ pub fn write_blob(mut header: Header, tensors: &[OutTensor]) -> Vec<u8> {
         let e = TensorEntry {
             name: &t.name,
             dtype: t.data.dtype(),
+            layout: t.layout,
             shape: pack_shape(&t.shape).expect("rank ≤ 4"),
             offset: o as u64,
             len: t.data.byte_len() as u64,
@@ -377,34 +421,24 @@ pub fn convert_parts(
         match (spec.weight_axis, opts.weights) {
             (Some(axis), WeightType::I8) if !keep => {
                 let (q, scale) = quantize_i8(&data, shape, axis);
-                out.push(OutTensor {
-                    name: name.clone(),
-                    shape: shape.clone(),
-                    data: Stored::I8(q),
-                });
-                out.push(OutTensor {
-                    name: format!("{name}.scale"),
-                    shape: vec![shape[axis]],
-                    data: Stored::F32(scale),
-                });
+                out.push(OutTensor::packed(name, shape, axis, &Stored::I8(q)));
+                out.push(OutTensor::packed(
+                    &format!("{name}.scale"),
+                    &[shape[axis]],
+                    0,
+                    &Stored::F32(scale),
+                ));
             }
-            (Some(_), WeightType::F16) if !keep => {
+            (Some(axis), WeightType::F16) if !keep => {
                 let h = to_f16(&data).map_err(|i| ConvertError::Unsupported {
                     setting: "--weights f16".into(),
                     value: format!("{name}[{i}] = {}", data[i]),
                     why: "the weight does not fit in f16 (|w| > 65504); keep this tensor in f32 with --keep-f32".into(),
                 })?;
-                out.push(OutTensor {
-                    name: name.clone(),
-                    shape: shape.clone(),
-                    data: Stored::F16(h),
-                });
+                out.push(OutTensor::packed(name, shape, axis, &Stored::F16(h)));
             }
-            _ => out.push(OutTensor {
-                name: name.clone(),
-                shape: shape.clone(),
-                data: Stored::F32(data),
-            }),
+            (Some(axis), _) => out.push(OutTensor::packed(name, shape, axis, &Stored::F32(data))),
+            (None, _) => out.push(OutTensor::plain(name, shape, Stored::F32(data))),
         }
     }
     let unused: Vec<String> = model

@@ -28,7 +28,8 @@ use serde::{Deserialize, Serialize};
 /// First 8 bytes of every blob.
 pub const MAGIC: [u8; 8] = *b"WRISTPOL";
 /// The format version this runtime reads and `wrist convert` writes.
-pub const FORMAT_VERSION: u32 = 1;
+/// Version 2: layer weights packed in panels of 16 output channels ([`Layout::Panels`]).
+pub const FORMAT_VERSION: u32 = 2;
 /// Bytes before the header.
 pub const PREAMBLE_LEN: usize = 32;
 /// Alignment of the weight section and of every tensor in it.
@@ -69,6 +70,21 @@ impl DType {
             DType::I8 => 1,
         }
     }
+}
+
+/// How a tensor's elements are ordered in the weight section.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum Layout {
+    /// Row-major in the logical shape (biases, norms, tables).
+    Plain,
+    /// A layer weight (or its i8 scales) in panels of 16 output channels along `axis`, the
+    /// channel count zero-padded to whole panels: see [`crate::weights::packed_index`]. The
+    /// stored element count is numel / shape[axis] · ⌈shape[axis] / 16⌉ · 16.
+    Panels {
+        /// Output-channel axis of the logical shape.
+        axis: u8,
+    },
 }
 
 /// One fixed DDIM step (eta = 0), with every scalar precomputed in float32 exactly as diffusers
@@ -133,6 +149,8 @@ pub struct TensorEntry<'a> {
     pub name: &'a str,
     /// Element type.
     pub dtype: DType,
+    /// Element order (the shape stays the logical PyTorch shape).
+    pub layout: Layout,
     /// Shape, unused trailing dimensions 0 (rank = number of leading non-zero entries).
     pub shape: Shape,
     /// Byte offset in the weight section.
@@ -322,7 +340,20 @@ impl<'a> Blob<'a> {
                 .iter()
                 .try_fold(1u64, |acc, &d| acc.checked_mul(d as u64))
                 .ok_or(Error::TensorBounds { index: idx })?;
-            let want_len = numel
+            let stored = match e.layout {
+                Layout::Plain => numel,
+                Layout::Panels { axis } => {
+                    let a = axis as usize;
+                    if a >= r {
+                        return Err(Error::TensorBounds { index: idx });
+                    }
+                    let c = e.shape[a] as u64;
+                    (numel / c)
+                        .checked_mul(c.div_ceil(16) * 16)
+                        .ok_or(Error::TensorBounds { index: idx })?
+                }
+            };
+            let want_len = stored
                 .checked_mul(e.dtype.size() as u64)
                 .ok_or(Error::TensorBounds { index: idx })?;
             let stop = e

@@ -9,7 +9,9 @@ use crate::config::{
 };
 use crate::error::Error;
 use crate::kernels::conv2d::Conv2dShape;
-use crate::kernels::{conv2d, group_norm, linear, max_pool2d_3x3s2p1, relu_inplace};
+use crate::kernels::{
+    conv2d, exp_shift_sum, group_norm, linear, max_pool2d_3x3s2p1, relu_inplace,
+};
 use crate::normalize::normalize;
 use crate::tname;
 use crate::weights::{TensorSource, Weights};
@@ -283,11 +285,7 @@ impl<'a> Encoder<'a> {
             let m = row
                 .iter()
                 .fold(f32::NEG_INFINITY, |m, &v| if v > m { v } else { m });
-            let mut sum = 0.0f32;
-            for v in row.iter_mut() {
-                *v = libm::expf(*v - m);
-                sum += *v;
-            }
+            let sum = exp_shift_sum(row, m);
             let (mut ex, mut ey) = (0.0f32, 0.0f32);
             for (p, v) in row.iter().enumerate() {
                 let a = *v / sum;

@@ -7,7 +7,8 @@
 //! Where things are:
 //! - [`blob`]: the blob format (preamble, postcard header, aligned weight section, CRC) and its
 //!   validation. [`config`]: the model configuration the header carries.
-//! - [`kernels`]: conv2d, conv1d, transposed conv1d, linear, GroupNorm, activations, pooling.
+//! - [`kernels`]: conv2d, conv1d, transposed conv1d, linear (one SIMD micro-kernel on packed
+//!   weights, AVX-512/AVX2/portable), GroupNorm, activations, pooling.
 //! - [`encoder`]: the ResNet18 trunk, SpatialSoftmax and head. [`unet`]: ConditionalUnet1D.
 //! - [`ddim`]: the sampler step. [`normalize`]: LeRobot's (un)normalisation.
 //! - [`queue`]: LeRobot's observation and action queue semantics. [`policy`]: `Policy`, which
@@ -18,7 +19,7 @@
 #![deny(unsafe_code)]
 #![warn(clippy::all)]
 
-#[cfg(feature = "std")]
+#[cfg(any(test, feature = "std"))]
 extern crate std;
 
 mod fmt;

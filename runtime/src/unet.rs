@@ -56,7 +56,7 @@ impl<'a> Conv1dBlock<'a> {
             groups,
         })
     }
-    fn run(&self, x: &[f32], t: usize, col: &mut [f32], y: &mut [f32]) {
+    fn run(&self, x: &[f32], t: usize, y: &mut [f32]) {
         let y = &mut y[..self.cout * t];
         conv1d(
             &x[..self.cin * t],
@@ -67,7 +67,6 @@ impl<'a> Conv1dBlock<'a> {
             self.k,
             1,
             self.k / 2,
-            col,
             y,
         );
         group_norm(y, self.cout, self.groups, self.gn_w, self.gn_b, GN_EPS);
@@ -128,7 +127,7 @@ impl<'a> ResBlock<'a> {
         let cout = self.conv1.cout;
         let n = cout * t;
         let h = &mut s.h[..n];
-        self.conv1.run(x, t, s.col, h);
+        self.conv1.run(x, t, h);
         let film = &mut s.film[..self.film_b.len()];
         linear(mcond, &self.film_w, Some(self.film_b), film);
         for c in 0..cout {
@@ -145,12 +144,12 @@ impl<'a> ResBlock<'a> {
                 }
             }
         }
-        self.conv2.run(h, t, s.col, y);
+        self.conv2.run(h, t, y);
         let y = &mut y[..n];
         match self.residual {
             Some((w, b)) => {
                 let cin = self.conv1.cin;
-                conv1d(&x[..cin * t], cin, t, &w, Some(b), 1, 1, 0, s.col, h);
+                conv1d(&x[..cin * t], cin, t, &w, Some(b), 1, 1, 0, h);
                 for (a, r) in y.iter_mut().zip(h.iter()) {
                     *a += *r;
                 }
@@ -168,7 +167,6 @@ impl<'a> ResBlock<'a> {
 struct Scratch<'s> {
     h: &'s mut [f32],
     film: &'s mut [f32],
-    col: &'s mut [f32],
 }
 
 /// One encoder level: two blocks, then a stride-2 conv (all levels but the last).
@@ -291,7 +289,8 @@ impl<'a> Unet<'a> {
         let e = cfg.unet.step_embed_dim as usize;
         let (mcond, rest) = work.split_at_mut(plan.cond);
         let (film, rest) = rest.split_at_mut(plan.film);
-        let (col, rest) = rest.split_at_mut(plan.col);
+        // the plan still reserves the former im2col scratch; the kernels need none
+        let (_col, rest) = rest.split_at_mut(plan.col);
         let (skips, rest) = rest.split_at_mut(plan.skips);
         let (b0, rest) = rest.split_at_mut(plan.act);
         let (b1, rest) = rest.split_at_mut(plan.act);
@@ -316,7 +315,7 @@ impl<'a> Unet<'a> {
         let mut used = 0usize;
         for (l, lv) in self.down.iter().enumerate() {
             for blk in &lv.blocks {
-                blk.run(x, t, mcond, &mut Scratch { h, film, col }, y);
+                blk.run(x, t, mcond, &mut Scratch { h, film }, y);
                 core::mem::swap(&mut x, &mut y);
             }
             let n = lv.ch * t;
@@ -337,7 +336,6 @@ impl<'a> Unet<'a> {
                     3,
                     2,
                     1,
-                    col,
                     &mut y[..lv.ch * to],
                 );
                 core::mem::swap(&mut x, &mut y);
@@ -345,7 +343,7 @@ impl<'a> Unet<'a> {
             }
         }
         for blk in &self.mid {
-            blk.run(x, t, mcond, &mut Scratch { h, film, col }, y);
+            blk.run(x, t, mcond, &mut Scratch { h, film }, y);
             core::mem::swap(&mut x, &mut y);
         }
         let mut ch = cfg.unet.down_dims[self.down.len() - 1] as usize;
@@ -354,7 +352,7 @@ impl<'a> Unet<'a> {
             // x = cat([x, skip], channels)
             x[ch * t..ch * t + n].copy_from_slice(&skips[off..off + n]);
             for blk in &lv.blocks {
-                blk.run(x, t, mcond, &mut Scratch { h, film, col }, y);
+                blk.run(x, t, mcond, &mut Scratch { h, film }, y);
                 core::mem::swap(&mut x, &mut y);
             }
             conv_transpose1d_k4s2p1(
@@ -370,7 +368,7 @@ impl<'a> Unet<'a> {
             ch = lv.ch;
         }
         let _ = used;
-        self.final_block.run(x, t, col, y);
+        self.final_block.run(x, t, y);
         let d0 = self.final_block.cout;
         conv1d(
             &y[..d0 * t],
@@ -381,7 +379,6 @@ impl<'a> Unet<'a> {
             1,
             1,
             0,
-            col,
             &mut h[..a * t],
         );
         // (A, T) → (T, A)

@@ -6,7 +6,7 @@
 //! answers with the checkpoint's tensors and records the order. That order is the blob's order,
 //! so it is defined once, here in the runtime.
 
-use crate::blob::{pack_shape, Blob, DType, TensorIter};
+use crate::blob::{pack_shape, Blob, DType, Layout, TensorIter};
 use crate::error::Error;
 use core::fmt::Write;
 
@@ -30,7 +30,8 @@ pub trait TensorSource<'a> {
     /// The next tensor, which must be called `name`, have shape `shape` and be F32.
     fn take(&mut self, name: &str, shape: &[usize]) -> Result<&'a [f32], Error>;
     /// The next tensor, a layer's weight that may be stored as F32, F16 or I8 (then followed by
-    /// `<name>.scale`, one f32 per index of axis `axis`, its output-channel axis).
+    /// `<name>.scale`, one f32 per index of axis `axis`, its output-channel axis), packed in
+    /// panels along `axis` (see [`packed_index`]).
     fn take_weights(
         &mut self,
         name: &str,
@@ -42,23 +43,22 @@ pub trait TensorSource<'a> {
     }
 }
 
-/// A layer's weights as stored: f32, f16 bits, or i8 with per-channel scales. Kernels read them
-/// through [`Weights::get`] and [`Weights::dot_row`], converting in registers (never into an
-/// f32 copy).
+/// A layer's weights as stored: f32, f16 bits, or i8 with per-output-channel scales, always
+/// packed in panels of [`LANES`] output channels (the layout the one kernel in
+/// [`crate::kernels::gemm`] reads; see [`packed_index`]). Kernels convert in registers, never
+/// into an f32 copy.
 #[derive(Clone, Copy, Debug)]
 pub enum Weights<'a> {
     /// IEEE binary32.
     F32(&'a [f32]),
     /// IEEE binary16 bits.
     F16(&'a [u16]),
-    /// value[i] = q[i] · scale[(i / inner) % scale.len()].
+    /// value = q · scale[output channel].
     I8 {
         /// Quantised values.
         q: &'a [i8],
-        /// One scale per output channel.
+        /// One scale per output channel, zero-padded to whole panels (⌈cout/16⌉·16 entries).
         scale: &'a [f32],
-        /// Elements per step of the channel axis (product of the dimensions after it).
-        inner: usize,
     },
 }
 
@@ -68,8 +68,8 @@ impl Default for Weights<'_> {
     }
 }
 
-impl<'a> Weights<'a> {
-    /// Number of elements.
+impl Weights<'_> {
+    /// Number of stored elements (padding included).
     pub fn len(&self) -> usize {
         match self {
             Weights::F32(w) => w.len(),
@@ -81,28 +81,82 @@ impl<'a> Weights<'a> {
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }
-    /// Element `i`, as f32.
-    #[inline(always)]
-    pub fn get(&self, i: usize) -> f32 {
-        match self {
-            Weights::F32(w) => w[i],
-            Weights::F16(w) => half::f16::from_bits(w[i]).to_f32(),
-            Weights::I8 { q, scale, inner } => q[i] as f32 * scale[(i / inner) % scale.len()],
+}
+
+/// Output channels per panel.
+pub const LANES: usize = crate::kernels::gemm::LANES;
+
+/// Stored elements of a layer weight of logical `shape` packed along output-channel `axis`:
+/// the channel count is rounded up to whole panels.
+pub fn packed_len(shape: &[usize], axis: usize) -> usize {
+    let numel: usize = shape.iter().product();
+    match shape.get(axis) {
+        Some(&c) if c > 0 => numel / c * c.div_ceil(LANES) * LANES,
+        _ => numel,
+    }
+}
+
+/// Where logical element `i` (row-major in the PyTorch `shape`) of a layer weight lives in the
+/// packed form, or `None` for a layout the runtime has no kernel for.
+///
+/// - Output channels on axis 0 (Conv2d (cout, cin, k, k), Conv1d (cout, cin, k), Linear
+///   (out, in), and a per-channel scale vector (c,)): with R = elements per channel,
+///   element (o, r) goes to `[o / 16][r][o % 16]`, i.e. panel-major, then the reduction index
+///   (ci, ky, kx), then the lane.
+/// - ConvTranspose1d(k 4, s 2, p 1) (cin, cout, 4), output channels on axis 1: repacked as two
+///   k = 2 convolutions, even outputs y[2m] = x[m−1]·W[..,3] + x[m]·W[..,1] and odd outputs
+///   y[2m+1] = x[m]·W[..,2] + x[m+1]·W[..,0]: element (ci, o, κ) goes to
+///   `[o / 16][phase][ci][tap][o % 16]` with (phase, tap) = (0, 0) for κ = 3, (0, 1) for κ = 1,
+///   (1, 0) for κ = 2 and (1, 1) for κ = 0 (tap t reads input m − 1 + t in phase 0, m + t in 1).
+pub fn packed_index(shape: &[usize], axis: usize, i: usize) -> Option<usize> {
+    match (axis, shape) {
+        (0, [c, ..]) if *c > 0 => {
+            let r: usize = shape[1..].iter().product();
+            let (o, k) = (i / r, i % r);
+            Some((o / LANES) * r * LANES + k * LANES + o % LANES)
+        }
+        (1, [cin, cout, 4]) => {
+            let (ci, o, kappa) = (i / (cout * 4), (i / 4) % cout, i % 4);
+            let (phase, tap) = match kappa {
+                3 => (0, 0),
+                1 => (0, 1),
+                2 => (1, 0),
+                _ => (1, 1),
+            };
+            Some((o / LANES) * cin * 4 * LANES + phase * cin * 2 * LANES + (ci * 2 + tap) * LANES + o % LANES)
+        }
+        _ => None,
+    }
+}
+
+/// Packs a logical row-major weight into `dst` (of [`packed_len`] elements; padding lanes are
+/// set to `zero`). `false` for a layout [`packed_index`] does not know or wrong lengths.
+pub fn pack<T: Copy>(src: &[T], shape: &[usize], axis: usize, zero: T, dst: &mut [T]) -> bool {
+    if src.len() != shape.iter().product::<usize>() || dst.len() != packed_len(shape, axis) {
+        return false;
+    }
+    dst.fill(zero);
+    for (i, v) in src.iter().enumerate() {
+        match packed_index(shape, axis, i) {
+            Some(j) => dst[j] = *v,
+            None => return false,
         }
     }
-    /// Σ_j W[o·n + j]·x[j] for row `o` of length n = x.len(), when the channel axis is axis 0
-    /// (each row has one scale).
-    #[inline]
-    pub fn dot_row(&self, o: usize, x: &[f32]) -> f32 {
-        let n = x.len();
-        match self {
-            Weights::F32(w) => crate::kernels::dot(&w[o * n..(o + 1) * n], x),
-            Weights::F16(w) => crate::kernels::linear::dot_f16(&w[o * n..(o + 1) * n], x),
-            Weights::I8 { q, scale, .. } => {
-                crate::kernels::linear::dot_i8(&q[o * n..(o + 1) * n], x) * scale[o]
-            }
+    true
+}
+
+/// The inverse of [`pack`]: the logical row-major weight from its packed form.
+pub fn unpack<T: Copy>(src: &[T], shape: &[usize], axis: usize, dst: &mut [T]) -> bool {
+    if dst.len() != shape.iter().product::<usize>() || src.len() != packed_len(shape, axis) {
+        return false;
+    }
+    for (i, v) in dst.iter_mut().enumerate() {
+        match packed_index(shape, axis, i) {
+            Some(j) => *v = src[j],
+            None => return false,
         }
     }
+    true
 }
 
 /// A [`TensorSource`] over a validated blob.
@@ -175,11 +229,11 @@ impl<'a> BlobSource<'a> {
 impl<'a> TensorSource<'a> for BlobSource<'a> {
     fn take(&mut self, name: &str, shape: &[usize]) -> Result<&'a [f32], Error> {
         let (index, e) = self.next_entry(name, shape)?;
-        match e.dtype {
-            DType::F32 => f32_view(self.bytes(&e)).ok_or(Error::TensorBounds { index }),
+        match (e.dtype, e.layout) {
+            (DType::F32, Layout::Plain) => f32_view(self.bytes(&e)).ok_or(Error::TensorBounds { index }),
             _ => Err(Error::InvalidField {
                 field: "tensor dtype",
-                reason: "biases, norms and tables must be F32",
+                reason: "biases, norms and tables must be F32, unpacked",
             }),
         }
     }
@@ -191,6 +245,12 @@ impl<'a> TensorSource<'a> for BlobSource<'a> {
         axis: usize,
     ) -> Result<Weights<'a>, Error> {
         let (index, e) = self.next_entry(name, shape)?;
+        if e.layout != (Layout::Panels { axis: axis as u8 }) || packed_index(shape, axis, 0).is_none() {
+            return Err(Error::InvalidField {
+                field: "tensor layout",
+                reason: "layer weights must be packed in panels along their output-channel axis",
+            });
+        }
         let bytes = self.bytes(&e);
         match e.dtype {
             DType::F32 => f32_view(bytes)
@@ -202,17 +262,19 @@ impl<'a> TensorSource<'a> for BlobSource<'a> {
             DType::I8 => {
                 let q = i8_view(bytes);
                 let channels = shape.get(axis).copied().unwrap_or(1);
-                let inner: usize = shape.iter().skip(axis + 1).product();
-                let scale = self.take(&crate::weights::join(name, ".scale"), &[channels])?;
-                if let Some(i) = scale.iter().position(|s| !s.is_finite()) {
-                    let _ = i;
+                let (sindex, s) =
+                    self.next_entry(&crate::weights::join(name, ".scale"), &[channels])?;
+                if s.dtype != DType::F32 || s.layout != (Layout::Panels { axis: 0 }) {
+                    return Err(Error::InvalidField {
+                        field: "tensor dtype",
+                        reason: "i8 scales must be F32, padded to whole panels",
+                    });
+                }
+                let scale = f32_view(self.bytes(&s)).ok_or(Error::TensorBounds { index: sindex })?;
+                if scale.iter().any(|s| !s.is_finite()) {
                     return Err(Error::NonFiniteWeight { what: "i8 scale" });
                 }
-                Ok(Weights::I8 {
-                    q,
-                    scale,
-                    inner: inner.max(1),
-                })
+                Ok(Weights::I8 { q, scale })
             }
         }
     }

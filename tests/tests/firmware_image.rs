@@ -22,8 +22,12 @@ fn build_image() -> std::path::PathBuf {
     dir.join("target/x86_64-unknown-linux-gnu/release/wrist-firmware-image")
 }
 
-/// The image's fixed inputs, run through the host runtime.
+/// The image's fixed inputs, run through the host runtime, on the kernel path the image takes
+/// (it is built without target features or `std`, so its kernels are the portable ones; the
+/// AVX paths fuse multiply-adds and sum in other orders, so they agree only to rounding).
 fn host_actions(blob: &[u8]) -> Vec<String> {
+    use wrist_runtime::kernels::{set_path, Path};
+    assert!(set_path(Path::Portable));
     let a = AlignedBytes::from_slice(blob);
     let mut arena = AlignedBytes::zeroed(Policy::arena_bytes(a.as_slice()).unwrap());
     let mut p = Policy::new(a.as_slice(), arena.as_mut_slice()).unwrap();

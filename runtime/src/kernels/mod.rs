@@ -1,18 +1,151 @@
-//! Compute kernels, portable f32. Layouts are channels-first: images (C, H, W), sequences (C, T).
-//! Every kernel takes slices and sizes and writes into a caller-provided output; callers
-//! (encoder, UNet) guarantee the lengths, which each kernel states and debug-asserts.
-#![forbid(unsafe_code)]
+//! Compute kernels. Layouts are channels-first: images (C, H, W), sequences (C, T). Every
+//! kernel takes slices and sizes and writes into a caller-provided output; callers (encoder,
+//! UNet) guarantee the lengths, which each kernel states and debug-asserts.
+//!
+//! conv2d, conv1d, the transposed conv1d and linear are all one implicit-GEMM micro-kernel on
+//! weights packed in panels of 16 output channels ([`gemm`]); GroupNorm, Mish and the softmax
+//! exponential are branch-free loops over 16-lane chunks. The instruction set is chosen in
+//! [`gemm::path`]: AVX-512 (`x86_avx512`), AVX2+FMA+F16C (`x86_avx2`) or portable code. Only
+//! the two x86 modules contain `unsafe`.
+#![deny(unsafe_code)]
 
 pub mod act;
 pub mod conv1d;
 pub mod conv2d;
+pub mod gemm;
 pub mod linear;
 pub mod norm;
 pub mod pool;
+#[cfg(target_arch = "x86_64")]
+mod x86_avx2;
+#[cfg(target_arch = "x86_64")]
+mod x86_avx512;
 
-pub use act::{mish, mish_inplace, relu_inplace};
+pub use act::{exp_shift_sum, mish, mish_inplace, relu_inplace};
 pub use conv1d::{conv1d, conv_transpose1d_k4s2p1};
 pub use conv2d::conv2d;
-pub use linear::{dot, linear};
+#[cfg(any(test, feature = "std"))]
+pub use gemm::set_path;
+pub use gemm::{path, Path};
+pub use linear::linear;
 pub use norm::group_norm;
 pub use pool::max_pool2d_3x3s2p1;
+
+#[cfg(test)]
+pub(crate) mod testutil {
+    //! Runs a kernel on every path and weight type against a naive f64 reference.
+    use super::conv2d::Conv2dShape;
+    use super::gemm::{set_path, Path};
+    use crate::weights::{pack, packed_len, Weights};
+    use std::vec::Vec;
+
+    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+    /// Packs logical f32 weights `w` (shape, output axis) as f32, f16 and i8; for each type and
+    /// each path this host has, `f(packed, logical values they stand for)` returns (output,
+    /// naive reference); checks both the reference and the portable path's output.
+    pub fn each_variant(
+        what: &str,
+        w: &[f32],
+        shape: &[usize],
+        axis: usize,
+        f: impl Fn(&Weights<'_>, &[f32]) -> (Vec<f32>, Vec<f32>),
+    ) {
+        let _g = LOCK.lock().unwrap_or_else(|e| e.into_inner());
+        let n = packed_len(shape, axis);
+        let c = shape[axis];
+        let inner: usize = shape[axis + 1..].iter().product();
+        let ch = |i: usize| (i / inner) % c;
+        // f32
+        let mut pf = std::vec![0.0f32; n];
+        assert!(pack(w, shape, axis, 0.0, &mut pf));
+        // f16
+        let h: Vec<u16> = w.iter().map(|&v| half::f16::from_f32(v).to_bits()).collect();
+        let hl: Vec<f32> = h.iter().map(|&b| half::f16::from_bits(b).to_f32()).collect();
+        let mut ph = std::vec![0u16; n];
+        assert!(pack(&h, shape, axis, 0, &mut ph));
+        // i8, per output channel
+        let mut mx = std::vec![0.0f32; c];
+        for (i, v) in w.iter().enumerate() {
+            mx[ch(i)] = mx[ch(i)].max(v.abs());
+        }
+        let sc: Vec<f32> = mx.iter().map(|&m| if m > 0.0 { m / 127.0 } else { 1.0 }).collect();
+        let q: Vec<i8> = w
+            .iter()
+            .enumerate()
+            .map(|(i, v)| (v / sc[ch(i)]).round().clamp(-127.0, 127.0) as i8)
+            .collect();
+        let ql: Vec<f32> = q.iter().enumerate().map(|(i, &v)| v as f32 * sc[ch(i)]).collect();
+        let mut pq = std::vec![0i8; n];
+        assert!(pack(&q, shape, axis, 0, &mut pq));
+        let mut ps = std::vec![0.0f32; c.div_ceil(16) * 16];
+        assert!(pack(&sc, &[c], 0, 0.0, &mut ps));
+        let variants: [(&str, Weights<'_>, &[f32]); 3] = [
+            ("f32", Weights::F32(&pf), w),
+            ("f16", Weights::F16(&ph), &hl),
+            ("i8", Weights::I8 { q: &pq, scale: &ps }, &ql),
+        ];
+        for (tn, wv, wl) in variants {
+            let mut portable: Option<Vec<f32>> = None;
+            for p in [Path::Portable, Path::Avx2, Path::Avx512] {
+                if !set_path(p) {
+                    std::println!("{what} {tn}: skipping {p:?} (not on this host)");
+                    continue;
+                }
+                let (got, want) = f(&wv, wl);
+                assert_eq!(got.len(), want.len());
+                for (i, (g, r)) in got.iter().zip(&want).enumerate() {
+                    assert!(
+                        (g - r).abs() <= 1e-4 * (1.0 + r.abs()),
+                        "{what} {tn} {p:?} at {i}: {g} vs reference {r}"
+                    );
+                }
+                match &portable {
+                    None => portable = Some(got),
+                    Some(pv) => {
+                        for (i, (g, r)) in got.iter().zip(pv).enumerate() {
+                            assert!(
+                                (g - r).abs() <= 1e-5 * (1.0 + r.abs()),
+                                "{what} {tn} {p:?} at {i}: {g} vs portable {r}"
+                            );
+                        }
+                    }
+                }
+            }
+        }
+        // back to the best path
+        for p in [Path::Avx512, Path::Avx2, Path::Portable] {
+            if set_path(p) {
+                break;
+            }
+        }
+    }
+
+    /// Textbook conv2d in f64.
+    pub fn naive_conv2d(x: &[f32], s: Conv2dShape, wt: &[f32], b: Option<&[f32]>) -> Vec<f32> {
+        let (ho, wo) = s.out_hw();
+        let mut y = std::vec![0.0f32; s.cout * ho * wo];
+        for o in 0..s.cout {
+            for oy in 0..ho {
+                for ox in 0..wo {
+                    let mut acc = b.map_or(0.0, |b| b[o]) as f64;
+                    for ci in 0..s.cin {
+                        for ky in 0..s.k {
+                            for kx in 0..s.k {
+                                let iy = (oy * s.stride + ky) as isize - s.pad as isize;
+                                let ix = (ox * s.stride + kx) as isize - s.pad as isize;
+                                if iy < 0 || ix < 0 || iy >= s.h as isize || ix >= s.w as isize {
+                                    continue;
+                                }
+                                acc += wt[((o * s.cin + ci) * s.k + ky) * s.k + kx] as f64
+                                    * x[(ci * s.h + iy as usize) * s.w + ix as usize] as f64;
+                            }
+                        }
+                    }
+                    y[(o * ho + oy) * wo + ox] = acc as f32;
+                }
+            }
+        }
+        y
+    }
+}

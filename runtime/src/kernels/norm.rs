@@ -1,9 +1,53 @@
 //! GroupNorm.
 
 /// GroupNorm in place over `x` laid out (C, L): `groups` groups of C/groups consecutive channels;
-/// statistics per group over (C/groups)·L values, biased variance, accumulated in f64;
-/// y = (x − μ)·rstd·γ_c + β_c with rstd = 1/√(σ² + eps).
+/// statistics per group over (C/groups)·L values, biased variance, accumulated in f64 (8 partial
+/// sums, two passes); y = (x − μ)·rstd·γ_c + β_c with rstd = 1/√(σ² + eps).
 pub fn group_norm(
+    x: &mut [f32],
+    channels: usize,
+    groups: usize,
+    gamma: &[f32],
+    beta: &[f32],
+    eps: f32,
+) {
+    match super::gemm::path() {
+        #[cfg(target_arch = "x86_64")]
+        super::gemm::Path::Avx512 => {
+            if let Some(t) = super::x86_avx512::Avx512::new() {
+                return t.group_norm(x, channels, groups, gamma, beta, eps);
+            }
+        }
+        #[cfg(target_arch = "x86_64")]
+        super::gemm::Path::Avx2 => {
+            if let Some(t) = super::x86_avx2::Avx2::new() {
+                return t.group_norm(x, channels, groups, gamma, beta, eps);
+            }
+        }
+        _ => {}
+    }
+    group_norm_portable(x, channels, groups, gamma, beta, eps)
+}
+
+/// Σ f(v) over `x` in f64, 8 partial sums.
+#[inline(always)]
+fn sum_f64(x: &[f32], f: impl Fn(f64) -> f64) -> f64 {
+    let mut acc = [0.0f64; 8];
+    let mut it = x.chunks_exact(8);
+    for c in &mut it {
+        for (a, v) in acc.iter_mut().zip(c) {
+            *a += f(*v as f64);
+        }
+    }
+    for (a, v) in acc.iter_mut().zip(it.remainder()) {
+        *a += f(*v as f64);
+    }
+    ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]))
+}
+
+/// [`group_norm`], portable code (the arch paths compile this with their features).
+#[inline(always)]
+pub fn group_norm_portable(
     x: &mut [f32],
     channels: usize,
     groups: usize,
@@ -18,12 +62,8 @@ pub fn group_norm(
     for g in 0..groups {
         let block = &mut x[g * cpg * l..(g + 1) * cpg * l];
         let n = block.len() as f64;
-        let mean = block.iter().map(|&v| v as f64).sum::<f64>() / n;
-        let var = block
-            .iter()
-            .map(|&v| (v as f64 - mean) * (v as f64 - mean))
-            .sum::<f64>()
-            / n;
+        let mean = sum_f64(block, |v| v) / n;
+        let var = sum_f64(block, |v| (v - mean) * (v - mean)) / n;
         let rstd = (1.0 / libm::sqrt(var + eps as f64)) as f32;
         let mean = mean as f32;
         for (ci, row) in block.chunks_exact_mut(l).enumerate() {

@@ -1,0 +1,422 @@
+//! The one convolution micro-kernel (implicit GEMM, output channels in vector lanes) and the
+//! choice of instruction set.
+//!
+//! Every conv2d, conv1d, linear and transposed conv1d is one call of [`conv`]: the weights are
+//! packed by the converter into panels of [`LANES`] output channels, `[panel][ci][ky][kx][lane]`
+//! (see [`crate::weights`]). For each panel and each run of P output positions of one output row,
+//! the kernel keeps P accumulators of 16 lanes (one per position), and for each reduction index
+//! (ci, ky, kx) loads one weight vector and multiply-adds it with the broadcast input scalar of
+//! each position. The input stays channels-first and unpadded: rows above/below the image are
+//! skipped by restricting ky (from the shape only); a run whose taps leave the row on the left or
+//! right reads its row segment from a small zero-filled stack line (`(P−1)·stride + kw` values,
+//! the valid part copied per (ci, ky)); interior runs read the input in place. Nothing depends on
+//! the data: the instruction count is a function of the shapes.
+//!
+//! The instruction set is abstracted by [`Simd`] (one 16-lane f32 vector and its loads); the same
+//! generic code is instantiated for the portable path here (fixed-size `[f32; 16]` arrays the
+//! compiler vectorises), and for AVX2+FMA+F16C and AVX-512 in `x86_avx2.rs` / `x86_avx512.rs`
+//! inside `#[target_feature]` functions. [`path`] picks one: at compile time from the enabled
+//! target features, or (with the `std` feature) by runtime detection, cached; tests force one
+//! with [`set_path`].
+#![forbid(unsafe_code)]
+
+use crate::weights::Weights;
+
+/// Output channels per weight panel (vector lanes).
+pub const LANES: usize = 16;
+/// Longest staged row segment: (P − 1)·stride + kw for P ≤ 16, stride ≤ 2, kw ≤ 34.
+const LINE: usize = 64;
+
+/// A 16-lane f32 vector on some instruction set. Implementations exist only where the
+/// instructions do (the arch tokens are created after detection), so every method is safe.
+pub trait Simd: Copy {
+    /// The vector.
+    type V: Copy;
+    /// All zeros.
+    fn zero(self) -> Self::V;
+    /// `x` in every lane.
+    fn splat(self, x: f32) -> Self::V;
+    /// a·b + c (fused where the hardware fuses).
+    fn fma(self, a: Self::V, b: Self::V, c: Self::V) -> Self::V;
+    /// a + b.
+    fn add(self, a: Self::V, b: Self::V) -> Self::V;
+    /// Loads 16 f32.
+    fn load(self, v: &[f32; LANES]) -> Self::V;
+    /// Loads 16 f16 (bits) and widens them.
+    fn load_f16(self, v: &[u16; LANES]) -> Self::V;
+    /// Loads 16 i8 and converts them.
+    fn load_i8(self, v: &[i8; LANES]) -> Self::V;
+    /// Stores 16 f32.
+    fn store(self, v: Self::V, out: &mut [f32; LANES]);
+}
+
+/// A stored weight element type.
+pub trait Elem: Copy {
+    /// Loads one panel row of 16 weights as f32.
+    fn load<S: Simd>(s: S, w: &[Self; LANES]) -> S::V;
+}
+impl Elem for f32 {
+    #[inline(always)]
+    fn load<S: Simd>(s: S, w: &[f32; LANES]) -> S::V {
+        s.load(w)
+    }
+}
+impl Elem for u16 {
+    #[inline(always)]
+    fn load<S: Simd>(s: S, w: &[u16; LANES]) -> S::V {
+        s.load_f16(w)
+    }
+}
+impl Elem for i8 {
+    #[inline(always)]
+    fn load<S: Simd>(s: S, w: &[i8; LANES]) -> S::V {
+        s.load_i8(w)
+    }
+}
+
+/// The portable vector: 16 f32 in an array (the compiler vectorises the lane loops).
+#[derive(Clone, Copy, Debug)]
+pub struct Portable;
+
+impl Simd for Portable {
+    type V = [f32; LANES];
+    #[inline(always)]
+    fn zero(self) -> Self::V {
+        [0.0; LANES]
+    }
+    #[inline(always)]
+    fn splat(self, x: f32) -> Self::V {
+        [x; LANES]
+    }
+    #[inline(always)]
+    fn fma(self, a: Self::V, b: Self::V, c: Self::V) -> Self::V {
+        core::array::from_fn(|l| a[l] * b[l] + c[l])
+    }
+    #[inline(always)]
+    fn add(self, a: Self::V, b: Self::V) -> Self::V {
+        core::array::from_fn(|l| a[l] + b[l])
+    }
+    #[inline(always)]
+    fn load(self, v: &[f32; LANES]) -> Self::V {
+        *v
+    }
+    #[inline(always)]
+    fn load_f16(self, v: &[u16; LANES]) -> Self::V {
+        core::array::from_fn(|l| half::f16::from_bits(v[l]).to_f32())
+    }
+    #[inline(always)]
+    fn load_i8(self, v: &[i8; LANES]) -> Self::V {
+        core::array::from_fn(|l| v[l] as f32)
+    }
+    #[inline(always)]
+    fn store(self, v: Self::V, out: &mut [f32; LANES]) {
+        *out = v;
+    }
+}
+
+/// Geometry of one convolution: input (cin, h, w), kernel kh×kw, one stride for both axes,
+/// zero padding, output (ho, wo) (given, so a transposed conv's phases can use any length).
+/// A 1-D conv is h = kh = 1, pad_h = 0; a linear layer is additionally w = kw = ho = wo = 1.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Geom {
+    /// Input channels.
+    pub cin: usize,
+    /// Input height.
+    pub h: usize,
+    /// Input width (or length).
+    pub w: usize,
+    /// Kernel height.
+    pub kh: usize,
+    /// Kernel width.
+    pub kw: usize,
+    /// Stride (both axes).
+    pub stride: usize,
+    /// Rows of zero padding above and below.
+    pub pad_h: usize,
+    /// Columns of zero padding left and right.
+    pub pad_w: usize,
+    /// Output height.
+    pub ho: usize,
+    /// Output width.
+    pub wo: usize,
+}
+
+impl Geom {
+    /// Reduction length per output channel: cin·kh·kw.
+    pub const fn reduce(&self) -> usize {
+        self.cin * self.kh * self.kw
+    }
+}
+
+/// Where the outputs go: channel o, output position q = oy·wo + ox is written to
+/// `y[off + o·cstride + q·step]`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Out {
+    /// First element.
+    pub off: usize,
+    /// Distance between channels.
+    pub cstride: usize,
+    /// Distance between output positions.
+    pub step: usize,
+}
+
+/// One convolution call on packed weights.
+#[derive(Clone, Copy, Debug)]
+pub struct Call<'a> {
+    /// Input, (cin, h, w).
+    pub x: &'a [f32],
+    /// Geometry.
+    pub g: Geom,
+    /// Packed weights (a panel is `g.reduce()·16` elements from `wbase + panel·panel_stride`).
+    pub w: Weights<'a>,
+    /// Element offset of panel 0.
+    pub wbase: usize,
+    /// Elements between panels.
+    pub panel_stride: usize,
+    /// Output channels (the last panel may be partly padding).
+    pub cout: usize,
+    /// One bias per output channel.
+    pub bias: Option<&'a [f32]>,
+    /// Output addressing.
+    pub out: Out,
+}
+
+/// The instruction set the kernels use.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Path {
+    /// Portable code (compiler-vectorised arrays).
+    Portable = 1,
+    /// AVX2 + FMA + F16C.
+    Avx2 = 2,
+    /// AVX-512F.
+    Avx512 = 3,
+}
+
+impl Path {
+    /// Whether this machine (and build) can run the path.
+    pub fn available(self) -> bool {
+        match self {
+            Path::Portable => true,
+            #[cfg(target_arch = "x86_64")]
+            Path::Avx2 => super::x86_avx2::Avx2::new().is_some(),
+            #[cfg(target_arch = "x86_64")]
+            Path::Avx512 => super::x86_avx512::Avx512::new().is_some(),
+            #[cfg(not(target_arch = "x86_64"))]
+            _ => false,
+        }
+    }
+    fn best() -> Path {
+        if Path::Avx512.available() {
+            Path::Avx512
+        } else if Path::Avx2.available() {
+            Path::Avx2
+        } else {
+            Path::Portable
+        }
+    }
+}
+
+#[cfg(any(test, feature = "std"))]
+static PATH: core::sync::atomic::AtomicU8 = core::sync::atomic::AtomicU8::new(0);
+
+/// The path the kernels take: the best available, unless [`set_path`] chose another.
+#[inline]
+pub fn path() -> Path {
+    #[cfg(any(test, feature = "std"))]
+    {
+        use core::sync::atomic::Ordering::Relaxed;
+        match PATH.load(Relaxed) {
+            1 => Path::Portable,
+            2 => Path::Avx2,
+            3 => Path::Avx512,
+            _ => {
+                let p = Path::best();
+                PATH.store(p as u8, Relaxed);
+                p
+            }
+        }
+    }
+    #[cfg(not(any(test, feature = "std")))]
+    {
+        Path::best()
+    }
+}
+
+/// Forces a path (for tests and benches); `false` (and no change) when this machine lacks it.
+#[cfg(any(test, feature = "std"))]
+pub fn set_path(p: Path) -> bool {
+    if !p.available() {
+        return false;
+    }
+    PATH.store(p as u8, core::sync::atomic::Ordering::Relaxed);
+    true
+}
+
+/// Runs one convolution call on the current [`path`].
+pub fn run(c: &Call<'_>, y: &mut [f32]) {
+    match path() {
+        #[cfg(target_arch = "x86_64")]
+        Path::Avx512 => {
+            if let Some(t) = super::x86_avx512::Avx512::new() {
+                return t.conv(c, y);
+            }
+        }
+        #[cfg(target_arch = "x86_64")]
+        Path::Avx2 => {
+            if let Some(t) = super::x86_avx2::Avx2::new() {
+                return t.conv(c, y);
+            }
+        }
+        _ => {}
+    }
+    conv_any::<Portable, 4>(Portable, c, y)
+}
+
+/// [`conv`] for whichever stored type `c.w` has.
+#[inline(always)]
+pub fn conv_any<S: Simd, const PMAX: usize>(s: S, c: &Call<'_>, y: &mut [f32]) {
+    match c.w {
+        Weights::F32(w) => conv::<S, f32, PMAX>(s, c, w, None, y),
+        Weights::F16(w) => conv::<S, u16, PMAX>(s, c, w, None, y),
+        Weights::I8 { q, scale } => conv::<S, i8, PMAX>(s, c, q, Some(scale), y),
+    }
+}
+
+/// Range of kernel rows ky whose input row oy·s + ky − p lies in 0..h.
+#[inline(always)]
+fn ky_range(oy: usize, g: &Geom) -> (usize, usize) {
+    let base = oy * g.stride;
+    let lo = g.pad_h.saturating_sub(base).min(g.kh);
+    let hi = (g.h + g.pad_h).saturating_sub(base).min(g.kh);
+    (lo, hi.max(lo))
+}
+
+/// The convolution over all panels and output positions.
+#[inline(always)]
+pub fn conv<S: Simd, E: Elem, const PMAX: usize>(
+    s: S,
+    c: &Call<'_>,
+    w: &[E],
+    scale: Option<&[f32]>,
+    y: &mut [f32],
+) {
+    let g = &c.g;
+    let r = g.reduce() * LANES;
+    for p in 0..c.cout.div_ceil(LANES) {
+        let start = c.wbase + p * c.panel_stride;
+        let wp = &w[start..start + r];
+        let valid = (c.cout - p * LANES).min(LANES);
+        let mut bias = [0.0f32; LANES];
+        if let Some(b) = c.bias {
+            bias[..valid].copy_from_slice(&b[p * LANES..p * LANES + valid]);
+        }
+        let bias = s.load(&bias);
+        let sc = scale.map(|sc| {
+            let a: &[f32; LANES] = sc[p * LANES..p * LANES + LANES]
+                .try_into()
+                .expect("16 scales");
+            s.load(a)
+        });
+        let ep = Epilogue {
+            bias,
+            scale: sc,
+            chan0: p * LANES,
+            valid,
+        };
+        for oy in 0..g.ho {
+            let mut ox = 0;
+            while ox < g.wo {
+                let n = (g.wo - ox).min(PMAX);
+                // largest power of two ≤ n
+                let pn = 1usize << (usize::BITS - 1 - n.leading_zeros());
+                match (pn, g.stride) {
+                    (16, 1) => tile::<S, E, 16, 1>(s, c, wp, oy, ox, &ep, y),
+                    (16, 2) => tile::<S, E, 16, 2>(s, c, wp, oy, ox, &ep, y),
+                    (16, _) => tile::<S, E, 16, 0>(s, c, wp, oy, ox, &ep, y),
+                    (8, 1) => tile::<S, E, 8, 1>(s, c, wp, oy, ox, &ep, y),
+                    (8, 2) => tile::<S, E, 8, 2>(s, c, wp, oy, ox, &ep, y),
+                    (8, _) => tile::<S, E, 8, 0>(s, c, wp, oy, ox, &ep, y),
+                    (4, 1) => tile::<S, E, 4, 1>(s, c, wp, oy, ox, &ep, y),
+                    (4, 2) => tile::<S, E, 4, 2>(s, c, wp, oy, ox, &ep, y),
+                    (4, _) => tile::<S, E, 4, 0>(s, c, wp, oy, ox, &ep, y),
+                    (2, 1) => tile::<S, E, 2, 1>(s, c, wp, oy, ox, &ep, y),
+                    (2, 2) => tile::<S, E, 2, 2>(s, c, wp, oy, ox, &ep, y),
+                    (2, _) => tile::<S, E, 2, 0>(s, c, wp, oy, ox, &ep, y),
+                    (_, 1) => tile::<S, E, 1, 1>(s, c, wp, oy, ox, &ep, y),
+                    (_, 2) => tile::<S, E, 1, 2>(s, c, wp, oy, ox, &ep, y),
+                    _ => tile::<S, E, 1, 0>(s, c, wp, oy, ox, &ep, y),
+                }
+                ox += pn;
+            }
+        }
+    }
+}
+
+/// Per-panel output transform: acc·scale + bias, lanes chan0.. of which `valid` are real.
+struct Epilogue<V> {
+    bias: V,
+    scale: Option<V>,
+    chan0: usize,
+    valid: usize,
+}
+
+/// P output positions (oy, ox0..ox0+P) of one panel. `ST` is the stride (0: read it from the
+/// geometry).
+#[inline(always)]
+fn tile<S: Simd, E: Elem, const P: usize, const ST: usize>(
+    s: S,
+    c: &Call<'_>,
+    wp: &[E],
+    oy: usize,
+    ox0: usize,
+    ep: &Epilogue<S::V>,
+    y: &mut [f32],
+) {
+    let g = &c.g;
+    let st = if ST == 0 { g.stride } else { ST };
+    let (ky0, ky1) = ky_range(oy, g);
+    // input columns the run reads: [ix0, ix0 + span) (ix0 may be negative)
+    let span = (P - 1) * st + g.kw;
+    let ix0 = (ox0 * st) as isize - g.pad_w as isize;
+    let interior = ix0 >= 0 && ix0 as usize + span <= g.w;
+    let lo = ix0.max(0) as usize;
+    let hi = ((ix0 + span as isize).min(g.w as isize).max(lo as isize)) as usize;
+    let (blo, bhi) = ((lo as isize - ix0) as usize, (hi as isize - ix0) as usize);
+    let mut line = [0.0f32; LINE];
+    let mut acc = [s.zero(); P];
+    let kk = g.kh * g.kw * LANES;
+    for ci in 0..g.cin {
+        let wc = &wp[ci * kk..(ci + 1) * kk];
+        for ky in ky0..ky1 {
+            let row = (ci * g.h + oy * st + ky - g.pad_h) * g.w;
+            let xr: &[f32] = if interior {
+                let a = row + ix0 as usize;
+                &c.x[a..a + span]
+            } else {
+                line[blo..bhi].copy_from_slice(&c.x[row + lo..row + hi]);
+                &line[..span]
+            };
+            let wrow = &wc[ky * g.kw * LANES..(ky + 1) * g.kw * LANES];
+            for (kx, wv) in wrow.chunks_exact(LANES).enumerate() {
+                let wv = E::load(s, wv.try_into().expect("16 lanes"));
+                let xs = &xr[kx..kx + (P - 1) * st + 1];
+                for j in 0..P {
+                    acc[j] = s.fma(wv, s.splat(xs[j * st]), acc[j]);
+                }
+            }
+        }
+    }
+    let mut t = [0.0f32; LANES];
+    for (j, a) in acc.iter().enumerate() {
+        let v = match ep.scale {
+            Some(sc) => s.fma(*a, sc, ep.bias),
+            None => s.add(*a, ep.bias),
+        };
+        s.store(v, &mut t);
+        let q = oy * g.wo + ox0 + j;
+        let base = c.out.off + ep.chan0 * c.out.cstride + q * c.out.step;
+        for (l, v) in t[..ep.valid].iter().enumerate() {
+            y[base + l * c.out.cstride] = *v;
+        }
+    }
+}

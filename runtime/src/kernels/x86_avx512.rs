@@ -1,0 +1,128 @@
+//! AVX-512F instantiation of the kernels: one zmm register per 16-lane vector, up to 16 output
+//! positions per tile. The generic code lives in [`super::gemm`], [`super::act`] and
+//! [`super::norm`]; here it is compiled inside `#[target_feature]` functions, which may only be
+//! reached through an [`Avx512`] token, and a token exists only where the CPU has the
+//! instructions (compile-time target feature, or runtime detection with `std`).
+#![allow(unsafe_code)]
+
+use super::gemm::{conv_any, Call, Simd, LANES};
+use core::arch::x86_64::*;
+
+/// Proof that AVX-512F (and FMA/F16C, implied by every AVX-512 CPU) is available.
+#[derive(Clone, Copy, Debug)]
+pub struct Avx512(());
+
+impl Avx512 {
+    /// The token, where the instructions exist.
+    #[inline]
+    pub fn new() -> Option<Self> {
+        #[cfg(target_feature = "avx512f")]
+        {
+            Some(Avx512(()))
+        }
+        #[cfg(all(not(target_feature = "avx512f"), any(test, feature = "std")))]
+        {
+            if std::is_x86_feature_detected!("avx512f") {
+                Some(Avx512(()))
+            } else {
+                None
+            }
+        }
+        #[cfg(all(not(target_feature = "avx512f"), not(any(test, feature = "std"))))]
+        {
+            None
+        }
+    }
+
+    /// One convolution call (see [`super::gemm::run`]).
+    pub fn conv(self, c: &Call<'_>, y: &mut [f32]) {
+        // SAFETY: the token exists only where AVX-512F is available (see `new`).
+        unsafe { conv_impl(self, c, y) }
+    }
+
+    /// Mish over a slice, in place.
+    pub fn mish(self, x: &mut [f32]) {
+        // SAFETY: as in `conv`.
+        unsafe { mish_impl(x) }
+    }
+
+    /// GroupNorm (see [`super::norm::group_norm`]).
+    pub fn group_norm(self, x: &mut [f32], ch: usize, groups: usize, g: &[f32], b: &[f32], eps: f32) {
+        // SAFETY: as in `conv`.
+        unsafe { gn_impl(x, ch, groups, g, b, eps) }
+    }
+
+    /// exp(x − m) in place, returning the sum (see [`super::act::exp_shift_sum`]).
+    pub fn exp_shift_sum(self, x: &mut [f32], m: f32) -> f32 {
+        // SAFETY: as in `conv`.
+        unsafe { exp_impl(x, m) }
+    }
+}
+
+#[target_feature(enable = "avx512f")]
+fn conv_impl(t: Avx512, c: &Call<'_>, y: &mut [f32]) {
+    conv_any::<Avx512, 16>(t, c, y)
+}
+
+#[target_feature(enable = "avx512f")]
+fn mish_impl(x: &mut [f32]) {
+    super::act::mish_portable(x)
+}
+
+#[target_feature(enable = "avx512f")]
+fn gn_impl(x: &mut [f32], ch: usize, groups: usize, g: &[f32], b: &[f32], eps: f32) {
+    super::norm::group_norm_portable(x, ch, groups, g, b, eps)
+}
+
+#[target_feature(enable = "avx512f")]
+fn exp_impl(x: &mut [f32], m: f32) -> f32 {
+    super::act::exp_shift_sum_portable(x, m)
+}
+
+impl Simd for Avx512 {
+    type V = __m512;
+    #[inline(always)]
+    fn zero(self) -> __m512 {
+        // SAFETY: AVX-512F is available (token); no memory is touched.
+        unsafe { _mm512_setzero_ps() }
+    }
+    #[inline(always)]
+    fn splat(self, x: f32) -> __m512 {
+        // SAFETY: as in `zero`.
+        unsafe { _mm512_set1_ps(x) }
+    }
+    #[inline(always)]
+    fn fma(self, a: __m512, b: __m512, c: __m512) -> __m512 {
+        // SAFETY: as in `zero`.
+        unsafe { _mm512_fmadd_ps(a, b, c) }
+    }
+    #[inline(always)]
+    fn add(self, a: __m512, b: __m512) -> __m512 {
+        // SAFETY: as in `zero`.
+        unsafe { _mm512_add_ps(a, b) }
+    }
+    #[inline(always)]
+    fn load(self, v: &[f32; LANES]) -> __m512 {
+        // SAFETY: AVX-512F is available; `v` is 16 readable f32 (unaligned load).
+        unsafe { _mm512_loadu_ps(v.as_ptr()) }
+    }
+    #[inline(always)]
+    fn load_f16(self, v: &[u16; LANES]) -> __m512 {
+        // SAFETY: AVX-512F is available; `v` is 32 readable bytes (unaligned load).
+        unsafe { _mm512_cvtph_ps(_mm256_loadu_si256(v.as_ptr() as *const __m256i)) }
+    }
+    #[inline(always)]
+    fn load_i8(self, v: &[i8; LANES]) -> __m512 {
+        // SAFETY: AVX-512F is available; `v` is 16 readable bytes (unaligned load).
+        unsafe {
+            _mm512_cvtepi32_ps(_mm512_cvtepi8_epi32(_mm_loadu_si128(
+                v.as_ptr() as *const __m128i
+            )))
+        }
+    }
+    #[inline(always)]
+    fn store(self, v: __m512, out: &mut [f32; LANES]) {
+        // SAFETY: AVX-512F is available; `out` is 16 writable f32 (unaligned store).
+        unsafe { _mm512_storeu_ps(out.as_mut_ptr(), v) }
+    }
+}
