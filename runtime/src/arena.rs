@@ -33,12 +33,6 @@ use crate::planner::{
     self, disjoint_mut, Graph, Kind, OpLabel, Phase, Stage, Tid, MAX_TENSORS, NONE,
 };
 
-/// Elements of the im2col scratch one conv1d needs (`cin` inputs, kernel `k`, `t_out` outputs).
-/// The only place the planner learns about kernel scratch: when the conv1d kernel needs none,
-/// this returns 0 and the `col` tensors take no space.
-pub const fn conv1d_col(cin: usize, k: usize, t_out: usize) -> usize {
-    crate::kernels::conv1d::conv1d_scratch(cin, k, t_out)
-}
 
 /// One encoder BasicBlock's tensors.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -71,31 +65,22 @@ pub struct EncoderIds {
 /// One UNet residual block's tensors.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct ResIds {
-    /// conv1 scratch.
-    pub col1: Tid,
     /// conv1 → GN → Mish output, FiLM applied in place.
     pub h: Tid,
     /// FiLM linear output.
     pub film: Tid,
-    /// conv2 scratch.
-    pub col2: Tid,
     /// conv2 → GN → Mish output, residual added in place: the block output. For the block that
     /// feeds an up level it is the whole concatenation buffer (the skip is copied behind it).
     pub y: Tid,
-    /// Residual 1×1 conv scratch ([`NONE`] when cin == cout).
-    pub colr: Tid,
     /// Residual 1×1 conv output ([`NONE`] when cin == cout).
     pub r: Tid,
 }
 
 impl ResIds {
     const EMPTY: ResIds = ResIds {
-        col1: NONE,
         h: NONE,
         film: NONE,
-        col2: NONE,
         y: NONE,
-        colr: NONE,
         r: NONE,
     };
 }
@@ -112,18 +97,14 @@ pub struct UnetIds {
     pub xin: Tid,
     /// Residual blocks in execution order: down levels, mid, up levels.
     pub blocks: [ResIds; MAX_RES_BLOCKS],
-    /// (scratch, output) of each down level's stride-2 conv (all but the last level).
-    pub down: [(Tid, Tid); MAX_LEVELS],
+    /// Output of each down level's stride-2 conv (all but the last level).
+    pub down: [Tid; MAX_LEVELS],
     /// The skip each up level concatenates (a down level's output, kept alive until then).
     pub skip: [Tid; MAX_LEVELS],
     /// Each up level's transposed-conv output (the next up level's concatenation buffer).
     pub up: [Tid; MAX_LEVELS],
-    /// Final Conv1dBlock scratch.
-    pub fin_col: Tid,
     /// Final Conv1dBlock output.
     pub fin_f: Tid,
-    /// Final 1×1 conv scratch.
-    pub fin_col2: Tid,
     /// Final 1×1 conv output (A, T).
     pub fin_o: Tid,
 }
@@ -235,7 +216,6 @@ struct Rb {
 }
 
 fn res_block(g: &mut Graph, cfg: &ModelConfig, mcond: Tid, x: Tid, r: Rb) -> ResIds {
-    let k = cfg.unet.kernel_size as usize;
     let film_n = if cfg.unet.film_scale {
         2 * r.cout
     } else {
@@ -244,7 +224,6 @@ fn res_block(g: &mut Graph, cfg: &ModelConfig, mcond: Tid, x: Tid, r: Rb) -> Res
     let mut ids = ResIds::EMPTY;
     unet_op(g, r.stage, r.a, r.b, Kind::Conv1GnMish);
     g.use_(x);
-    ids.col1 = g.def(conv1d_col(r.cin, k, r.t));
     ids.h = g.def(r.cout * r.t);
     unet_op(g, r.stage, r.a, r.b, Kind::Film);
     g.use_(mcond);
@@ -252,13 +231,11 @@ fn res_block(g: &mut Graph, cfg: &ModelConfig, mcond: Tid, x: Tid, r: Rb) -> Res
     ids.film = g.def(film_n);
     unet_op(g, r.stage, r.a, r.b, Kind::Conv2GnMish);
     g.use_(ids.h);
-    ids.col2 = g.def(conv1d_col(r.cout, k, r.t));
     ids.y = g.def(r.y_size);
     if r.cin != r.cout {
         unet_op(g, r.stage, r.a, r.b, Kind::ResidualConvAdd);
         g.use_(x);
         g.use_(ids.y);
-        ids.colr = g.def(conv1d_col(r.cin, 1, r.t));
         ids.r = g.def(r.cout * r.t);
     } else {
         unet_op(g, r.stage, r.a, r.b, Kind::Add);
@@ -270,7 +247,6 @@ fn res_block(g: &mut Graph, cfg: &ModelConfig, mcond: Tid, x: Tid, r: Rb) -> Res
 
 fn unet_graph(g: &mut Graph, cfg: &ModelConfig) -> UnetIds {
     let u = &cfg.unet;
-    let k = u.kernel_size as usize;
     let levels = u.down_dims.len();
     let dims = |l: usize| u.down_dims[l] as usize;
     let a = cfg.action_dim as usize;
@@ -283,12 +259,10 @@ fn unet_graph(g: &mut Graph, cfg: &ModelConfig) -> UnetIds {
         mcond,
         xin,
         blocks: [ResIds::EMPTY; MAX_RES_BLOCKS],
-        down: [(NONE, NONE); MAX_LEVELS],
+        down: [NONE; MAX_LEVELS],
         skip: [NONE; MAX_LEVELS],
         up: [NONE; MAX_LEVELS],
-        fin_col: NONE,
         fin_f: NONE,
-        fin_col2: NONE,
         fin_o: NONE,
     };
     let mut skip_of_level = [NONE; MAX_LEVELS];
@@ -321,9 +295,8 @@ fn unet_graph(g: &mut Graph, cfg: &ModelConfig) -> UnetIds {
             let to = t / 2;
             unet_op(g, Stage::Down, la, X, Kind::DownsampleConv);
             g.use_(x);
-            let col = g.def(conv1d_col(c, 3, to));
             let out = g.def(c * to);
-            ids.down[l] = (col, out);
+            ids.down[l] = out;
             x = out;
             t = to;
         }
@@ -378,11 +351,9 @@ fn unet_graph(g: &mut Graph, cfg: &ModelConfig) -> UnetIds {
     let d0 = dims(0);
     unet_op(g, Stage::Final, X, X, Kind::ConvGnMish);
     g.use_(x);
-    ids.fin_col = g.def(conv1d_col(d0, k, t));
     ids.fin_f = g.def(d0 * t);
     unet_op(g, Stage::Final, X, X, Kind::Conv1x1);
     g.use_(ids.fin_f);
-    ids.fin_col2 = g.def(conv1d_col(d0, 1, t));
     ids.fin_o = g.def(a * t);
     unet_op(g, Stage::Output, X, X, Kind::Transpose);
     g.use_(ids.fin_o);
@@ -591,7 +562,7 @@ mod tests {
         let c = cfg(&[32, 64, 128, 256], 96, 96, Some((84, 84)), 32);
         let mg = model_graph(&c);
         // the most any config needs (4 levels of distinct widths, action_dim ≠ down_dims[0])
-        assert_eq!((mg.graph.tensors().len(), mg.graph.ops().len()), (133, 108));
+        assert_eq!((mg.graph.tensors().len(), mg.graph.ops().len()), (89, 108));
         assert!(mg.graph.tensors().len() <= planner::MAX_TENSORS);
         assert!(mg.graph.ops().len() <= planner::MAX_OPS);
         check(&c);

@@ -57,7 +57,7 @@ impl<'a> Conv1dBlock<'a> {
             groups,
         })
     }
-    fn run(&self, x: &[f32], t: usize, col: &mut [f32], y: &mut [f32]) {
+    fn run(&self, x: &[f32], t: usize, y: &mut [f32]) {
         let y = &mut y[..self.cout * t];
         conv1d(
             &x[..self.cin * t],
@@ -68,7 +68,6 @@ impl<'a> Conv1dBlock<'a> {
             self.k,
             1,
             self.k / 2,
-            col,
             y,
         );
         group_norm(y, self.cout, self.groups, self.gn_w, self.gn_b, GN_EPS);
@@ -129,8 +128,8 @@ impl<'a> ResBlock<'a> {
         let cout = self.conv1.cout;
         let cin = self.conv1.cin;
         let n = cout * t;
-        let [xb, col, h] = plan.bufs(work, [x, ids.col1, ids.h]);
-        self.conv1.run(&xb[..cin * t], t, col, h);
+        let [xb, h] = plan.bufs(work, [x, ids.h]);
+        self.conv1.run(&xb[..cin * t], t, h);
         let [mc, h, film] = plan.bufs(work, [mcond, ids.h, ids.film]);
         let film = &mut film[..self.film_b.len()];
         linear(mc, &self.film_w, Some(self.film_b), film);
@@ -148,13 +147,13 @@ impl<'a> ResBlock<'a> {
                 }
             }
         }
-        let [h, col, y] = plan.bufs(work, [ids.h, ids.col2, ids.y]);
-        self.conv2.run(&h[..n], t, col, y);
+        let [h, y] = plan.bufs(work, [ids.h, ids.y]);
+        self.conv2.run(&h[..n], t, y);
         match self.residual {
             Some((w, b)) => {
-                let [xb, col, r, y] = plan.bufs(work, [x, ids.colr, ids.r, ids.y]);
+                let [xb, r, y] = plan.bufs(work, [x, ids.r, ids.y]);
                 let r = &mut r[..n];
-                conv1d(&xb[..cin * t], cin, t, &w, Some(b), 1, 1, 0, col, r);
+                conv1d(&xb[..cin * t], cin, t, &w, Some(b), 1, 1, 0, r);
                 for (a, rv) in y[..n].iter_mut().zip(r.iter()) {
                     *a += *rv;
                 }
@@ -321,8 +320,8 @@ impl<'a> Unet<'a> {
             if let Some((w, b)) = lv.down {
                 let n = lv.ch * t;
                 let to = t / 2;
-                let (col, o) = ids.down[l];
-                let [xb, col, y] = plan.bufs(work, [x, col, o]);
+                let o = ids.down[l];
+                let [xb, y] = plan.bufs(work, [x, o]);
                 conv1d(
                     &xb[..n],
                     lv.ch,
@@ -332,7 +331,6 @@ impl<'a> Unet<'a> {
                     3,
                     2,
                     1,
-                    col,
                     &mut y[..lv.ch * to],
                 );
                 x = o;
@@ -374,10 +372,10 @@ impl<'a> Unet<'a> {
         }
         let d0 = self.final_block.cout;
         {
-            let [xb, col, f] = plan.bufs(work, [x, ids.fin_col, ids.fin_f]);
-            self.final_block.run(&xb[..d0 * t], t, col, f);
+            let [xb, f] = plan.bufs(work, [x, ids.fin_f]);
+            self.final_block.run(&xb[..d0 * t], t, f);
         }
-        let [f, col, o] = plan.bufs(work, [ids.fin_f, ids.fin_col2, ids.fin_o]);
+        let [f, o] = plan.bufs(work, [ids.fin_f, ids.fin_o]);
         conv1d(
             &f[..d0 * t],
             d0,
@@ -387,7 +385,6 @@ impl<'a> Unet<'a> {
             1,
             1,
             0,
-            col,
             &mut o[..a * t],
         );
         // (A, T) → (T, A)
