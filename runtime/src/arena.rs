@@ -33,7 +33,6 @@ use crate::planner::{
     self, disjoint_mut, Graph, Kind, OpLabel, Phase, Stage, Tid, MAX_TENSORS, NONE,
 };
 
-
 /// One encoder BasicBlock's tensors.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct EncBlockIds {

@@ -157,3 +157,45 @@ fn keep_f32_overrides() {
     }
     assert_eq!(seen, layer_weights.len());
 }
+
+/// The measured f16 preset: f16 everywhere but the UNet's down levels (`--weights f16
+/// --keep-f32 unet.down_modules`) keeps the actions within the 0.5 px target of LeRobot's
+/// reference on every golden case (measured max 0.424 px on pusht-small; all-f16 reaches
+/// 0.552 / 0.599 px on pusht-small / obs3-h32-k3, see README). The bound is the target,
+/// not a fitted one.
+#[test]
+fn f16_preset_within_half_pixel_of_lerobot_on_every_case() {
+    for case in [
+        "pusht-small",
+        "pusht-variant",
+        "pusht-batchnorm",
+        "obs3-h32-k3",
+        "nonsquare-crop",
+        "no-crop",
+        "two-level",
+        "noclip-ddim5",
+    ] {
+        let c = materialize(case).unwrap();
+        let io = wrist_convert::rollout::read_inputs(&c.io_path()).unwrap();
+        let q = convert_dir(
+            &c.model_dir(),
+            &ConvertOptions {
+                ddim_steps: io.ddim_steps,
+                weights: WeightType::F16,
+                keep_f32: vec!["unet.down_modules".into()],
+                ..Default::default()
+            },
+        )
+        .unwrap()
+        .blob;
+        let a = AlignedBytes::from_slice(&q);
+        let mut arena = AlignedBytes::zeroed(Policy::arena_bytes(a.as_slice()).unwrap());
+        let mut p = Policy::new(a.as_slice(), arena.as_mut_slice()).unwrap();
+        let out = wrist_convert::rollout::run(&mut p, &io).unwrap();
+        let reference = wrist_tests::expected(&c.io_path()).unwrap();
+        let err = wrist_tests::max_abs_diff(&out.action, &reference.action);
+        println!("{case}: f16 preset action error vs LeRobot {err:.3} px");
+        assert!(err <= 0.5, "{case}: {err} px");
+        assert!(err > 1e-3, "{case}: the weights really are f16 ({err} px)");
+    }
+}

@@ -47,7 +47,15 @@ impl Avx512 {
     }
 
     /// GroupNorm (see [`super::norm::group_norm`]).
-    pub fn group_norm(self, x: &mut [f32], ch: usize, groups: usize, g: &[f32], b: &[f32], eps: f32) {
+    pub fn group_norm(
+        self,
+        x: &mut [f32],
+        ch: usize,
+        groups: usize,
+        g: &[f32],
+        b: &[f32],
+        eps: f32,
+    ) {
         // SAFETY: as in `conv`.
         unsafe { gn_impl(x, ch, groups, g, b, eps) }
     }
