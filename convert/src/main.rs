@@ -60,6 +60,9 @@ enum Cmd {
         /// (comma-separated) as f16, e.g. `cond_encoder`.
         #[arg(long, value_delimiter = ',')]
         keep_f16: Vec<String>,
+        /// With `--weights i8`: store weights with fewer elements than this as f16 (0: all i8).
+        #[arg(long, default_value_t = 0)]
+        i8_min_elements: usize,
     },
     /// Compare a (quantised) blob with the f32 path: per-layer SQNR, features, chunk and action
     /// errors on a rollout; exits non-zero outside the bounds.
@@ -133,6 +136,7 @@ fn main() -> Result<()> {
             weights,
             keep_f32,
             keep_f16,
+            i8_min_elements,
         } => {
             let t = Instant::now();
             let c = convert_dir(
@@ -142,6 +146,7 @@ fn main() -> Result<()> {
                     weights: weights.into(),
                     keep_f32: keep_f32.clone(),
                     keep_f16: keep_f16.clone(),
+                    i8_min_elements,
                 },
             )?;
             for w in &c.warnings {

@@ -225,16 +225,22 @@ pub struct ConvertOptions {
     /// Weights whose name contains one of these are stored as f16 in an i8 blob (no effect on
     /// f32 or f16 blobs); `keep_f32` wins where both match.
     pub keep_f16: Vec<String>,
+    /// In an i8 blob, weights with fewer elements than this are stored as f16 (0: every weight
+    /// i8). Small layers hold few of the bytes, so f16 there costs little size.
+    pub i8_min_elements: usize,
 }
 
 impl ConvertOptions {
     /// The stored type of the layer weight `name` (a name as the runtime binds it, e.g.
     /// `unet.final_conv.1.weight`) under these options.
-    pub fn stored_type(&self, name: &str) -> WeightType {
+    /// `elements` is the weight's element count.
+    pub fn stored_type(&self, name: &str, elements: usize) -> WeightType {
         let hit = |ps: &[String]| ps.iter().any(|p| name.contains(p.as_str()));
         if hit(&self.keep_f32) {
             WeightType::F32
-        } else if self.weights == WeightType::I8 && hit(&self.keep_f16) {
+        } else if self.weights == WeightType::I8
+            && (hit(&self.keep_f16) || elements < self.i8_min_elements)
+        {
             WeightType::F16
         } else {
             self.weights
@@ -441,7 +447,7 @@ pub fn convert_parts(
             used.insert(key);
             t.data
         };
-        let stored = opts.stored_type(name);
+        let stored = opts.stored_type(name, data.len());
         match (spec.weight_axis, stored) {
             (Some(axis), WeightType::I8) => {
                 let (q, scale) = quantize_i8(&data, shape, axis);

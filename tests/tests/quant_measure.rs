@@ -6,7 +6,8 @@
 //!   cargo test --release -p wrist-tests --test quant_measure -- --ignored --nocapture`
 //!
 //! SETS: ';'-separated override sets; each set is '/'-separated `f32:<patterns>` or
-//! `f16:<patterns>` items with ','-separated name substrings (the empty set is all-quantised).
+//! `f16:<patterns>` items with ','-separated name substrings, or `min:N` (i8 only for weights of
+//! at least N elements); the empty set is all-quantised.
 //! CASES defaults to every golden case but pusht-full.
 use wrist_convert::quant::WeightType;
 use wrist_convert::{convert_dir, rollout, verify, AlignedBytes, ConvertOptions};
@@ -23,10 +24,14 @@ const ALL: &[&str] = &[
     "noclip-ddim5",
 ];
 
-fn parse_set(s: &str) -> (Vec<String>, Vec<String>) {
-    let (mut k32, mut k16) = (Vec::new(), Vec::new());
+fn parse_set(s: &str) -> (Vec<String>, Vec<String>, usize) {
+    let (mut k32, mut k16, mut min) = (Vec::new(), Vec::new(), 0);
     for item in s.split('/').filter(|x| !x.is_empty()) {
-        let (kind, pats) = item.split_once(':').expect("f32:... or f16:...");
+        let (kind, pats) = item.split_once(':').expect("f32:... or f16:... or min:N");
+        if kind == "min" {
+            min = pats.parse().expect("min:<elements>");
+            continue;
+        }
         let pats = pats.split(',').filter(|x| !x.is_empty()).map(String::from);
         match kind {
             "f32" => k32.extend(pats),
@@ -34,7 +39,7 @@ fn parse_set(s: &str) -> (Vec<String>, Vec<String>) {
             _ => panic!("unknown override kind {kind}"),
         }
     }
-    (k32, k16)
+    (k32, k16, min)
 }
 
 #[test]
@@ -58,7 +63,7 @@ fn measure() {
         let c = materialize(case).unwrap();
         let io = rollout::read_inputs(&c.io_path()).unwrap();
         let reference = expected(&c.io_path()).unwrap();
-        let conv = |w, k32: Vec<String>, k16: Vec<String>| {
+        let conv = |w, k32: Vec<String>, k16: Vec<String>, min: usize| {
             convert_dir(
                 &c.model_dir(),
                 &ConvertOptions {
@@ -66,15 +71,16 @@ fn measure() {
                     weights: w,
                     keep_f32: k32,
                     keep_f16: k16,
+                    i8_min_elements: min,
                 },
             )
             .unwrap()
             .blob
         };
-        let f = conv(WeightType::F32, vec![], vec![]);
+        let f = conv(WeightType::F32, vec![], vec![], 0);
         for set in &sets {
-            let (k32, k16) = parse_set(set);
-            let q = conv(w, k32, k16);
+            let (k32, k16, min) = parse_set(set);
+            let q = conv(w, k32, k16, min);
             let v = verify::verify(&q, &f, &io).unwrap();
             let a = AlignedBytes::from_slice(&q);
             let mut arena =

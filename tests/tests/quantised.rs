@@ -117,7 +117,7 @@ fn quantised_kernels_equal_dequantised_f32_and_sizes() {
 }
 
 #[test]
-fn keep_f32_overrides() {
+fn stage_overrides_choose_each_weights_type() {
     let c = materialize("two-level").unwrap();
     let q = convert_dir(
         &c.model_dir(),
@@ -126,6 +126,7 @@ fn keep_f32_overrides() {
             weights: WeightType::I8,
             keep_f32: vec!["unet.final_conv.".into(), "rgb_encoder.backbone.0.".into()],
             keep_f16: vec!["cond_encoder".into(), "unet.final_conv.".into()],
+            i8_min_elements: 100_000,
         },
     )
     .unwrap()
@@ -143,7 +144,11 @@ fn keep_f32_overrides() {
         if layer_weights.contains(&e.name.to_string()) {
             let kept = e.name.starts_with("unet.final_conv.")
                 || e.name.starts_with("rgb_encoder.backbone.0.");
-            let half = !kept && e.name.contains("cond_encoder");
+            let elements: u64 = e.shape[..wrist_runtime::blob::rank(&e.shape)]
+                .iter()
+                .map(|&d| d as u64)
+                .product();
+            let half = !kept && (e.name.contains("cond_encoder") || elements < 100_000);
             let want = if kept {
                 DType::F32
             } else if half {
@@ -158,6 +163,39 @@ fn keep_f32_overrides() {
     assert_eq!(seen, layer_weights.len());
 }
 
+const GOLDEN_CASES: [&str; 8] = [
+    "pusht-small",
+    "pusht-variant",
+    "pusht-batchnorm",
+    "obs3-h32-k3",
+    "nonsquare-crop",
+    "no-crop",
+    "two-level",
+    "noclip-ddim5",
+];
+
+/// Max abs action error (px) against LeRobot's reference of the golden rollout of `case`,
+/// converted with `opts` (its ddim_steps taken from the case).
+fn action_error_vs_lerobot(case: &str, opts: ConvertOptions) -> f64 {
+    let c = materialize(case).unwrap();
+    let io = wrist_convert::rollout::read_inputs(&c.io_path()).unwrap();
+    let q = convert_dir(
+        &c.model_dir(),
+        &ConvertOptions {
+            ddim_steps: io.ddim_steps,
+            ..opts
+        },
+    )
+    .unwrap()
+    .blob;
+    let a = AlignedBytes::from_slice(&q);
+    let mut arena = AlignedBytes::zeroed(Policy::arena_bytes(a.as_slice()).unwrap());
+    let mut p = Policy::new(a.as_slice(), arena.as_mut_slice()).unwrap();
+    let out = wrist_convert::rollout::run(&mut p, &io).unwrap();
+    let reference = wrist_tests::expected(&c.io_path()).unwrap();
+    wrist_tests::max_abs_diff(&out.action, &reference.action)
+}
+
 /// The measured f16 preset: f16 everywhere but the UNet's down levels (`--weights f16
 /// --keep-f32 unet.down_modules`) keeps the actions within the 0.5 px target of LeRobot's
 /// reference on every golden case (measured max 0.424 px on pusht-small; all-f16 reaches
@@ -165,37 +203,41 @@ fn keep_f32_overrides() {
 /// not a fitted one.
 #[test]
 fn f16_preset_within_half_pixel_of_lerobot_on_every_case() {
-    for case in [
-        "pusht-small",
-        "pusht-variant",
-        "pusht-batchnorm",
-        "obs3-h32-k3",
-        "nonsquare-crop",
-        "no-crop",
-        "two-level",
-        "noclip-ddim5",
-    ] {
-        let c = materialize(case).unwrap();
-        let io = wrist_convert::rollout::read_inputs(&c.io_path()).unwrap();
-        let q = convert_dir(
-            &c.model_dir(),
-            &ConvertOptions {
-                ddim_steps: io.ddim_steps,
+    for case in GOLDEN_CASES {
+        let err = action_error_vs_lerobot(
+            case,
+            ConvertOptions {
                 weights: WeightType::F16,
                 keep_f32: vec!["unet.down_modules".into()],
                 ..Default::default()
             },
-        )
-        .unwrap()
-        .blob;
-        let a = AlignedBytes::from_slice(&q);
-        let mut arena = AlignedBytes::zeroed(Policy::arena_bytes(a.as_slice()).unwrap());
-        let mut p = Policy::new(a.as_slice(), arena.as_mut_slice()).unwrap();
-        let out = wrist_convert::rollout::run(&mut p, &io).unwrap();
-        let reference = wrist_tests::expected(&c.io_path()).unwrap();
-        let err = wrist_tests::max_abs_diff(&out.action, &reference.action);
+        );
         println!("{case}: f16 preset action error vs LeRobot {err:.3} px");
         assert!(err <= 0.5, "{case}: {err} px");
         assert!(err > 1e-3, "{case}: the weights really are f16 ({err} px)");
+    }
+}
+
+/// The measured i8 preset: i8 for the weights of at least 500,000 elements (where the bytes
+/// are), f16 for the smaller ones (`--weights i8 --i8-min-elements 500000`) keeps the actions
+/// within the 5 px target on every golden case (measured max 2.61 px on nonsquare-crop, blobs
+/// 30–34 % of f32; all-i8 reaches 11–12 px on pusht-small and nonsquare-crop, see README).
+#[test]
+fn i8_preset_within_five_pixels_of_lerobot_on_every_case() {
+    for case in GOLDEN_CASES {
+        let err = action_error_vs_lerobot(
+            case,
+            ConvertOptions {
+                weights: WeightType::I8,
+                i8_min_elements: 500_000,
+                ..Default::default()
+            },
+        );
+        println!("{case}: i8 preset action error vs LeRobot {err:.3} px");
+        assert!(err <= 5.0, "{case}: {err} px");
+        assert!(
+            err > 1e-2,
+            "{case}: the weights really are quantised ({err} px)"
+        );
     }
 }
