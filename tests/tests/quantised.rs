@@ -218,10 +218,11 @@ fn f16_preset_within_half_pixel_of_lerobot_on_every_case() {
     }
 }
 
-/// The measured i8 preset: i8 for the weights of at least 500,000 elements (where the bytes
-/// are), f16 for the smaller ones (`--weights i8 --i8-min-elements 500000`) keeps the actions
-/// within the 5 px target on every golden case (measured max 2.61 px on nonsquare-crop, blobs
-/// 30–34 % of f32; all-i8 reaches 11–12 px on pusht-small and nonsquare-crop, see README).
+/// A measured i8 mix: i8 for the weights of at least 500,000 elements (where the bytes are),
+/// f16 for the smaller ones (`--weights i8 --i8-min-elements 500000`) keeps the actions within
+/// 5 px on these eight cases (measured max 2.61 px on nonsquare-crop, blobs 30–34 % of f32;
+/// all-i8 reaches 11–12 px on pusht-small and nonsquare-crop). Not a universal fix: on the full
+/// Push-T size the same option measures 7.10 px where all-i8 measures 4.20 px (README).
 #[test]
 fn i8_preset_within_five_pixels_of_lerobot_on_every_case() {
     for case in GOLDEN_CASES {
