@@ -4,7 +4,8 @@
 //! deterministic generator (latency does not depend on the values).
 //!
 //! `cargo bench -p wrist-benches --bench chunk` (set `WRIST_BENCH_SKIP_FULL=1` to skip the
-//! 1 GB full-size policy).
+//! 1 GB full-size policy; `WRIST_KERNEL_PATH=portable|avx2|avx512` forces a kernel path, default
+//! the best this machine has).
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use std::hint::black_box;
@@ -92,6 +93,17 @@ fn bench_blob(c: &mut Criterion, name: &str, dims: &[usize], blob: &AlignedBytes
 }
 
 fn benches(c: &mut Criterion) {
+    use wrist_runtime::kernels::{path, set_path, Path};
+    if let Ok(p) = std::env::var("WRIST_KERNEL_PATH") {
+        let want = match p.as_str() {
+            "portable" => Path::Portable,
+            "avx2" => Path::Avx2,
+            "avx512" => Path::Avx512,
+            other => panic!("WRIST_KERNEL_PATH={other}: expected portable, avx2 or avx512"),
+        };
+        assert!(set_path(want), "this machine lacks the {want:?} path");
+    }
+    println!("kernel path: {:?}", path());
     bench_config(c, "small_64_128_256", &[64, 128, 256]);
     if std::env::var_os("WRIST_BENCH_SKIP_FULL").is_none() {
         bench_config(c, "pusht_512_1024_2048", &[512, 1024, 2048]);

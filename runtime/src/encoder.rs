@@ -9,9 +9,7 @@ use crate::config::{
 };
 use crate::error::Error;
 use crate::kernels::conv2d::Conv2dShape;
-use crate::kernels::{
-    conv2d, exp_shift_sum, group_norm, linear, max_pool2d_3x3s2p1, relu_inplace,
-};
+use crate::kernels::{conv2d, exp_shift_sum, group_norm, linear, max_pool2d_3x3s2p1, relu_inplace};
 use crate::normalize::normalize;
 use crate::tname;
 use crate::weights::{TensorSource, Weights};

@@ -123,7 +123,12 @@ pub fn packed_index(shape: &[usize], axis: usize, i: usize) -> Option<usize> {
                 2 => (1, 0),
                 _ => (1, 1),
             };
-            Some((o / LANES) * cin * 4 * LANES + phase * cin * 2 * LANES + (ci * 2 + tap) * LANES + o % LANES)
+            Some(
+                (o / LANES) * cin * 4 * LANES
+                    + phase * cin * 2 * LANES
+                    + (ci * 2 + tap) * LANES
+                    + o % LANES,
+            )
         }
         _ => None,
     }
@@ -230,7 +235,9 @@ impl<'a> TensorSource<'a> for BlobSource<'a> {
     fn take(&mut self, name: &str, shape: &[usize]) -> Result<&'a [f32], Error> {
         let (index, e) = self.next_entry(name, shape)?;
         match (e.dtype, e.layout) {
-            (DType::F32, Layout::Plain) => f32_view(self.bytes(&e)).ok_or(Error::TensorBounds { index }),
+            (DType::F32, Layout::Plain) => {
+                f32_view(self.bytes(&e)).ok_or(Error::TensorBounds { index })
+            }
             _ => Err(Error::InvalidField {
                 field: "tensor dtype",
                 reason: "biases, norms and tables must be F32, unpacked",
@@ -245,7 +252,9 @@ impl<'a> TensorSource<'a> for BlobSource<'a> {
         axis: usize,
     ) -> Result<Weights<'a>, Error> {
         let (index, e) = self.next_entry(name, shape)?;
-        if e.layout != (Layout::Panels { axis: axis as u8 }) || packed_index(shape, axis, 0).is_none() {
+        if e.layout != (Layout::Panels { axis: axis as u8 })
+            || packed_index(shape, axis, 0).is_none()
+        {
             return Err(Error::InvalidField {
                 field: "tensor layout",
                 reason: "layer weights must be packed in panels along their output-channel axis",
@@ -270,7 +279,8 @@ impl<'a> TensorSource<'a> for BlobSource<'a> {
                         reason: "i8 scales must be F32, padded to whole panels",
                     });
                 }
-                let scale = f32_view(self.bytes(&s)).ok_or(Error::TensorBounds { index: sindex })?;
+                let scale =
+                    f32_view(self.bytes(&s)).ok_or(Error::TensorBounds { index: sindex })?;
                 if scale.iter().any(|s| !s.is_finite()) {
                     return Err(Error::NonFiniteWeight { what: "i8 scale" });
                 }

@@ -120,15 +120,25 @@ mod tests {
 
     #[test]
     fn conv1d_every_path_and_type_matches_naive() {
-        for (cin, t, cout) in [(3usize, 8usize, 4usize), (7, 16, 33), (2, 5, 16), (9, 1, 17), (4, 40, 3)] {
-            let x: Vec<f32> = (0..cin * t).map(|i| ((i * 7 % 13) as f32 - 6.0) * 0.1).collect();
+        for (cin, t, cout) in [
+            (3usize, 8usize, 4usize),
+            (7, 16, 33),
+            (2, 5, 16),
+            (9, 1, 17),
+            (4, 40, 3),
+        ] {
+            let x: Vec<f32> = (0..cin * t)
+                .map(|i| ((i * 7 % 13) as f32 - 6.0) * 0.1)
+                .collect();
             let b: Vec<f32> = (0..cout).map(|i| i as f32 * 0.25 - 0.5).collect();
             for (k, stride, pad) in [(5, 1, 2), (3, 1, 1), (3, 2, 1), (1, 1, 0)] {
                 if t + 2 * pad < k {
                     continue;
                 }
                 let t_out = (t + 2 * pad - k) / stride + 1;
-                let w: Vec<f32> = (0..cout * cin * k).map(|i| ((i * 5 % 9) as f32 - 4.0) * 0.1).collect();
+                let w: Vec<f32> = (0..cout * cin * k)
+                    .map(|i| ((i * 5 % 9) as f32 - 4.0) * 0.1)
+                    .collect();
                 let what = std::format!("conv1d cin {cin} t {t} cout {cout} k{k} s{stride} p{pad}");
                 each_variant(&what, &w, &[cout, cin, k], 0, |wv, wl| {
                     let mut y = std::vec![0.0; cout * t_out];
@@ -141,7 +151,8 @@ mod tests {
                                 for kk in 0..k {
                                     let p = (j * stride + kk) as isize - pad as isize;
                                     if p >= 0 && (p as usize) < t {
-                                        acc += wl[(o * cin + i) * k + kk] as f64 * x[i * t + p as usize] as f64;
+                                        acc += wl[(o * cin + i) * k + kk] as f64
+                                            * x[i * t + p as usize] as f64;
                                     }
                                 }
                             }
@@ -156,9 +167,16 @@ mod tests {
 
     #[test]
     fn conv_transpose_every_path_and_type_matches_definition() {
-        for (cin, t, cout) in [(2usize, 4usize, 3usize), (5, 16, 33), (16, 1, 16), (3, 7, 20)] {
+        for (cin, t, cout) in [
+            (2usize, 4usize, 3usize),
+            (5, 16, 33),
+            (16, 1, 16),
+            (3, 7, 20),
+        ] {
             let x: Vec<f32> = (0..cin * t).map(|i| i as f32 * 0.05 - 1.0).collect();
-            let w: Vec<f32> = (0..cin * cout * 4).map(|i| ((i * 7 % 11) as f32 - 5.0) * 0.1).collect();
+            let w: Vec<f32> = (0..cin * cout * 4)
+                .map(|i| ((i * 7 % 11) as f32 - 5.0) * 0.1)
+                .collect();
             let b: Vec<f32> = (0..cout).map(|i| 0.1 * i as f32).collect();
             let what = std::format!("convT cin {cin} t {t} cout {cout}");
             each_variant(&what, &w, &[cin, cout, 4], 1, |wv, wl| {

@@ -43,7 +43,10 @@ impl Conv2dShape {
 pub fn conv2d(x: &[f32], s: Conv2dShape, wt: &Weights<'_>, b: Option<&[f32]>, y: &mut [f32]) {
     let (ho, wo) = s.out_hw();
     debug_assert_eq!(x.len(), s.cin * s.h * s.w);
-    debug_assert_eq!(wt.len(), s.cout.div_ceil(gemm::LANES) * gemm::LANES * s.cin * s.k * s.k);
+    debug_assert_eq!(
+        wt.len(),
+        s.cout.div_ceil(gemm::LANES) * gemm::LANES * s.cin * s.k * s.k
+    );
     debug_assert_eq!(y.len(), s.cout * ho * wo);
     let g = Geom {
         cin: s.cin,
@@ -84,7 +87,12 @@ mod tests {
     #[test]
     fn every_path_and_type_matches_naive_for_trunk_shapes() {
         // odd sizes, cout not a multiple of 16, every kernel/stride of the trunk
-        for (cin, h, w, cout) in [(3, 9, 11, 3), (5, 13, 7, 21), (2, 20, 23, 16), (4, 3, 3, 33)] {
+        for (cin, h, w, cout) in [
+            (3, 9, 11, 3),
+            (5, 13, 7, 21),
+            (2, 20, 23, 16),
+            (4, 3, 3, 33),
+        ] {
             for (k, stride, pad) in [(7, 2, 3), (3, 1, 1), (3, 2, 1), (1, 2, 0), (1, 1, 0)] {
                 let s = Conv2dShape {
                     cin,

@@ -48,6 +48,11 @@ pub trait Simd: Copy {
     fn load_i8(self, v: &[i8; LANES]) -> Self::V;
     /// Stores 16 f32.
     fn store(self, v: Self::V, out: &mut [f32; LANES]);
+    /// Copies a short row segment (≤ 64 values) into the staging line.
+    #[inline(always)]
+    fn stage(self, dst: &mut [f32], src: &[f32]) {
+        stage(dst, src)
+    }
 }
 
 /// A stored weight element type.
@@ -291,7 +296,10 @@ fn ky_range(oy: usize, g: &Geom) -> (usize, usize) {
     (lo, hi.max(lo))
 }
 
-/// The convolution over all panels and output positions.
+/// The convolution over all panels and output positions. `PMAX` is the register budget in
+/// 16-lane accumulators: an output row is cut into runs of `len` ≤ PMAX positions, and when a
+/// run is short, `np` = PMAX / len panels (up to 4) share it, so each broadcast input feeds
+/// `np` weight vectors and there are enough independent accumulators to hide the FMA latency.
 #[inline(always)]
 pub fn conv<S: Simd, E: Elem, const PMAX: usize>(
     s: S,
@@ -301,53 +309,130 @@ pub fn conv<S: Simd, E: Elem, const PMAX: usize>(
     y: &mut [f32],
 ) {
     let g = &c.g;
+    assert!(
+        15 * g.stride.min(2) + g.kw <= LINE,
+        "kernel too wide for the staging line"
+    );
     let r = g.reduce() * LANES;
-    for p in 0..c.cout.div_ceil(LANES) {
-        let start = c.wbase + p * c.panel_stride;
-        let wp = &w[start..start + r];
+    let runs = g.wo.div_ceil(PMAX).max(1);
+    let len = g.wo.div_ceil(runs);
+    // when a run is a whole short row, a tile takes several rows (≤ 4)
+    let rows = if runs == 1 {
+        (PMAX / len.max(1)).clamp(1, 4).min(g.ho.max(1))
+    } else {
+        1
+    };
+    let np_full = match (rows, PMAX / len.max(1)) {
+        (1, 2 | 3) => 2,
+        (1, 4..) => 4,
+        _ => 1,
+    };
+    let panels = c.cout.div_ceil(LANES);
+    let epilogue = |p: usize| {
         let valid = (c.cout - p * LANES).min(LANES);
         let mut bias = [0.0f32; LANES];
         if let Some(b) = c.bias {
             bias[..valid].copy_from_slice(&b[p * LANES..p * LANES + valid]);
         }
-        let bias = s.load(&bias);
-        let sc = scale.map(|sc| {
-            let a: &[f32; LANES] = sc[p * LANES..p * LANES + LANES]
-                .try_into()
-                .expect("16 scales");
-            s.load(a)
-        });
-        let ep = Epilogue {
-            bias,
-            scale: sc,
+        Epilogue {
+            bias: s.load(&bias),
+            scale: scale.map(|sc| {
+                let a: &[f32; LANES] = sc[p * LANES..p * LANES + LANES]
+                    .try_into()
+                    .expect("16 scales");
+                s.load(a)
+            }),
             chan0: p * LANES,
             valid,
-        };
-        for oy in 0..g.ho {
+        }
+    };
+    let panel = |p: usize| {
+        let start = c.wbase + p * c.panel_stride;
+        &w[start..start + r]
+    };
+    let mut p = 0;
+    while p < panels {
+        let np = if panels - p >= np_full { np_full } else { 1 };
+        let eps = [0, 1, 2, 3].map(|k| epilogue(p + k.min(np - 1)));
+        let wps = [0, 1, 2, 3].map(|k| panel(p + k.min(np - 1)));
+        let mut oy = 0;
+        while oy < g.ho {
+            let nr = (g.ho - oy).min(rows);
             let mut ox = 0;
             while ox < g.wo {
-                let n = (g.wo - ox).min(PMAX);
-                // largest power of two ≤ n
-                let pn = 1usize << (usize::BITS - 1 - n.leading_zeros());
-                match (pn, g.stride) {
-                    (16, 1) => tile::<S, E, 16, 1>(s, c, wp, oy, ox, &ep, y),
-                    (16, 2) => tile::<S, E, 16, 2>(s, c, wp, oy, ox, &ep, y),
-                    (16, _) => tile::<S, E, 16, 0>(s, c, wp, oy, ox, &ep, y),
-                    (8, 1) => tile::<S, E, 8, 1>(s, c, wp, oy, ox, &ep, y),
-                    (8, 2) => tile::<S, E, 8, 2>(s, c, wp, oy, ox, &ep, y),
-                    (8, _) => tile::<S, E, 8, 0>(s, c, wp, oy, ox, &ep, y),
-                    (4, 1) => tile::<S, E, 4, 1>(s, c, wp, oy, ox, &ep, y),
-                    (4, 2) => tile::<S, E, 4, 2>(s, c, wp, oy, ox, &ep, y),
-                    (4, _) => tile::<S, E, 4, 0>(s, c, wp, oy, ox, &ep, y),
-                    (2, 1) => tile::<S, E, 2, 1>(s, c, wp, oy, ox, &ep, y),
-                    (2, 2) => tile::<S, E, 2, 2>(s, c, wp, oy, ox, &ep, y),
-                    (2, _) => tile::<S, E, 2, 0>(s, c, wp, oy, ox, &ep, y),
-                    (_, 1) => tile::<S, E, 1, 1>(s, c, wp, oy, ox, &ep, y),
-                    (_, 2) => tile::<S, E, 1, 2>(s, c, wp, oy, ox, &ep, y),
-                    _ => tile::<S, E, 1, 0>(s, c, wp, oy, ox, &ep, y),
+                let n = (g.wo - ox).min(len);
+                let t = Tile {
+                    oy,
+                    ox,
+                    wps: &wps,
+                    eps: &eps,
+                };
+                match g.stride {
+                    1 => tile_n::<S, E, 1>(n, nr, np, s, c, &t, y),
+                    2 => tile_n::<S, E, 2>(n, nr, np, s, c, &t, y),
+                    _ => tile::<S, E, 1, 1, 1, 0>(s, c, &t, y),
                 }
-                ox += pn;
+                ox += if g.stride <= 2 { n } else { 1 };
             }
+            oy += if g.stride <= 2 { nr } else { 1 };
+        }
+        p += np;
+    }
+}
+
+/// One tile's position and panels.
+struct Tile<'t, E, V> {
+    oy: usize,
+    ox: usize,
+    wps: &'t [&'t [E]; 4],
+    eps: &'t [Epilogue<V>; 4],
+}
+
+/// [`tile`] with the run length `n`, row count `nr` and panel count `np` as constants
+/// (n·nr·np ≤ 16).
+#[inline(always)]
+fn tile_n<S: Simd, E: Elem, const ST: usize>(
+    n: usize,
+    nr: usize,
+    np: usize,
+    s: S,
+    c: &Call<'_>,
+    t: &Tile<'_, E, S::V>,
+    y: &mut [f32],
+) {
+    macro_rules! arms {
+        ($($np:literal $r:literal: $($p:literal)*;)*) => {
+            match (np, nr, n) {
+                $($(($np, $r, $p) => tile::<S, E, $p, $r, $np, ST>(s, c, t, y),)*)*
+                _ => tile::<S, E, 1, 1, 1, ST>(s, c, t, y),
+            }
+        };
+    }
+    arms!(
+        1 1: 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16;
+        1 2: 1 2 3 4 5 6 7 8;
+        1 3: 1 2 3 4 5;
+        1 4: 1 2 3 4;
+        2 1: 1 2 3 4 5 6 7 8;
+        4 1: 1 2 3 4;
+    )
+}
+
+/// Copies a short row segment (≤ 64 values) in 8-value blocks, inline (a `copy_from_slice` of
+/// unknown length becomes a call to `memmove`, which costs as much as the FMAs it feeds).
+#[inline(always)]
+fn stage(dst: &mut [f32], src: &[f32]) {
+    let n = dst.len().min(src.len());
+    let mut i = 0;
+    while i + 8 <= n {
+        let d: &mut [f32; 8] = (&mut dst[i..i + 8]).try_into().expect("8");
+        let s: &[f32; 8] = src[i..i + 8].try_into().expect("8");
+        *d = *s;
+        i += 8;
+    }
+    for k in 0..8 {
+        if i + k < n {
+            dst[i + k] = src[i + k];
         }
     }
 }
@@ -360,21 +445,22 @@ struct Epilogue<V> {
     valid: usize,
 }
 
-/// P output positions (oy, ox0..ox0+P) of one panel. `ST` is the stride (0: read it from the
-/// geometry).
+/// Output rows oy..oy+R, columns ox0..ox0+P, of NP panels. `ST` is the stride (0: read it
+/// from the geometry).
 #[inline(always)]
-fn tile<S: Simd, E: Elem, const P: usize, const ST: usize>(
+fn tile<S: Simd, E: Elem, const P: usize, const R: usize, const NP: usize, const ST: usize>(
     s: S,
     c: &Call<'_>,
-    wp: &[E],
-    oy: usize,
-    ox0: usize,
-    ep: &Epilogue<S::V>,
+    t: &Tile<'_, E, S::V>,
     y: &mut [f32],
 ) {
     let g = &c.g;
+    let (oy, ox0) = (t.oy, t.ox);
     let st = if ST == 0 { g.stride } else { ST };
-    let (ky0, ky1) = ky_range(oy, g);
+    // kernel rows any of the R output rows needs; a row whose input row is outside the image
+    // reads zeros
+    let (ky0, _) = ky_range(oy + R - 1, g);
+    let (_, ky1) = ky_range(oy, g);
     // input columns the run reads: [ix0, ix0 + span) (ix0 may be negative)
     let span = (P - 1) * st + g.kw;
     let ix0 = (ox0 * st) as isize - g.pad_w as isize;
@@ -382,41 +468,68 @@ fn tile<S: Simd, E: Elem, const P: usize, const ST: usize>(
     let lo = ix0.max(0) as usize;
     let hi = ((ix0 + span as isize).min(g.w as isize).max(lo as isize)) as usize;
     let (blo, bhi) = ((lo as isize - ix0) as usize, (hi as isize - ix0) as usize);
-    let mut line = [0.0f32; LINE];
-    let mut acc = [s.zero(); P];
+    let mut lines = [[0.0f32; LINE]; R];
+    let zeros = [0.0f32; LINE];
+    let mut acc = [[[s.zero(); P]; R]; NP];
     let kk = g.kh * g.kw * LANES;
+    let wps: [&[E]; NP] = core::array::from_fn(|k| t.wps[k]);
     for ci in 0..g.cin {
-        let wc = &wp[ci * kk..(ci + 1) * kk];
-        for ky in ky0..ky1 {
-            let row = (ci * g.h + oy * st + ky - g.pad_h) * g.w;
-            let xr: &[f32] = if interior {
-                let a = row + ix0 as usize;
-                &c.x[a..a + span]
-            } else {
-                line[blo..bhi].copy_from_slice(&c.x[row + lo..row + hi]);
-                &line[..span]
-            };
-            let wrow = &wc[ky * g.kw * LANES..(ky + 1) * g.kw * LANES];
-            for (kx, wv) in wrow.chunks_exact(LANES).enumerate() {
-                let wv = E::load(s, wv.try_into().expect("16 lanes"));
-                let xs = &xr[kx..kx + (P - 1) * st + 1];
-                for j in 0..P {
-                    acc[j] = s.fma(wv, s.splat(xs[j * st]), acc[j]);
+        let wc: [&[E]; NP] = core::array::from_fn(|k| &wps[k][ci * kk..(ci + 1) * kk]);
+        for ky in ky0..ky1.max(ky0) {
+            let mut xr: [&[f32]; R] = [&zeros[..span]; R];
+            for (r, line) in lines.iter_mut().enumerate() {
+                let iy = ((oy + r) * st + ky) as isize - g.pad_h as isize;
+                if iy < 0 || iy >= g.h as isize {
+                    continue;
+                }
+                let row = (ci * g.h + iy as usize) * g.w;
+                xr[r] = if interior {
+                    let a = row + ix0 as usize;
+                    &c.x[a..a + span]
+                } else {
+                    s.stage(&mut line[blo..bhi], &c.x[row + lo..row + hi]);
+                    &line[..span]
+                };
+            }
+            let wrow: [&[E]; NP] =
+                core::array::from_fn(|k| &wc[k][ky * g.kw * LANES..(ky + 1) * g.kw * LANES]);
+            for kx in 0..g.kw {
+                let wv: [S::V; NP] = core::array::from_fn(|k| {
+                    E::load(
+                        s,
+                        wrow[k][kx * LANES..(kx + 1) * LANES]
+                            .try_into()
+                            .expect("16 lanes"),
+                    )
+                });
+                for r in 0..R {
+                    let xs = &xr[r][kx..kx + (P - 1) * st + 1];
+                    for j in 0..P {
+                        let xb = s.splat(xs[j * st]);
+                        for k in 0..NP {
+                            acc[k][r][j] = s.fma(wv[k], xb, acc[k][r][j]);
+                        }
+                    }
                 }
             }
         }
     }
-    let mut t = [0.0f32; LANES];
-    for (j, a) in acc.iter().enumerate() {
-        let v = match ep.scale {
-            Some(sc) => s.fma(*a, sc, ep.bias),
-            None => s.add(*a, ep.bias),
-        };
-        s.store(v, &mut t);
-        let q = oy * g.wo + ox0 + j;
-        let base = c.out.off + ep.chan0 * c.out.cstride + q * c.out.step;
-        for (l, v) in t[..ep.valid].iter().enumerate() {
-            y[base + l * c.out.cstride] = *v;
+    let mut tmp = [0.0f32; LANES];
+    for (k, acc) in acc.iter().enumerate() {
+        let ep = &t.eps[k];
+        for (r, acc) in acc.iter().enumerate() {
+            for (j, a) in acc.iter().enumerate() {
+                let v = match ep.scale {
+                    Some(sc) => s.fma(*a, sc, ep.bias),
+                    None => s.add(*a, ep.bias),
+                };
+                s.store(v, &mut tmp);
+                let q = (oy + r) * g.wo + ox0 + j;
+                let base = c.out.off + ep.chan0 * c.out.cstride + q * c.out.step;
+                for (l, v) in tmp[..ep.valid].iter().enumerate() {
+                    y[base + l * c.out.cstride] = *v;
+                }
+            }
         }
     }
 }

@@ -50,18 +50,25 @@ mod tests {
             let x: Vec<f32> = (0..inp).map(|i| (i as f32 * 0.37).sin()).collect();
             let w: Vec<f32> = (0..inp * out).map(|i| (i as f32 * 0.11).cos()).collect();
             let b: Vec<f32> = (0..out).map(|i| i as f32 * 0.5).collect();
-            each_variant(&std::format!("linear {inp}→{out}"), &w, &[out, inp], 0, |wv, wl| {
-                let mut y = std::vec![0.0; out];
-                linear(&x, wv, Some(&b), &mut y);
-                let want = (0..out)
-                    .map(|o| {
-                        (b[o] as f64
-                            + (0..inp).map(|i| wl[o * inp + i] as f64 * x[i] as f64).sum::<f64>())
-                            as f32
-                    })
-                    .collect();
-                (y, want)
-            });
+            each_variant(
+                &std::format!("linear {inp}→{out}"),
+                &w,
+                &[out, inp],
+                0,
+                |wv, wl| {
+                    let mut y = std::vec![0.0; out];
+                    linear(&x, wv, Some(&b), &mut y);
+                    let want = (0..out)
+                        .map(|o| {
+                            (b[o] as f64
+                                + (0..inp)
+                                    .map(|i| wl[o * inp + i] as f64 * x[i] as f64)
+                                    .sum::<f64>()) as f32
+                        })
+                        .collect();
+                    (y, want)
+                },
+            );
         }
     }
 }

@@ -60,8 +60,14 @@ pub(crate) mod testutil {
         let mut pf = std::vec![0.0f32; n];
         assert!(pack(w, shape, axis, 0.0, &mut pf));
         // f16
-        let h: Vec<u16> = w.iter().map(|&v| half::f16::from_f32(v).to_bits()).collect();
-        let hl: Vec<f32> = h.iter().map(|&b| half::f16::from_bits(b).to_f32()).collect();
+        let h: Vec<u16> = w
+            .iter()
+            .map(|&v| half::f16::from_f32(v).to_bits())
+            .collect();
+        let hl: Vec<f32> = h
+            .iter()
+            .map(|&b| half::f16::from_bits(b).to_f32())
+            .collect();
         let mut ph = std::vec![0u16; n];
         assert!(pack(&h, shape, axis, 0, &mut ph));
         // i8, per output channel
@@ -69,13 +75,20 @@ pub(crate) mod testutil {
         for (i, v) in w.iter().enumerate() {
             mx[ch(i)] = mx[ch(i)].max(v.abs());
         }
-        let sc: Vec<f32> = mx.iter().map(|&m| if m > 0.0 { m / 127.0 } else { 1.0 }).collect();
+        let sc: Vec<f32> = mx
+            .iter()
+            .map(|&m| if m > 0.0 { m / 127.0 } else { 1.0 })
+            .collect();
         let q: Vec<i8> = w
             .iter()
             .enumerate()
             .map(|(i, v)| (v / sc[ch(i)]).round().clamp(-127.0, 127.0) as i8)
             .collect();
-        let ql: Vec<f32> = q.iter().enumerate().map(|(i, &v)| v as f32 * sc[ch(i)]).collect();
+        let ql: Vec<f32> = q
+            .iter()
+            .enumerate()
+            .map(|(i, &v)| v as f32 * sc[ch(i)])
+            .collect();
         let mut pq = std::vec![0i8; n];
         assert!(pack(&q, shape, axis, 0, &mut pq));
         let mut ps = std::vec![0.0f32; c.div_ceil(16) * 16];

@@ -68,7 +68,15 @@ impl Avx2 {
     }
 
     /// GroupNorm (see [`super::norm::group_norm`]).
-    pub fn group_norm(self, x: &mut [f32], ch: usize, groups: usize, g: &[f32], b: &[f32], eps: f32) {
+    pub fn group_norm(
+        self,
+        x: &mut [f32],
+        ch: usize,
+        groups: usize,
+        g: &[f32],
+        b: &[f32],
+        eps: f32,
+    ) {
         // SAFETY: as in `conv`.
         unsafe { gn_impl(x, ch, groups, g, b, eps) }
     }
@@ -118,7 +126,12 @@ impl Simd for Avx2 {
     #[inline(always)]
     fn fma(self, a: Self::V, b: Self::V, c: Self::V) -> Self::V {
         // SAFETY: FMA is available (token); no memory is touched.
-        unsafe { (_mm256_fmadd_ps(a.0, b.0, c.0), _mm256_fmadd_ps(a.1, b.1, c.1)) }
+        unsafe {
+            (
+                _mm256_fmadd_ps(a.0, b.0, c.0),
+                _mm256_fmadd_ps(a.1, b.1, c.1),
+            )
+        }
     }
     #[inline(always)]
     fn add(self, a: Self::V, b: Self::V) -> Self::V {
@@ -128,7 +141,12 @@ impl Simd for Avx2 {
     #[inline(always)]
     fn load(self, v: &[f32; LANES]) -> Self::V {
         // SAFETY: AVX is available; `v` is 16 readable f32 (two unaligned 8-lane loads).
-        unsafe { (_mm256_loadu_ps(v.as_ptr()), _mm256_loadu_ps(v.as_ptr().add(8))) }
+        unsafe {
+            (
+                _mm256_loadu_ps(v.as_ptr()),
+                _mm256_loadu_ps(v.as_ptr().add(8)),
+            )
+        }
     }
     #[inline(always)]
     fn load_f16(self, v: &[u16; LANES]) -> Self::V {

@@ -47,7 +47,15 @@ impl Avx512 {
     }
 
     /// GroupNorm (see [`super::norm::group_norm`]).
-    pub fn group_norm(self, x: &mut [f32], ch: usize, groups: usize, g: &[f32], b: &[f32], eps: f32) {
+    pub fn group_norm(
+        self,
+        x: &mut [f32],
+        ch: usize,
+        groups: usize,
+        g: &[f32],
+        b: &[f32],
+        eps: f32,
+    ) {
         // SAFETY: as in `conv`.
         unsafe { gn_impl(x, ch, groups, g, b, eps) }
     }
@@ -118,6 +126,22 @@ impl Simd for Avx512 {
             _mm512_cvtepi32_ps(_mm512_cvtepi8_epi32(_mm_loadu_si128(
                 v.as_ptr() as *const __m128i
             )))
+        }
+    }
+    #[inline(always)]
+    fn stage(self, dst: &mut [f32], src: &[f32]) {
+        let n = dst.len().min(src.len());
+        let mut i = 0;
+        while i < n {
+            let m = (n - i).min(LANES);
+            let k = ((1u32 << m) - 1) as __mmask16;
+            // SAFETY: AVX-512F is available; lanes i..i+m are within both slices (m ≤ n − i)
+            // and masked-off lanes are neither read nor written (fault suppression).
+            unsafe {
+                let v = _mm512_maskz_loadu_ps(k, src.as_ptr().add(i));
+                _mm512_mask_storeu_ps(dst.as_mut_ptr().add(i), k, v);
+            }
+            i += LANES;
         }
     }
     #[inline(always)]
