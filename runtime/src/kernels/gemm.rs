@@ -368,8 +368,8 @@ pub fn conv<S: Simd, E: Elem, const PMAX: usize>(
                     eps: &eps,
                 };
                 match g.stride {
-                    1 => tile_n::<S, E, 1>(n, nr, np, s, c, &t, y),
-                    2 => tile_n::<S, E, 2>(n, nr, np, s, c, &t, y),
+                    1 => tile_n::<S, E, PMAX, 1>(n, nr, np, s, c, &t, y),
+                    2 => tile_n::<S, E, PMAX, 2>(n, nr, np, s, c, &t, y),
                     _ => tile::<S, E, 1, 1, 1, 0>(s, c, &t, y),
                 }
                 ox += if g.stride <= 2 { n } else { 1 };
@@ -391,7 +391,7 @@ struct Tile<'t, E, V> {
 /// [`tile`] with the run length `n`, row count `nr` and panel count `np` as constants
 /// (n·nr·np ≤ 16).
 #[inline(always)]
-fn tile_n<S: Simd, E: Elem, const ST: usize>(
+fn tile_n<S: Simd, E: Elem, const PMAX: usize, const ST: usize>(
     n: usize,
     nr: usize,
     np: usize,
@@ -403,7 +403,10 @@ fn tile_n<S: Simd, E: Elem, const ST: usize>(
     macro_rules! arms {
         ($($np:literal $r:literal: $($p:literal)*;)*) => {
             match (np, nr, n) {
-                $($(($np, $r, $p) => tile::<S, E, $p, $r, $np, ST>(s, c, t, y),)*)*
+                // arms beyond the register budget are constant-false: never compiled
+                $($(($np, $r, $p) if $p * $r * $np <= PMAX => {
+                    tile::<S, E, $p, $r, $np, ST>(s, c, t, y)
+                })*)*
                 _ => tile::<S, E, 1, 1, 1, ST>(s, c, t, y),
             }
         };
