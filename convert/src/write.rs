@@ -140,23 +140,23 @@ impl OutTensor {
         let data = match data {
             Stored::F32(v) => {
                 let mut o = vec![0.0f32; n];
-                pack(v, shape, axis, 0.0, &mut o)
-                    .then_some(())
-                    .unwrap_or_else(bad);
+                if !pack(v, shape, axis, 0.0, &mut o) {
+                    bad();
+                }
                 Stored::F32(o)
             }
             Stored::F16(v) => {
                 let mut o = vec![0u16; n];
-                pack(v, shape, axis, 0, &mut o)
-                    .then_some(())
-                    .unwrap_or_else(bad);
+                if !pack(v, shape, axis, 0, &mut o) {
+                    bad();
+                }
                 Stored::F16(o)
             }
             Stored::I8(v) => {
                 let mut o = vec![0i8; n];
-                pack(v, shape, axis, 0, &mut o)
-                    .then_some(())
-                    .unwrap_or_else(bad);
+                if !pack(v, shape, axis, 0, &mut o) {
+                    bad();
+                }
                 Stored::I8(o)
             }
         };
