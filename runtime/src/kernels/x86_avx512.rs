@@ -4,6 +4,9 @@
 //! reached through an [`Avx512`] token, and a token exists only where the CPU has the
 //! instructions (compile-time target feature, or runtime detection with `std`).
 #![allow(unsafe_code)]
+// The AVX-512 intrinsics are stable since Rust 1.89, above the workspace MSRV (1.85): on x86_64
+// this module needs rustc ≥ 1.89 (to be settled: bump the MSRV or gate the module).
+#![allow(clippy::incompatible_msrv)]
 
 use super::gemm::{conv_any, Call, Simd, LANES};
 use core::arch::x86_64::*;
@@ -126,6 +129,22 @@ impl Simd for Avx512 {
             _mm512_cvtepi32_ps(_mm512_cvtepi8_epi32(_mm_loadu_si128(
                 v.as_ptr() as *const __m128i
             )))
+        }
+    }
+    #[inline(always)]
+    fn stage(self, dst: &mut [f32], src: &[f32]) {
+        let n = dst.len().min(src.len());
+        let mut i = 0;
+        while i < n {
+            let m = (n - i).min(LANES);
+            let k = ((1u32 << m) - 1) as __mmask16;
+            // SAFETY: AVX-512F is available; lanes i..i+m are within both slices (m ≤ n − i)
+            // and masked-off lanes are neither read nor written (fault suppression).
+            unsafe {
+                let v = _mm512_maskz_loadu_ps(k, src.as_ptr().add(i));
+                _mm512_mask_storeu_ps(dst.as_mut_ptr().add(i), k, v);
+            }
+            i += LANES;
         }
     }
     #[inline(always)]
