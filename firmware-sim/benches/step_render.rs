@@ -15,7 +15,7 @@ fn bench(c: &mut Criterion) {
     c.bench_function("step+render96", |b| {
         b.iter(|| {
             k += 1;
-            if k % 300 == 0 {
+            if k.is_multiple_of(300) {
                 env.reset(Some(k as u64));
             }
             let cog = env.body_state().block_cog_world;

@@ -257,7 +257,7 @@ impl<'a> Blob<'a> {
                 got,
             });
         }
-        if weights_offset < header_end || weights_offset % WEIGHT_ALIGN as u64 != 0 {
+        if weights_offset < header_end || !weights_offset.is_multiple_of(WEIGHT_ALIGN as u64) {
             return Err(Error::InvalidField {
                 field: "weights_offset",
                 reason: "must follow the header and be a multiple of 64",
@@ -289,7 +289,7 @@ impl<'a> Blob<'a> {
         if stored != computed {
             return Err(Error::Checksum { stored, computed });
         }
-        if (bytes.as_ptr() as usize) % BLOB_ALIGN != 0 {
+        if !(bytes.as_ptr() as usize).is_multiple_of(BLOB_ALIGN) {
             return Err(Error::Misaligned {
                 what: "blob",
                 align: BLOB_ALIGN as u32,

@@ -274,7 +274,7 @@ impl ModelConfig {
         if levels == 0 {
             return Err(("down_dims", "must not be empty"));
         }
-        if h % (1usize << levels) != 0 {
+        if !h.is_multiple_of(1usize << levels) {
             return Err(("horizon", "must be a multiple of 2^len(down_dims)"));
         }
         // (checked before the divisibility test below: found by fuzzing, a zero divisor)
@@ -289,16 +289,16 @@ impl ModelConfig {
                 return Err(("n_groups", "must divide every down_dims entry"));
             }
         }
-        if u.down_dims[0] % 8 != 0 {
+        if !u.down_dims[0].is_multiple_of(8) {
             return Err((
                 "down_dims",
                 "down_dims[0] must be a multiple of 8 (final GroupNorm uses 8 groups)",
             ));
         }
-        if u.kernel_size == 0 || u.kernel_size % 2 == 0 || u.kernel_size > 15 {
+        if u.kernel_size == 0 || u.kernel_size.is_multiple_of(2) || u.kernel_size > 15 {
             return Err(("kernel_size", "must be odd and at most 15"));
         }
-        if u.step_embed_dim < 4 || u.step_embed_dim % 2 != 0 || u.step_embed_dim > 4096 {
+        if u.step_embed_dim < 4 || !u.step_embed_dim.is_multiple_of(2) || u.step_embed_dim > 4096 {
             return Err(("diffusion_step_embed_dim", "must be even, in 4..=4096"));
         }
         if let Some(r) = self.clip_sample {

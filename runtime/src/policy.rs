@@ -156,7 +156,7 @@ impl<'a> Policy<'a> {
                 got: arena.len() as u64,
             });
         }
-        if arena.as_ptr() as usize % 4 != 0 {
+        if !(arena.as_ptr() as usize).is_multiple_of(4) {
             return Err(Error::Misaligned {
                 what: "arena",
                 align: 4,

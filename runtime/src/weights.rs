@@ -294,7 +294,9 @@ impl<'a> TensorSource<'a> for BlobSource<'a> {
 /// of even length.
 #[allow(unsafe_code)]
 pub fn u16_view(bytes: &[u8]) -> Option<&[u16]> {
-    if bytes.as_ptr() as usize % core::mem::align_of::<u16>() != 0 || bytes.len() % 2 != 0 {
+    if !(bytes.as_ptr() as usize).is_multiple_of(core::mem::align_of::<u16>())
+        || !bytes.len().is_multiple_of(2)
+    {
         return None;
     }
     // SAFETY: aligned for u16 (checked), a whole number of u16s, every bit pattern is a valid
@@ -319,7 +321,9 @@ pub fn f32_view(bytes: &[u8]) -> Option<&[f32]> {
     compile_error!(
         "wrist-runtime reads little-endian weights in place; big-endian targets are not supported"
     );
-    if bytes.as_ptr() as usize % core::mem::align_of::<f32>() != 0 || bytes.len() % 4 != 0 {
+    if !(bytes.as_ptr() as usize).is_multiple_of(core::mem::align_of::<f32>())
+        || !bytes.len().is_multiple_of(4)
+    {
         return None;
     }
     // SAFETY: the pointer is aligned for f32 (checked above), the length is a whole number of
@@ -333,7 +337,7 @@ pub fn f32_view(bytes: &[u8]) -> Option<&[f32]> {
 /// `None` when the slice is not 4-byte aligned.
 #[allow(unsafe_code)]
 pub fn f32_view_mut(bytes: &mut [u8]) -> Option<&mut [f32]> {
-    if bytes.as_ptr() as usize % core::mem::align_of::<f32>() != 0 {
+    if !(bytes.as_ptr() as usize).is_multiple_of(core::mem::align_of::<f32>()) {
         return None;
     }
     let n = bytes.len() / 4;

@@ -4,9 +4,6 @@
 //! reached through an [`Avx512`] token, and a token exists only where the CPU has the
 //! instructions (compile-time target feature, or runtime detection with `std`).
 #![allow(unsafe_code)]
-// The AVX-512 intrinsics are stable since Rust 1.89, above the workspace MSRV (1.85): on x86_64
-// this module needs rustc ≥ 1.89 (to be settled: bump the MSRV or gate the module).
-#![allow(clippy::incompatible_msrv)]
 
 use super::gemm::{conv_any, Call, Simd, LANES};
 use core::arch::x86_64::*;
