@@ -296,3 +296,15 @@ pub fn fix_crc(blob: &mut [u8]) {
         blob[n - 4..].copy_from_slice(&c.to_le_bytes());
     }
 }
+
+/// The golden cases small enough for the default test run (every case but `pusht-full`).
+pub const SMALL_GOLDEN_CASES: [&str; 8] = [
+    "pusht-small",
+    "pusht-variant",
+    "pusht-batchnorm",
+    "obs3-h32-k3",
+    "nonsquare-crop",
+    "no-crop",
+    "two-level",
+    "noclip-ddim5",
+];

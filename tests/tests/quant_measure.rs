@@ -13,17 +13,6 @@ use wrist_convert::quant::WeightType;
 use wrist_convert::{convert_dir, rollout, verify, AlignedBytes, ConvertOptions};
 use wrist_tests::{expected, materialize, max_abs_diff};
 
-const ALL: &[&str] = &[
-    "pusht-small",
-    "pusht-variant",
-    "pusht-batchnorm",
-    "obs3-h32-k3",
-    "nonsquare-crop",
-    "no-crop",
-    "two-level",
-    "noclip-ddim5",
-];
-
 fn parse_set(s: &str) -> (Vec<String>, Vec<String>, usize) {
     let (mut k32, mut k16, mut min) = (Vec::new(), Vec::new(), 0);
     for item in s.split('/').filter(|x| !x.is_empty()) {
@@ -47,7 +36,10 @@ fn parse_set(s: &str) -> (Vec<String>, Vec<String>, usize) {
 fn measure() {
     let cases: Vec<String> = match std::env::var("CASES") {
         Ok(c) if !c.is_empty() => c.split(',').map(String::from).collect(),
-        _ => ALL.iter().map(|s| s.to_string()).collect(),
+        _ => wrist_tests::SMALL_GOLDEN_CASES
+            .iter()
+            .map(|s| s.to_string())
+            .collect(),
     };
     let w = if std::env::var("W").as_deref() == Ok("f16") {
         WeightType::F16

@@ -163,17 +163,6 @@ fn stage_overrides_choose_each_weights_type() {
     assert_eq!(seen, layer_weights.len());
 }
 
-const GOLDEN_CASES: [&str; 8] = [
-    "pusht-small",
-    "pusht-variant",
-    "pusht-batchnorm",
-    "obs3-h32-k3",
-    "nonsquare-crop",
-    "no-crop",
-    "two-level",
-    "noclip-ddim5",
-];
-
 /// Max abs action error (px) against LeRobot's reference of the golden rollout of `case`,
 /// converted with `opts` (its ddim_steps taken from the case).
 fn action_error_vs_lerobot(case: &str, opts: ConvertOptions) -> f64 {
@@ -203,7 +192,7 @@ fn action_error_vs_lerobot(case: &str, opts: ConvertOptions) -> f64 {
 /// not a fitted one.
 #[test]
 fn f16_preset_within_half_pixel_of_lerobot_on_every_case() {
-    for case in GOLDEN_CASES {
+    for case in wrist_tests::SMALL_GOLDEN_CASES {
         let err = action_error_vs_lerobot(
             case,
             ConvertOptions {
@@ -225,7 +214,7 @@ fn f16_preset_within_half_pixel_of_lerobot_on_every_case() {
 /// Push-T size the same option measures 7.10 px where all-i8 measures 4.20 px (README).
 #[test]
 fn i8_preset_within_five_pixels_of_lerobot_on_every_case() {
-    for case in GOLDEN_CASES {
+    for case in wrist_tests::SMALL_GOLDEN_CASES {
         let err = action_error_vs_lerobot(
             case,
             ConvertOptions {
