@@ -29,6 +29,7 @@
 #![forbid(unsafe_code)]
 
 use crate::config::{trunk_sides, ModelConfig, LAYER_CHANNELS, MAX_LEVELS};
+use crate::kernels::padded::padded_len;
 use crate::planner::{
     self, disjoint_mut, Graph, Kind, OpLabel, Phase, Stage, Tid, MAX_TENSORS, NONE,
 };
@@ -42,6 +43,11 @@ pub struct EncBlockIds {
     pub o: Tid,
     /// Downsample projection of the identity ([`NONE`] without one).
     pub d: Tid,
+    /// conv1's zero-padded copy of the block input (op-local scratch of
+    /// [`crate::kernels::padded`]).
+    pub px: Tid,
+    /// conv2's zero-padded copy of `h` (op-local scratch).
+    pub ph: Tid,
 }
 
 /// The encoder's tensors.
@@ -157,16 +163,28 @@ fn encoder_graph(g: &mut Graph, cfg: &ModelConfig) -> EncoderIds {
         h: NONE,
         o: NONE,
         d: NONE,
+        px: NONE,
+        ph: NONE,
     }; 8];
+    let mut cin = 64;
     for (layer, &c) in LAYER_CHANNELS.iter().enumerate() {
-        let n = c * sh[layer + 2] * sw[layer + 2];
+        let (ho, wo) = (sh[layer + 2], sw[layer + 2]);
+        let n = c * ho * wo;
         for b in 0..2 {
             let (la, bb) = (layer as u8 + 1, b as u8);
+            // block input sides (the previous layer's, or the pool's)
+            let (hi, wi) = if b == 0 {
+                (sh[layer + 1], sw[layer + 1])
+            } else {
+                (ho, wo)
+            };
             enc_op(g, Stage::Layer, la, bb, Kind::Conv1NormRelu);
             g.use_(x);
+            let px = g.def(padded_len(if b == 0 { cin } else { c }, hi, wi, 1));
             let h = g.def(n);
             enc_op(g, Stage::Layer, la, bb, Kind::Conv2Norm);
             g.use_(h);
+            let ph = g.def(padded_len(c, ho, wo, 1));
             let o = g.def(n);
             let d = if b == 0 && layer > 0 {
                 enc_op(g, Stage::Layer, la, bb, Kind::DownsampleAddRelu);
@@ -179,9 +197,10 @@ fn encoder_graph(g: &mut Graph, cfg: &ModelConfig) -> EncoderIds {
                 g.use_(o);
                 NONE
             };
-            blocks[layer * 2 + b] = EncBlockIds { h, o, d };
+            blocks[layer * 2 + b] = EncBlockIds { h, o, d, px, ph };
             x = o;
         }
+        cin = c;
     }
     let k = cfg.encoder.num_keypoints as usize;
     enc_op(g, Stage::Softmax, X, X, Kind::KeypointConv);
@@ -561,7 +580,7 @@ mod tests {
         let c = cfg(&[32, 64, 128, 256], 96, 96, Some((84, 84)), 32);
         let mg = model_graph(&c);
         // the most any config needs (4 levels of distinct widths, action_dim ≠ down_dims[0])
-        assert_eq!((mg.graph.tensors().len(), mg.graph.ops().len()), (89, 108));
+        assert_eq!((mg.graph.tensors().len(), mg.graph.ops().len()), (105, 108));
         assert!(mg.graph.tensors().len() <= planner::MAX_TENSORS);
         assert!(mg.graph.ops().len() <= planner::MAX_OPS);
         check(&c);

@@ -9,6 +9,7 @@ use crate::config::{
 };
 use crate::error::Error;
 use crate::kernels::conv2d::Conv2dShape;
+use crate::kernels::padded::{self, conv3x3_padded};
 use crate::kernels::{conv2d, exp_shift_sum, group_norm, linear, max_pool2d_3x3s2p1, relu_inplace};
 use crate::normalize::normalize;
 use crate::tname;
@@ -71,12 +72,23 @@ impl<'a> ConvNorm<'a> {
         })
     }
 
-    /// conv → norm, into `y`; returns the output (h, w).
-    fn run(&self, x: &[f32], h: usize, w: usize, y: &mut [f32]) -> (usize, usize) {
+    /// conv → norm, into `y`; returns the output (h, w). A 3×3 conv goes through the padded
+    /// kernel when the plan gave it a `scratch` buffer.
+    fn run(
+        &self,
+        x: &[f32],
+        h: usize,
+        w: usize,
+        scratch: Option<&mut [f32]>,
+        y: &mut [f32],
+    ) -> (usize, usize) {
         let s = Conv2dShape { h, w, ..self.shape };
         let (ho, wo) = s.out_hw();
         let y = &mut y[..s.out_len()];
-        conv2d(x, s, &self.w, self.b, y);
+        match scratch {
+            Some(sc) if padded::handles(&s) => conv3x3_padded(x, s, &self.w, self.b, sc, y),
+            _ => conv2d(x, s, &self.w, self.b, y),
+        }
         if let Some((g, b)) = self.gn {
             group_norm(y, s.cout, backbone_groups(s.cout), g, b, NORM_EPS);
         }
@@ -232,7 +244,7 @@ impl<'a> Encoder<'a> {
 
         // Stem: conv 7×7/2 → norm → ReLU → maxpool 3×3/2.
         let [img, a] = plan.bufs(work, [ids.img, ids.stem]);
-        let (h1, w1) = self.stem.run(&img[..IMAGE_CHANNELS * eh * ew], eh, ew, a);
+        let (h1, w1) = self.stem.run(&img[..IMAGE_CHANNELS * eh * ew], eh, ew, None, a);
         relu_inplace(&mut a[..64 * h1 * w1]);
         let (hp, wp) = ((h1 - 1) / 2 + 1, (w1 - 1) / 2 + 1);
         let [a, p] = plan.bufs(work, [ids.stem, ids.pool]);
@@ -243,17 +255,17 @@ impl<'a> Encoder<'a> {
         let (mut hh, mut ww, mut ch) = (hp, wp, 64usize);
         for (blk, bi) in self.blocks.iter().zip(&ids.blocks) {
             let cout = blk.conv1.shape.cout;
-            let [xb, h] = plan.bufs(work, [x, bi.h]);
-            let (h2, w2) = blk.conv1.run(&xb[..ch * hh * ww], hh, ww, h);
+            let [xb, h, px] = plan.bufs(work, [x, bi.h, bi.px]);
+            let (h2, w2) = blk.conv1.run(&xb[..ch * hh * ww], hh, ww, Some(px), h);
             let n = cout * h2 * w2;
             relu_inplace(&mut h[..n]);
-            let [h, o] = plan.bufs(work, [bi.h, bi.o]);
-            blk.conv2.run(&h[..n], h2, w2, o);
+            let [h, o, ph] = plan.bufs(work, [bi.h, bi.o, bi.ph]);
+            blk.conv2.run(&h[..n], h2, w2, Some(ph), o);
             let [xb, o, d] = plan.bufs(work, [x, bi.o, bi.d]);
             let xin = &xb[..ch * hh * ww];
             match &blk.downsample {
                 Some(ds) => {
-                    ds.run(xin, hh, ww, d);
+                    ds.run(xin, hh, ww, None, d);
                     for (ov, dv) in o[..n].iter_mut().zip(&d[..n]) {
                         *ov += *dv;
                     }

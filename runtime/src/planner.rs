@@ -10,7 +10,7 @@
 
 use core::fmt;
 
-/// Most tensors one graph may hold (the model graph has at most 89: 4 UNet levels).
+/// Most tensors one graph may hold (the model graph has at most 105: 4 UNet levels).
 pub const MAX_TENSORS: usize = 112;
 /// Most ops one graph may hold (the model graph has at most 108: 4 UNet levels).
 pub const MAX_OPS: usize = 128;

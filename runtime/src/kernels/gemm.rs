@@ -388,9 +388,43 @@ struct Tile<'t, E, V> {
     eps: &'t [Epilogue<V>; 4],
 }
 
+/// The tile menus: `small` for 4 accumulators (AVX2, portable), `large` for 16 (AVX-512).
+macro_rules! tile_menu {
+    (@arms $n:ident, $nr:ident, $np:ident, $s:ident, $c:ident, $t:ident, $y:ident, $S:ident,
+     $E:ident, $ST:ident; $($npv:literal $r:literal: $($p:literal)*;)*) => {
+        match ($np, $nr, $n) {
+            $($(($npv, $r, $p) => tile::<$S, $E, $p, $r, $npv, $ST>($s, $c, $t, $y),)*)*
+            _ => tile::<$S, $E, 1, 1, 1, $ST>($s, $c, $t, $y),
+        }
+    };
+    (small, $($a:ident),*) => {
+        tile_menu!(@arms $($a),*;
+            1 1: 2 3 4;
+            1 2: 1 2;
+            1 3: 1;
+            1 4: 1;
+            2 1: 1 2;
+            4 1: 1;
+        )
+    };
+    (large, $($a:ident),*) => {
+        tile_menu!(@arms $($a),*;
+            1 1: 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16;
+            1 2: 1 2 3 4 5 6 7 8;
+            1 3: 1 2 3 4 5;
+            1 4: 1 2 3 4;
+            2 1: 1 2 3 4 5 6 7 8;
+            4 1: 1 2 3 4;
+        )
+    };
+}
+
 /// [`tile`] with the run length `n`, row count `nr` and panel count `np` as constants
-/// (n·nr·np ≤ 16).
+/// (n·nr·np ≤ PMAX). Only the menu that fits the register budget is named (a named tile is
+/// compiled even where no input could select it; the `if` on the constant is resolved before
+/// code generation).
 #[inline(always)]
+#[allow(clippy::too_many_arguments)]
 fn tile_n<S: Simd, E: Elem, const PMAX: usize, const ST: usize>(
     n: usize,
     nr: usize,
@@ -400,25 +434,11 @@ fn tile_n<S: Simd, E: Elem, const PMAX: usize, const ST: usize>(
     t: &Tile<'_, E, S::V>,
     y: &mut [f32],
 ) {
-    macro_rules! arms {
-        ($($np:literal $r:literal: $($p:literal)*;)*) => {
-            match (np, nr, n) {
-                // arms beyond the register budget are constant-false: never compiled
-                $($(($np, $r, $p) if $p * $r * $np <= PMAX => {
-                    tile::<S, E, $p, $r, $np, ST>(s, c, t, y)
-                })*)*
-                _ => tile::<S, E, 1, 1, 1, ST>(s, c, t, y),
-            }
-        };
+    if PMAX >= 16 {
+        tile_menu!(large, n, nr, np, s, c, t, y, S, E, ST)
+    } else {
+        tile_menu!(small, n, nr, np, s, c, t, y, S, E, ST)
     }
-    arms!(
-        1 1: 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16;
-        1 2: 1 2 3 4 5 6 7 8;
-        1 3: 1 2 3 4 5;
-        1 4: 1 2 3 4;
-        2 1: 1 2 3 4 5 6 7 8;
-        4 1: 1 2 3 4;
-    )
 }
 
 /// Copies a short row segment (≤ 64 values) in 8-value blocks, inline (a `copy_from_slice` of

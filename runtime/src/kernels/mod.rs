@@ -15,6 +15,7 @@ pub mod conv2d;
 pub mod gemm;
 pub mod linear;
 pub mod norm;
+pub mod padded;
 pub mod pool;
 #[cfg(target_arch = "x86_64")]
 mod x86_avx2;
@@ -29,6 +30,7 @@ pub use gemm::set_path;
 pub use gemm::{path, Path};
 pub use linear::linear;
 pub use norm::group_norm;
+pub use padded::conv3x3_padded;
 pub use pool::max_pool2d_3x3s2p1;
 
 #[cfg(test)]

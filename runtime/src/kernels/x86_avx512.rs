@@ -6,6 +6,8 @@
 #![allow(unsafe_code)]
 
 use super::gemm::{conv_any, Call, Simd, LANES};
+use super::padded::{conv_padded_any, PGeom};
+use crate::weights::Weights;
 use core::arch::x86_64::*;
 
 /// Proof that AVX-512F (and FMA/F16C, implied by every AVX-512 CPU) is available.
@@ -40,6 +42,19 @@ impl Avx512 {
         unsafe { conv_impl(self, c, y) }
     }
 
+    /// A padded 3×3 convolution (see [`super::padded`]).
+    pub fn conv3x3_padded(
+        self,
+        xp: &[f32],
+        g: &PGeom,
+        w: &Weights<'_>,
+        b: Option<&[f32]>,
+        y: &mut [f32],
+    ) {
+        // SAFETY: as in `conv`.
+        unsafe { padded_impl(self, xp, g, w, b, y) }
+    }
+
     /// Mish over a slice, in place.
     pub fn mish(self, x: &mut [f32]) {
         // SAFETY: as in `conv`.
@@ -70,6 +85,11 @@ impl Avx512 {
 #[target_feature(enable = "avx512f")]
 fn conv_impl(t: Avx512, c: &Call<'_>, y: &mut [f32]) {
     conv_any::<Avx512, 16>(t, c, y)
+}
+
+#[target_feature(enable = "avx512f")]
+fn padded_impl(t: Avx512, xp: &[f32], g: &PGeom, w: &Weights<'_>, b: Option<&[f32]>, y: &mut [f32]) {
+    conv_padded_any::<Avx512>(t, xp, g, w, b, y)
 }
 
 #[target_feature(enable = "avx512f")]
