@@ -53,17 +53,49 @@ pub trait Simd: Copy {
     fn stage(self, dst: &mut [f32], src: &[f32]) {
         stage(dst, src)
     }
+    /// One tile of the padded 3×3 kernel ([`super::padded::Ctx::tile`]). An instruction set
+    /// may compile each tile as its own function (register allocation per tile).
+    #[inline(always)]
+    fn padded_tile<E: Elem, const R: usize, const P: usize, const NP: usize, const ST: usize>(
+        self,
+        ctx: &super::padded::Ctx<'_, Self>,
+        w: [&[E]; 3],
+        p: usize,
+        line: &super::padded::Line,
+        j0: usize,
+        y: &mut [f32],
+    ) {
+        ctx.tile::<E, R, P, NP, ST>(w, p, line, j0, y)
+    }
 }
 
 /// A stored weight element type.
 pub trait Elem: Copy {
     /// Loads one panel row of 16 weights as f32.
     fn load<S: Simd>(s: S, w: &[Self; LANES]) -> S::V;
+    /// The concrete type of three panel slices (for code written per stored type).
+    fn typed(w: [&[Self]; 3]) -> Typed3<'_>;
 }
+
+/// Three panel slices of one concrete stored type.
+#[derive(Clone, Copy, Debug)]
+pub enum Typed3<'a> {
+    /// f32.
+    F32([&'a [f32]; 3]),
+    /// f16 bits.
+    F16([&'a [u16]; 3]),
+    /// i8.
+    I8([&'a [i8]; 3]),
+}
+
 impl Elem for f32 {
     #[inline(always)]
     fn load<S: Simd>(s: S, w: &[f32; LANES]) -> S::V {
         s.load(w)
+    }
+    #[inline(always)]
+    fn typed(w: [&[f32]; 3]) -> Typed3<'_> {
+        Typed3::F32(w)
     }
 }
 impl Elem for u16 {
@@ -71,11 +103,19 @@ impl Elem for u16 {
     fn load<S: Simd>(s: S, w: &[u16; LANES]) -> S::V {
         s.load_f16(w)
     }
+    #[inline(always)]
+    fn typed(w: [&[u16]; 3]) -> Typed3<'_> {
+        Typed3::F16(w)
+    }
 }
 impl Elem for i8 {
     #[inline(always)]
     fn load<S: Simd>(s: S, w: &[i8; LANES]) -> S::V {
         s.load_i8(w)
+    }
+    #[inline(always)]
+    fn typed(w: [&[i8]; 3]) -> Typed3<'_> {
+        Typed3::I8(w)
     }
 }
 

@@ -135,10 +135,16 @@ pub struct PGeom {
     pub cout: usize,
 }
 
-/// Run lengths the tiles are instantiated for, with two panels per tile (≤ 24 accumulators).
-const MENU2: [usize; 4] = [4, 6, 8, 12];
-/// ... and with one panel (an odd panel count's last panel).
-const MENU1: [usize; 3] = [4, 8, 16];
+/// Run lengths the tiles are instantiated for: with three panels per tile (18 accumulators
+/// at most: with the 3 weight vectors and the broadcasts in flight they stay in the 32
+/// registers — 3 × 8 spilled and ran no faster than 2 × 6), two, and one (a panel count's
+/// last panels). Measured on 21×21 … 3×3 maps on the AVX-512 Xeon this was tuned on: 3 panels ×
+/// 6 positions 72–93 GMAC/s, 2 × 12 53.
+const MENU3: [usize; 2] = [4, 6];
+/// See [`MENU3`].
+const MENU2: [usize; 3] = [4, 6, 8];
+/// See [`MENU3`].
+const MENU1: [usize; 3] = [4, 8, 12];
 
 /// The run length from `menu` that computes the fewest positions for lines of `len` outputs
 /// (each line is cut into runs of `p`, the last one as short as the menu allows); ties go to the
@@ -187,12 +193,15 @@ pub fn conv_padded_any<S: Simd>(
 /// One line of outputs: `len` positions, the first reading the input at `base`; position `j`
 /// is output `(oy, ox)` = `flat ? divmod(q0 + j, pitch) : (row, j)`.
 #[derive(Clone, Copy)]
-struct Line {
-    base: usize,
-    len: usize,
+pub struct Line {
+    /// Input offset of position 0.
+    pub base: usize,
+    /// Positions.
+    pub len: usize,
     /// Flat stride-1 line (positions cross row ends) or one output row.
-    flat: bool,
-    row: usize,
+    pub flat: bool,
+    /// The output row (row lines).
+    pub row: usize,
 }
 
 #[inline(always)]
@@ -221,13 +230,41 @@ fn conv_padded<S: Simd, E: Elem>(
         scale,
         bias,
     };
+    // A 3×3 output map is one tile per panel pair: each weight is read once, no position is
+    // wasted (its flat line would be 13 positions, 9 of them outputs, in 3 runs re-reading the
+    // weights; layer 4's are 4.7–9.4 MB and come from beyond the L2).
+    if g.ho == 3 && g.wo == 3 {
+        let line = Line {
+            base: 0,
+            len: 3,
+            flat: false,
+            row: 0,
+        };
+        let mut p = 0;
+        while p < panels {
+            let np = (panels - p).min(2);
+            let wps: [&[E]; 3] = core::array::from_fn(|k| {
+                let q = p + k.min(np - 1);
+                &w[q * red..(q + 1) * red]
+            });
+            ctx.tile_n(np, 3, 3, wps, p, &line, 0, y);
+            p += np;
+        }
+        return;
+    }
     let mut p = 0;
     while p < panels {
-        let np = if panels - p >= 2 { 2 } else { 1 };
-        let menu: &[usize] = if np == 2 { &MENU2 } else { &MENU1 };
+        let np = (panels - p).min(3);
+        let menu: &[usize] = match np {
+            3 => &MENU3,
+            2 => &MENU2,
+            _ => &MENU1,
+        };
         let run = pick(menu, llen);
-        let wp0 = &w[p * red..(p + 1) * red];
-        let wp1 = &w[(p + np - 1) * red..(p + np) * red];
+        let wps: [&[E]; 3] = core::array::from_fn(|k| {
+            let q = p + k.min(np - 1);
+            &w[q * red..(q + 1) * red]
+        });
         for l in 0..lines {
             let line = Line {
                 base: if flat { 0 } else { l * 2 * g.pitch },
@@ -239,7 +276,7 @@ fn conv_padded<S: Simd, E: Elem>(
             while j0 < line.len {
                 let left = line.len - j0;
                 let n = if left >= run { run } else { fit(menu, left) };
-                ctx.tile_n(np, n, [wp0, wp1], p, &line, j0, y);
+                ctx.tile_n(np, 1, n, wps, p, &line, j0, y);
                 j0 += n;
             }
         }
@@ -247,12 +284,18 @@ fn conv_padded<S: Simd, E: Elem>(
     }
 }
 
-struct Ctx<'c, S> {
-    s: S,
-    xp: &'c [f32],
-    g: &'c PGeom,
-    scale: Option<&'c [f32]>,
-    bias: Option<&'c [f32]>,
+/// What every tile of one call shares.
+pub struct Ctx<'c, S> {
+    /// The instruction set.
+    pub s: S,
+    /// The padded input.
+    pub xp: &'c [f32],
+    /// Geometry.
+    pub g: &'c PGeom,
+    /// i8 scales (per output channel, whole panels).
+    pub scale: Option<&'c [f32]>,
+    /// Bias.
+    pub bias: Option<&'c [f32]>,
 }
 
 impl<S: Simd> Ctx<'_, S> {
@@ -261,40 +304,45 @@ impl<S: Simd> Ctx<'_, S> {
     fn tile_n<E: Elem>(
         &self,
         np: usize,
+        rows: usize,
         n: usize,
-        w: [&[E]; 2],
+        w: [&[E]; 3],
         p: usize,
         line: &Line,
         j0: usize,
         y: &mut [f32],
     ) {
-        let st = self.g.stride;
+        let (s, st) = (self.s, self.g.stride);
         macro_rules! go {
-            ($np:literal, $p:literal) => {
+            ($np:literal, $r:literal, $p:literal) => {
                 if st == 1 {
-                    self.tile::<E, $p, $np, 1>(w, p, line, j0, y)
+                    s.padded_tile::<E, $r, $p, $np, 1>(self, w, p, line, j0, y)
                 } else {
-                    self.tile::<E, $p, $np, 2>(w, p, line, j0, y)
+                    s.padded_tile::<E, $r, $p, $np, 2>(self, w, p, line, j0, y)
                 }
             };
         }
-        match (np, n) {
-            (2, 4) => go!(2, 4),
-            (2, 6) => go!(2, 6),
-            (2, 8) => go!(2, 8),
-            (2, 12) => go!(2, 12),
-            (1, 4) => go!(1, 4),
-            (1, 8) => go!(1, 8),
-            _ => go!(1, 16),
+        match (np, rows, n) {
+            (2, 3, _) => go!(2, 3, 3),
+            (1, 3, _) => go!(1, 3, 3),
+            (3, _, 4) => go!(3, 1, 4),
+            (3, _, _) => go!(3, 1, 6),
+            (2, _, 4) => go!(2, 1, 4),
+            (2, _, 6) => go!(2, 1, 6),
+            (2, _, _) => go!(2, 1, 8),
+            (1, _, 4) => go!(1, 1, 4),
+            (1, _, 8) => go!(1, 1, 8),
+            _ => go!(1, 1, 12),
         }
     }
 
-    /// Positions j0..j0+P of `line` for panels p..p+NP: accumulate over (ci, ky, kx), then
-    /// scale/bias and store the positions that are real outputs.
+    /// Positions j0..j0+P of `line` (and of the R − 1 output rows below it: R > 1 only for a
+    /// row line) for panels p..p+NP: accumulate over (ci, ky, kx), then scale/bias and store
+    /// the positions that are real outputs.
     #[inline(always)]
-    fn tile<E: Elem, const P: usize, const NP: usize, const ST: usize>(
+    pub fn tile<E: Elem, const R: usize, const P: usize, const NP: usize, const ST: usize>(
         &self,
-        w: [&[E]; 2],
+        w: [&[E]; 3],
         p: usize,
         line: &Line,
         j0: usize,
@@ -303,12 +351,15 @@ impl<S: Simd> Ctx<'_, S> {
         let (s, g) = (self.s, self.g);
         let span = (P - 1) * ST + 3;
         let base = line.base + j0 * ST;
-        let mut acc = [[s.zero(); P]; NP];
+        let mut acc = [[[s.zero(); P]; R]; NP];
         const KK: usize = 3 * LANES;
         for ci in 0..g.cin {
             for ky in 0..3 {
                 let o = base + ci * g.plane + ky * g.pitch;
-                let row = &self.xp[o..o + span];
+                let rows: [&[f32]; R] = core::array::from_fn(|r| {
+                    let o = o + r * ST * g.pitch;
+                    &self.xp[o..o + span]
+                });
                 let r = (ci * 3 + ky) * KK;
                 let wr: [&[E]; NP] = core::array::from_fn(|k| &w[k][r..r + KK]);
                 for kx in 0..3 {
@@ -320,16 +371,42 @@ impl<S: Simd> Ctx<'_, S> {
                                 .expect("16 lanes"),
                         )
                     });
-                    for j in 0..P {
-                        let xb = s.splat(row[kx + j * ST]);
-                        for k in 0..NP {
-                            acc[k][j] = s.fma(wv[k], xb, acc[k][j]);
+                    for (rr, row) in rows.iter().enumerate() {
+                        for j in 0..P {
+                            let xb = s.splat(row[kx + j * ST]);
+                            for k in 0..NP {
+                                acc[k][rr][j] = s.fma(wv[k], xb, acc[k][rr][j]);
+                            }
                         }
                     }
                 }
             }
         }
-        // epilogue
+        let mut sums = [[[[0.0f32; LANES]; P]; R]; NP];
+        for k in 0..NP {
+            for r in 0..R {
+                for j in 0..P {
+                    s.store(acc[k][r][j], &mut sums[k][r][j]);
+                }
+            }
+        }
+        self.finish::<R, P, NP>(&sums, p, line, j0, y);
+    }
+
+    /// A tile's epilogue: sum·scale + bias for panels p..p+NP, stored at the positions that
+    /// are real outputs. The sums come through memory: a reference to the accumulators
+    /// themselves let them escape, and the compiler then stored every accumulator back to the
+    /// stack after each FMA.
+    #[inline(always)]
+    pub fn finish<const R: usize, const P: usize, const NP: usize>(
+        &self,
+        acc: &[[[[f32; LANES]; P]; R]; NP],
+        p: usize,
+        line: &Line,
+        j0: usize,
+        y: &mut [f32],
+    ) {
+        let (s, g) = (self.s, self.g);
         let hw = g.ho * g.wo;
         let mut tmp = [0.0f32; LANES];
         for (k, acc) in acc.iter().enumerate() {
@@ -346,22 +423,23 @@ impl<S: Simd> Ctx<'_, S> {
                     .expect("16 scales");
                 s.load(a)
             });
-            for (j, a) in acc.iter().enumerate() {
-                let jj = j0 + j;
+            for (j, a) in acc.iter().flat_map(|r| r.iter()).enumerate() {
+                let (rr, jj) = (j / P, j0 + j % P);
                 if jj >= line.len {
                     continue;
                 }
                 let (oy, ox) = if line.flat {
                     (jj / g.pitch, jj % g.pitch)
                 } else {
-                    (line.row, jj)
+                    (line.row + rr, jj)
                 };
                 if ox >= g.wo || oy >= g.ho {
                     continue;
                 }
+                let a = s.load(a);
                 let v = match sc {
-                    Some(sc) => s.fma(*a, sc, bias),
-                    None => s.add(*a, bias),
+                    Some(sc) => s.fma(a, sc, bias),
+                    None => s.add(a, bias),
                 };
                 s.store(v, &mut tmp);
                 let q = pk * LANES * hw + oy * g.wo + ox;
@@ -381,13 +459,13 @@ mod tests {
     #[test]
     fn menu_choice_minimises_computed_positions() {
         assert_eq!(pick(&MENU2, 8), 8);
-        assert_eq!(pick(&MENU2, 12), 12);
-        // 21-wide flat line of a 21×21 map: 461 positions
-        let l = 20 * 23 + 21;
-        let p = pick(&MENU2, l);
-        assert!(MENU2.contains(&p));
-        assert_eq!(fit(&MENU2, 5), 6);
-        assert_eq!(fit(&MENU1, 9), 16);
+        assert_eq!(pick(&MENU3, 12), 6);
+        // flat line of a 6×6 map: 5·8 + 6 = 46 positions: 7 runs of 6 + one of 4
+        assert_eq!(pick(&MENU3, 46), 6);
+        // 3×3 map: 13 positions, 8 + 6 computed with two panels
+        assert_eq!(pick(&MENU2, 13), 8);
+        assert_eq!(fit(&MENU3, 5), 6);
+        assert_eq!(fit(&MENU1, 9), 12);
     }
 
     #[test]
@@ -401,6 +479,8 @@ mod tests {
             (6, 1, 1, 32),
             (3, 2, 5, 16),
             (7, 21, 21, 64),
+            (3, 6, 6, 48),
+            (2, 5, 6, 17),
         ] {
             for stride in [1, 2] {
                 let s = Conv2dShape {

@@ -5,8 +5,8 @@
 //! instructions (compile-time target feature, or runtime detection with `std`).
 #![allow(unsafe_code)]
 
-use super::gemm::{conv_any, Call, Simd, LANES};
-use super::padded::{conv_padded_any, PGeom};
+use super::gemm::{conv_any, Call, Elem, Simd, Typed3, LANES};
+use super::padded::{conv_padded_any, Ctx, Line, PGeom};
 use crate::weights::Weights;
 use core::arch::x86_64::*;
 
@@ -92,6 +92,98 @@ fn padded_impl(t: Avx512, xp: &[f32], g: &PGeom, w: &Weights<'_>, b: Option<&[f3
     conv_padded_any::<Avx512>(t, xp, g, w, b, y)
 }
 
+/// A stored weight type, loaded from a raw pointer.
+trait RawElem: Copy {
+    /// 16 weights from `p` as f32.
+    ///
+    /// # Safety
+    /// AVX-512F is available and `p` points at 16 readable elements.
+    unsafe fn ld(p: *const Self) -> __m512;
+}
+impl RawElem for f32 {
+    #[inline(always)]
+    unsafe fn ld(p: *const f32) -> __m512 {
+        // SAFETY: per the contract.
+        unsafe { _mm512_loadu_ps(p) }
+    }
+}
+impl RawElem for u16 {
+    #[inline(always)]
+    unsafe fn ld(p: *const u16) -> __m512 {
+        // SAFETY: per the contract (16 u16 = 32 bytes).
+        unsafe { _mm512_cvtph_ps(_mm256_loadu_si256(p as *const __m256i)) }
+    }
+}
+impl RawElem for i8 {
+    #[inline(always)]
+    unsafe fn ld(p: *const i8) -> __m512 {
+        // SAFETY: per the contract (16 bytes).
+        unsafe { _mm512_cvtepi32_ps(_mm512_cvtepi8_epi32(_mm_loadu_si128(p as *const __m128i))) }
+    }
+}
+
+/// One tile of the padded 3×3 kernel ([`super::padded::Ctx::tile`], same arithmetic in the
+/// same order), as its own function with raw-pointer loads after one bounds check: written
+/// through slices, the accumulators were stored back to the stack after every FMA (the
+/// bounds-check exits kept them in memory), at a third of the speed.
+#[target_feature(enable = "avx512f")]
+#[inline(never)]
+fn padded_tile_impl<W: RawElem, const R: usize, const P: usize, const NP: usize, const ST: usize>(
+    ctx: &Ctx<'_, Avx512>,
+    w: [&[W]; 3],
+    p: usize,
+    line: &Line,
+    j0: usize,
+    y: &mut [f32],
+) {
+    let g = ctx.g;
+    let span = (P - 1) * ST + 3;
+    let base = line.base + j0 * ST;
+    let red = g.cin * 9 * LANES;
+    // every input read is below `last`, every weight read below `red`
+    let last = base + (g.cin - 1) * g.plane + 2 * g.pitch + (R - 1) * ST * g.pitch + span;
+    assert!(g.cin > 0 && last <= ctx.xp.len(), "padded tile input bounds");
+    for wk in &w[..NP] {
+        assert!(wk.len() >= red, "padded tile weight bounds");
+    }
+    let xp = ctx.xp.as_ptr();
+    let wp: [*const W; NP] = core::array::from_fn(|k| w[k].as_ptr());
+    let mut acc = [[[_mm512_setzero_ps(); P]; R]; NP];
+    for ci in 0..g.cin {
+        for ky in 0..3 {
+            let o = base + ci * g.plane + ky * g.pitch;
+            let r0 = (ci * 3 + ky) * 3 * LANES;
+            for kx in 0..3 {
+                // SAFETY: AVX-512F is available; r0 + kx·16 + 16 ≤ red ≤ len of every panel
+                // slice, and o + r·ST·pitch + kx + j·ST < last ≤ xp.len() (checked above).
+                unsafe {
+                    let wv: [__m512; NP] =
+                        core::array::from_fn(|k| W::ld(wp[k].add(r0 + kx * LANES)));
+                    for r in 0..R {
+                        let xr = xp.add(o + r * ST * g.pitch + kx);
+                        for j in 0..P {
+                            let xb = _mm512_set1_ps(*xr.add(j * ST));
+                            for k in 0..NP {
+                                acc[k][r][j] = _mm512_fmadd_ps(wv[k], xb, acc[k][r][j]);
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+    let mut sums = [[[[0.0f32; LANES]; P]; R]; NP];
+    for k in 0..NP {
+        for r in 0..R {
+            for j in 0..P {
+                // SAFETY: AVX-512F is available; the target is 16 writable f32.
+                unsafe { _mm512_storeu_ps(sums[k][r][j].as_mut_ptr(), acc[k][r][j]) };
+            }
+        }
+    }
+    ctx.finish::<R, P, NP>(&sums, p, line, j0, y)
+}
+
 #[target_feature(enable = "avx512f")]
 fn mish_impl(x: &mut [f32]) {
     super::act::mish_portable(x)
@@ -162,6 +254,25 @@ impl Simd for Avx512 {
                 _mm512_mask_storeu_ps(dst.as_mut_ptr().add(i), k, v);
             }
             i += LANES;
+        }
+    }
+    #[inline(always)]
+    fn padded_tile<E: Elem, const R: usize, const P: usize, const NP: usize, const ST: usize>(
+        self,
+        ctx: &Ctx<'_, Self>,
+        w: [&[E]; 3],
+        p: usize,
+        line: &Line,
+        j0: usize,
+        y: &mut [f32],
+    ) {
+        // SAFETY: the token exists only where AVX-512F is available.
+        unsafe {
+            match E::typed(w) {
+                Typed3::F32(w) => padded_tile_impl::<f32, R, P, NP, ST>(ctx, w, p, line, j0, y),
+                Typed3::F16(w) => padded_tile_impl::<u16, R, P, NP, ST>(ctx, w, p, line, j0, y),
+                Typed3::I8(w) => padded_tile_impl::<i8, R, P, NP, ST>(ctx, w, p, line, j0, y),
+            }
         }
     }
     #[inline(always)]
