@@ -244,7 +244,9 @@ impl<'a> Encoder<'a> {
 
         // Stem: conv 7×7/2 → norm → ReLU → maxpool 3×3/2.
         let [img, a] = plan.bufs(work, [ids.img, ids.stem]);
-        let (h1, w1) = self.stem.run(&img[..IMAGE_CHANNELS * eh * ew], eh, ew, None, a);
+        let (h1, w1) = self
+            .stem
+            .run(&img[..IMAGE_CHANNELS * eh * ew], eh, ew, None, a);
         relu_inplace(&mut a[..64 * h1 * w1]);
         let (hp, wp) = ((h1 - 1) / 2 + 1, (w1 - 1) / 2 + 1);
         let [a, p] = plan.bufs(work, [ids.stem, ids.pool]);

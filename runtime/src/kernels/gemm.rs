@@ -577,14 +577,26 @@ fn tile<S: Simd, E: Elem, const P: usize, const R: usize, const NP: usize, const
             }
         }
     }
+    // The sums go through memory before the epilogue: iterating over the accumulators by
+    // reference let them escape, and the compiler then stored each one back to the stack
+    // after every FMA of the loop above.
+    let mut sums = [[[[0.0f32; LANES]; P]; R]; NP];
+    for k in 0..NP {
+        for r in 0..R {
+            for j in 0..P {
+                s.store(acc[k][r][j], &mut sums[k][r][j]);
+            }
+        }
+    }
     let mut tmp = [0.0f32; LANES];
-    for (k, acc) in acc.iter().enumerate() {
+    for (k, acc) in sums.iter().enumerate() {
         let ep = &t.eps[k];
         for (r, acc) in acc.iter().enumerate() {
             for (j, a) in acc.iter().enumerate() {
+                let a = s.load(a);
                 let v = match ep.scale {
-                    Some(sc) => s.fma(*a, sc, ep.bias),
-                    None => s.add(*a, ep.bias),
+                    Some(sc) => s.fma(a, sc, ep.bias),
+                    None => s.add(a, ep.bias),
                 };
                 s.store(v, &mut tmp);
                 let q = (oy + r) * g.wo + ox0 + j;

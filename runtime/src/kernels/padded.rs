@@ -169,7 +169,10 @@ fn pick(menu: &[usize], len: usize) -> usize {
 
 /// The shortest run in `menu` of at least `n` positions.
 fn fit(menu: &[usize], n: usize) -> usize {
-    menu.iter().copied().find(|&m| m >= n).unwrap_or(menu[menu.len() - 1])
+    menu.iter()
+        .copied()
+        .find(|&m| m >= n)
+        .unwrap_or(menu[menu.len() - 1])
 }
 
 /// The padded convolution on one instruction set (called from the `#[target_feature]`

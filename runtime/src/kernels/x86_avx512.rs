@@ -88,7 +88,14 @@ fn conv_impl(t: Avx512, c: &Call<'_>, y: &mut [f32]) {
 }
 
 #[target_feature(enable = "avx512f")]
-fn padded_impl(t: Avx512, xp: &[f32], g: &PGeom, w: &Weights<'_>, b: Option<&[f32]>, y: &mut [f32]) {
+fn padded_impl(
+    t: Avx512,
+    xp: &[f32],
+    g: &PGeom,
+    w: &Weights<'_>,
+    b: Option<&[f32]>,
+    y: &mut [f32],
+) {
     conv_padded_any::<Avx512>(t, xp, g, w, b, y)
 }
 
@@ -128,7 +135,13 @@ impl RawElem for i8 {
 /// bounds-check exits kept them in memory), at a third of the speed.
 #[target_feature(enable = "avx512f")]
 #[inline(never)]
-fn padded_tile_impl<W: RawElem, const R: usize, const P: usize, const NP: usize, const ST: usize>(
+fn padded_tile_impl<
+    W: RawElem,
+    const R: usize,
+    const P: usize,
+    const NP: usize,
+    const ST: usize,
+>(
     ctx: &Ctx<'_, Avx512>,
     w: [&[W]; 3],
     p: usize,
@@ -142,7 +155,10 @@ fn padded_tile_impl<W: RawElem, const R: usize, const P: usize, const NP: usize,
     let red = g.cin * 9 * LANES;
     // every input read is below `last`, every weight read below `red`
     let last = base + (g.cin - 1) * g.plane + 2 * g.pitch + (R - 1) * ST * g.pitch + span;
-    assert!(g.cin > 0 && last <= ctx.xp.len(), "padded tile input bounds");
+    assert!(
+        g.cin > 0 && last <= ctx.xp.len(),
+        "padded tile input bounds"
+    );
     for wk in &w[..NP] {
         assert!(wk.len() >= red, "padded tile weight bounds");
     }
