@@ -135,6 +135,8 @@ impl RawElem for i8 {
 /// bounds-check exits kept them in memory), at a third of the speed.
 #[target_feature(enable = "avx512f")]
 #[inline(never)]
+// index loops on purpose: iterators over the accumulators let them escape to memory
+#[allow(clippy::needless_range_loop)]
 fn padded_tile_impl<
     W: RawElem,
     const R: usize,
