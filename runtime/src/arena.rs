@@ -28,8 +28,10 @@
 //! fragmentation).
 #![forbid(unsafe_code)]
 
-use crate::config::{trunk_sides, ModelConfig, LAYER_CHANNELS, MAX_LEVELS};
-use crate::kernels::padded::padded_len;
+use crate::config::{trunk_sides, ModelConfig, LAYER_CHANNELS, MAX_LEVELS, STEM_PAD};
+use crate::kernels::conv1d::conv1d_scratch;
+use crate::kernels::conv2d::Conv2dShape;
+use crate::kernels::padded::{conv2d_scratch_len, padded_len};
 use crate::planner::{
     self, disjoint_mut, Graph, Kind, OpLabel, Phase, Stage, Tid, MAX_TENSORS, NONE,
 };
@@ -48,6 +50,8 @@ pub struct EncBlockIds {
     pub px: Tid,
     /// conv2's zero-padded copy of `h` (op-local scratch).
     pub ph: Tid,
+    /// The downsample's gathered copy of the block input (op-local; [`NONE`] without one).
+    pub pd: Tid,
 }
 
 /// The encoder's tensors.
@@ -79,6 +83,13 @@ pub struct ResIds {
     pub y: Tid,
     /// Residual 1×1 conv output ([`NONE`] when cin == cout).
     pub r: Tid,
+    /// conv1's zero-padded copy of the block input (op-local scratch of
+    /// [`crate::kernels::padded`]).
+    pub p1: Tid,
+    /// conv2's zero-padded copy of `h` (op-local).
+    pub p2: Tid,
+    /// The residual conv's copy of the block input (op-local; [`NONE`] without one).
+    pub pr: Tid,
 }
 
 impl ResIds {
@@ -87,6 +98,9 @@ impl ResIds {
         film: NONE,
         y: NONE,
         r: NONE,
+        p1: NONE,
+        p2: NONE,
+        pr: NONE,
     };
 }
 
@@ -112,6 +126,14 @@ pub struct UnetIds {
     pub fin_f: Tid,
     /// Final 1×1 conv output (A, T).
     pub fin_o: Tid,
+    /// Op-local padded-input scratch of each down level's stride-2 conv.
+    pub pdown: [Tid; MAX_LEVELS],
+    /// Op-local padded-input scratch of each up level's transposed conv.
+    pub pup: [Tid; MAX_LEVELS],
+    /// Op-local scratch of the final Conv1dBlock.
+    pub pfin_f: Tid,
+    /// Op-local scratch of the final 1×1 conv.
+    pub pfin_o: Tid,
 }
 
 /// The model's execution order (one encoder run, then one UNet call) and its tensor ids.
@@ -151,7 +173,8 @@ fn encoder_graph(g: &mut Graph, cfg: &ModelConfig) -> EncoderIds {
     let (eh, ew) = cfg.image.encoder_hw();
     let (sh, sw) = (trunk_sides(eh), trunk_sides(ew));
     enc_op(g, Stage::Input, X, X, Kind::NormaliseCrop);
-    let img = g.def(3 * eh * ew);
+    // written with the stem's zero border (the stem conv reads it in place)
+    let img = g.def(padded_len(3, eh, ew, STEM_PAD));
     enc_op(g, Stage::Stem, X, X, Kind::ConvNormRelu);
     g.use_(img);
     let stem = g.def(64 * sh[0] * sw[0]);
@@ -165,6 +188,7 @@ fn encoder_graph(g: &mut Graph, cfg: &ModelConfig) -> EncoderIds {
         d: NONE,
         px: NONE,
         ph: NONE,
+        pd: NONE,
     }; 8];
     let mut cin = 64;
     for (layer, &c) in LAYER_CHANNELS.iter().enumerate() {
@@ -178,26 +202,47 @@ fn encoder_graph(g: &mut Graph, cfg: &ModelConfig) -> EncoderIds {
             } else {
                 (ho, wo)
             };
+            let bin = if b == 0 { cin } else { c };
+            let shape = |cin: usize, h: usize, w: usize, k: usize, stride: usize, pad: usize| {
+                Conv2dShape {
+                    cin,
+                    h,
+                    w,
+                    cout: c,
+                    k,
+                    stride,
+                    pad,
+                }
+            };
+            let stride = if b == 0 && layer > 0 { 2 } else { 1 };
             enc_op(g, Stage::Layer, la, bb, Kind::Conv1NormRelu);
             g.use_(x);
-            let px = g.def(padded_len(if b == 0 { cin } else { c }, hi, wi, 1));
+            let px = g.def(conv2d_scratch_len(&shape(bin, hi, wi, 3, stride, 1)));
             let h = g.def(n);
             enc_op(g, Stage::Layer, la, bb, Kind::Conv2Norm);
             g.use_(h);
-            let ph = g.def(padded_len(c, ho, wo, 1));
+            let ph = g.def(conv2d_scratch_len(&shape(c, ho, wo, 3, 1, 1)));
             let o = g.def(n);
-            let d = if b == 0 && layer > 0 {
+            let (d, pd) = if b == 0 && layer > 0 {
                 enc_op(g, Stage::Layer, la, bb, Kind::DownsampleAddRelu);
                 g.use_(x);
                 g.use_(o);
-                g.def(n)
+                let d = g.def(n);
+                (d, g.def(conv2d_scratch_len(&shape(bin, hi, wi, 1, 2, 0))))
             } else {
                 enc_op(g, Stage::Layer, la, bb, Kind::AddRelu);
                 g.use_(x);
                 g.use_(o);
-                NONE
+                (NONE, NONE)
             };
-            blocks[layer * 2 + b] = EncBlockIds { h, o, d, px, ph };
+            blocks[layer * 2 + b] = EncBlockIds {
+                h,
+                o,
+                d,
+                px,
+                ph,
+                pd,
+            };
             x = o;
         }
         cin = c;
@@ -240,8 +285,10 @@ fn res_block(g: &mut Graph, cfg: &ModelConfig, mcond: Tid, x: Tid, r: Rb) -> Res
         r.cout
     };
     let mut ids = ResIds::EMPTY;
+    let pad = cfg.unet.kernel_size as usize / 2;
     unet_op(g, r.stage, r.a, r.b, Kind::Conv1GnMish);
     g.use_(x);
+    ids.p1 = g.def(conv1d_scratch(r.cin, r.t, pad));
     ids.h = g.def(r.cout * r.t);
     unet_op(g, r.stage, r.a, r.b, Kind::Film);
     g.use_(mcond);
@@ -249,11 +296,13 @@ fn res_block(g: &mut Graph, cfg: &ModelConfig, mcond: Tid, x: Tid, r: Rb) -> Res
     ids.film = g.def(film_n);
     unet_op(g, r.stage, r.a, r.b, Kind::Conv2GnMish);
     g.use_(ids.h);
+    ids.p2 = g.def(conv1d_scratch(r.cout, r.t, pad));
     ids.y = g.def(r.y_size);
     if r.cin != r.cout {
         unet_op(g, r.stage, r.a, r.b, Kind::ResidualConvAdd);
         g.use_(x);
         g.use_(ids.y);
+        ids.pr = g.def(conv1d_scratch(r.cin, r.t, 0));
         ids.r = g.def(r.cout * r.t);
     } else {
         unet_op(g, r.stage, r.a, r.b, Kind::Add);
@@ -282,6 +331,10 @@ fn unet_graph(g: &mut Graph, cfg: &ModelConfig) -> UnetIds {
         up: [NONE; MAX_LEVELS],
         fin_f: NONE,
         fin_o: NONE,
+        pdown: [NONE; MAX_LEVELS],
+        pup: [NONE; MAX_LEVELS],
+        pfin_f: NONE,
+        pfin_o: NONE,
     };
     let mut skip_of_level = [NONE; MAX_LEVELS];
     let mut x = xin;
@@ -313,6 +366,7 @@ fn unet_graph(g: &mut Graph, cfg: &ModelConfig) -> UnetIds {
             let to = t / 2;
             unet_op(g, Stage::Down, la, X, Kind::DownsampleConv);
             g.use_(x);
+            ids.pdown[l] = g.def(conv1d_scratch(c, t, 1));
             let out = g.def(c * to);
             ids.down[l] = out;
             x = out;
@@ -354,6 +408,7 @@ fn unet_graph(g: &mut Graph, cfg: &ModelConfig) -> UnetIds {
         x = block(g, x, rb(1, dout));
         unet_op(g, Stage::Up, ia, X, Kind::UpsampleConvT);
         g.use_(x);
+        ids.pup[i] = g.def(conv1d_scratch(dout, t, 1));
         let to = 2 * t;
         // the next up level concatenates its skip behind this output
         let size = if i + 2 < levels {
@@ -369,9 +424,11 @@ fn unet_graph(g: &mut Graph, cfg: &ModelConfig) -> UnetIds {
     let d0 = dims(0);
     unet_op(g, Stage::Final, X, X, Kind::ConvGnMish);
     g.use_(x);
+    ids.pfin_f = g.def(conv1d_scratch(d0, t, cfg.unet.kernel_size as usize / 2));
     ids.fin_f = g.def(d0 * t);
     unet_op(g, Stage::Final, X, X, Kind::Conv1x1);
     g.use_(ids.fin_f);
+    ids.pfin_o = g.def(conv1d_scratch(d0, t, 0));
     ids.fin_o = g.def(a * t);
     unet_op(g, Stage::Output, X, X, Kind::Transpose);
     g.use_(ids.fin_o);
@@ -580,7 +637,7 @@ mod tests {
         let c = cfg(&[32, 64, 128, 256], 96, 96, Some((84, 84)), 32);
         let mg = model_graph(&c);
         // the most any config needs (4 levels of distinct widths, action_dim ≠ down_dims[0])
-        assert_eq!((mg.graph.tensors().len(), mg.graph.ops().len()), (105, 108));
+        assert_eq!((mg.graph.tensors().len(), mg.graph.ops().len()), (155, 108));
         assert!(mg.graph.tensors().len() <= planner::MAX_TENSORS);
         assert!(mg.graph.ops().len() <= planner::MAX_OPS);
         check(&c);

@@ -189,13 +189,16 @@ pub const fn conv_out(n: usize, k: usize, s: usize, p: usize) -> usize {
 
 /// Spatial sizes through the trunk for an input side `n`: (conv1, maxpool, layer1..4).
 pub const fn trunk_sides(n: usize) -> [usize; 6] {
-    let c1 = conv_out(n, 7, 2, 3);
+    let c1 = conv_out(n, 7, 2, STEM_PAD);
     let mp = conv_out(c1, 3, 2, 1);
     let l2 = conv_out(mp, 3, 2, 1);
     let l3 = conv_out(l2, 3, 2, 1);
     let l4 = conv_out(l3, 3, 2, 1);
     [c1, mp, mp, l2, l3, l4]
 }
+
+/// Zero padding of the trunk's 7×7 stride-2 stem conv.
+pub const STEM_PAD: usize = 3;
 
 /// Channels of the trunk's layers 1..4.
 pub const LAYER_CHANNELS: [usize; 4] = [64, 128, 256, 512];

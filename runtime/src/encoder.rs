@@ -5,11 +5,11 @@
 
 use crate::arena::Plan;
 use crate::config::{
-    backbone_groups, BackboneNorm, ModelConfig, Norm, IMAGE_CHANNELS, LAYER_CHANNELS,
+    backbone_groups, BackboneNorm, ModelConfig, Norm, IMAGE_CHANNELS, LAYER_CHANNELS, STEM_PAD,
 };
 use crate::error::Error;
 use crate::kernels::conv2d::Conv2dShape;
-use crate::kernels::padded::{self, conv3x3_padded};
+use crate::kernels::padded::{conv2d_padded, conv2d_prepadded, padded_len};
 use crate::kernels::{conv2d, exp_shift_sum, group_norm, linear, max_pool2d_3x3s2p1, relu_inplace};
 use crate::normalize::normalize;
 use crate::tname;
@@ -72,27 +72,35 @@ impl<'a> ConvNorm<'a> {
         })
     }
 
-    /// conv → norm, into `y`; returns the output (h, w). A 3×3 conv goes through the padded
-    /// kernel when the plan gave it a `scratch` buffer.
+    /// conv → norm, into `y`, through the padded kernel and its op-local `scratch`; returns
+    /// the output (h, w).
     fn run(
         &self,
         x: &[f32],
         h: usize,
         w: usize,
-        scratch: Option<&mut [f32]>,
+        scratch: &mut [f32],
         y: &mut [f32],
     ) -> (usize, usize) {
         let s = Conv2dShape { h, w, ..self.shape };
-        let (ho, wo) = s.out_hw();
         let y = &mut y[..s.out_len()];
-        match scratch {
-            Some(sc) if padded::handles(&s) => conv3x3_padded(x, s, &self.w, self.b, sc, y),
-            _ => conv2d(x, s, &self.w, self.b, y),
-        }
+        conv2d_padded(x, s, &self.w, self.b, scratch, y);
+        self.norm(s, y)
+    }
+
+    /// [`ConvNorm::run`] on an input the caller wrote padded (the stem's).
+    fn run_prepadded(&self, xp: &[f32], h: usize, w: usize, y: &mut [f32]) -> (usize, usize) {
+        let s = Conv2dShape { h, w, ..self.shape };
+        let y = &mut y[..s.out_len()];
+        conv2d_prepadded(xp, s, &self.w, self.b, y);
+        self.norm(s, y)
+    }
+
+    fn norm(&self, s: Conv2dShape, y: &mut [f32]) -> (usize, usize) {
         if let Some((g, b)) = self.gn {
             group_norm(y, s.cout, backbone_groups(s.cout), g, b, NORM_EPS);
         }
-        (ho, wo)
+        s.out_hw()
     }
 }
 
@@ -138,7 +146,7 @@ impl<'a> Encoder<'a> {
             64,
             7,
             2,
-            3,
+            STEM_PAD,
         )?;
         let mut blocks = [None; 8];
         let mut cin = 64;
@@ -227,14 +235,19 @@ impl<'a> Encoder<'a> {
         let fw = cfg.image.width as usize;
 
         // u8 HWC → f32/255 → normalise → crop, written CHW (normalising first then cropping, as
-        // LeRobot does, gives the same values as cropping first).
+        // LeRobot does, gives the same values as cropping first), with the stem's zero border
+        // of STEM_PAD on each side and the padded kernel's zero tail.
+        let (ph, pw) = (eh + 2 * STEM_PAD, ew + 2 * STEM_PAD);
+        let img_len = padded_len(IMAGE_CHANNELS, eh, ew, STEM_PAD);
         {
             let [img] = plan.bufs(work, [ids.img]);
+            let img = &mut img[..img_len];
+            img.fill(0.0);
             for ch in 0..IMAGE_CHANNELS {
                 for y in 0..eh {
                     let src = &frame[((top + y) * fw + left) * IMAGE_CHANNELS..];
-                    let dst = &mut img[(ch * eh + y) * ew..(ch * eh + y + 1) * ew];
-                    for (x, d) in dst.iter_mut().enumerate() {
+                    let d0 = (ch * ph + y + STEM_PAD) * pw + STEM_PAD;
+                    for (x, d) in img[d0..d0 + ew].iter_mut().enumerate() {
                         let v = src[x * IMAGE_CHANNELS + ch] as f32 / 255.0;
                         *d = normalize(norm, ch, v);
                     }
@@ -244,9 +257,7 @@ impl<'a> Encoder<'a> {
 
         // Stem: conv 7×7/2 → norm → ReLU → maxpool 3×3/2.
         let [img, a] = plan.bufs(work, [ids.img, ids.stem]);
-        let (h1, w1) = self
-            .stem
-            .run(&img[..IMAGE_CHANNELS * eh * ew], eh, ew, None, a);
+        let (h1, w1) = self.stem.run_prepadded(&img[..img_len], eh, ew, a);
         relu_inplace(&mut a[..64 * h1 * w1]);
         let (hp, wp) = ((h1 - 1) / 2 + 1, (w1 - 1) / 2 + 1);
         let [a, p] = plan.bufs(work, [ids.stem, ids.pool]);
@@ -258,26 +269,27 @@ impl<'a> Encoder<'a> {
         for (blk, bi) in self.blocks.iter().zip(&ids.blocks) {
             let cout = blk.conv1.shape.cout;
             let [xb, h, px] = plan.bufs(work, [x, bi.h, bi.px]);
-            let (h2, w2) = blk.conv1.run(&xb[..ch * hh * ww], hh, ww, Some(px), h);
+            let (h2, w2) = blk.conv1.run(&xb[..ch * hh * ww], hh, ww, px, h);
             let n = cout * h2 * w2;
             relu_inplace(&mut h[..n]);
             let [h, o, ph] = plan.bufs(work, [bi.h, bi.o, bi.ph]);
-            blk.conv2.run(&h[..n], h2, w2, Some(ph), o);
-            let [xb, o, d] = plan.bufs(work, [x, bi.o, bi.d]);
-            let xin = &xb[..ch * hh * ww];
+            blk.conv2.run(&h[..n], h2, w2, ph, o);
             match &blk.downsample {
                 Some(ds) => {
-                    ds.run(xin, hh, ww, None, d);
+                    let [xb, o, d, pd] = plan.bufs(work, [x, bi.o, bi.d, bi.pd]);
+                    ds.run(&xb[..ch * hh * ww], hh, ww, pd, d);
                     for (ov, dv) in o[..n].iter_mut().zip(&d[..n]) {
                         *ov += *dv;
                     }
                 }
                 None => {
-                    for (ov, xv) in o[..n].iter_mut().zip(xin) {
+                    let [xb, o] = plan.bufs(work, [x, bi.o]);
+                    for (ov, xv) in o[..n].iter_mut().zip(&xb[..n]) {
                         *ov += *xv;
                     }
                 }
             }
+            let [o] = plan.bufs(work, [bi.o]);
             relu_inplace(&mut o[..n]);
             x = bi.o;
             (hh, ww, ch) = (h2, w2, cout);

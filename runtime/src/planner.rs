@@ -10,8 +10,8 @@
 
 use core::fmt;
 
-/// Most tensors one graph may hold (the model graph has at most 105: 4 UNet levels).
-pub const MAX_TENSORS: usize = 112;
+/// Most tensors one graph may hold (the model graph has at most 155: 4 UNet levels).
+pub const MAX_TENSORS: usize = 176;
 /// Most ops one graph may hold (the model graph has at most 108: 4 UNet levels).
 pub const MAX_OPS: usize = 128;
 /// Every tensor starts at a multiple of this many f32 elements (16 bytes).

@@ -57,7 +57,7 @@ impl<'a> Conv1dBlock<'a> {
             groups,
         })
     }
-    fn run(&self, x: &[f32], t: usize, y: &mut [f32]) {
+    fn run(&self, x: &[f32], t: usize, scratch: &mut [f32], y: &mut [f32]) {
         let y = &mut y[..self.cout * t];
         conv1d(
             &x[..self.cin * t],
@@ -68,6 +68,7 @@ impl<'a> Conv1dBlock<'a> {
             self.k,
             1,
             self.k / 2,
+            scratch,
             y,
         );
         group_norm(y, self.cout, self.groups, self.gn_w, self.gn_b, GN_EPS);
@@ -128,8 +129,8 @@ impl<'a> ResBlock<'a> {
         let cout = self.conv1.cout;
         let cin = self.conv1.cin;
         let n = cout * t;
-        let [xb, h] = plan.bufs(work, [x, ids.h]);
-        self.conv1.run(&xb[..cin * t], t, h);
+        let [xb, h, p1] = plan.bufs(work, [x, ids.h, ids.p1]);
+        self.conv1.run(&xb[..cin * t], t, p1, h);
         let [mc, h, film] = plan.bufs(work, [mcond, ids.h, ids.film]);
         let film = &mut film[..self.film_b.len()];
         linear(mc, &self.film_w, Some(self.film_b), film);
@@ -147,13 +148,13 @@ impl<'a> ResBlock<'a> {
                 }
             }
         }
-        let [h, y] = plan.bufs(work, [ids.h, ids.y]);
-        self.conv2.run(&h[..n], t, y);
+        let [h, y, p2] = plan.bufs(work, [ids.h, ids.y, ids.p2]);
+        self.conv2.run(&h[..n], t, p2, y);
         match self.residual {
             Some((w, b)) => {
-                let [xb, r, y] = plan.bufs(work, [x, ids.r, ids.y]);
+                let [xb, r, y, pr] = plan.bufs(work, [x, ids.r, ids.y, ids.pr]);
                 let r = &mut r[..n];
-                conv1d(&xb[..cin * t], cin, t, &w, Some(b), 1, 1, 0, r);
+                conv1d(&xb[..cin * t], cin, t, &w, Some(b), 1, 1, 0, pr, r);
                 for (a, rv) in y[..n].iter_mut().zip(r.iter()) {
                     *a += *rv;
                 }
@@ -321,7 +322,7 @@ impl<'a> Unet<'a> {
                 let n = lv.ch * t;
                 let to = t / 2;
                 let o = ids.down[l];
-                let [xb, y] = plan.bufs(work, [x, o]);
+                let [xb, y, sc] = plan.bufs(work, [x, o, ids.pdown[l]]);
                 conv1d(
                     &xb[..n],
                     lv.ch,
@@ -331,6 +332,7 @@ impl<'a> Unet<'a> {
                     3,
                     2,
                     1,
+                    sc,
                     &mut y[..lv.ch * to],
                 );
                 x = o;
@@ -357,13 +359,14 @@ impl<'a> Unet<'a> {
                 x = b.y;
                 bi += 1;
             }
-            let [xb, y] = plan.bufs(work, [x, ids.up[i]]);
+            let [xb, y, sc] = plan.bufs(work, [x, ids.up[i], ids.pup[i]]);
             conv_transpose1d_k4s2p1(
                 &xb[..lv.ch * t],
                 lv.ch,
                 t,
                 &lv.up_w,
                 lv.up_b,
+                sc,
                 &mut y[..lv.ch * 2 * t],
             );
             x = ids.up[i];
@@ -372,10 +375,10 @@ impl<'a> Unet<'a> {
         }
         let d0 = self.final_block.cout;
         {
-            let [xb, f] = plan.bufs(work, [x, ids.fin_f]);
-            self.final_block.run(&xb[..d0 * t], t, f);
+            let [xb, f, sc] = plan.bufs(work, [x, ids.fin_f, ids.pfin_f]);
+            self.final_block.run(&xb[..d0 * t], t, sc, f);
         }
-        let [f, o] = plan.bufs(work, [ids.fin_f, ids.fin_o]);
+        let [f, o, sc] = plan.bufs(work, [ids.fin_f, ids.fin_o, ids.pfin_o]);
         conv1d(
             &f[..d0 * t],
             d0,
@@ -385,6 +388,7 @@ impl<'a> Unet<'a> {
             1,
             1,
             0,
+            sc,
             &mut o[..a * t],
         );
         // (A, T) → (T, A)

@@ -1,18 +1,19 @@
-//! 1-D convolutions for the UNet: Conv1d (any k, stride 1 or 2, "same" padding or 1) and
-//! ConvTranspose1d(k 4, s 2, p 1), each one (or two) calls of the [`gemm`] micro-kernel on
-//! packed weights; no scratch.
+//! 1-D convolutions for the UNet: Conv1d (any k, stride 1 or 2, "same" padding or none) and
+//! ConvTranspose1d(k 4, s 2, p 1), run by the padded kernel ([`super::padded`]) through an
+//! op-local scratch the memory plan provides ([`conv1d_scratch`] elements).
 
-use super::gemm::{self, Call, Geom, Out, LANES};
+use super::padded::{conv1d_padded, conv1d_scratch_len, conv_transpose1d_padded};
 use crate::weights::Weights;
 
-/// Elements of the im2col scratch the former conv1d needed (none is needed now; kept for the
-/// arena plan until it drops the buffer).
-pub const fn conv1d_scratch(cin: usize, k: usize, t_out: usize) -> usize {
-    cin * k * t_out
+/// Elements of the scratch [`conv1d`] (padding `pad`) or [`conv_transpose1d_k4s2p1`] (`pad`
+/// 1) needs for a (cin, t) input: the zero-padded copy of the input and a zero tail.
+pub const fn conv1d_scratch(cin: usize, t: usize, pad: usize) -> usize {
+    conv1d_scratch_len(cin, t, pad)
 }
 
 /// y = conv1d(x, w) + b with x (cin, t), w the packed (cout, cin, k) weight, y (cout, t_out),
-/// t_out = ⌊(t + 2p − k)/s⌋ + 1.
+/// t_out = ⌊(t + 2p − k)/s⌋ + 1; `scratch` has at least [`conv1d_scratch`]`(cin, t, pad)`
+/// elements (contents on entry do not matter).
 #[allow(clippy::too_many_arguments)]
 pub fn conv1d(
     x: &[f32],
@@ -23,93 +24,42 @@ pub fn conv1d(
     k: usize,
     stride: usize,
     pad: usize,
+    scratch: &mut [f32],
     y: &mut [f32],
 ) {
-    let t_out = (t + 2 * pad - k) / stride + 1;
-    let cout = y.len() / t_out;
     debug_assert_eq!(x.len(), cin * t);
-    debug_assert_eq!(w.len(), cout.div_ceil(LANES) * LANES * cin * k);
-    debug_assert_eq!(y.len(), cout * t_out);
-    let g = Geom {
-        cin,
-        h: 1,
-        w: t,
-        kh: 1,
-        kw: k,
-        stride,
-        pad_h: 0,
-        pad_w: pad,
-        ho: 1,
-        wo: t_out,
-    };
-    gemm::run(
-        &Call {
-            x,
-            g,
-            w: *w,
-            wbase: 0,
-            panel_stride: cin * k * LANES,
-            cout,
-            bias: b,
-            out: Out {
-                off: 0,
-                cstride: t_out,
-                step: 1,
-            },
-        },
-        y,
+    debug_assert_eq!(
+        w.len(),
+        (y.len() / ((t + 2 * pad - k) / stride + 1)).div_ceil(super::gemm::LANES)
+            * super::gemm::LANES
+            * cin
+            * k
     );
+    conv1d_padded(x, cin, t, w, b, k, stride, pad, scratch, y)
 }
 
 /// ConvTranspose1d(c_in → c_out, kernel 4, stride 2, padding 1): y (c_out, 2t),
 /// y[o, j] = b[o] + Σ_i Σ_κ x[i, n]·W[i, o, κ] over j = 2n − 1 + κ. `w` is the (c_in, c_out, 4)
 /// weight packed as two k = 2 convolutions (see [`crate::weights::packed_index`]): even outputs
-/// y[2m] read x[m−1], x[m] (padding 1), odd outputs y[2m+1] read x[m], x[m+1] (padding 0, the
-/// last tap past the end is zero).
+/// y[2m] read x[m−1], x[m], odd outputs y[2m+1] read x[m], x[m+1]. `scratch` has at least
+/// [`conv1d_scratch`]`(cin, t, 1)` elements.
 pub fn conv_transpose1d_k4s2p1(
     x: &[f32],
     cin: usize,
     t: usize,
     w: &Weights<'_>,
     b: &[f32],
+    scratch: &mut [f32],
     y: &mut [f32],
 ) {
     let cout = b.len();
-    let to = 2 * t;
     debug_assert_eq!(x.len(), cin * t);
-    debug_assert_eq!(w.len(), cout.div_ceil(LANES) * LANES * cin * 4);
-    debug_assert_eq!(y.len(), cout * to);
-    for phase in 0..2 {
-        let g = Geom {
-            cin,
-            h: 1,
-            w: t,
-            kh: 1,
-            kw: 2,
-            stride: 1,
-            pad_h: 0,
-            pad_w: 1 - phase,
-            ho: 1,
-            wo: t,
-        };
-        gemm::run(
-            &Call {
-                x,
-                g,
-                w: *w,
-                wbase: phase * cin * 2 * LANES,
-                panel_stride: cin * 4 * LANES,
-                cout,
-                bias: Some(b),
-                out: Out {
-                    off: phase,
-                    cstride: to,
-                    step: 2,
-                },
-            },
-            y,
-        );
-    }
+    debug_assert_eq!(
+        w.len(),
+        cout.div_ceil(super::gemm::LANES) * super::gemm::LANES * cin * 4
+    );
+    debug_assert_eq!(y.len(), cout * 2 * t);
+    conv_transpose1d_padded(x, cin, t, w, b, scratch, y)
 }
 
 #[cfg(test)]
@@ -126,6 +76,11 @@ mod tests {
             (2, 5, 16),
             (9, 1, 17),
             (4, 40, 3),
+            // the UNet's shapes in miniature: 3, 4 and odd panel counts at T = 16, 8, 4, 2
+            (20, 4, 48),
+            (6, 16, 64),
+            (3, 8, 49),
+            (17, 2, 32),
         ] {
             let x: Vec<f32> = (0..cin * t)
                 .map(|i| ((i * 7 % 13) as f32 - 6.0) * 0.1)
@@ -141,8 +96,10 @@ mod tests {
                     .collect();
                 let what = std::format!("conv1d cin {cin} t {t} cout {cout} k{k} s{stride} p{pad}");
                 each_variant(&what, &w, &[cout, cin, k], 0, |wv, wl| {
-                    let mut y = std::vec![0.0; cout * t_out];
-                    conv1d(&x, cin, t, wv, Some(&b), k, stride, pad, &mut y);
+                    // NaN-filled scratch and output: every element must be written
+                    let mut sc = std::vec![f32::NAN; conv1d_scratch(cin, t, pad)];
+                    let mut y = std::vec![f32::NAN; cout * t_out];
+                    conv1d(&x, cin, t, wv, Some(&b), k, stride, pad, &mut sc, &mut y);
                     let mut want = std::vec![0.0; cout * t_out];
                     for o in 0..cout {
                         for j in 0..t_out {
@@ -172,6 +129,8 @@ mod tests {
             (5, 16, 33),
             (16, 1, 16),
             (3, 7, 20),
+            (9, 4, 48),
+            (4, 8, 64),
         ] {
             let x: Vec<f32> = (0..cin * t).map(|i| i as f32 * 0.05 - 1.0).collect();
             let w: Vec<f32> = (0..cin * cout * 4)
@@ -180,8 +139,9 @@ mod tests {
             let b: Vec<f32> = (0..cout).map(|i| 0.1 * i as f32).collect();
             let what = std::format!("convT cin {cin} t {t} cout {cout}");
             each_variant(&what, &w, &[cin, cout, 4], 1, |wv, wl| {
-                let mut y = std::vec![0.0; cout * 2 * t];
-                conv_transpose1d_k4s2p1(&x, cin, t, wv, &b, &mut y);
+                let mut sc = std::vec![f32::NAN; conv1d_scratch(cin, t, 1)];
+                let mut y = std::vec![f32::NAN; cout * 2 * t];
+                conv_transpose1d_k4s2p1(&x, cin, t, wv, &b, &mut sc, &mut y);
                 let mut want = std::vec![0.0; cout * 2 * t];
                 for o in 0..cout {
                     for j in 0..2 * t {

@@ -82,7 +82,7 @@ pub fn conv2d(x: &[f32], s: Conv2dShape, wt: &Weights<'_>, b: Option<&[f32]>, y:
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::kernels::testutil::{each_variant, naive_conv2d};
+    use crate::kernels::testutil::{each_variant, naive_conv2d, test_input, test_weights};
 
     #[test]
     fn every_path_and_type_matches_naive_for_trunk_shapes() {
@@ -103,12 +103,8 @@ mod tests {
                     stride,
                     pad,
                 };
-                let x: std::vec::Vec<f32> = (0..cin * h * w)
-                    .map(|i| ((i * 37 % 17) as f32 - 8.0) * 0.1)
-                    .collect();
-                let wt: std::vec::Vec<f32> = (0..cout * cin * k * k)
-                    .map(|i| ((i * 13 % 11) as f32 - 5.0) * 0.05)
-                    .collect();
+                let x = test_input(cin * h * w);
+                let wt = test_weights(cout * cin * k * k);
                 let b: std::vec::Vec<f32> = (0..cout).map(|i| i as f32 * 0.1 - 0.2).collect();
                 let what = std::format!("conv2d {s:?}");
                 each_variant(&what, &wt, &[cout, cin, k, k], 0, |wv, wl| {

@@ -53,20 +53,6 @@ pub trait Simd: Copy {
     fn stage(self, dst: &mut [f32], src: &[f32]) {
         stage(dst, src)
     }
-    /// One tile of the padded 3×3 kernel ([`super::padded::Ctx::tile`]). An instruction set
-    /// may compile each tile as its own function (register allocation per tile).
-    #[inline(always)]
-    fn padded_tile<E: Elem, const R: usize, const P: usize, const NP: usize, const ST: usize>(
-        self,
-        ctx: &super::padded::Ctx<'_, Self>,
-        w: [&[E]; 3],
-        p: usize,
-        line: &super::padded::Line,
-        j0: usize,
-        y: &mut [f32],
-    ) {
-        ctx.tile::<E, R, P, NP, ST>(w, p, line, j0, y)
-    }
 }
 
 /// A stored weight element type.
@@ -484,7 +470,7 @@ fn tile_n<S: Simd, E: Elem, const PMAX: usize, const ST: usize>(
 /// Copies a short row segment (≤ 64 values) in 8-value blocks, inline (a `copy_from_slice` of
 /// unknown length becomes a call to `memmove`, which costs as much as the FMAs it feeds).
 #[inline(always)]
-fn stage(dst: &mut [f32], src: &[f32]) {
+pub(crate) fn stage(dst: &mut [f32], src: &[f32]) {
     let n = dst.len().min(src.len());
     let mut i = 0;
     while i + 8 <= n {

@@ -2,8 +2,10 @@
 //! kernel takes slices and sizes and writes into a caller-provided output; callers (encoder,
 //! UNet) guarantee the lengths, which each kernel states and debug-asserts.
 //!
-//! conv2d, conv1d, the transposed conv1d and linear are all one implicit-GEMM micro-kernel on
-//! weights packed in panels of 16 output channels ([`gemm`]); GroupNorm, Mish and the softmax
+//! Convolutions and linear layers multiply weights packed in panels of 16 output channels:
+//! the trunk's convs and all of the UNet's 1-D convs run over a zero-padded copy of their
+//! input ([`padded`]), linear layers and the keypoint conv on the general implicit-GEMM
+//! micro-kernel ([`gemm`]), which is also what the padded kernel uses off AVX-512; GroupNorm, Mish and the softmax
 //! exponential are branch-free loops over 16-lane chunks. The instruction set is chosen in
 //! [`gemm::path`]: AVX-512 (`x86_avx512`), AVX2+FMA+F16C (`x86_avx2`) or portable code. Only
 //! the two x86 modules contain `unsafe`.
@@ -30,7 +32,7 @@ pub use gemm::set_path;
 pub use gemm::{path, Path};
 pub use linear::linear;
 pub use norm::group_norm;
-pub use padded::conv3x3_padded;
+pub use padded::{conv2d_padded, conv2d_prepadded};
 pub use pool::max_pool2d_3x3s2p1;
 
 #[cfg(test)]
@@ -134,6 +136,16 @@ pub(crate) mod testutil {
                 break;
             }
         }
+    }
+
+    /// A deterministic test input of `n` values in [−0.8, 0.8].
+    pub fn test_input(n: usize) -> Vec<f32> {
+        (0..n).map(|i| ((i * 37 % 17) as f32 - 8.0) * 0.1).collect()
+    }
+
+    /// Deterministic test weights: `n` values in [−0.25, 0.25].
+    pub fn test_weights(n: usize) -> Vec<f32> {
+        (0..n).map(|i| ((i * 13 % 11) as f32 - 5.0) * 0.05).collect()
     }
 
     /// Textbook conv2d in f64.

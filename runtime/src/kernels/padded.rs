@@ -1,48 +1,86 @@
-//! The trunk's 3×3 convolutions (stride 1 and 2, zero padding 1) over a zero-padded copy of
-//! the input: no edge cases left in the inner loop.
+//! Convolutions over a zero-padded copy of the input: no edge cases left in the inner loop.
+//! Every 2-D conv of the ResNet18 trunk (7×7/2 stem, 3×3/1, 3×3/2, 1×1/2 downsample) and every
+//! 1-D conv of the UNet (k 5 "same", k 3 stride 2, k 1, both phases of the k 4 transposed conv)
+//! runs here; only linear layers and the keypoint 1×1 conv stay on [`super::gemm`]'s kernel.
 //!
-//! [`conv3x3_padded`] first writes the input, with a border of one zero row/column on each side
-//! and a zero tail, into a scratch buffer the memory plan provides (an op-local tensor of
-//! [`padded_len`] elements; see [`crate::arena`]). Every tap of every output position then
+//! The input is written, with a border of zeros (`pad` rows/columns on each side) and a zero
+//! tail, into a scratch buffer the memory plan provides (an op-local tensor of
+//! [`padded_len`] elements; see [`crate::arena`]). The stem's input is written padded by the
+//! encoder's normalise-crop step, so it has no copy. Every tap of every output position then
 //! reads inside that buffer, so a tile is `P` output positions whose inputs are `P` equally
-//! spaced scalars: position `j` reads `xp[base + j·stride + ci·plane + ky·pitch + kx]`.
+//! spaced scalars: position `j`, tap `(ky, kx)` of channel `ci` reads
+//! `xp[base + j·stride + ci·plane + ky·pitch + kx]`, and the weights of a panel are read in
+//! order (`[ci][ky][kx][16]`, one vector per tap, from a small table of tap offsets).
 //!
 //! * Stride 1 runs are *flat*: output (oy, ox) reads its window at offset `oy·pitch + ox` of the
 //!   padded plane, so consecutive offsets are consecutive outputs across row ends. A run of P
-//!   offsets therefore covers several short rows; the two offsets per row that fall on the
-//!   padding columns are computed and dropped (9 % extra work on a 21-wide map, 40 % on 3×3).
+//!   offsets therefore covers several short rows; the 2·pad offsets per row that fall on the
+//!   padding columns are computed and dropped (9 % extra work on a 21-wide map with pad 1). A
+//!   1-D conv is one row: its flat line is exactly its outputs.
 //! * Stride 2 runs stay within one output row; the last run of a row may compute a few
 //!   positions past its end, also dropped.
+//! * A 1×1 stride-2 conv (the downsample projection) reads only every other row and column: its
+//!   input is gathered into the scratch as a dense (cin, ho, wo) map and run as a 1×1 stride-1
+//!   conv.
 //!
 //! `P` is picked per call from a short menu (the fewest computed positions), each tile keeps
-//! `NP`·`P` ≤ 24 accumulators of 16 lanes. Reading the input scalars from fixed-length row
-//! slices lets the compiler prove every index in bounds. Only the AVX-512 path instantiates the
-//! tiles (32 vector registers); AVX2 and the portable path run [`super::gemm`]'s kernel on the
-//! same padded buffer (a valid convolution, so it never takes its edge path). Like every
-//! kernel here, the work is a function of the shapes only.
+//! `NP`·`P` ≤ 24 accumulators of 16 lanes. Only the AVX-512 path instantiates the tiles (32
+//! vector registers; `x86_avx512.rs`, raw-pointer loads after one bounds check per tile); AVX2
+//! and the portable path run [`super::gemm`]'s kernel on the same padded buffer (a valid
+//! convolution, so it never takes its edge path). Like every kernel here, the work is a
+//! function of the shapes only.
 #![forbid(unsafe_code)]
 
 use super::conv2d::Conv2dShape;
 use super::gemm::{self, Call, Elem, Geom, Out, Path, Simd, LANES};
 use crate::weights::Weights;
 
-/// Zero elements after the padded planes (the longest run's overshoot: ≤ 15·2 + 3).
+/// Zero elements after the padded planes (the longest run's overshoot past the last plane:
+/// ≤ 11·2 + 7 for a stride-2 run of 12 with a 7-wide kernel).
 pub const TAIL: usize = 40;
+/// Most kernel taps (kh·kw) a padded conv may have (the 7×7 stem).
+pub const MAX_TAPS: usize = 49;
 
-/// Elements of the padded scratch for an input of (cin, h, w) and padding `pad`.
+/// Elements of the padded buffer for an input of (cin, h, w) and padding `pad` on all sides.
 pub const fn padded_len(cin: usize, h: usize, w: usize, pad: usize) -> usize {
     cin * (h + 2 * pad) * (w + 2 * pad) + TAIL
 }
 
-/// Whether [`conv3x3_padded`] handles `s` (3×3, padding 1, stride 1 or 2).
+/// Elements of the scratch [`conv2d_padded`] needs for `s`.
+pub const fn conv2d_scratch_len(s: &Conv2dShape) -> usize {
+    if gathers(s) {
+        let (ho, wo) = s.out_hw();
+        s.cin * ho * wo + TAIL
+    } else {
+        padded_len(s.cin, s.h, s.w, s.pad)
+    }
+}
+
+/// Elements of the scratch a 1-D conv (or transposed conv, `pad` 1) of a (cin, t) input needs.
+pub const fn conv1d_scratch_len(cin: usize, t: usize, pad: usize) -> usize {
+    cin * (t + 2 * pad) + TAIL
+}
+
+/// A 1×1 stride-2 conv without padding: gathered, then run as stride 1.
+const fn gathers(s: &Conv2dShape) -> bool {
+    s.k == 1 && s.stride == 2 && s.pad == 0
+}
+
+/// Whether [`conv2d_padded`] handles `s` (stride 1 or 2, at most [`MAX_TAPS`] taps, a
+/// non-empty output).
 pub const fn handles(s: &Conv2dShape) -> bool {
-    s.k == 3 && s.pad == 1 && (s.stride == 1 || s.stride == 2)
+    (s.stride == 1 || s.stride == 2)
+        && s.k >= 1
+        && s.k * s.k <= MAX_TAPS
+        && s.cin > 0
+        && s.h + 2 * s.pad >= s.k
+        && s.w + 2 * s.pad >= s.k
 }
 
 /// y = conv2d(x, w) + b for a shape [`handles`] accepts, through `scratch` (at least
-/// [`padded_len`]`(cin, h, w, 1)` elements; its contents on entry do not matter). Same result
-/// as [`super::conv2d::conv2d`] up to f32 summation order (the same order, in fact: ci, ky, kx).
-pub fn conv3x3_padded(
+/// [`conv2d_scratch_len`] elements; its contents on entry do not matter). Same result as
+/// [`super::conv2d::conv2d`] up to f32 summation order (the same order, in fact: ci, ky, kx).
+pub fn conv2d_padded(
     x: &[f32],
     s: Conv2dShape,
     wt: &Weights<'_>,
@@ -50,73 +88,191 @@ pub fn conv3x3_padded(
     scratch: &mut [f32],
     y: &mut [f32],
 ) {
-    assert!(handles(&s), "conv3x3_padded: unsupported shape");
-    let (hp, wp) = (s.h + 2, s.w + 2);
-    let need = padded_len(s.cin, s.h, s.w, 1);
-    let xp = &mut scratch[..need];
-    pad_into(&x[..s.cin * s.h * s.w], s.cin, s.h, s.w, xp);
+    assert!(handles(&s), "conv2d_padded: unsupported shape");
     let (ho, wo) = s.out_hw();
-    let y = &mut y[..s.cout * ho * wo];
+    let xp = &mut scratch[..conv2d_scratch_len(&s)];
+    let x = &x[..s.cin * s.h * s.w];
+    if gathers(&s) {
+        // every other row and column: a dense (cin, ho, wo) map
+        for c in 0..s.cin {
+            for oy in 0..ho {
+                let src = &x[(c * s.h + 2 * oy) * s.w..];
+                let dst = &mut xp[(c * ho + oy) * wo..(c * ho + oy + 1) * wo];
+                for (ox, d) in dst.iter_mut().enumerate() {
+                    *d = src[2 * ox];
+                }
+            }
+        }
+        xp[s.cin * ho * wo..].fill(0.0);
+        let g = PGeom::image(s.cin, ho, wo, 0, 1, 1, ho, wo, s.cout);
+        return run(xp, &g, wt, b, y);
+    }
+    pad_into(x, s.cin, s.h, s.w, s.pad, s.pad, xp);
+    conv2d_prepadded(xp, s, wt, b, y)
+}
+
+/// [`conv2d_padded`] on an input that is already padded: `xp` holds (cin, h + 2·pad,
+/// w + 2·pad) with a zero border and at least [`TAIL`] zeros after it (the encoder writes the
+/// stem's input this way).
+pub fn conv2d_prepadded(
+    xp: &[f32],
+    s: Conv2dShape,
+    wt: &Weights<'_>,
+    b: Option<&[f32]>,
+    y: &mut [f32],
+) {
+    assert!(
+        handles(&s) && !gathers(&s),
+        "conv2d_prepadded: unsupported shape"
+    );
+    let (ho, wo) = s.out_hw();
+    let g = PGeom::image(s.cin, s.h, s.w, s.pad, s.k, s.stride, ho, wo, s.cout);
+    run(&xp[..padded_len(s.cin, s.h, s.w, s.pad)], &g, wt, b, y)
+}
+
+/// y = conv1d(x, w) + b: x (cin, t), w the packed (cout, cin, k) weight, y (cout, t_out) with
+/// t_out = ⌊(t + 2·pad − k)/stride⌋ + 1, stride 1 or 2, through `scratch` (at least
+/// [`conv1d_scratch_len`]`(cin, t, pad)` elements).
+#[allow(clippy::too_many_arguments)]
+pub fn conv1d_padded(
+    x: &[f32],
+    cin: usize,
+    t: usize,
+    wt: &Weights<'_>,
+    b: Option<&[f32]>,
+    k: usize,
+    stride: usize,
+    pad: usize,
+    scratch: &mut [f32],
+    y: &mut [f32],
+) {
+    assert!(
+        cin > 0 && k >= 1 && k <= MAX_TAPS && t + 2 * pad >= k && (stride == 1 || stride == 2),
+        "conv1d_padded: unsupported shape"
+    );
+    let t_out = (t + 2 * pad - k) / stride + 1;
+    let cout = y.len() / t_out;
+    let xp = &mut scratch[..conv1d_scratch_len(cin, t, pad)];
+    pad_into(&x[..cin * t], cin, 1, t, 0, pad, xp);
+    let tp = t + 2 * pad;
     let g = PGeom {
-        cin: s.cin,
-        plane: hp * wp,
-        pitch: wp,
-        stride: s.stride,
-        ho,
-        wo,
-        cout: s.cout,
+        cin,
+        plane: tp,
+        pitch: tp,
+        kh: 1,
+        kw: k,
+        stride,
+        ho: 1,
+        wo: t_out,
+        cout,
+        x0: 0,
+        wbase: 0,
+        panel_stride: cin * k * LANES,
+        out: Out {
+            off: 0,
+            cstride: t_out,
+            step: 1,
+        },
     };
+    run(xp, &g, wt, b, y)
+}
+
+/// ConvTranspose1d(cin → cout, kernel 4, stride 2, padding 1) through `scratch` (at least
+/// [`conv1d_scratch_len`]`(cin, t, 1)`): y (cout, 2t). The weight is packed as two k = 2
+/// convolutions (see [`crate::weights::packed_index`]): even outputs y[2m] read x[m−1], x[m],
+/// odd outputs y[2m+1] read x[m], x[m+1]; over the input padded by one zero on each side both
+/// are plain k = 2 convolutions, the odd phase starting one element later.
+pub fn conv_transpose1d_padded(
+    x: &[f32],
+    cin: usize,
+    t: usize,
+    wt: &Weights<'_>,
+    b: &[f32],
+    scratch: &mut [f32],
+    y: &mut [f32],
+) {
+    assert!(cin > 0 && t > 0, "conv_transpose1d_padded: empty input");
+    let cout = b.len();
+    let xp = &mut scratch[..conv1d_scratch_len(cin, t, 1)];
+    pad_into(&x[..cin * t], cin, 1, t, 0, 1, xp);
+    for phase in 0..2 {
+        let g = PGeom {
+            cin,
+            plane: t + 2,
+            pitch: t + 2,
+            kh: 1,
+            kw: 2,
+            stride: 1,
+            ho: 1,
+            wo: t,
+            cout,
+            x0: phase,
+            wbase: phase * cin * 2 * LANES,
+            panel_stride: cin * 4 * LANES,
+            out: Out {
+                off: phase,
+                cstride: 2 * t,
+                step: 2,
+            },
+        };
+        run(xp, &g, wt, Some(b), y);
+    }
+}
+
+/// Writes (cin, h, w) `x` into `xp` as (cin, h + 2·ph, w + 2·pw) with a zero border, then
+/// zeros to the end of `xp` (the tail).
+fn pad_into(x: &[f32], cin: usize, h: usize, w: usize, ph: usize, pw: usize, xp: &mut [f32]) {
+    let wp = w + 2 * pw;
+    let plane = (h + 2 * ph) * wp;
+    if ph > 0 || pw > 0 {
+        xp[..cin * plane].fill(0.0);
+    }
+    xp[cin * plane..].fill(0.0);
+    for c in 0..cin {
+        for r in 0..h {
+            let d = c * plane + (r + ph) * wp + pw;
+            gemm::stage(&mut xp[d..d + w], &x[(c * h + r) * w..(c * h + r + 1) * w]);
+        }
+    }
+}
+
+/// Runs one padded convolution on the current path.
+fn run(xp: &[f32], g: &PGeom, wt: &Weights<'_>, b: Option<&[f32]>, y: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
     if gemm::path() == Path::Avx512 {
         if let Some(t) = super::x86_avx512::Avx512::new() {
-            return t.conv3x3_padded(xp, &g, wt, b, y);
+            return t.conv_padded(xp, g, wt, b, y);
         }
     }
     // Other paths: the general kernel, as a valid (unpadded) convolution of the padded input.
     let geom = Geom {
-        cin: s.cin,
-        h: hp,
-        w: wp,
-        kh: 3,
-        kw: 3,
-        stride: s.stride,
+        cin: g.cin,
+        h: g.plane / g.pitch,
+        w: g.pitch,
+        kh: g.kh,
+        kw: g.kw,
+        stride: g.stride,
         pad_h: 0,
         pad_w: 0,
-        ho,
-        wo,
+        ho: g.ho,
+        wo: g.wo,
     };
     gemm::run(
         &Call {
-            x: &xp[..s.cin * hp * wp],
+            x: &xp[g.x0..g.x0 + g.cin * g.plane],
             g: geom,
             w: *wt,
-            wbase: 0,
-            panel_stride: geom.reduce() * LANES,
-            cout: s.cout,
+            wbase: g.wbase,
+            panel_stride: g.panel_stride,
+            cout: g.cout,
             bias: b,
-            out: Out {
-                off: 0,
-                cstride: ho * wo,
-                step: 1,
-            },
+            out: g.out,
         },
         y,
     );
 }
 
-/// Writes (cin, h, w) `x` into `xp` as (cin, h + 2, w + 2) with a zero border, then zeros.
-fn pad_into(x: &[f32], cin: usize, h: usize, w: usize, xp: &mut [f32]) {
-    let (hp, wp) = (h + 2, w + 2);
-    xp.fill(0.0);
-    for c in 0..cin {
-        for r in 0..h {
-            let d = (c * hp + r + 1) * wp + 1;
-            xp[d..d + w].copy_from_slice(&x[(c * h + r) * w..(c * h + r + 1) * w]);
-        }
-    }
-}
-
-/// Geometry of a padded 3×3 convolution.
+/// Geometry of a padded convolution.
 #[derive(Clone, Copy, Debug)]
 pub struct PGeom {
     /// Input channels.
@@ -125,6 +281,10 @@ pub struct PGeom {
     pub plane: usize,
     /// Padded row length.
     pub pitch: usize,
+    /// Kernel rows.
+    pub kh: usize,
+    /// Kernel columns.
+    pub kw: usize,
     /// 1 or 2.
     pub stride: usize,
     /// Output height.
@@ -133,6 +293,55 @@ pub struct PGeom {
     pub wo: usize,
     /// Output channels.
     pub cout: usize,
+    /// Input offset of output (0, 0)'s first tap.
+    pub x0: usize,
+    /// Element offset of panel 0 in the weights.
+    pub wbase: usize,
+    /// Elements between panels.
+    pub panel_stride: usize,
+    /// Output addressing.
+    pub out: Out,
+}
+
+impl PGeom {
+    /// A (cin, h, w) image padded by `pad`, a k×k kernel, written as (cout, ho, wo).
+    #[allow(clippy::too_many_arguments)]
+    const fn image(
+        cin: usize,
+        h: usize,
+        w: usize,
+        pad: usize,
+        k: usize,
+        stride: usize,
+        ho: usize,
+        wo: usize,
+        cout: usize,
+    ) -> PGeom {
+        let pitch = w + 2 * pad;
+        PGeom {
+            cin,
+            plane: (h + 2 * pad) * pitch,
+            pitch,
+            kh: k,
+            kw: k,
+            stride,
+            ho,
+            wo,
+            cout,
+            x0: 0,
+            wbase: 0,
+            panel_stride: cin * k * k * LANES,
+            out: Out {
+                off: 0,
+                cstride: ho * wo,
+                step: 1,
+            },
+        }
+    }
+    /// Taps per input channel.
+    pub const fn taps(&self) -> usize {
+        self.kh * self.kw
+    }
 }
 
 /// Run lengths the tiles are instantiated for: with three panels per tile (18 accumulators
@@ -175,10 +384,27 @@ fn fit(menu: &[usize], n: usize) -> usize {
         .unwrap_or(menu[menu.len() - 1])
 }
 
+/// The tiles of an instruction set that has them (AVX-512): one tile computes positions
+/// j0..j0+P of `line` (and of the R − 1 output rows below it: R > 1 only for a row line) for
+/// panels p..p+NP, accumulating over (ci, tap), then calls [`Ctx::finish`].
+pub trait Tiles: Simd {
+    /// One tile.
+    #[allow(clippy::too_many_arguments)]
+    fn padded_tile<E: Elem, const R: usize, const P: usize, const NP: usize, const ST: usize>(
+        self,
+        ctx: &Ctx<'_, Self>,
+        w: [&[E]; 3],
+        p: usize,
+        line: &Line,
+        j0: usize,
+        y: &mut [f32],
+    );
+}
+
 /// The padded convolution on one instruction set (called from the `#[target_feature]`
 /// wrappers).
 #[inline(always)]
-pub fn conv_padded_any<S: Simd>(
+pub fn conv_padded_any<S: Tiles>(
     s: S,
     xp: &[f32],
     g: &PGeom,
@@ -194,7 +420,7 @@ pub fn conv_padded_any<S: Simd>(
 }
 
 /// One line of outputs: `len` positions, the first reading the input at `base`; position `j`
-/// is output `(oy, ox)` = `flat ? divmod(q0 + j, pitch) : (row, j)`.
+/// is output `(oy, ox)` = `flat ? divmod(j, pitch) : (row, j)`.
 #[derive(Clone, Copy)]
 pub struct Line {
     /// Input offset of position 0.
@@ -208,7 +434,7 @@ pub struct Line {
 }
 
 #[inline(always)]
-fn conv_padded<S: Simd, E: Elem>(
+fn conv_padded<S: Tiles, E: Elem>(
     s: S,
     xp: &[f32],
     g: &PGeom,
@@ -217,7 +443,9 @@ fn conv_padded<S: Simd, E: Elem>(
     bias: Option<&[f32]>,
     y: &mut [f32],
 ) {
-    let red = g.cin * 9 * LANES;
+    let taps = g.taps();
+    assert!(taps >= 1 && taps <= MAX_TAPS, "padded conv: kernel size");
+    let red = g.cin * taps * LANES;
     let panels = g.cout.div_ceil(LANES);
     let flat = g.stride == 1;
     // stride 1: one flat line over the whole map; stride 2: one line per output row
@@ -226,19 +454,28 @@ fn conv_padded<S: Simd, E: Elem>(
     } else {
         (g.ho, g.wo)
     };
+    let mut offs = [0usize; MAX_TAPS];
+    for (i, o) in offs[..taps].iter_mut().enumerate() {
+        *o = (i / g.kw) * g.pitch + i % g.kw;
+    }
     let ctx = Ctx {
         s,
         xp,
         g,
+        offs,
         scale,
         bias,
+    };
+    let panel = |q: usize| {
+        let a = g.wbase + q * g.panel_stride;
+        &w[a..a + red]
     };
     // A 3×3 output map is one tile per panel pair: each weight is read once, no position is
     // wasted (its flat line would be 13 positions, 9 of them outputs, in 3 runs re-reading the
     // weights; layer 4's are 4.7–9.4 MB and come from beyond the L2).
     if g.ho == 3 && g.wo == 3 {
         let line = Line {
-            base: 0,
+            base: g.x0,
             len: 3,
             flat: false,
             row: 0,
@@ -246,10 +483,7 @@ fn conv_padded<S: Simd, E: Elem>(
         let mut p = 0;
         while p < panels {
             let np = (panels - p).min(2);
-            let wps: [&[E]; 3] = core::array::from_fn(|k| {
-                let q = p + k.min(np - 1);
-                &w[q * red..(q + 1) * red]
-            });
+            let wps: [&[E]; 3] = core::array::from_fn(|k| panel(p + k.min(np - 1)));
             ctx.tile_n(np, 3, 3, wps, p, &line, 0, y);
             p += np;
         }
@@ -264,13 +498,10 @@ fn conv_padded<S: Simd, E: Elem>(
             _ => &MENU1,
         };
         let run = pick(menu, llen);
-        let wps: [&[E]; 3] = core::array::from_fn(|k| {
-            let q = p + k.min(np - 1);
-            &w[q * red..(q + 1) * red]
-        });
+        let wps: [&[E]; 3] = core::array::from_fn(|k| panel(p + k.min(np - 1)));
         for l in 0..lines {
             let line = Line {
-                base: if flat { 0 } else { l * 2 * g.pitch },
+                base: g.x0 + if flat { 0 } else { l * 2 * g.pitch },
                 len: llen,
                 flat,
                 row: l,
@@ -295,13 +526,15 @@ pub struct Ctx<'c, S> {
     pub xp: &'c [f32],
     /// Geometry.
     pub g: &'c PGeom,
+    /// Input offset of each tap (ky·pitch + kx), in weight order; `g.taps()` are used.
+    pub offs: [usize; MAX_TAPS],
     /// i8 scales (per output channel, whole panels).
     pub scale: Option<&'c [f32]>,
     /// Bias.
     pub bias: Option<&'c [f32]>,
 }
 
-impl<S: Simd> Ctx<'_, S> {
+impl<S: Tiles> Ctx<'_, S> {
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
     fn tile_n<E: Elem>(
@@ -338,64 +571,9 @@ impl<S: Simd> Ctx<'_, S> {
             _ => go!(1, 1, 12),
         }
     }
+}
 
-    /// Positions j0..j0+P of `line` (and of the R − 1 output rows below it: R > 1 only for a
-    /// row line) for panels p..p+NP: accumulate over (ci, ky, kx), then scale/bias and store
-    /// the positions that are real outputs.
-    #[inline(always)]
-    pub fn tile<E: Elem, const R: usize, const P: usize, const NP: usize, const ST: usize>(
-        &self,
-        w: [&[E]; 3],
-        p: usize,
-        line: &Line,
-        j0: usize,
-        y: &mut [f32],
-    ) {
-        let (s, g) = (self.s, self.g);
-        let span = (P - 1) * ST + 3;
-        let base = line.base + j0 * ST;
-        let mut acc = [[[s.zero(); P]; R]; NP];
-        const KK: usize = 3 * LANES;
-        for ci in 0..g.cin {
-            for ky in 0..3 {
-                let o = base + ci * g.plane + ky * g.pitch;
-                let rows: [&[f32]; R] = core::array::from_fn(|r| {
-                    let o = o + r * ST * g.pitch;
-                    &self.xp[o..o + span]
-                });
-                let r = (ci * 3 + ky) * KK;
-                let wr: [&[E]; NP] = core::array::from_fn(|k| &w[k][r..r + KK]);
-                for kx in 0..3 {
-                    let wv: [S::V; NP] = core::array::from_fn(|k| {
-                        E::load(
-                            s,
-                            wr[k][kx * LANES..(kx + 1) * LANES]
-                                .try_into()
-                                .expect("16 lanes"),
-                        )
-                    });
-                    for (rr, row) in rows.iter().enumerate() {
-                        for j in 0..P {
-                            let xb = s.splat(row[kx + j * ST]);
-                            for k in 0..NP {
-                                acc[k][rr][j] = s.fma(wv[k], xb, acc[k][rr][j]);
-                            }
-                        }
-                    }
-                }
-            }
-        }
-        let mut sums = [[[[0.0f32; LANES]; P]; R]; NP];
-        for k in 0..NP {
-            for r in 0..R {
-                for j in 0..P {
-                    s.store(acc[k][r][j], &mut sums[k][r][j]);
-                }
-            }
-        }
-        self.finish::<R, P, NP>(&sums, p, line, j0, y);
-    }
-
+impl<S: Simd> Ctx<'_, S> {
     /// A tile's epilogue: sum·scale + bias for panels p..p+NP, stored at the positions that
     /// are real outputs. The sums come through memory: a reference to the accumulators
     /// themselves let them escape, and the compiler then stored every accumulator back to the
@@ -410,7 +588,7 @@ impl<S: Simd> Ctx<'_, S> {
         y: &mut [f32],
     ) {
         let (s, g) = (self.s, self.g);
-        let hw = g.ho * g.wo;
+        let out = g.out;
         let mut tmp = [0.0f32; LANES];
         for (k, acc) in acc.iter().enumerate() {
             let pk = p + k;
@@ -445,9 +623,9 @@ impl<S: Simd> Ctx<'_, S> {
                     None => s.add(a, bias),
                 };
                 s.store(v, &mut tmp);
-                let q = pk * LANES * hw + oy * g.wo + ox;
+                let q = out.off + pk * LANES * out.cstride + (oy * g.wo + ox) * out.step;
                 for (l, v) in tmp[..valid].iter().enumerate() {
-                    y[q + l * hw] = *v;
+                    y[q + l * out.cstride] = *v;
                 }
             }
         }
@@ -457,7 +635,7 @@ impl<S: Simd> Ctx<'_, S> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::kernels::testutil::{each_variant, naive_conv2d};
+    use crate::kernels::testutil::{each_variant, naive_conv2d, test_input, test_weights};
 
     #[test]
     fn menu_choice_minimises_computed_positions() {
@@ -473,7 +651,8 @@ mod tests {
 
     #[test]
     fn every_path_and_type_matches_naive() {
-        // odd sizes, cout not a multiple of 16 (odd and even panel counts), both strides
+        // odd sizes, cout not a multiple of 16 (odd and even panel counts), every kernel,
+        // stride and padding of the trunk, 3×3 output maps (the block tile)
         for (cin, h, w, cout) in [
             (3, 9, 11, 3),
             (5, 13, 7, 21),
@@ -484,33 +663,62 @@ mod tests {
             (7, 21, 21, 64),
             (3, 6, 6, 48),
             (2, 5, 6, 17),
+            (3, 17, 14, 64),
         ] {
-            for stride in [1, 2] {
+            for (k, stride, pad) in [(3, 1, 1), (3, 2, 1), (7, 2, 3), (1, 2, 0), (1, 1, 0)] {
                 let s = Conv2dShape {
                     cin,
                     h,
                     w,
                     cout,
-                    k: 3,
+                    k,
                     stride,
-                    pad: 1,
+                    pad,
                 };
-                let x: std::vec::Vec<f32> = (0..cin * h * w)
-                    .map(|i| ((i * 37 % 17) as f32 - 8.0) * 0.1)
-                    .collect();
-                let wt: std::vec::Vec<f32> = (0..cout * cin * 9)
-                    .map(|i| ((i * 13 % 11) as f32 - 5.0) * 0.05)
-                    .collect();
+                if !handles(&s) {
+                    continue;
+                }
+                let x = test_input(cin * h * w);
+                let wt = test_weights(cout * cin * k * k);
                 let b: std::vec::Vec<f32> = (0..cout).map(|i| i as f32 * 0.1 - 0.2).collect();
-                let what = std::format!("conv3x3_padded {s:?}");
-                each_variant(&what, &wt, &[cout, cin, 3, 3], 0, |wv, wl| {
+                let what = std::format!("conv2d_padded {s:?}");
+                each_variant(&what, &wt, &[cout, cin, k, k], 0, |wv, wl| {
                     // NaN-filled scratch and output: every element must be written
-                    let mut scratch = std::vec![f32::NAN; padded_len(cin, h, w, 1)];
+                    let mut scratch = std::vec![f32::NAN; conv2d_scratch_len(&s)];
                     let mut y = std::vec![f32::NAN; s.out_len()];
-                    conv3x3_padded(&x, s, wv, Some(&b), &mut scratch, &mut y);
-                    (y, naive_conv2d(&x, s, wl, Some(&b)))
+                    conv2d_padded(&x, s, wv, Some(&b), &mut scratch, &mut y);
+                    let want = naive_conv2d(&x, s, wl, Some(&b));
+                    if !gathers(&s) {
+                        // the same input, padded by the caller
+                        let mut xp = std::vec![f32::NAN; padded_len(cin, h, w, pad)];
+                        pad_into(&x, cin, h, w, pad, pad, &mut xp);
+                        let mut y2 = std::vec![f32::NAN; s.out_len()];
+                        conv2d_prepadded(&xp, s, wv, Some(&b), &mut y2);
+                        assert_eq!(y, y2, "{what}: prepadded input");
+                    }
+                    (y, want)
                 });
             }
         }
+    }
+
+    #[test]
+    fn pad_into_writes_border_interior_and_tail() {
+        let x: std::vec::Vec<f32> = (0..2 * 2 * 3).map(|i| i as f32 + 1.0).collect();
+        let mut xp = std::vec![f32::NAN; padded_len(2, 2, 3, 1)];
+        pad_into(&x, 2, 2, 3, 1, 1, &mut xp);
+        #[rustfmt::skip]
+        let plane0 = [
+            0.0, 0.0, 0.0, 0.0, 0.0,
+            0.0, 1.0, 2.0, 3.0, 0.0,
+            0.0, 4.0, 5.0, 6.0, 0.0,
+            0.0, 0.0, 0.0, 0.0, 0.0,
+        ];
+        assert_eq!(&xp[..20], &plane0);
+        assert_eq!(&xp[20..26], &[0.0; 6]);
+        assert_eq!(&xp[26..29], &[7.0, 8.0, 9.0]);
+        assert_eq!(&xp[29..31], &[0.0; 2]);
+        assert_eq!(&xp[31..34], &[10.0, 11.0, 12.0]);
+        assert!(xp[40..].iter().all(|&v| v == 0.0), "tail");
     }
 }

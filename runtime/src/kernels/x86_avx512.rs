@@ -6,7 +6,7 @@
 #![allow(unsafe_code)]
 
 use super::gemm::{conv_any, Call, Elem, Simd, Typed3, LANES};
-use super::padded::{conv_padded_any, Ctx, Line, PGeom};
+use super::padded::{conv_padded_any, Ctx, Line, PGeom, Tiles};
 use crate::weights::Weights;
 use core::arch::x86_64::*;
 
@@ -42,8 +42,8 @@ impl Avx512 {
         unsafe { conv_impl(self, c, y) }
     }
 
-    /// A padded 3×3 convolution (see [`super::padded`]).
-    pub fn conv3x3_padded(
+    /// A convolution over a padded input (see [`super::padded`]).
+    pub fn conv_padded(
         self,
         xp: &[f32],
         g: &PGeom,
@@ -117,22 +117,21 @@ impl RawElem for f32 {
 impl RawElem for u16 {
     #[inline(always)]
     unsafe fn ld(p: *const u16) -> __m512 {
-        // SAFETY: per the contract (16 u16 = 32 bytes).
-        unsafe { _mm512_cvtph_ps(_mm256_loadu_si256(p as *const __m256i)) }
+        // SAFETY: per the contract, `p` is 16 readable u16 (the load is unaligned).
+        unsafe { Avx512(()).load_f16(&*(p as *const [u16; LANES])) }
     }
 }
 impl RawElem for i8 {
     #[inline(always)]
     unsafe fn ld(p: *const i8) -> __m512 {
-        // SAFETY: per the contract (16 bytes).
-        unsafe { _mm512_cvtepi32_ps(_mm512_cvtepi8_epi32(_mm_loadu_si128(p as *const __m128i))) }
+        // SAFETY: per the contract, `p` is 16 readable i8.
+        unsafe { Avx512(()).load_i8(&*(p as *const [i8; LANES])) }
     }
 }
 
-/// One tile of the padded 3×3 kernel ([`super::padded::Ctx::tile`], same arithmetic in the
-/// same order), as its own function with raw-pointer loads after one bounds check: written
-/// through slices, the accumulators were stored back to the stack after every FMA (the
-/// bounds-check exits kept them in memory), at a third of the speed.
+/// One tile of the padded kernel (see [`Tiles`]), as its own function with raw-pointer loads
+/// after one bounds check: written through slices, the accumulators were stored back to the
+/// stack after every FMA (the bounds-check exits kept them in memory), at a third of the speed.
 #[target_feature(enable = "avx512f")]
 #[inline(never)]
 // index loops on purpose: iterators over the accumulators let them escape to memory
@@ -152,42 +151,46 @@ fn padded_tile_impl<
     y: &mut [f32],
 ) {
     let g = ctx.g;
-    let span = (P - 1) * ST + 3;
+    let taps = g.taps();
     let base = line.base + j0 * ST;
-    let red = g.cin * 9 * LANES;
-    // every input read is below `last`, every weight read below `red`
-    let last = base + (g.cin - 1) * g.plane + 2 * g.pitch + (R - 1) * ST * g.pitch + span;
+    let red = g.cin * taps * LANES;
     assert!(
-        g.cin > 0 && last <= ctx.xp.len(),
-        "padded tile input bounds"
+        g.cin > 0 && taps >= 1 && taps <= ctx.offs.len(),
+        "padded tile shape"
     );
+    let offs = &ctx.offs[..taps];
+    // every input read is below `last` (the tap offsets grow with the tap index), every weight
+    // read below `red`
+    let last =
+        base + (g.cin - 1) * g.plane + offs[taps - 1] + (R - 1) * ST * g.pitch + (P - 1) * ST + 1;
+    assert!(last <= ctx.xp.len(), "padded tile input bounds");
     for wk in &w[..NP] {
         assert!(wk.len() >= red, "padded tile weight bounds");
     }
     let xp = ctx.xp.as_ptr();
     let wp: [*const W; NP] = core::array::from_fn(|k| w[k].as_ptr());
     let mut acc = [[[_mm512_setzero_ps(); P]; R]; NP];
+    let mut wi = 0;
     for ci in 0..g.cin {
-        for ky in 0..3 {
-            let o = base + ci * g.plane + ky * g.pitch;
-            let r0 = (ci * 3 + ky) * 3 * LANES;
-            for kx in 0..3 {
-                // SAFETY: AVX-512F is available; r0 + kx·16 + 16 ≤ red ≤ len of every panel
-                // slice, and o + r·ST·pitch + kx + j·ST < last ≤ xp.len() (checked above).
-                unsafe {
-                    let wv: [__m512; NP] =
-                        core::array::from_fn(|k| W::ld(wp[k].add(r0 + kx * LANES)));
-                    for r in 0..R {
-                        let xr = xp.add(o + r * ST * g.pitch + kx);
-                        for j in 0..P {
-                            let xb = _mm512_set1_ps(*xr.add(j * ST));
-                            for k in 0..NP {
-                                acc[k][r][j] = _mm512_fmadd_ps(wv[k], xb, acc[k][r][j]);
-                            }
+        let xc = base + ci * g.plane;
+        for &off in offs {
+            let o = xc + off;
+            // SAFETY: AVX-512F is available; wi + 16 ≤ red ≤ the length of every panel slice
+            // (wi counts the cin·taps vectors), and o + r·ST·pitch + j·ST < last ≤ xp.len()
+            // (checked above; `off` ≤ offs[taps − 1]).
+            unsafe {
+                let wv: [__m512; NP] = core::array::from_fn(|k| W::ld(wp[k].add(wi)));
+                for r in 0..R {
+                    let xr = xp.add(o + r * ST * g.pitch);
+                    for j in 0..P {
+                        let xb = _mm512_set1_ps(*xr.add(j * ST));
+                        for k in 0..NP {
+                            acc[k][r][j] = _mm512_fmadd_ps(wv[k], xb, acc[k][r][j]);
                         }
                     }
                 }
             }
+            wi += LANES;
         }
     }
     let mut sums = [[[[0.0f32; LANES]; P]; R]; NP];
@@ -200,6 +203,28 @@ fn padded_tile_impl<
         }
     }
     ctx.finish::<R, P, NP>(&sums, p, line, j0, y)
+}
+
+impl Tiles for Avx512 {
+    #[inline(always)]
+    fn padded_tile<E: Elem, const R: usize, const P: usize, const NP: usize, const ST: usize>(
+        self,
+        ctx: &Ctx<'_, Self>,
+        w: [&[E]; 3],
+        p: usize,
+        line: &Line,
+        j0: usize,
+        y: &mut [f32],
+    ) {
+        // SAFETY: the token exists only where AVX-512F is available.
+        unsafe {
+            match E::typed(w) {
+                Typed3::F32(w) => padded_tile_impl::<f32, R, P, NP, ST>(ctx, w, p, line, j0, y),
+                Typed3::F16(w) => padded_tile_impl::<u16, R, P, NP, ST>(ctx, w, p, line, j0, y),
+                Typed3::I8(w) => padded_tile_impl::<i8, R, P, NP, ST>(ctx, w, p, line, j0, y),
+            }
+        }
+    }
 }
 
 #[target_feature(enable = "avx512f")]
@@ -272,25 +297,6 @@ impl Simd for Avx512 {
                 _mm512_mask_storeu_ps(dst.as_mut_ptr().add(i), k, v);
             }
             i += LANES;
-        }
-    }
-    #[inline(always)]
-    fn padded_tile<E: Elem, const R: usize, const P: usize, const NP: usize, const ST: usize>(
-        self,
-        ctx: &Ctx<'_, Self>,
-        w: [&[E]; 3],
-        p: usize,
-        line: &Line,
-        j0: usize,
-        y: &mut [f32],
-    ) {
-        // SAFETY: the token exists only where AVX-512F is available.
-        unsafe {
-            match E::typed(w) {
-                Typed3::F32(w) => padded_tile_impl::<f32, R, P, NP, ST>(ctx, w, p, line, j0, y),
-                Typed3::F16(w) => padded_tile_impl::<u16, R, P, NP, ST>(ctx, w, p, line, j0, y),
-                Typed3::I8(w) => padded_tile_impl::<i8, R, P, NP, ST>(ctx, w, p, line, j0, y),
-            }
         }
     }
     #[inline(always)]
