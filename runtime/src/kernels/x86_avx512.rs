@@ -129,6 +129,11 @@ impl RawElem for i8 {
     }
 }
 
+/// How far ahead of its loads the padded kernel prefetches each weight panel. Measured on a
+/// 2048→2048 k 5 i8 conv at T = 4 cycling through 250 MB of weights (as one Push-T UNet step
+/// does): 9.0 GB/s without, 11.4 at 512 B, 12.3 at 1 KiB, 12.7 at 4 KiB.
+const PREFETCH_BYTES: usize = 4096;
+
 /// One tile of the padded kernel (see [`Tiles`]), as its own function with raw-pointer loads
 /// after one bounds check: written through slices, the accumulators were stored back to the
 /// stack after every FMA (the bounds-check exits kept them in memory), at a third of the speed.
@@ -170,6 +175,7 @@ fn padded_tile_impl<
     let xp = ctx.xp.as_ptr();
     let wp: [*const W; NP] = core::array::from_fn(|k| w[k].as_ptr());
     let mut acc = [[[_mm512_setzero_ps(); P]; R]; NP];
+    let ahead = PREFETCH_BYTES / core::mem::size_of::<W>();
     let mut wi = 0;
     for ci in 0..g.cin {
         let xc = base + ci * g.plane;
@@ -179,6 +185,15 @@ fn padded_tile_impl<
             // (wi counts the cin·taps vectors), and o + r·ST·pitch + j·ST < last ≤ xp.len()
             // (checked above; `off` ≤ offs[taps − 1]).
             unsafe {
+                // The weights stream from beyond the L2 (each is used by ≤ 16 positions, the
+                // UNet's come from DRAM): ask for them PREFETCH_BYTES ahead. A prefetch never
+                // faults, and `wrapping_add` makes the address computation defined even past
+                // the end of the slice.
+                for k in 0..NP {
+                    _mm_prefetch::<_MM_HINT_T0>(
+                        wp[k].wrapping_add(wi + ahead) as *const i8
+                    );
+                }
                 let wv: [__m512; NP] = core::array::from_fn(|k| W::ld(wp[k].add(wi)));
                 for r in 0..R {
                     let xr = xp.add(o + r * ST * g.pitch);
