@@ -203,8 +203,8 @@ fn encoder_graph(g: &mut Graph, cfg: &ModelConfig) -> EncoderIds {
                 (ho, wo)
             };
             let bin = if b == 0 { cin } else { c };
-            let shape = |cin: usize, h: usize, w: usize, k: usize, stride: usize, pad: usize| {
-                Conv2dShape {
+            let shape =
+                |cin: usize, h: usize, w: usize, k: usize, stride: usize, pad: usize| Conv2dShape {
                     cin,
                     h,
                     w,
@@ -212,8 +212,7 @@ fn encoder_graph(g: &mut Graph, cfg: &ModelConfig) -> EncoderIds {
                     k,
                     stride,
                     pad,
-                }
-            };
+                };
             let stride = if b == 0 && layer > 0 { 2 } else { 1 };
             enc_op(g, Stage::Layer, la, bb, Kind::Conv1NormRelu);
             g.use_(x);

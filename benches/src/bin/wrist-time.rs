@@ -4,6 +4,7 @@
 //! ```text
 //! wrist-time --blob B [--runs 100] [--warmup 5] [--only encoder,unet,chunk,stream]
 //! wrist-time --blob B --once [--seed S]
+//! WRIST_KERNEL_PATH=portable|avx2|avx512 wrist-time ...    # force a kernel path (default: the best)
 //! ```
 //!
 //! Measurements (each: `warmup` untimed runs, then `runs` timed ones; JSON on stdout with
@@ -37,6 +38,7 @@ use std::hint::black_box;
 use std::time::Instant;
 use wrist_convert::AlignedBytes;
 use wrist_runtime::blob::{Blob, DType};
+use wrist_runtime::kernels::{path, set_path, Path};
 use wrist_runtime::platform::Clock;
 use wrist_runtime::{Observation, Policy};
 
@@ -260,6 +262,21 @@ fn main() {
             std::process::exit(2);
         }
     };
+    if let Ok(want) = std::env::var("WRIST_KERNEL_PATH") {
+        let p = match want.as_str() {
+            "portable" => Path::Portable,
+            "avx2" => Path::Avx2,
+            "avx512" => Path::Avx512,
+            other => {
+                eprintln!("WRIST_KERNEL_PATH={other}: expected portable, avx2 or avx512");
+                std::process::exit(2);
+            }
+        };
+        if !set_path(p) {
+            eprintln!("this machine lacks the {p:?} kernel path");
+            std::process::exit(2);
+        }
+    }
     let blob = AlignedBytes::read(std::path::Path::new(&a.blob)).unwrap_or_else(|e| {
         eprintln!("reading {}: {e}", a.blob);
         std::process::exit(1)
@@ -357,8 +374,9 @@ fn main() {
     }
     let dims: Vec<String> = cfg.unet.down_dims.iter().map(|d| d.to_string()).collect();
     println!(
-        "{{\"blob\": {:?}, \"blob_bytes\": {}, \"arena_bytes\": {need}, \"down_dims\": [{}], \"ddim_steps\": {}, \"n_obs_steps\": {}, \"weights\": {}, \"warmup\": {}, {}}}",
+        "{{\"blob\": {:?}, \"kernel_path\": \"{:?}\", \"blob_bytes\": {}, \"arena_bytes\": {need}, \"down_dims\": [{}], \"ddim_steps\": {}, \"n_obs_steps\": {}, \"weights\": {}, \"warmup\": {}, {}}}",
         a.blob,
+        path(),
         blob.as_slice().len(),
         dims.join(", "),
         p.header().schedule.steps.len(),

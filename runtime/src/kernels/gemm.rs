@@ -335,6 +335,9 @@ pub fn conv<S: Simd, E: Elem, const PMAX: usize>(
     y: &mut [f32],
 ) {
     let g = &c.g;
+    if g.h == 1 && g.w == 1 && g.kh == 1 && g.kw == 1 && g.ho == 1 && g.wo == 1 {
+        return matvec(s, c, w, scale, y);
+    }
     assert!(
         15 * g.stride.min(2) + g.kw <= LINE,
         "kernel too wide for the staging line"
@@ -401,6 +404,76 @@ pub fn conv<S: Simd, E: Elem, const PMAX: usize>(
                 ox += if g.stride <= 2 { n } else { 1 };
             }
             oy += if g.stride <= 2 { nr } else { 1 };
+        }
+        p += np;
+    }
+}
+
+/// A linear layer (one output position): four panels at a time, each with two accumulators
+/// (even and odd input index, added at the end) so eight independent FMA chains hide the
+/// latency; the input is walked once per four panels, the weights once.
+#[inline(always)]
+fn matvec<S: Simd, E: Elem>(s: S, c: &Call<'_>, w: &[E], scale: Option<&[f32]>, y: &mut [f32]) {
+    let cin = c.g.cin;
+    let x = &c.x[..cin];
+    let r = cin * LANES;
+    let panels = c.cout.div_ceil(LANES);
+    let mut p = 0;
+    while p < panels {
+        let np = (panels - p).min(4);
+        // the missing panels of a short group repeat the last real one (computed, not stored)
+        let wps: [&[E]; 4] = core::array::from_fn(|k| {
+            let a = c.wbase + (p + k.min(np - 1)) * c.panel_stride;
+            &w[a..a + r]
+        });
+        let mut even = [s.zero(); 4];
+        let mut odd = [s.zero(); 4];
+        let pairs = cin / 2;
+        for i in 0..pairs {
+            let (xe, xo) = (s.splat(x[2 * i]), s.splat(x[2 * i + 1]));
+            for k in 0..4 {
+                let we: &[E; LANES] = wps[k][2 * i * LANES..(2 * i + 1) * LANES]
+                    .try_into()
+                    .expect("16 lanes");
+                let wo: &[E; LANES] = wps[k][(2 * i + 1) * LANES..(2 * i + 2) * LANES]
+                    .try_into()
+                    .expect("16 lanes");
+                even[k] = s.fma(E::load(s, we), xe, even[k]);
+                odd[k] = s.fma(E::load(s, wo), xo, odd[k]);
+            }
+        }
+        if cin % 2 == 1 {
+            let xl = s.splat(x[cin - 1]);
+            for k in 0..4 {
+                let wl: &[E; LANES] = wps[k][(cin - 1) * LANES..cin * LANES]
+                    .try_into()
+                    .expect("16 lanes");
+                even[k] = s.fma(E::load(s, wl), xl, even[k]);
+            }
+        }
+        let mut tmp = [0.0f32; LANES];
+        for k in 0..np {
+            let pk = p + k;
+            let valid = (c.cout - pk * LANES).min(LANES);
+            let mut bias = [0.0f32; LANES];
+            if let Some(b) = c.bias {
+                bias[..valid].copy_from_slice(&b[pk * LANES..pk * LANES + valid]);
+            }
+            let (acc, bias) = (s.add(even[k], odd[k]), s.load(&bias));
+            // the same epilogue as the tiles: sum·scale + bias, fused
+            let v = match scale {
+                Some(sc) => {
+                    let a: &[f32; LANES] = sc[pk * LANES..pk * LANES + LANES]
+                        .try_into()
+                        .expect("16 scales");
+                    s.fma(acc, s.load(a), bias)
+                }
+                None => s.add(acc, bias),
+            };
+            s.store(v, &mut tmp);
+            for (l, v) in tmp[..valid].iter().enumerate() {
+                y[c.out.off + (pk * LANES + l) * c.out.cstride] = *v;
+            }
         }
         p += np;
     }

@@ -1,4 +1,4 @@
-//! Fully connected layers: a [`gemm`] call with one output position.
+//! Fully connected layers: a [`gemm`] call with one output position (its matrix-vector path).
 
 use super::gemm::{self, Call, Geom, Out, LANES};
 use crate::weights::Weights;
@@ -46,7 +46,17 @@ mod tests {
 
     #[test]
     fn linear_every_path_and_type() {
-        for (inp, out) in [(3usize, 2usize), (1, 1), (17, 16), (130, 33), (64, 64)] {
+        for (inp, out) in [
+            (3usize, 2usize),
+            (1, 1),
+            (17, 16),
+            (130, 33),
+            (64, 64),
+            // short last panel groups (5 and 7 panels), odd input length
+            (260, 80),
+            (7, 100),
+            (2, 129),
+        ] {
             let x: Vec<f32> = (0..inp).map(|i| (i as f32 * 0.37).sin()).collect();
             let w: Vec<f32> = (0..inp * out).map(|i| (i as f32 * 0.11).cos()).collect();
             let b: Vec<f32> = (0..out).map(|i| i as f32 * 0.5).collect();

@@ -145,7 +145,9 @@ pub(crate) mod testutil {
 
     /// Deterministic test weights: `n` values in [−0.25, 0.25].
     pub fn test_weights(n: usize) -> Vec<f32> {
-        (0..n).map(|i| ((i * 13 % 11) as f32 - 5.0) * 0.05).collect()
+        (0..n)
+            .map(|i| ((i * 13 % 11) as f32 - 5.0) * 0.05)
+            .collect()
     }
 
     /// Textbook conv2d in f64.

@@ -15,10 +15,10 @@
 //! * Stride 1 runs are *flat*: output (oy, ox) reads its window at offset `oy·pitch + ox` of the
 //!   padded plane, so consecutive offsets are consecutive outputs across row ends. A run of P
 //!   offsets therefore covers several short rows; the 2·pad offsets per row that fall on the
-//!   padding columns are computed and dropped (33 % extra work on a 6×6 map with pad 1). Where
-//!   cutting each row into runs computes fewer positions, the map runs per row instead (every
-//!   trunk map here: 6×6 by rows is 36 positions, flat 48). A 1-D conv is one row: its flat line
-//!   is exactly its outputs.
+//!   padding columns are computed and dropped (10 of 46 on a 6×6 map with pad 1). Where cutting
+//!   each row into runs computes fewer positions, the map runs per row instead (every stride-1
+//!   trunk map here: 6×6 by rows is 36 positions, flat 46; 21×21 462 against 484). A 1-D conv
+//!   is one row: its flat line is exactly its outputs.
 //! * Stride 2 runs stay within one output row; the last run of a row may compute a few
 //!   positions past its end, also dropped.
 //! * A 1×1 stride-2 conv (the downsample projection) reads only every other row and column: its
@@ -383,7 +383,11 @@ fn line_cost(menu: &[usize], len: usize) -> (usize, usize) {
     let run = pick(menu, len);
     let (mut j, mut pos, mut tiles) = (0, 0, 0);
     while j < len {
-        let n = if len - j >= run { run } else { fit(menu, len - j) };
+        let n = if len - j >= run {
+            run
+        } else {
+            fit(menu, len - j)
+        };
         pos += n;
         tiles += 1;
         j += n;
@@ -512,9 +516,9 @@ fn conv_padded<S: Tiles, E: Elem>(
             2 => &MENU2,
             _ => &MENU1,
         };
-        // A stride-1 map also runs per row when that computes fewer positions (small maps,
-        // where the flat line's 2·pad dropped positions per row cost more than the rows'
-        // rounding up to a run length: 6×6 with pad 1 is 48 positions flat, 36 by rows).
+        // A stride-1 map also runs per row when that computes fewer positions (where the flat
+        // line's 2·pad dropped positions per row cost more than the rows' rounding up to a run
+        // length: 6×6 with pad 1 is 46 positions flat, 36 by rows).
         let by_rows = flat && g.ho > 1 && {
             let (fp, ft) = line_cost(menu, llen);
             let (rp, rt) = line_cost(menu, g.wo);
@@ -674,11 +678,11 @@ mod tests {
         // 3×3 map: 13 positions, 8 + 6 computed with two panels
         assert_eq!(pick(&MENU2, 13), 8);
         assert_eq!(fit(&MENU3, 5), 6);
-        // a 6×6 map with pad 1: flat 48 positions in 8 runs, by rows 36 in 6
-        assert_eq!(line_cost(&MENU3, 5 * 8 + 6), (48, 8));
+        // a 6×6 map with pad 1: flat 46 positions in 8 runs, by rows 36 in 6
+        assert_eq!(line_cost(&MENU3, 5 * 8 + 6), (46, 8));
         assert_eq!(line_cost(&MENU3, 6), (6, 1));
-        // a 21×21 map: flat 486 in 81, by rows 21 × 22 = 462 in 84 (fewer positions)
-        assert_eq!(line_cost(&MENU3, 20 * 23 + 21), (486, 81));
+        // a 21×21 map: flat 484 in 81, by rows 21 × 22 = 462 in 84 (fewer positions)
+        assert_eq!(line_cost(&MENU3, 20 * 23 + 21), (484, 81));
         assert_eq!(line_cost(&MENU3, 21), (22, 4));
         assert_eq!(fit(&MENU1, 9), 12);
     }

@@ -83,7 +83,14 @@ mod tests {
     #[test]
     fn every_size_matches_the_clipped_window_bit_for_bit() {
         // odd and even sides, a NaN, signed zeros and ties
-        for (c, h, w) in [(2, 1, 1), (1, 2, 3), (3, 5, 4), (2, 42, 42), (1, 7, 9), (2, 6, 11)] {
+        for (c, h, w) in [
+            (2, 1, 1),
+            (1, 2, 3),
+            (3, 5, 4),
+            (2, 42, 42),
+            (1, 7, 9),
+            (2, 6, 11),
+        ] {
             let x: std::vec::Vec<f32> = (0..c * h * w)
                 .map(|i| match i % 23 {
                     5 => f32::NAN,
@@ -100,7 +107,11 @@ mod tests {
                     for ox in 0..wo {
                         let want = window(&x[ch * h * w..(ch + 1) * h * w], h, w, oy, ox);
                         let got = y[(ch * ho + oy) * wo + ox];
-                        assert_eq!(got.to_bits(), want.to_bits(), "{c}×{h}×{w} ({ch},{oy},{ox})");
+                        assert_eq!(
+                            got.to_bits(),
+                            want.to_bits(),
+                            "{c}×{h}×{w} ({ch},{oy},{ox})"
+                        );
                     }
                 }
             }

@@ -190,9 +190,7 @@ fn padded_tile_impl<
                 // faults, and `wrapping_add` makes the address computation defined even past
                 // the end of the slice.
                 for k in 0..NP {
-                    _mm_prefetch::<_MM_HINT_T0>(
-                        wp[k].wrapping_add(wi + ahead) as *const i8
-                    );
+                    _mm_prefetch::<_MM_HINT_T0>(wp[k].wrapping_add(wi + ahead) as *const i8);
                 }
                 let wv: [__m512; NP] = core::array::from_fn(|k| W::ld(wp[k].add(wi)));
                 for r in 0..R {
