@@ -2,18 +2,19 @@
 //! ConvTranspose1d(k 4, s 2, p 1), run by the padded kernel ([`super::padded`]) through an
 //! op-local scratch the memory plan provides ([`conv1d_scratch`] elements).
 
-use super::padded::{conv1d_padded, conv1d_scratch_len, conv_transpose1d_padded};
+use super::gemm::{Out, LANES};
+use super::padded::{pad_into, run, PGeom, MAX_TAPS, TAIL};
 use crate::weights::Weights;
 
 /// Elements of the scratch [`conv1d`] (padding `pad`) or [`conv_transpose1d_k4s2p1`] (`pad`
 /// 1) needs for a (cin, t) input: the zero-padded copy of the input and a zero tail.
 pub const fn conv1d_scratch(cin: usize, t: usize, pad: usize) -> usize {
-    conv1d_scratch_len(cin, t, pad)
+    cin * (t + 2 * pad) + TAIL
 }
 
 /// y = conv1d(x, w) + b with x (cin, t), w the packed (cout, cin, k) weight, y (cout, t_out),
-/// t_out = ⌊(t + 2p − k)/s⌋ + 1; `scratch` has at least [`conv1d_scratch`]`(cin, t, pad)`
-/// elements (contents on entry do not matter).
+/// t_out = ⌊(t + 2p − k)/s⌋ + 1, stride 1 or 2; `scratch` has at least
+/// [`conv1d_scratch`]`(cin, t, pad)` elements (contents on entry do not matter).
 #[allow(clippy::too_many_arguments)]
 pub fn conv1d(
     x: &[f32],
@@ -27,22 +28,45 @@ pub fn conv1d(
     scratch: &mut [f32],
     y: &mut [f32],
 ) {
-    debug_assert_eq!(x.len(), cin * t);
-    debug_assert_eq!(
-        w.len(),
-        (y.len() / ((t + 2 * pad - k) / stride + 1)).div_ceil(super::gemm::LANES)
-            * super::gemm::LANES
-            * cin
-            * k
+    assert!(
+        cin > 0 && k >= 1 && k <= MAX_TAPS && t + 2 * pad >= k && (stride == 1 || stride == 2),
+        "conv1d: unsupported shape"
     );
-    conv1d_padded(x, cin, t, w, b, k, stride, pad, scratch, y)
+    let t_out = (t + 2 * pad - k) / stride + 1;
+    let cout = y.len() / t_out;
+    debug_assert_eq!(x.len(), cin * t);
+    debug_assert_eq!(w.len(), cout.div_ceil(LANES) * LANES * cin * k);
+    let xp = &mut scratch[..conv1d_scratch(cin, t, pad)];
+    pad_into(&x[..cin * t], cin, 1, t, 0, pad, xp);
+    let tp = t + 2 * pad;
+    let g = PGeom {
+        cin,
+        plane: tp,
+        pitch: tp,
+        kh: 1,
+        kw: k,
+        stride,
+        ho: 1,
+        wo: t_out,
+        cout,
+        x0: 0,
+        wbase: 0,
+        panel_stride: cin * k * LANES,
+        out: Out {
+            off: 0,
+            cstride: t_out,
+            step: 1,
+        },
+    };
+    run(xp, &g, w, b, y)
 }
 
 /// ConvTranspose1d(c_in → c_out, kernel 4, stride 2, padding 1): y (c_out, 2t),
 /// y[o, j] = b[o] + Σ_i Σ_κ x[i, n]·W[i, o, κ] over j = 2n − 1 + κ. `w` is the (c_in, c_out, 4)
 /// weight packed as two k = 2 convolutions (see [`crate::weights::packed_index`]): even outputs
-/// y[2m] read x[m−1], x[m], odd outputs y[2m+1] read x[m], x[m+1]. `scratch` has at least
-/// [`conv1d_scratch`]`(cin, t, 1)` elements.
+/// y[2m] read x[m−1], x[m], odd outputs y[2m+1] read x[m], x[m+1]; over the input padded by one
+/// zero on each side both are plain k = 2 convolutions, the odd phase starting one element
+/// later. `scratch` has at least [`conv1d_scratch`]`(cin, t, 1)` elements.
 pub fn conv_transpose1d_k4s2p1(
     x: &[f32],
     cin: usize,
@@ -52,14 +76,35 @@ pub fn conv_transpose1d_k4s2p1(
     scratch: &mut [f32],
     y: &mut [f32],
 ) {
+    assert!(cin > 0 && t > 0, "conv_transpose1d: empty input");
     let cout = b.len();
     debug_assert_eq!(x.len(), cin * t);
-    debug_assert_eq!(
-        w.len(),
-        cout.div_ceil(super::gemm::LANES) * super::gemm::LANES * cin * 4
-    );
+    debug_assert_eq!(w.len(), cout.div_ceil(LANES) * LANES * cin * 4);
     debug_assert_eq!(y.len(), cout * 2 * t);
-    conv_transpose1d_padded(x, cin, t, w, b, scratch, y)
+    let xp = &mut scratch[..conv1d_scratch(cin, t, 1)];
+    pad_into(&x[..cin * t], cin, 1, t, 0, 1, xp);
+    for phase in 0..2 {
+        let g = PGeom {
+            cin,
+            plane: t + 2,
+            pitch: t + 2,
+            kh: 1,
+            kw: 2,
+            stride: 1,
+            ho: 1,
+            wo: t,
+            cout,
+            x0: phase,
+            wbase: phase * cin * 2 * LANES,
+            panel_stride: cin * 4 * LANES,
+            out: Out {
+                off: phase,
+                cstride: 2 * t,
+                step: 2,
+            },
+        };
+        run(xp, &g, w, Some(b), y);
+    }
 }
 
 #[cfg(test)]

@@ -16,9 +16,9 @@
 //!   padded plane, so consecutive offsets are consecutive outputs across row ends. A run of P
 //!   offsets therefore covers several short rows; the 2·pad offsets per row that fall on the
 //!   padding columns are computed and dropped (10 of 46 on a 6×6 map with pad 1). Where cutting
-//!   each row into runs computes fewer positions, the map runs per row instead (every stride-1
-//!   trunk map here: 6×6 by rows is 36 positions, flat 46; 21×21 462 against 484). A 1-D conv
-//!   is one row: its flat line is exactly its outputs.
+//!   each row into runs computes at least 10 % fewer positions, the map runs per row instead
+//!   (layer 3's 6×6: 36 positions by rows). A 1-D conv is one row: its flat line is exactly
+//!   its outputs.
 //! * Stride 2 runs stay within one output row; the last run of a row may compute a few
 //!   positions past its end, also dropped.
 //! * A 1×1 stride-2 conv (the downsample projection) reads only every other row and column: its
@@ -56,11 +56,6 @@ pub const fn conv2d_scratch_len(s: &Conv2dShape) -> usize {
     } else {
         padded_len(s.cin, s.h, s.w, s.pad)
     }
-}
-
-/// Elements of the scratch a 1-D conv (or transposed conv, `pad` 1) of a (cin, t) input needs.
-pub const fn conv1d_scratch_len(cin: usize, t: usize, pad: usize) -> usize {
-    cin * (t + 2 * pad) + TAIL
 }
 
 /// A 1×1 stride-2 conv without padding: gathered, then run as stride 1.
@@ -132,98 +127,17 @@ pub fn conv2d_prepadded(
     run(&xp[..padded_len(s.cin, s.h, s.w, s.pad)], &g, wt, b, y)
 }
 
-/// y = conv1d(x, w) + b: x (cin, t), w the packed (cout, cin, k) weight, y (cout, t_out) with
-/// t_out = ⌊(t + 2·pad − k)/stride⌋ + 1, stride 1 or 2, through `scratch` (at least
-/// [`conv1d_scratch_len`]`(cin, t, pad)` elements).
-#[allow(clippy::too_many_arguments)]
-pub fn conv1d_padded(
-    x: &[f32],
-    cin: usize,
-    t: usize,
-    wt: &Weights<'_>,
-    b: Option<&[f32]>,
-    k: usize,
-    stride: usize,
-    pad: usize,
-    scratch: &mut [f32],
-    y: &mut [f32],
-) {
-    assert!(
-        cin > 0 && k >= 1 && k <= MAX_TAPS && t + 2 * pad >= k && (stride == 1 || stride == 2),
-        "conv1d_padded: unsupported shape"
-    );
-    let t_out = (t + 2 * pad - k) / stride + 1;
-    let cout = y.len() / t_out;
-    let xp = &mut scratch[..conv1d_scratch_len(cin, t, pad)];
-    pad_into(&x[..cin * t], cin, 1, t, 0, pad, xp);
-    let tp = t + 2 * pad;
-    let g = PGeom {
-        cin,
-        plane: tp,
-        pitch: tp,
-        kh: 1,
-        kw: k,
-        stride,
-        ho: 1,
-        wo: t_out,
-        cout,
-        x0: 0,
-        wbase: 0,
-        panel_stride: cin * k * LANES,
-        out: Out {
-            off: 0,
-            cstride: t_out,
-            step: 1,
-        },
-    };
-    run(xp, &g, wt, b, y)
-}
-
-/// ConvTranspose1d(cin → cout, kernel 4, stride 2, padding 1) through `scratch` (at least
-/// [`conv1d_scratch_len`]`(cin, t, 1)`): y (cout, 2t). The weight is packed as two k = 2
-/// convolutions (see [`crate::weights::packed_index`]): even outputs y[2m] read x[m−1], x[m],
-/// odd outputs y[2m+1] read x[m], x[m+1]; over the input padded by one zero on each side both
-/// are plain k = 2 convolutions, the odd phase starting one element later.
-pub fn conv_transpose1d_padded(
-    x: &[f32],
-    cin: usize,
-    t: usize,
-    wt: &Weights<'_>,
-    b: &[f32],
-    scratch: &mut [f32],
-    y: &mut [f32],
-) {
-    assert!(cin > 0 && t > 0, "conv_transpose1d_padded: empty input");
-    let cout = b.len();
-    let xp = &mut scratch[..conv1d_scratch_len(cin, t, 1)];
-    pad_into(&x[..cin * t], cin, 1, t, 0, 1, xp);
-    for phase in 0..2 {
-        let g = PGeom {
-            cin,
-            plane: t + 2,
-            pitch: t + 2,
-            kh: 1,
-            kw: 2,
-            stride: 1,
-            ho: 1,
-            wo: t,
-            cout,
-            x0: phase,
-            wbase: phase * cin * 2 * LANES,
-            panel_stride: cin * 4 * LANES,
-            out: Out {
-                off: phase,
-                cstride: 2 * t,
-                step: 2,
-            },
-        };
-        run(xp, &g, wt, Some(b), y);
-    }
-}
-
 /// Writes (cin, h, w) `x` into `xp` as (cin, h + 2·ph, w + 2·pw) with a zero border, then
 /// zeros to the end of `xp` (the tail).
-fn pad_into(x: &[f32], cin: usize, h: usize, w: usize, ph: usize, pw: usize, xp: &mut [f32]) {
+pub(crate) fn pad_into(
+    x: &[f32],
+    cin: usize,
+    h: usize,
+    w: usize,
+    ph: usize,
+    pw: usize,
+    xp: &mut [f32],
+) {
     let wp = w + 2 * pw;
     let plane = (h + 2 * ph) * wp;
     if ph > 0 || pw > 0 {
@@ -239,7 +153,7 @@ fn pad_into(x: &[f32], cin: usize, h: usize, w: usize, ph: usize, pw: usize, xp:
 }
 
 /// Runs one padded convolution on the current path.
-fn run(xp: &[f32], g: &PGeom, wt: &Weights<'_>, b: Option<&[f32]>, y: &mut [f32]) {
+pub(crate) fn run(xp: &[f32], g: &PGeom, wt: &Weights<'_>, b: Option<&[f32]>, y: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
     if gemm::path() == Path::Avx512 {
         if let Some(t) = super::x86_avx512::Avx512::new() {
@@ -516,13 +430,15 @@ fn conv_padded<S: Tiles, E: Elem>(
             2 => &MENU2,
             _ => &MENU1,
         };
-        // A stride-1 map also runs per row when that computes fewer positions (where the flat
-        // line's 2·pad dropped positions per row cost more than the rows' rounding up to a run
-        // length: 6×6 with pad 1 is 46 positions flat, 36 by rows).
+        // A stride-1 map runs per row instead when that computes at least 10 % fewer positions
+        // (where the flat line's 2·pad dropped positions per row cost more than the rows'
+        // rounding up to a run length). Measured on the trunk (f32, 84×84 crop): 6×6 maps
+        // (46 positions flat, 36 by rows) 0.35 → 0.30 ms per conv; 21×21 (484 / 462) and
+        // 11×11 (142 / 132) were 10 % slower by rows (more short runs), so they stay flat.
         let by_rows = flat && g.ho > 1 && {
-            let (fp, ft) = line_cost(menu, llen);
-            let (rp, rt) = line_cost(menu, g.wo);
-            (g.ho * rp, g.ho * rt) < (fp, ft)
+            let (fp, _) = line_cost(menu, llen);
+            let (rp, _) = line_cost(menu, g.wo);
+            10 * g.ho * rp < 9 * fp
         };
         let (flat, lines, llen) = if by_rows {
             (false, g.ho, g.wo)
