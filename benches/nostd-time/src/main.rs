@@ -77,7 +77,7 @@ fn main() {
     let mut chunk = vec![0.0f32; cfg.chunk_len()];
     let mut act = vec![0.0f32; cfg.action_dim as usize];
     let warmup = 3;
-    let mut time = |f: &mut dyn FnMut()| {
+    let time = |f: &mut dyn FnMut()| {
         for _ in 0..warmup {
             f();
         }

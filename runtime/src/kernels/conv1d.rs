@@ -29,7 +29,7 @@ pub fn conv1d(
     y: &mut [f32],
 ) {
     assert!(
-        cin > 0 && k >= 1 && k <= MAX_TAPS && t + 2 * pad >= k && (stride == 1 || stride == 2),
+        cin > 0 && (1..=MAX_TAPS).contains(&k) && t + 2 * pad >= k && (stride == 1 || stride == 2),
         "conv1d: unsupported shape"
     );
     let t_out = (t + 2 * pad - k) / stride + 1;

@@ -377,7 +377,7 @@ fn conv_padded<S: Tiles, E: Elem>(
     y: &mut [f32],
 ) {
     let taps = g.taps();
-    assert!(taps >= 1 && taps <= MAX_TAPS, "padded conv: kernel size");
+    assert!((1..=MAX_TAPS).contains(&taps), "padded conv: kernel size");
     let red = g.cin * taps * LANES;
     let panels = g.cout.div_ceil(LANES);
     let flat = g.stride == 1;

@@ -62,8 +62,8 @@ pub fn max_pool2d_3x3s2p1(x: &[f32], c: usize, h: usize, w: usize, y: &mut [f32]
                 }
                 *v = m;
             }
-            for ox in ox_end..wo {
-                yr[ox] = window(xp, h, w, oy, ox);
+            for (ox, v) in yr.iter_mut().enumerate().skip(ox_end) {
+                *v = window(xp, h, w, oy, ox);
             }
         }
     }
