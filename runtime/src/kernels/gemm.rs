@@ -616,14 +616,18 @@ fn tile<S: Simd, E: Elem, const P: usize, const R: usize, const NP: usize, const
             let wrow: [&[E]; NP] =
                 core::array::from_fn(|k| &wc[k][ky * g.kw * LANES..(ky + 1) * g.kw * LANES]);
             for kx in 0..g.kw {
-                let wv: [S::V; NP] = core::array::from_fn(|k| {
-                    E::load(
+                // a plain loop, not `array::from_fn`: its closure was not always inlined, and
+                // outside the `#[target_feature]` function the load intrinsics became calls
+                // (the AVX2 i8 path ran 4× slower than the portable one)
+                let mut wv = [s.zero(); NP];
+                for (k, v) in wv.iter_mut().enumerate() {
+                    *v = E::load(
                         s,
                         wrow[k][kx * LANES..(kx + 1) * LANES]
                             .try_into()
                             .expect("16 lanes"),
-                    )
-                });
+                    );
+                }
                 for r in 0..R {
                     let xs = &xr[r][kx..kx + (P - 1) * st + 1];
                     for j in 0..P {
