@@ -33,6 +33,12 @@ pub enum ConvertError {
         /// Why it is refused / what is supported.
         why: String,
     },
+    /// The calibration run for `--calibrate` failed (bad frames, wrong state size, ...).
+    #[error("calibration: {why}")]
+    Calibration {
+        /// What went wrong.
+        why: String,
+    },
     /// A tensor the config implies is missing from the checkpoint.
     #[error("model.safetensors: missing tensor `{key}` (implied by config.json; is the checkpoint for another config?)")]
     MissingKey {

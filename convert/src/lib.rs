@@ -6,6 +6,7 @@
 #![deny(missing_docs)]
 #![deny(unsafe_code)]
 
+pub mod calibrate;
 pub mod embed;
 pub mod error;
 pub mod inspect;

@@ -63,6 +63,12 @@ enum Cmd {
         /// With `--weights i8`: store weights with fewer elements than this as f16 (0: all i8).
         #[arg(long, default_value_t = 0)]
         i8_min_elements: usize,
+        /// With `--weights i8`: calibration frames (a safetensors file with `obs.image` U8
+        /// [S, H, W, 3] and `obs.state` F32 [S, d], e.g. frames of other episodes than the ones
+        /// you test on). The i8 weights are then rounded with the inputs each layer sees on
+        /// them (GPTQ-style error feedback) instead of plainly; scales and blob size are the same.
+        #[arg(long)]
+        calibrate: Option<PathBuf>,
     },
     /// Compare a (quantised) blob with the f32 path: per-layer SQNR, features, chunk and action
     /// errors on a rollout; exits non-zero outside the bounds.
@@ -137,8 +143,12 @@ fn main() -> Result<()> {
             keep_f32,
             keep_f16,
             i8_min_elements,
+            calibrate,
         } => {
             let t = Instant::now();
+            let calibrate = calibrate
+                .map(|p| wrist_convert::calibrate::read_frames(&p))
+                .transpose()?;
             let c = convert_dir(
                 &dir,
                 &ConvertOptions {
@@ -147,6 +157,7 @@ fn main() -> Result<()> {
                     keep_f32: keep_f32.clone(),
                     keep_f16: keep_f16.clone(),
                     i8_min_elements,
+                    calibrate,
                 },
             )?;
             for w in &c.warnings {
@@ -154,11 +165,16 @@ fn main() -> Result<()> {
             }
             std::fs::write(&out, &c.blob).with_context(|| format!("writing {}", out.display()))?;
             println!(
-                "wrote {} ({} bytes, DDIM {} steps, statistics from {:?}) in {:.1} s",
+                "wrote {} ({} bytes, DDIM {} steps, statistics from {:?}{}) in {:.1} s",
                 out.display(),
                 c.blob.len(),
                 c.ddim_steps,
                 c.stats_source,
+                if c.calibrated > 0 {
+                    format!(", {} i8 weights rounded with calibration", c.calibrated)
+                } else {
+                    String::new()
+                },
                 t.elapsed().as_secs_f64()
             );
         }

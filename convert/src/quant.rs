@@ -4,6 +4,12 @@
 //!   zero), q = round_half_even(w / scale_c) clamped to [−127, 127]; value = q·scale_c.
 //! - f16: IEEE binary16, round to nearest even (`half`); a weight beyond ±65504 is refused.
 //!
+//! - i8 with calibration (`--calibrate`): the same scales, but each row is rounded in order
+//!   with the error of every rounded element spread over the row's later elements, weighted by
+//!   the layer's input statistics H = Σ x·xᵀ (the optimal-brain-quantiser update, as GPTQ runs
+//!   it: Frantar et al. 2023), so that the layer's *outputs* on inputs like the calibration
+//!   ones move less than plain rounding moves them. See [`quantize_i8_gptq`].
+//!
 //! Activations, biases, norms and tables stay f32.
 
 /// Stored element type of weights.
@@ -46,6 +52,128 @@ pub fn quantize_i8(w: &[f32], shape: &[usize], axis: usize) -> (Vec<i8>, Vec<f32
         })
         .collect();
     (q, scale)
+}
+
+/// Relative dampening added to H's diagonal before it is inverted (× the mean diagonal).
+pub const GPTQ_DAMP: f64 = 0.01;
+
+/// i8 quantisation along `axis` with error feedback from the layer's calibration statistics.
+///
+/// Scales are those of [`quantize_i8`] (max |w| per output channel / 127). For each output
+/// channel's row w (length R, in PyTorch's flattening of the reduction index) and each block
+/// of `h` (block-diagonal, [`crate::calibrate::BLOCK`] indices), with Hd = H_block + λ·I
+/// (λ = [`GPTQ_DAMP`] · mean diagonal; an input never seen gets diagonal 1) and U the upper
+/// Cholesky factor of Hd⁻¹: for i in order, q_i = round(w_i / s), e = (w_i − q_i·s) / U_ii,
+/// w_j −= e·U_ij for j > i in the block. Minimises (greedily) ‖(w − q·s)·X‖² over the
+/// calibration inputs X. A block whose Hd is not positive definite (cannot happen with λ > 0
+/// unless H holds non-finite values) is rounded plainly. Returns (values, scales, blocks
+/// rounded plainly).
+pub fn quantize_i8_gptq(
+    w: &[f32],
+    shape: &[usize],
+    axis: usize,
+    h: &crate::calibrate::Hessian,
+) -> (Vec<i8>, Vec<f32>, usize) {
+    use crate::calibrate::{block_len, logical_index, BLOCK};
+    let (q0, scale) = quantize_i8(w, shape, axis);
+    let rows = shape[axis];
+    let r = w.len() / rows.max(1);
+    assert_eq!(h.r, r, "calibration statistics for another shape");
+    let mut q = q0;
+    let mut plain = 0;
+    for (b, blk) in h.blocks.iter().enumerate() {
+        let l = block_len(r, b);
+        let Some(u) = inverse_cholesky_upper(blk, l) else {
+            plain += 1;
+            continue;
+        };
+        let s0 = b * BLOCK;
+        let mut row = vec![0.0f64; l];
+        for (o, &sc) in scale.iter().enumerate() {
+            let sc = sc as f64;
+            for (i, v) in row.iter_mut().enumerate() {
+                *v = w[logical_index(shape, axis, o, s0 + i)] as f64;
+            }
+            for i in 0..l {
+                let qi = (row[i] / sc).round_ties_even().clamp(-127.0, 127.0);
+                q[logical_index(shape, axis, o, s0 + i)] = qi as i8;
+                let e = (row[i] - qi * sc) / u[i * l + i];
+                let ui = &u[i * l..(i + 1) * l];
+                for (wj, &uij) in row[i + 1..].iter_mut().zip(&ui[i + 1..]) {
+                    *wj -= e * uij;
+                }
+            }
+        }
+    }
+    (q, scale, plain)
+}
+
+/// U with Uᵀ·U = (H + λI)⁻¹, U upper triangular (row-major l × l), for a symmetric H given
+/// row-major; λ = [`GPTQ_DAMP`] · mean diagonal, zero diagonals (inputs never seen) set to 1
+/// first. Computed without forming the inverse: with J the reversal, J·H·J = L·Lᵀ (Cholesky)
+/// gives H⁻¹ = (J·L⁻¹·J)ᵀ·(J·L⁻¹·J), so U = J·L⁻¹·J. `None` if not positive definite.
+pub fn inverse_cholesky_upper(h: &[f32], l: usize) -> Option<Vec<f64>> {
+    let mut a = vec![0.0f64; l * l];
+    let diag_mean = (0..l)
+        .map(|i| h[i * l + i] as f64)
+        .filter(|&d| d > 0.0)
+        .sum::<f64>()
+        / l as f64;
+    let damp = GPTQ_DAMP * if diag_mean > 0.0 { diag_mean } else { 1.0 };
+    // a = J·H·J (+ damping)
+    for i in 0..l {
+        for j in 0..l {
+            a[i * l + j] = h[(l - 1 - i) * l + (l - 1 - j)] as f64;
+        }
+        if a[i * l + i] <= 0.0 {
+            a[i * l + i] = 1.0;
+            for j in 0..l {
+                if j != i {
+                    a[i * l + j] = 0.0;
+                    a[j * l + i] = 0.0;
+                }
+            }
+        }
+        a[i * l + i] += damp;
+    }
+    // Cholesky in place, lower (row-oriented: L_ij = (a_ij − L_i·L_j) / L_jj)
+    for i in 0..l {
+        for j in 0..=i {
+            let (ri, rj) = (&a[i * l..i * l + j], &a[j * l..j * l + j]);
+            let d: f64 = ri.iter().zip(rj).map(|(x, y)| x * y).sum();
+            let v = a[i * l + j] - d;
+            if i == j {
+                if !(v > 0.0) || !v.is_finite() {
+                    return None;
+                }
+                a[i * l + i] = v.sqrt();
+            } else {
+                a[i * l + j] = v / a[j * l + j];
+            }
+        }
+    }
+    // inv = L⁻¹ (lower), by forward substitution row by row
+    let mut inv = vec![0.0f64; l * l];
+    for i in 0..l {
+        let lii = a[i * l + i];
+        inv[i * l + i] = 1.0 / lii;
+        for j in 0..i {
+            // inv[i][j] = −(Σ_{k=j}^{i−1} L[i][k]·inv[k][j]) / L[i][i]
+            let mut s = 0.0;
+            for k in j..i {
+                s += a[i * l + k] * inv[k * l + j];
+            }
+            inv[i * l + j] = -s / lii;
+        }
+    }
+    // U = J·inv·J
+    let mut u = vec![0.0f64; l * l];
+    for i in 0..l {
+        for j in i..l {
+            u[i * l + j] = inv[(l - 1 - i) * l + (l - 1 - j)];
+        }
+    }
+    Some(u)
 }
 
 /// The values an i8 tensor stands for.
@@ -111,6 +239,111 @@ mod tests {
         let (q, s) = quantize_i8(&[0.0, 0.0], &[1, 2], 0);
         assert_eq!((q, s), (vec![0, 0], vec![1.0]));
     }
+    #[test]
+    fn inverse_cholesky_factor() {
+        // U upper with UᵀU = (H + λI)⁻¹, on a random SPD matrix
+        let l = 7;
+        let m: Vec<f64> = (0..l * l)
+            .map(|i| ((i * 37 % 17) as f64 - 8.0) / 5.0)
+            .collect();
+        let mut h = vec![0.0f32; l * l];
+        for i in 0..l {
+            for j in 0..l {
+                h[i * l + j] = (0..l).map(|k| m[i * l + k] * m[j * l + k]).sum::<f64>() as f32;
+            }
+        }
+        h[3 * l + 3] = 0.0; // an input never seen: its row/column are replaced by the identity
+        for j in 0..l {
+            if j != 3 {
+                h[3 * l + j] = 0.0;
+                h[j * l + 3] = 0.0;
+            }
+        }
+        let u = inverse_cholesky_upper(&h, l).unwrap();
+        let dm = (0..l).map(|i| h[i * l + i] as f64).sum::<f64>() / l as f64;
+        let mut hd: Vec<f64> = h.iter().map(|&v| v as f64).collect();
+        hd[3 * l + 3] = 1.0;
+        for i in 0..l {
+            hd[i * l + i] += GPTQ_DAMP * dm;
+        }
+        for i in 0..l {
+            for j in 0..i {
+                assert_eq!(u[i * l + j], 0.0);
+            }
+        }
+        // (UᵀU)·Hd = I
+        for i in 0..l {
+            for j in 0..l {
+                let v: f64 = (0..l)
+                    .map(|k| {
+                        (0..l).map(|p| u[p * l + i] * u[p * l + k]).sum::<f64>() * hd[k * l + j]
+                    })
+                    .sum();
+                let want = if i == j { 1.0 } else { 0.0 };
+                assert!((v - want).abs() < 1e-9, "({i}, {j}) {v}");
+            }
+        }
+        assert!(inverse_cholesky_upper(&[f32::NAN], 1).is_none());
+    }
+
+    #[test]
+    fn gptq_lowers_the_output_error_on_correlated_inputs() {
+        use crate::calibrate::{Hessian, BLOCK};
+        // one row of 24 weights, inputs strongly correlated across the row
+        let r = 24;
+        let n = 400;
+        let mut rng = wrist_runtime::rng::NoiseRng::new(3);
+        let mut z = vec![0.0f32; n * 3];
+        rng.fill_normal(&mut z);
+        let x: Vec<f64> = (0..n * r)
+            .map(|i| {
+                let (s, k) = (i / r, i % r);
+                z[s * 3] as f64
+                    + 0.3 * z[s * 3 + 1] as f64 * (k as f64 / r as f64)
+                    + 0.05 * z[s * 3 + 2] as f64 * ((k % 2) as f64)
+            })
+            .collect();
+        let mut hb = vec![0.0f32; r * r];
+        for i in 0..r {
+            for j in 0..r {
+                hb[i * r + j] = (0..n).map(|s| x[s * r + i] * x[s * r + j]).sum::<f64>() as f32;
+            }
+        }
+        assert!(r <= BLOCK);
+        let h = Hessian {
+            r,
+            blocks: vec![hb],
+            samples: n as u64,
+        };
+        let mut wv = vec![0.0f32; 2 * r];
+        rng.fill_normal(&mut wv);
+        let shape = [2, r];
+        let (qr, s) = quantize_i8(&wv, &shape, 0);
+        let (qg, s2, plain) = quantize_i8_gptq(&wv, &shape, 0, &h);
+        assert_eq!((s.clone(), plain), (s2, 0));
+        let out_err = |q: &[i8]| -> f64 {
+            (0..n)
+                .map(|sm| {
+                    (0..2)
+                        .map(|o| {
+                            (0..r)
+                                .map(|k| {
+                                    (wv[o * r + k] as f64 - q[o * r + k] as f64 * s[o] as f64)
+                                        * x[sm * r + k]
+                                })
+                                .sum::<f64>()
+                                .powi(2)
+                        })
+                        .sum::<f64>()
+                })
+                .sum()
+        };
+        let (er, eg) = (out_err(&qr), out_err(&qg));
+        assert!(eg < 0.5 * er, "gptq {eg} vs plain {er}");
+        // every value stays a valid i8 of the same scale grid
+        assert!(qg.iter().all(|&v| v >= -127));
+    }
+
     #[test]
     fn f16_and_sqnr() {
         assert_eq!(to_f16(&[1.0, -2.0]).unwrap(), vec![0x3c00, 0xc000]);

@@ -5,7 +5,7 @@
 use crate::embed::step_embedding_table;
 use crate::error::ConvertError;
 use crate::lerobot::{parse_config, read_stats, ParsedConfig, Stats, StatsSource, Tensors};
-use crate::quant::{quantize_i8, to_f16, WeightType};
+use crate::quant::{quantize_i8, quantize_i8_gptq, to_f16, WeightType};
 use crate::schedule::ddim_schedule;
 use std::collections::BTreeSet;
 use std::path::Path;
@@ -228,6 +228,11 @@ pub struct ConvertOptions {
     /// In an i8 blob, weights with fewer elements than this are stored as f16 (0: every weight
     /// i8). Small layers hold few of the bytes, so f16 there costs little size.
     pub i8_min_elements: usize,
+    /// Calibration frames for i8 weights: when given, the i8 weights are rounded with the
+    /// inputs each layer sees on these frames in the f32 policy ([`crate::calibrate`],
+    /// [`crate::quant::quantize_i8_gptq`]); otherwise plainly (round to nearest). No effect on
+    /// f32 and f16 weights.
+    pub calibrate: Option<crate::calibrate::Frames>,
 }
 
 impl ConvertOptions {
@@ -261,6 +266,8 @@ pub struct Converted {
     pub stats_source: StatsSource,
     /// Remarks worth showing the user.
     pub warnings: Vec<String>,
+    /// i8 weights rounded with calibration statistics (0 without `calibrate`).
+    pub calibrated: usize,
 }
 
 /// For a folded-BatchNorm trunk: the BatchNorm module following a conv module.
@@ -406,6 +413,24 @@ pub fn convert_parts(
         }
     }
 
+    // Data-aware i8 rounding: run the f32 policy over the calibration frames first.
+    let calibration = match (&opts.calibrate, opts.weights) {
+        (Some(frames), WeightType::I8) => {
+            let f32_opts = ConvertOptions {
+                ddim_steps: Some(ddim_steps),
+                ..Default::default()
+            };
+            let f = convert_parts(config.clone(), model, stats.clone(), &f32_opts)?;
+            Some(crate::calibrate::collect(&f.blob, frames).map_err(|e| {
+                ConvertError::Calibration {
+                    why: format!("{e:#}"),
+                }
+            })?)
+        }
+        _ => None,
+    };
+    let mut calibrated = 0;
+
     let list = tensor_list(m, schedule.steps.len())?;
     let mut used = BTreeSet::new();
     let mut out = Vec::with_capacity(list.len());
@@ -450,7 +475,25 @@ pub fn convert_parts(
         let stored = opts.stored_type(name, data.len());
         match (spec.weight_axis, stored) {
             (Some(axis), WeightType::I8) => {
-                let (q, scale) = quantize_i8(&data, shape, axis);
+                let hess = calibration.as_ref().and_then(|c| c.hessians.get(name));
+                let (q, scale) = match hess {
+                    Some(h) if h.samples > 0 => {
+                        let (q, s, plain) = quantize_i8_gptq(&data, shape, axis, h);
+                        if plain > 0 {
+                            warnings.push(format!("{name}: {plain} calibration blocks not positive definite, rounded plainly"));
+                        }
+                        calibrated += 1;
+                        (q, s)
+                    }
+                    _ => {
+                        if calibration.is_some() {
+                            warnings.push(format!(
+                                "{name}: no calibration inputs reached this layer, rounded plainly"
+                            ));
+                        }
+                        quantize_i8(&data, shape, axis)
+                    }
+                };
                 out.push(OutTensor::packed(name, shape, axis, &Stored::I8(q)));
                 out.push(OutTensor::packed(
                     &format!("{name}.scale"),
@@ -512,5 +555,6 @@ pub fn convert_parts(
         ddim_steps,
         stats_source: stats.source,
         warnings,
+        calibrated,
     })
 }

@@ -283,8 +283,15 @@ pub fn set_path(p: Path) -> bool {
     true
 }
 
-/// Runs one convolution call on the current [`path`].
+/// Runs one convolution call on the current [`path`] (reported to the calibration probe
+/// first, see [`super::probe`]).
 pub fn run(c: &Call<'_>, y: &mut [f32]) {
+    super::probe::report(c);
+    run_unprobed(c, y)
+}
+
+/// [`run`] without the probe report (for callers that reported already).
+pub(crate) fn run_unprobed(c: &Call<'_>, y: &mut [f32]) {
     match path() {
         #[cfg(target_arch = "x86_64")]
         Path::Avx512 => {

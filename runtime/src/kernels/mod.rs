@@ -19,6 +19,7 @@ pub mod linear;
 pub mod norm;
 pub mod padded;
 pub mod pool;
+pub mod probe;
 #[cfg(target_arch = "x86_64")]
 mod x86_avx2;
 #[cfg(target_arch = "x86_64")]

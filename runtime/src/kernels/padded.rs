@@ -152,40 +152,40 @@ pub(crate) fn pad_into(
     }
 }
 
-/// Runs one padded convolution on the current path.
+/// Runs one padded convolution on the current path (reported to the calibration probe first,
+/// as the valid convolution of the padded input that it is; see [`super::probe`]).
 pub(crate) fn run(xp: &[f32], g: &PGeom, wt: &Weights<'_>, b: Option<&[f32]>, y: &mut [f32]) {
+    // The general kernel's view: a valid (unpadded) convolution of the padded input.
+    let call = Call {
+        x: &xp[g.x0..g.x0 + g.cin * g.plane],
+        g: Geom {
+            cin: g.cin,
+            h: g.plane / g.pitch,
+            w: g.pitch,
+            kh: g.kh,
+            kw: g.kw,
+            stride: g.stride,
+            pad_h: 0,
+            pad_w: 0,
+            ho: g.ho,
+            wo: g.wo,
+        },
+        w: *wt,
+        wbase: g.wbase,
+        panel_stride: g.panel_stride,
+        cout: g.cout,
+        bias: b,
+        out: g.out,
+    };
+    super::probe::report(&call);
     #[cfg(target_arch = "x86_64")]
     if gemm::path() == Path::Avx512 {
         if let Some(t) = super::x86_avx512::Avx512::new() {
             return t.conv_padded(xp, g, wt, b, y);
         }
     }
-    // Other paths: the general kernel, as a valid (unpadded) convolution of the padded input.
-    let geom = Geom {
-        cin: g.cin,
-        h: g.plane / g.pitch,
-        w: g.pitch,
-        kh: g.kh,
-        kw: g.kw,
-        stride: g.stride,
-        pad_h: 0,
-        pad_w: 0,
-        ho: g.ho,
-        wo: g.wo,
-    };
-    gemm::run(
-        &Call {
-            x: &xp[g.x0..g.x0 + g.cin * g.plane],
-            g: geom,
-            w: *wt,
-            wbase: g.wbase,
-            panel_stride: g.panel_stride,
-            cout: g.cout,
-            bias: b,
-            out: g.out,
-        },
-        y,
-    );
+    // Other paths: the general kernel on that view.
+    gemm::run_unprobed(&call, y);
 }
 
 /// Geometry of a padded convolution.

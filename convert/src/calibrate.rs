@@ -1,0 +1,453 @@
+//! Calibration for data-aware i8 rounding (`wrist convert --weights i8 --calibrate <frames>`).
+//!
+//! The converter first writes the f32 blob, loads it in the runtime and drives a closed rollout
+//! over the calibration frames (states from the file, initial noise from the runtime's own
+//! generator, seed [`NOISE_SEED`]), with the kernels' probe ([`wrist_runtime::kernels::probe`])
+//! installed. Every conv and linear call reports its input; for each layer weight this module
+//! accumulates H = Σ x·xᵀ over every output position, where x is the layer's input window in
+//! the weight's own reduction order (ci, ky, kx as PyTorch flattens a row; (ci, κ) for a
+//! ConvTranspose1d). H is kept block-diagonal: blocks of [`BLOCK`] consecutive reduction
+//! indices, so memory and time grow linearly with the reduction length (the full Push-T UNet
+//! has rows of 20,480). [`crate::quant::quantize_i8_gptq`] then rounds each row with these
+//! statistics.
+//!
+//! The calibration frames should look like what the camera sees (e.g. frames of other
+//! episodes); they should not be the frames a test then measures on. Frames of another size are
+//! resized (bilinear) to the policy's input.
+
+use crate::rollout::{self, RolloutInputs};
+use crate::AlignedBytes;
+use anyhow::{anyhow, bail, Context, Result};
+use safetensors::{Dtype, SafeTensors};
+use std::cell::RefCell;
+use std::collections::HashMap;
+use std::path::Path;
+use std::rc::Rc;
+use wrist_runtime::blob::Blob;
+use wrist_runtime::kernels::gemm::{Call, LANES};
+use wrist_runtime::kernels::probe;
+use wrist_runtime::policy::bind_model;
+use wrist_runtime::rng::NoiseRng;
+use wrist_runtime::weights::{packed_index, BlobSource, TensorSource, Weights};
+use wrist_runtime::Policy;
+
+/// Reduction indices per block of the block-diagonal H.
+pub const BLOCK: usize = 512;
+/// Seed of the calibration rollout's initial noise.
+pub const NOISE_SEED: u64 = 0xCA11_B0A7;
+
+/// Calibration frames: S camera frames (H × W × 3 u8) and S raw states.
+#[derive(Clone, Debug)]
+pub struct Frames {
+    /// S × H × W × 3.
+    pub images: Vec<u8>,
+    /// (H, W).
+    pub hw: (usize, usize),
+    /// S × state_dim.
+    pub states: Vec<f32>,
+    /// state_dim.
+    pub state_dim: usize,
+}
+
+impl Frames {
+    /// Number of frames.
+    pub fn len(&self) -> usize {
+        self.states.len() / self.state_dim.max(1)
+    }
+    /// Whether there are none.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// Reads `obs.image` [S, H, W, 3] u8 and `obs.state` [S, d] f32 from a safetensors file (a
+/// golden `io.safetensors` qualifies; other tensors are ignored).
+pub fn read_frames(path: &Path) -> Result<Frames> {
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let st = SafeTensors::deserialize(&bytes).map_err(|e| anyhow!("{}: {e}", path.display()))?;
+    let img = st
+        .tensor("obs.image")
+        .map_err(|_| anyhow!("{}: missing tensor `obs.image`", path.display()))?;
+    let state = st
+        .tensor("obs.state")
+        .map_err(|_| anyhow!("{}: missing tensor `obs.state`", path.display()))?;
+    let (ish, ssh) = (img.shape(), state.shape());
+    if img.dtype() != Dtype::U8
+        || ish.len() != 4
+        || ish[3] != 3
+        || state.dtype() != Dtype::F32
+        || ssh.len() != 2
+        || ssh[0] != ish[0]
+        || ish[0] == 0
+    {
+        bail!(
+            "{}: calibration needs obs.image U8 [S, H, W, 3] and obs.state F32 [S, d] with the same S > 0 (found {:?} {ish:?}, {:?} {ssh:?})",
+            path.display(),
+            img.dtype(),
+            state.dtype()
+        );
+    }
+    Ok(Frames {
+        images: img.data().to_vec(),
+        hw: (ish[1], ish[2]),
+        states: state
+            .data()
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect(),
+        state_dim: ssh[1],
+    })
+}
+
+/// Bilinear resize of HWC u8 frames (pixel centres aligned, edges clamped).
+pub fn resize(images: &[u8], from: (usize, usize), to: (usize, usize)) -> Vec<u8> {
+    let (h, w) = from;
+    let (th, tw) = to;
+    let n = images.len() / (h * w * 3);
+    let mut out = vec![0u8; n * th * tw * 3];
+    let src_coord = |o: usize, len_out: usize, len_in: usize| -> (usize, usize, f32) {
+        let c = ((o as f32 + 0.5) * len_in as f32 / len_out as f32 - 0.5).max(0.0);
+        let i0 = (c.floor() as usize).min(len_in - 1);
+        let i1 = (i0 + 1).min(len_in - 1);
+        (i0, i1, c - i0 as f32)
+    };
+    for f in 0..n {
+        let src = &images[f * h * w * 3..(f + 1) * h * w * 3];
+        let dst = &mut out[f * th * tw * 3..(f + 1) * th * tw * 3];
+        for y in 0..th {
+            let (y0, y1, fy) = src_coord(y, th, h);
+            for x in 0..tw {
+                let (x0, x1, fx) = src_coord(x, tw, w);
+                for c in 0..3 {
+                    let p = |yy: usize, xx: usize| src[(yy * w + xx) * 3 + c] as f32;
+                    let top = p(y0, x0) * (1.0 - fx) + p(y0, x1) * fx;
+                    let bot = p(y1, x0) * (1.0 - fx) + p(y1, x1) * fx;
+                    dst[(y * tw + x) * 3 + c] = (top * (1.0 - fy) + bot * fy).round() as u8;
+                }
+            }
+        }
+    }
+    out
+}
+
+/// Block-diagonal Σ x·xᵀ of one layer's inputs, over its reduction index.
+#[derive(Clone, Debug)]
+pub struct Hessian {
+    /// Reduction length R (elements per output channel).
+    pub r: usize,
+    /// Row-major L × L blocks, block b covering indices b·[`BLOCK`] .. min(R, (b+1)·BLOCK).
+    pub blocks: Vec<Vec<f32>>,
+    /// Input vectors accumulated (output positions seen).
+    pub samples: u64,
+}
+
+impl Hessian {
+    fn new(r: usize) -> Self {
+        let blocks = (0..r.div_ceil(BLOCK))
+            .map(|b| {
+                let l = block_len(r, b);
+                vec![0.0; l * l]
+            })
+            .collect();
+        Hessian {
+            r,
+            blocks,
+            samples: 0,
+        }
+    }
+
+    /// Adds n input vectors, given as the columns of `xt` (R × n, row-major).
+    fn add(&mut self, xt: &[f64], n: usize) {
+        for (b, blk) in self.blocks.iter_mut().enumerate() {
+            let s = b * BLOCK;
+            let l = block_len(self.r, b);
+            for i in 0..l {
+                let xi = &xt[(s + i) * n..(s + i + 1) * n];
+                if xi.iter().all(|&v| v == 0.0) {
+                    continue;
+                }
+                for j in i..l {
+                    let xj = &xt[(s + j) * n..(s + j + 1) * n];
+                    blk[i * l + j] += dot(xi, xj) as f32;
+                }
+            }
+        }
+        self.samples += n as u64;
+    }
+
+    /// Mirrors the upper triangles (accumulation writes only j ≥ i).
+    fn symmetrise(&mut self) {
+        for (b, blk) in self.blocks.iter_mut().enumerate() {
+            let l = block_len(self.r, b);
+            for i in 0..l {
+                for j in 0..i {
+                    blk[i * l + j] = blk[j * l + i];
+                }
+            }
+        }
+    }
+}
+
+/// Σ a·b with eight partial sums (so that the compiler can vectorise it).
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let mut acc = [0.0f64; 8];
+    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+    let tail: f64 = ca
+        .remainder()
+        .iter()
+        .zip(cb.remainder())
+        .map(|(x, y)| x * y)
+        .sum();
+    for (x, y) in ca.zip(cb) {
+        for k in 0..8 {
+            acc[k] += x[k] * y[k];
+        }
+    }
+    acc.iter().sum::<f64>() + tail
+}
+
+/// Length of block `b` of a reduction of length `r`.
+pub fn block_len(r: usize, b: usize) -> usize {
+    (r - b * BLOCK).min(BLOCK)
+}
+
+/// Per-layer statistics of a calibration run.
+#[derive(Clone, Debug, Default)]
+pub struct Calibration {
+    /// By weight name (as the runtime binds it, e.g. `unet.final_conv.1.weight`).
+    pub hessians: HashMap<String, Hessian>,
+    /// Frames the rollout ran on.
+    pub frames: usize,
+    /// Chunks it denoised.
+    pub chunks: usize,
+}
+
+/// Flat (row-major PyTorch) index of reduction element `r` of output channel `o` of a weight
+/// of `shape` whose output channels are on `axis`.
+pub fn logical_index(shape: &[usize], axis: usize, o: usize, r: usize) -> usize {
+    let inner: usize = shape[axis + 1..].iter().product();
+    let (outer, i) = (r / inner, r % inner);
+    (outer * shape[axis] + o) * inner + i
+}
+
+struct Layer {
+    name: String,
+    /// Reduction offset within a panel (packed order) → logical reduction index.
+    to_logical: Vec<usize>,
+    hess: Hessian,
+}
+
+/// Records the weights' addresses while binding the blob (the runtime binds the same bytes in
+/// place, so a kernel call's weight slice starts at one of these addresses).
+struct Recorder<'a> {
+    inner: BlobSource<'a>,
+    layers: Vec<(usize, String, Vec<usize>, usize)>,
+}
+
+impl<'a> TensorSource<'a> for Recorder<'a> {
+    fn take(&mut self, name: &str, shape: &[usize]) -> Result<&'a [f32], wrist_runtime::Error> {
+        self.inner.take(name, shape)
+    }
+    fn take_weights(
+        &mut self,
+        name: &str,
+        shape: &[usize],
+        axis: usize,
+    ) -> Result<Weights<'a>, wrist_runtime::Error> {
+        let w = self.inner.take_weights(name, shape, axis)?;
+        if let Weights::F32(s) = w {
+            self.layers
+                .push((s.as_ptr() as usize, name.to_string(), shape.to_vec(), axis));
+        }
+        Ok(w)
+    }
+}
+
+/// Runs the f32 `blob` over `frames` with the probe installed and returns each layer's H.
+pub fn collect(blob: &[u8], frames: &Frames) -> Result<Calibration> {
+    let aligned = AlignedBytes::from_slice(blob);
+    let parsed = Blob::parse(aligned.as_slice()).map_err(|e| anyhow!("calibration blob: {e}"))?;
+    let cfg = parsed.header.model.clone();
+    let mut rec = Recorder {
+        inner: BlobSource::new(&parsed),
+        layers: Vec::new(),
+    };
+    bind_model(&mut rec, &cfg, parsed.header.schedule.steps.len())
+        .map_err(|e| anyhow!("calibration blob: {e}"))?;
+    let mut layers: HashMap<usize, Layer> = HashMap::new();
+    for (ptr, name, shape, axis) in rec.layers {
+        let rows = shape[axis];
+        let r = shape.iter().product::<usize>() / rows;
+        let mut to_logical = vec![usize::MAX; r];
+        for (k, slot) in (0..r).map(|k| {
+            let p = packed_index(&shape, axis, logical_index(&shape, axis, 0, k))
+                .expect("the runtime bound this layout");
+            (k, p / LANES)
+        }) {
+            to_logical[slot] = k;
+        }
+        layers.insert(
+            ptr,
+            Layer {
+                name,
+                to_logical,
+                hess: Hessian::new(r),
+            },
+        );
+    }
+
+    let (h, w) = (cfg.image.height as usize, cfg.image.width as usize);
+    if frames.state_dim != cfg.state_dim as usize {
+        bail!(
+            "calibration frames have {} state values per step, the policy expects {}",
+            frames.state_dim,
+            cfg.state_dim
+        );
+    }
+    let images = if frames.hw == (h, w) {
+        frames.images.clone()
+    } else {
+        resize(&frames.images, frames.hw, (h, w))
+    };
+    let steps = frames.len();
+    let chunk_len = cfg.chunk_len();
+    let mut noise = vec![0.0f32; steps * chunk_len];
+    NoiseRng::new(NOISE_SEED).fill_normal(&mut noise);
+    let io = RolloutInputs {
+        images,
+        image_hw: (h, w),
+        states: frames.states.clone(),
+        state_dim: frames.state_dim,
+        noise,
+        chunks: steps,
+        steps,
+        ddim_steps: None,
+    };
+
+    let layers = Rc::new(RefCell::new(layers));
+    let failed: Rc<RefCell<Option<String>>> = Rc::default();
+    {
+        let (layers, failed) = (layers.clone(), failed.clone());
+        probe::set_hook(Some(Box::new(move |c: &Call<'_>| {
+            let Weights::F32(ws) = c.w else { return };
+            let mut ls = layers.borrow_mut();
+            match ls.get_mut(&(ws.as_ptr() as usize)) {
+                Some(l) => accumulate(l, c),
+                None => {
+                    failed
+                        .borrow_mut()
+                        .get_or_insert_with(|| "a kernel call with unbound weights".into());
+                }
+            }
+        })));
+    }
+    let need = Policy::arena_bytes(aligned.as_slice()).map_err(|e| anyhow!("{e}"))?;
+    let mut arena = AlignedBytes::zeroed(need);
+    let run = Policy::new(aligned.as_slice(), arena.as_mut_slice())
+        .map_err(|e| anyhow!("calibration blob: {e}"))
+        .and_then(|mut p| rollout::run(&mut p, &io));
+    probe::set_hook(None);
+    let out = run?;
+    if let Some(f) = failed.borrow().as_ref() {
+        bail!("calibration: {f}");
+    }
+    let layers = Rc::try_unwrap(layers)
+        .map_err(|_| anyhow!("calibration hook still referenced"))?
+        .into_inner();
+    let mut hessians = HashMap::new();
+    for (_, mut l) in layers {
+        l.hess.symmetrise();
+        hessians.insert(l.name, l.hess);
+    }
+    Ok(Calibration {
+        hessians,
+        frames: steps,
+        chunks: out.chunks,
+    })
+}
+
+/// Adds one call's input windows (every output position) to the layer's H.
+fn accumulate(l: &mut Layer, c: &Call<'_>) {
+    let g = c.g;
+    let n = g.ho * g.wo;
+    let taps = g.kh * g.kw;
+    let base = c.wbase / LANES;
+    let r = l.hess.r;
+    // xt: R × n, column j = the window of output position j in logical reduction order
+    let mut xt = vec![0.0f64; r * n];
+    for ci in 0..g.cin {
+        for ky in 0..g.kh {
+            for kx in 0..g.kw {
+                let k = l.to_logical[base + ci * taps + ky * g.kw + kx];
+                let row = &mut xt[k * n..(k + 1) * n];
+                for oy in 0..g.ho {
+                    let iy = (oy * g.stride + ky) as isize - g.pad_h as isize;
+                    if iy < 0 || iy >= g.h as isize {
+                        continue;
+                    }
+                    for ox in 0..g.wo {
+                        let ix = (ox * g.stride + kx) as isize - g.pad_w as isize;
+                        if ix < 0 || ix >= g.w as isize {
+                            continue;
+                        }
+                        row[oy * g.wo + ox] =
+                            c.x[(ci * g.h + iy as usize) * g.w + ix as usize] as f64;
+                    }
+                }
+            }
+        }
+    }
+    l.hess.add(&xt, n);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn logical_index_matches_pytorch_flattening() {
+        // Conv1d (4, 3, 5), axis 0: row o, element r = ci·5 + k → o·15 + r
+        assert_eq!(logical_index(&[4, 3, 5], 0, 2, 7), 2 * 15 + 7);
+        // ConvTranspose1d (3, 4, 4), axis 1: (ci, o, κ) with r = ci·4 + κ
+        assert_eq!(logical_index(&[3, 4, 4], 1, 2, 4 + 3), (4 + 2) * 4 + 3);
+        // Linear (5, 6)
+        assert_eq!(logical_index(&[5, 6], 0, 4, 5), 29);
+    }
+
+    #[test]
+    fn hessian_blocks_hold_x_xt() {
+        let r = BLOCK + 3;
+        let mut h = Hessian::new(r);
+        assert_eq!(h.blocks.len(), 2);
+        // two input vectors as the columns of xt
+        let xt: Vec<f64> = (0..r * 2).map(|i| ((i * 7) % 11) as f64 - 5.0).collect();
+        h.add(&xt, 2);
+        h.symmetrise();
+        let x = |k: usize, j: usize| xt[k * 2 + j];
+        for (b, blk) in h.blocks.iter().enumerate() {
+            let l = block_len(r, b);
+            for i in 0..l {
+                for j in 0..l {
+                    let (a, c) = (b * BLOCK + i, b * BLOCK + j);
+                    let want = x(a, 0) * x(c, 0) + x(a, 1) * x(c, 1);
+                    assert_eq!(blk[i * l + j] as f64, want, "block {b} ({i}, {j})");
+                }
+            }
+        }
+        assert_eq!(h.samples, 2);
+    }
+
+    #[test]
+    fn resize_keeps_constant_frames_and_sizes() {
+        let img = vec![77u8; 2 * 4 * 6 * 3];
+        let out = resize(&img, (4, 6), (3, 9));
+        assert_eq!(out.len(), 2 * 3 * 9 * 3);
+        assert!(out.iter().all(|&v| v == 77));
+        // a horizontal ramp stays monotone
+        let ramp: Vec<u8> = (0..4 * 6).flat_map(|i| [(i % 6) as u8 * 40; 3]).collect();
+        let out = resize(&ramp, (4, 6), (4, 12));
+        let row: Vec<u8> = (0..12).map(|x| out[x * 3]).collect();
+        assert!(row.windows(2).all(|p| p[0] <= p[1]), "{row:?}");
+        assert_eq!((row[0], row[11]), (0, 200));
+    }
+}
