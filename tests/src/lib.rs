@@ -308,3 +308,11 @@ pub const SMALL_GOLDEN_CASES: [&str; 8] = [
     "two-level",
     "noclip-ddim5",
 ];
+
+/// `tests/fixtures/calib/pusht-traj64.safetensors`: 64 gym-pusht observations of the reference
+/// trajectories (not the golden cases' episodes; made by `tests/reference/make_calib_frames.py`),
+/// the calibration frames the i8 tests convert with.
+pub fn calibration_frames() -> wrist_convert::calibrate::Frames {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/calib/pusht-traj64.safetensors");
+    wrist_convert::calibrate::read_frames(&p).expect("calibration fixture")
+}

@@ -8,7 +8,8 @@
 //! SETS: ';'-separated override sets; each set is '/'-separated `f32:<patterns>` or
 //! `f16:<patterns>` items with ','-separated name substrings, or `min:N` (i8 only for weights of
 //! at least N elements); the empty set is all-quantised.
-//! CASES defaults to every golden case but pusht-full.
+//! CASES defaults to every golden case but pusht-full. CAL=1 rounds i8 weights with the
+//! calibration frames (tests/fixtures/calib/pusht-traj64.safetensors).
 use wrist_convert::quant::WeightType;
 use wrist_convert::{convert_dir, rollout, verify, AlignedBytes, ConvertOptions};
 use wrist_tests::{expected, materialize, max_abs_diff};
@@ -51,6 +52,9 @@ fn measure() {
         .split(';')
         .map(String::from)
         .collect();
+    // CAL=1: i8 weights rounded with the calibration frames (`--calibrate`)
+    let calibrate =
+        (std::env::var("CAL").as_deref() == Ok("1")).then(wrist_tests::calibration_frames);
     for case in &cases {
         let c = materialize(case).unwrap();
         let io = rollout::read_inputs(&c.io_path()).unwrap();
@@ -64,6 +68,7 @@ fn measure() {
                     keep_f32: k32,
                     keep_f16: k16,
                     i8_min_elements: min,
+                    calibrate: calibrate.clone(),
                 },
             )
             .unwrap()

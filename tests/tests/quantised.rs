@@ -3,8 +3,9 @@
 //! (all-i8 ≤ 26 %, all-f16 ≤ 51 % of f32, padding included), and the layout (scales follow i8
 //! weights; biases, norms and tables stay f32).
 //!
-//! Fidelity against LeRobot is measured, not asserted here yet (see tests/tests/quant_measure.rs
-//! and README): on these random-weight policies the i8 error is not within the 5 px target.
+//! Fidelity against LeRobot's reference on every small golden case: the f16 preset within
+//! 0.5 px, calibrated all-i8 (`--calibrate`) within 5 px; the plain-rounding i8 mix is kept as a
+//! second measured setting. pusht-full is measured by `quant_measure` (README), not here.
 
 use wrist_convert::quant::WeightType;
 use wrist_convert::verify::{dequantize_blob, weight_type};
@@ -127,6 +128,7 @@ fn stage_overrides_choose_each_weights_type() {
             keep_f32: vec!["unet.final_conv.".into(), "rgb_encoder.backbone.0.".into()],
             keep_f16: vec!["cond_encoder".into(), "unet.final_conv.".into()],
             i8_min_elements: 100_000,
+            calibrate: None,
         },
     )
     .unwrap()
@@ -230,4 +232,114 @@ fn i8_preset_within_five_pixels_of_lerobot_on_every_case() {
             "{case}: the weights really are quantised ({err} px)"
         );
     }
+}
+
+/// Calibrated all-i8 (`--weights i8 --calibrate tests/fixtures/calib/pusht-traj64.safetensors`:
+/// every conv and linear weight i8, rounded with the inputs each layer sees on 64 gym-pusht
+/// frames of other episodes) keeps the actions within the 5 px of LeRobot's reference
+/// on every golden case. Measured max 4.08 px (pusht-small); plain rounding of the same blob
+/// reaches 11.3 px there (README). The bound is the target, not a fitted one.
+#[test]
+fn calibrated_i8_within_five_pixels_of_lerobot_on_every_case() {
+    let frames = wrist_tests::calibration_frames();
+    for case in wrist_tests::SMALL_GOLDEN_CASES {
+        let err = action_error_vs_lerobot(
+            case,
+            ConvertOptions {
+                weights: WeightType::I8,
+                calibrate: Some(frames.clone()),
+                ..Default::default()
+            },
+        );
+        println!("{case}: calibrated i8 action error vs LeRobot {err:.3} px");
+        assert!(err <= 5.0, "{case}: {err} px");
+        assert!(err > 1e-2, "{case}: the weights really are i8 ({err} px)");
+    }
+}
+
+/// Calibration changes only the rounding: the same tensors, types, shapes, scales and size as
+/// plain i8 (only the i8 values differ, and nearly every i8 weight has some changed), every
+/// i8 weight saw calibration inputs, and the conversion is deterministic.
+#[test]
+fn calibration_changes_rounding_only() {
+    let c = materialize("two-level").unwrap();
+    let conv = |calibrate| {
+        convert_dir(
+            &c.model_dir(),
+            &ConvertOptions {
+                ddim_steps: Some(10),
+                weights: WeightType::I8,
+                calibrate,
+                ..Default::default()
+            },
+        )
+        .unwrap()
+    };
+    let plain = conv(None);
+    let cal = conv(Some(wrist_tests::calibration_frames()));
+    let again = conv(Some(wrist_tests::calibration_frames()));
+    assert_eq!(
+        cal.blob, again.blob,
+        "calibrated conversion is deterministic"
+    );
+    assert_eq!(plain.calibrated, 0);
+    assert_eq!(plain.blob.len(), cal.blob.len());
+    let (pa, ca) = (
+        AlignedBytes::from_slice(&plain.blob),
+        AlignedBytes::from_slice(&cal.blob),
+    );
+    let (pb, cb) = (
+        Blob::parse(pa.as_slice()).unwrap(),
+        Blob::parse(ca.as_slice()).unwrap(),
+    );
+    let (pe, ce): (Vec<_>, Vec<_>) = (
+        pb.tensors().map(|e| e.unwrap()).collect(),
+        cb.tensors().map(|e| e.unwrap()).collect(),
+    );
+    assert_eq!(pe.len(), ce.len());
+    let (mut i8_weights, mut changed) = (0, 0);
+    for (p, q) in pe.iter().zip(&ce) {
+        assert_eq!((p.name, p.dtype, p.shape), (q.name, q.dtype, q.shape));
+        let (bp, bq) = (pb.tensor_bytes(p), cb.tensor_bytes(q));
+        if p.dtype == DType::I8 {
+            i8_weights += 1;
+            changed += usize::from(bp != bq);
+        } else {
+            // scales, biases, norms, tables: identical
+            assert_eq!(bp, bq, "{}", p.name);
+        }
+    }
+    assert_eq!(
+        cal.calibrated, i8_weights,
+        "every i8 weight saw calibration inputs"
+    );
+    assert!(
+        changed * 10 >= i8_weights * 9,
+        "{changed} of {i8_weights} weights re-rounded"
+    );
+    assert!(cal.warnings.is_empty(), "{:?}", cal.warnings);
+}
+
+/// Bad calibration input gets a typed error: frames with the wrong state size.
+#[test]
+fn calibration_with_wrong_state_size_is_refused() {
+    let c = materialize("two-level").unwrap();
+    let mut frames = wrist_tests::calibration_frames();
+    frames.states = frames.states.iter().flat_map(|&v| [v, v, v]).collect();
+    frames.state_dim = 6;
+    let e = convert_dir(
+        &c.model_dir(),
+        &ConvertOptions {
+            ddim_steps: Some(10),
+            weights: WeightType::I8,
+            calibrate: Some(frames),
+            ..Default::default()
+        },
+    )
+    .unwrap_err();
+    assert!(
+        matches!(e, wrist_convert::ConvertError::Calibration { .. }),
+        "{e}"
+    );
+    assert!(e.to_string().contains("state values"), "{e}");
 }
