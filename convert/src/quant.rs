@@ -143,7 +143,7 @@ pub fn inverse_cholesky_upper(h: &[f32], l: usize) -> Option<Vec<f64>> {
             let d: f64 = ri.iter().zip(rj).map(|(x, y)| x * y).sum();
             let v = a[i * l + j] - d;
             if i == j {
-                if !(v > 0.0) || !v.is_finite() {
+                if v.is_nan() || v <= 0.0 || v.is_infinite() {
                     return None;
                 }
                 a[i * l + i] = v.sqrt();

@@ -86,8 +86,12 @@ fn measure() {
             let out = rollout::run(&mut p, &io).unwrap();
             let vs_ref = max_abs_diff(&out.action, &reference.action);
             println!(
-                "{case:16} {w:?} [{set}]: features {:.2e} chunk {:.2e} action vs f32 {:.3} px, vs LeRobot {:.3} px, size {:.1}%",
+                "{case:16} {w:?} [{set}]{}: SQNR min/mean {:.1}/{:.1} dB, features {:.2e} global_cond {:.2e} chunk {:.2e} action vs f32 {:.3} px, vs LeRobot {:.3} px, size {:.1}%",
+                if calibrate.is_some() && w == WeightType::I8 { " calibrated" } else { "" },
+                v.sqnr_summary().0,
+                v.sqnr_summary().1,
                 v.features,
+                v.global_cond,
                 v.chunk,
                 v.action_px,
                 vs_ref,

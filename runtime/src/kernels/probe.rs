@@ -46,7 +46,8 @@ mod tests {
 
     #[test]
     fn every_conv_kind_reports_its_input_and_weights() {
-        let seen: Rc<core::cell::RefCell<Vec<(usize, usize, usize, usize)>>> = Rc::default();
+        type Seen = Vec<(usize, usize, usize, usize)>;
+        let seen: Rc<core::cell::RefCell<Seen>> = Rc::default();
         let s2 = seen.clone();
         set_hook(Some(std::boxed::Box::new(move |c: &Call<'_>| {
             let p = match c.w {
