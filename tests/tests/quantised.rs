@@ -343,3 +343,23 @@ fn calibration_with_wrong_state_size_is_refused() {
     );
     assert!(e.to_string().contains("state values"), "{e}");
 }
+
+/// The full Push-T size (262.7 M parameters, generated at test time, ~5 GB of memory while
+/// converting): calibrated all-i8 within 5 px of LeRobot (measured 0.359 px; plain rounding
+/// 4.20 px). Slow, like the f32 golden test of this case:
+/// `cargo test --release -p wrist-tests --test quantised -- --ignored`.
+#[test]
+#[ignore]
+fn calibrated_i8_within_five_pixels_of_lerobot_on_pusht_full() {
+    let err = action_error_vs_lerobot(
+        "pusht-full",
+        ConvertOptions {
+            weights: WeightType::I8,
+            calibrate: Some(wrist_tests::calibration_frames()),
+            ..Default::default()
+        },
+    );
+    println!("pusht-full: calibrated i8 action error vs LeRobot {err:.3} px");
+    assert!(err <= 5.0, "pusht-full: {err} px");
+    assert!(err > 1e-3, "pusht-full: the weights really are i8 ({err} px)");
+}
