@@ -361,5 +361,8 @@ fn calibrated_i8_within_five_pixels_of_lerobot_on_pusht_full() {
     );
     println!("pusht-full: calibrated i8 action error vs LeRobot {err:.3} px");
     assert!(err <= 5.0, "pusht-full: {err} px");
-    assert!(err > 1e-3, "pusht-full: the weights really are i8 ({err} px)");
+    assert!(
+        err > 1e-3,
+        "pusht-full: the weights really are i8 ({err} px)"
+    );
 }
