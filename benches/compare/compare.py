@@ -392,7 +392,7 @@ def main(argv=None):
     torch.set_num_threads(1)
     torch.set_num_interop_threads(1)
     env = {
-        "machine": platform.machine(), "processor": cpu_model(), "cpus": os.cpu_count(),
+        "machine": platform.machine(), "processor": cpu_model(), "simd": simd_features(), "cpus": os.cpu_count(),
         "python": platform.python_version(), "torch": torch.__version__, "lerobot": lerobot.__version__,
         "onnxruntime": onnxruntime.__version__, "numpy": np.__version__,
         "threads": "1 (torch.set_num_threads(1); ORT intra/inter 1; wrist single-threaded)",
@@ -429,11 +429,26 @@ def main(argv=None):
                 for q in work.glob(p.name + "*"):
                     q.unlink()
     env["loadavg_end"] = os.getloadavg()
+    env["wrist_kernel_path"] = ",".join(sorted({t.get("kernel_path", "?") for c in results["configs"].values()
+                                                 for t in c["wrist"].values()}))
     results["targets"] = targets(results)
     out = Path(args.out) if args.out else work / "results.json"
     out.write_text(json.dumps(results, indent=1))
     print_table(results)
     print(f"\nJSON: {out}")
+
+
+def simd_features() -> str:
+    """The SIMD features of this CPU that wrist's kernel paths use (from /proc/cpuinfo)."""
+    want = ["sse4_2", "avx", "avx2", "fma", "f16c", "avx512f", "avx512bw", "avx512vl", "avx512_vnni", "asimd", "neon"]
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith(("flags", "Features")):
+                have = set(line.split(":", 1)[1].split())
+                return " ".join(f for f in want if f in have) or "none of " + " ".join(want)
+    except OSError:
+        pass
+    return "unknown"
 
 
 def cpu_model() -> str:
@@ -489,7 +504,8 @@ def targets(results) -> list:
 
 def print_table(results):
     env = results["env"]
-    print(f"\nmachine: {env['processor']} ({env['cpus']} CPUs), single thread, batch 1, medians in ms; "
+    print(f"\nmachine: {env['processor']} ({env['cpus']} CPUs; SIMD: {env.get('simd', '?')}; wrist kernel path: "
+          f"{env.get('wrist_kernel_path', '?')}), single thread, batch 1, medians in ms; "
           f"load average {env['loadavg_start'][0]:.2f} at start, {env['loadavg_end'][0]:.2f} at end")
     print(f"torch {env['torch']}, lerobot {env['lerobot']}, onnxruntime {env['onnxruntime']}; DDIM {results['ddim_steps']} steps")
     hdr = ["config", "runtime", "weights", "enc 1 img", "enc 2 img", "UNet step", "chunk", "stream chunk", "chunk max/med"]

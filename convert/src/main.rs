@@ -1,5 +1,5 @@
 //! `wrist`: convert LeRobot diffusion checkpoints to blobs, inspect them, run them.
-//! With no subcommand it runs the demo (the README's main job until the device loop lands).
+//! With no subcommand it runs `demo`: an untrained policy through `select_action` on synthetic frames.
 
 use anyhow::{anyhow, Context, Result};
 use clap::{Parser, Subcommand};
@@ -149,7 +149,7 @@ fn main() -> Result<()> {
             let calibrate = calibrate
                 .map(|p| wrist_convert::calibrate::read_frames(&p))
                 .transpose()?;
-            let c = convert_dir(
+            let c = wrist_convert::write::convert_dir_with_progress(
                 &dir,
                 &ConvertOptions {
                     ddim_steps,
@@ -159,6 +159,7 @@ fn main() -> Result<()> {
                     i8_min_elements,
                     calibrate,
                 },
+                wrist_convert::Progress::Terminal,
             )?;
             for w in &c.warnings {
                 eprintln!("warning: {w}");

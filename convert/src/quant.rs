@@ -61,7 +61,7 @@ pub const GPTQ_DAMP: f64 = 0.01;
 ///
 /// Scales are those of [`quantize_i8`] (max |w| per output channel / 127). For each output
 /// channel's row w (length R, in PyTorch's flattening of the reduction index) and each block
-/// of `h` (block-diagonal, [`crate::calibrate::BLOCK`] indices), with Hd = H_block + λ·I
+/// of `h` (block-diagonal, [`crate::hessian::BLOCK`] indices), with Hd = H_block + λ·I
 /// (λ = [`GPTQ_DAMP`] · mean diagonal; an input never seen gets diagonal 1) and U the upper
 /// Cholesky factor of Hd⁻¹: for i in order, q_i = round(w_i / s), e = (w_i − q_i·s) / U_ii,
 /// w_j −= e·U_ij for j > i in the block. Minimises (greedily) ‖(w − q·s)·X‖² over the
@@ -72,9 +72,9 @@ pub fn quantize_i8_gptq(
     w: &[f32],
     shape: &[usize],
     axis: usize,
-    h: &crate::calibrate::Hessian,
+    h: &crate::hessian::Hessian,
 ) -> (Vec<i8>, Vec<f32>, usize) {
-    use crate::calibrate::{block_len, logical_index, BLOCK};
+    use crate::hessian::{block_len, logical_index, BLOCK};
     let (q0, scale) = quantize_i8(w, shape, axis);
     let rows = shape[axis];
     let r = w.len() / rows.max(1);
@@ -109,68 +109,61 @@ pub fn quantize_i8_gptq(
 }
 
 /// U with Uᵀ·U = (H + λI)⁻¹, U upper triangular (row-major l × l), for a symmetric H given
-/// row-major; λ = [`GPTQ_DAMP`] · mean diagonal, zero diagonals (inputs never seen) set to 1
-/// first. Computed without forming the inverse: with J the reversal, J·H·J = L·Lᵀ (Cholesky)
-/// gives H⁻¹ = (J·L⁻¹·J)ᵀ·(J·L⁻¹·J), so U = J·L⁻¹·J. `None` if not positive definite.
+/// row-major; λ = [`GPTQ_DAMP`] · mean diagonal, an index with a zero diagonal (an input never
+/// seen: its row and column are zero) gets the identity's row and column first. Computed without
+/// forming the inverse: with J the reversal, J·Hd·J = L·Lᵀ (nalgebra's Cholesky) gives
+/// Hd⁻¹ = (J·L⁻¹·J)ᵀ·(J·L⁻¹·J), so U = J·L⁻¹·J (L⁻¹ column by column with nalgebra's
+/// lower-triangular solve). `None` if not positive definite (or the factor is not finite).
 pub fn inverse_cholesky_upper(h: &[f32], l: usize) -> Option<Vec<f64>> {
-    let mut a = vec![0.0f64; l * l];
+    use nalgebra::{linalg::Cholesky, DMatrix};
+    assert_eq!(h.len(), l * l, "H must be l × l");
     let diag_mean = (0..l)
         .map(|i| h[i * l + i] as f64)
         .filter(|&d| d > 0.0)
         .sum::<f64>()
         / l as f64;
     let damp = GPTQ_DAMP * if diag_mean > 0.0 { diag_mean } else { 1.0 };
-    // a = J·H·J (+ damping)
-    for i in 0..l {
-        for j in 0..l {
-            a[i * l + j] = h[(l - 1 - i) * l + (l - 1 - j)] as f64;
-        }
-        if a[i * l + i] <= 0.0 {
-            a[i * l + i] = 1.0;
-            for j in 0..l {
-                if j != i {
-                    a[i * l + j] = 0.0;
-                    a[j * l + i] = 0.0;
-                }
-            }
-        }
-        a[i * l + i] += damp;
-    }
-    // Cholesky in place, lower (row-oriented: L_ij = (a_ij − L_i·L_j) / L_jj)
-    for i in 0..l {
-        for j in 0..=i {
-            let (ri, rj) = (&a[i * l..i * l + j], &a[j * l..j * l + j]);
-            let d: f64 = ri.iter().zip(rj).map(|(x, y)| x * y).sum();
-            let v = a[i * l + j] - d;
+    // an index of H, reversed (J·H·J), and whether its input was never seen
+    let rev = |i: usize| l - 1 - i;
+    let unseen: Vec<bool> = (0..l).map(|i| h[rev(i) * l + rev(i)] <= 0.0).collect();
+    // Hd reversed: J·(H + λI)·J
+    let a = DMatrix::<f64>::from_fn(l, l, |i, j| {
+        let v = if unseen[i] || unseen[j] {
             if i == j {
-                if v.is_nan() || v <= 0.0 || v.is_infinite() {
-                    return None;
-                }
-                a[i * l + i] = v.sqrt();
+                1.0
             } else {
-                a[i * l + j] = v / a[j * l + j];
+                0.0
             }
+        } else {
+            h[rev(i) * l + rev(j)] as f64
+        };
+        if i == j {
+            v + damp
+        } else {
+            v
+        }
+    });
+    let low = Cholesky::new(a)?.unpack();
+    if !low.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    // L⁻¹ (lower): column j solves L[j.., j..]·x = e₀ (the rows above j are zero)
+    let mut inv = DMatrix::<f64>::zeros(l, l);
+    for j in 0..l {
+        inv[(j, j)] = 1.0;
+        let mut col = inv.view_mut((j, j), (l - j, 1));
+        if !low
+            .view((j, j), (l - j, l - j))
+            .solve_lower_triangular_mut(&mut col)
+        {
+            return None;
         }
     }
-    // inv = L⁻¹ (lower), by forward substitution row by row
-    let mut inv = vec![0.0f64; l * l];
-    for i in 0..l {
-        let lii = a[i * l + i];
-        inv[i * l + i] = 1.0 / lii;
-        for j in 0..i {
-            // inv[i][j] = −(Σ_{k=j}^{i−1} L[i][k]·inv[k][j]) / L[i][i]
-            let mut s = 0.0;
-            for k in j..i {
-                s += a[i * l + k] * inv[k * l + j];
-            }
-            inv[i * l + j] = -s / lii;
-        }
-    }
-    // U = J·inv·J
+    // U = J·inv·J, row-major
     let mut u = vec![0.0f64; l * l];
     for i in 0..l {
         for j in i..l {
-            u[i * l + j] = inv[(l - 1 - i) * l + (l - 1 - j)];
+            u[i * l + j] = inv[(rev(i), rev(j))];
         }
     }
     Some(u)
@@ -288,7 +281,7 @@ mod tests {
 
     #[test]
     fn gptq_lowers_the_output_error_on_correlated_inputs() {
-        use crate::calibrate::{Hessian, BLOCK};
+        use crate::hessian::{Hessian, BLOCK};
         // one row of 24 weights, inputs strongly correlated across the row
         let r = 24;
         let n = 400;

@@ -107,6 +107,15 @@ pub fn read_inputs(path: &Path) -> Result<RolloutInputs> {
 
 /// Runs the rollout on a loaded policy.
 pub fn run(policy: &mut Policy<'_>, io: &RolloutInputs) -> Result<RolloutOutputs> {
+    run_observed(policy, io, |_, _| {})
+}
+
+/// [`run`], calling `on_step(steps done, chunks computed)` after every step (progress).
+pub fn run_observed(
+    policy: &mut Policy<'_>,
+    io: &RolloutInputs,
+    mut on_step: impl FnMut(usize, usize),
+) -> Result<RolloutOutputs> {
     let cfg = policy.config().clone();
     let steps_in_blob = policy.header().schedule.steps.len();
     if let Some(d) = io.ddim_steps {
@@ -168,6 +177,7 @@ pub fn run(policy: &mut Policy<'_>, io: &RolloutInputs) -> Result<RolloutOutputs
             }
             out.global_cond.extend_from_slice(policy.last_global_cond());
         }
+        on_step(s + 1, out.chunks);
     }
     Ok(out)
 }
@@ -201,6 +211,6 @@ pub fn write_outputs(
     let mut md = HashMap::new();
     md.insert("steps".to_string(), steps.to_string());
     md.insert("chunks".to_string(), k.to_string());
-    crate::wgen::write_f32_safetensors(path, &t, Some(md))?;
+    crate::st_write::write_f32_safetensors(path, &t, Some(md))?;
     Ok(())
 }

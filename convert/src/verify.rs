@@ -2,10 +2,10 @@
 //! weight SQNR, and the encoder features, global_cond, chunk and action errors of the golden
 //! closed rollout on the same inputs and noise — checked against stated bounds.
 
+use crate::aligned::AlignedBytes;
 use crate::quant::{dequantize_i8, sqnr_db, WeightType};
 use crate::rollout::{self, RolloutInputs, RolloutOutputs};
 use crate::write::tensor_list;
-use crate::AlignedBytes;
 use anyhow::{anyhow, Result};
 use std::collections::HashMap;
 use wrist_runtime::blob::{Blob, DType};
@@ -13,7 +13,7 @@ use wrist_runtime::weights::{f32_view, i8_view, u16_view, unpack};
 use wrist_runtime::Policy;
 
 /// Bounds a blob of a weight type must meet against the f32 path (max abs errors). Set from
-/// the measurements in README (golden cases and the full Push-T size) with margin; see there.
+/// the measurements in docs/quantisation.md (golden cases and the full Push-T size) with margin.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct VerifyBounds {
     /// Encoder features and global_cond.

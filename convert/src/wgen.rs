@@ -9,6 +9,7 @@
 //! r·f32(1/√fan_in); `.running_var` → 1 + 0.5r; other `.weight` → 1 + 0.1r; otherwise 0.1r.
 
 use crate::error::ConvertError;
+pub use crate::st_write::write_f32_safetensors;
 use serde_json::Value;
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -181,38 +182,6 @@ pub fn pusht_stats() -> BTreeMap<String, (Vec<usize>, Vec<f32>)> {
     m.insert("action.min".into(), (vec![2], vec![12.0, 25.0]));
     m.insert("action.max".into(), (vec![2], vec![511.0, 511.0]));
     m
-}
-
-/// Writes named f32 tensors (name → (shape, values)) as a safetensors file.
-pub fn write_f32_safetensors(
-    path: &Path,
-    tensors: &BTreeMap<String, (Vec<usize>, Vec<f32>)>,
-    metadata: Option<std::collections::HashMap<String, String>>,
-) -> Result<(), ConvertError> {
-    let bytes: Vec<(String, Vec<usize>, Vec<u8>)> = tensors
-        .iter()
-        .map(|(k, (s, d))| {
-            (
-                k.clone(),
-                s.clone(),
-                d.iter().flat_map(|v| v.to_le_bytes()).collect(),
-            )
-        })
-        .collect();
-    let views: Vec<(String, safetensors::tensor::TensorView<'_>)> = bytes
-        .iter()
-        .map(|(k, s, b)| {
-            (
-                k.clone(),
-                safetensors::tensor::TensorView::new(safetensors::Dtype::F32, s.clone(), b)
-                    .expect("sizes match"),
-            )
-        })
-        .collect();
-    safetensors::tensor::serialize_to_file(views, metadata, path).map_err(|e| ConvertError::Io {
-        path: path.display().to_string(),
-        why: e.to_string(),
-    })
 }
 
 /// The Push-T config of the `pusht-small` golden case (LeRobot 0.6.1 config.json), with

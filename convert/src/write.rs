@@ -5,6 +5,7 @@
 use crate::embed::step_embedding_table;
 use crate::error::ConvertError;
 use crate::lerobot::{parse_config, read_stats, ParsedConfig, Stats, StatsSource, Tensors};
+use crate::progress::Progress;
 use crate::quant::{quantize_i8, quantize_i8_gptq, to_f16, WeightType};
 use crate::schedule::ddim_schedule;
 use std::collections::BTreeSet;
@@ -338,6 +339,15 @@ fn ignorable(key: &str) -> bool {
 
 /// Converts a LeRobot `pretrained_model/` folder.
 pub fn convert_dir(dir: &Path, opts: &ConvertOptions) -> Result<Converted, ConvertError> {
+    convert_dir_with_progress(dir, opts, Progress::Hidden)
+}
+
+/// [`convert_dir`], with progress bars for the long phases (calibration, see [`Progress`]).
+pub fn convert_dir_with_progress(
+    dir: &Path,
+    opts: &ConvertOptions,
+    progress: Progress,
+) -> Result<Converted, ConvertError> {
     let cfg_path = dir.join("config.json");
     let text = std::fs::read_to_string(&cfg_path).map_err(|e| ConvertError::Io {
         path: cfg_path.display().to_string(),
@@ -346,7 +356,7 @@ pub fn convert_dir(dir: &Path, opts: &ConvertOptions) -> Result<Converted, Conve
     let config = parse_config(&text)?;
     let model = Tensors::open(&dir.join("model.safetensors"))?;
     let stats = read_stats(dir, &config, &model)?;
-    convert_parts(config, &model, stats, opts)
+    convert_parts_with_progress(config, &model, stats, opts, progress)
 }
 
 /// Converts already-opened parts (the checkpoint folder's contents).
@@ -355,6 +365,17 @@ pub fn convert_parts(
     model: &Tensors,
     stats: Stats,
     opts: &ConvertOptions,
+) -> Result<Converted, ConvertError> {
+    convert_parts_with_progress(config, model, stats, opts, Progress::Hidden)
+}
+
+/// [`convert_parts`], with progress bars for the long phases (calibration, see [`Progress`]).
+pub fn convert_parts_with_progress(
+    config: ParsedConfig,
+    model: &Tensors,
+    stats: Stats,
+    opts: &ConvertOptions,
+    progress: Progress,
 ) -> Result<Converted, ConvertError> {
     let m = &config.model;
     let ddim_steps = opts
@@ -421,17 +442,31 @@ pub fn convert_parts(
                 ..Default::default()
             };
             let f = convert_parts(config.clone(), model, stats.clone(), &f32_opts)?;
-            Some(crate::calibrate::collect(&f.blob, frames).map_err(|e| {
-                ConvertError::Calibration {
-                    why: format!("{e:#}"),
-                }
-            })?)
+            Some(
+                crate::calibrate::collect_with_progress(&f.blob, frames, progress).map_err(
+                    |e| ConvertError::Calibration {
+                        why: format!("{e:#}"),
+                    },
+                )?,
+            )
         }
         _ => None,
     };
     let mut calibrated = 0;
 
     let list = tensor_list(m, schedule.steps.len())?;
+    // The layers rounded with calibration statistics, for the progress bar.
+    let to_round = calibration.as_ref().map_or(0, |c| {
+        list.iter()
+            .filter(|s| {
+                let n = s.shape.iter().product();
+                s.weight_axis.is_some()
+                    && opts.stored_type(&s.name, n) == WeightType::I8
+                    && c.hessians.get(&s.name).is_some_and(|h| h.samples > 0)
+            })
+            .count()
+    });
+    let bar = progress.bar(to_round as u64, "i8 rounding with calibration (layers)");
     let mut used = BTreeSet::new();
     let mut out = Vec::with_capacity(list.len());
     let mut bias_cache: Option<(String, Vec<f32>)> = None;
@@ -483,6 +518,7 @@ pub fn convert_parts(
                             warnings.push(format!("{name}: {plain} calibration blocks not positive definite, rounded plainly"));
                         }
                         calibrated += 1;
+                        bar.inc(1);
                         (q, s)
                     }
                     _ => {
@@ -514,6 +550,7 @@ pub fn convert_parts(
             (None, _) => out.push(OutTensor::plain(name, shape, Stored::F32(data))),
         }
     }
+    bar.finish_and_clear();
     let unused: Vec<String> = model
         .names()
         .into_iter()
@@ -540,7 +577,7 @@ pub fn convert_parts(
     };
     let blob = write_blob(header, &out);
     // Self-check: the runtime accepts what we wrote.
-    let aligned = crate::AlignedBytes::from_slice(&blob);
+    let aligned = crate::aligned::AlignedBytes::from_slice(&blob);
     let parsed = Blob::parse(aligned.as_slice())?;
     let mut src = BlobSource::new(&parsed);
     bind_model(

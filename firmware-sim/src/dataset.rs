@@ -36,6 +36,7 @@ use serde_json::{json, Value};
 use std::fs::File;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
+use wrist_convert::Progress;
 
 /// Frames per second of Push-T (`metadata["render_fps"]`).
 pub const FPS: u32 = 10;
@@ -841,15 +842,39 @@ pub fn record(
     keep_failures: bool,
     threads: usize,
 ) -> Result<(Vec<EpisodeEntry>, Vec<ExpertEpisode>)> {
+    record_with_progress(
+        out,
+        cfg,
+        seeds,
+        max_steps,
+        keep_failures,
+        threads,
+        Progress::Hidden,
+    )
+}
+
+/// [`record`], with progress bars (expert episodes, then episodes written) per [`Progress`].
+pub fn record_with_progress(
+    out: &Path,
+    cfg: &ExpertConfig,
+    seeds: &[u64],
+    max_steps: u32,
+    keep_failures: bool,
+    threads: usize,
+    progress: Progress,
+) -> Result<(Vec<EpisodeEntry>, Vec<ExpertEpisode>)> {
     let mut w = DatasetWriter::create(out)?;
-    let eps = expert::run_episodes(cfg, seeds, max_steps, threads);
-    for e in &eps {
-        if !e.success && !keep_failures {
-            continue;
-        }
+    let bar = progress.bar(seeds.len() as u64, "expert episodes");
+    let eps = expert::run_episodes_with_progress(cfg, seeds, max_steps, threads, &bar);
+    bar.finish_and_clear();
+    let kept: Vec<&ExpertEpisode> = eps.iter().filter(|e| e.success || keep_failures).collect();
+    let bar = progress.bar(kept.len() as u64, "episodes written");
+    for e in kept {
         let rec = replay(e.seed, &e.actions);
         w.add_episode(&rec)?;
+        bar.inc(1);
     }
+    bar.finish_and_clear();
     let idx = w.finish(cfg)?;
     Ok((idx, eps))
 }
@@ -859,13 +884,14 @@ pub fn run_cli(a: &RecordArgs) -> Result<()> {
     let cfg = ExpertConfig::default();
     let seeds: Vec<u64> = (0..a.episodes as u64).map(|i| a.seed + i).collect();
     let t = std::time::Instant::now();
-    let (idx, eps) = record(
+    let (idx, eps) = record_with_progress(
         &a.out,
         &cfg,
         &seeds,
         a.max_steps,
         a.keep_failures,
         expert::threads_or_all(a.threads),
+        Progress::Terminal,
     )?;
     let frames: usize = idx.iter().map(|e| e.length).sum();
     let failed: Vec<u64> = eps.iter().filter(|e| !e.success).map(|e| e.seed).collect();

@@ -10,6 +10,8 @@
 
 use crate::env::PushT;
 use crate::render::{Frame512, Obs96};
+pub use crate::scripted::scripted_action;
+use indicatif::ProgressBar;
 use serde::Serialize;
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -212,24 +214,19 @@ pub fn draw_action_marker(rgb: &mut [u8], target: [f64; 2]) {
     }
 }
 
-/// The scripted mover's action.
-pub fn scripted_action(env: &PushT) -> [f64; 2] {
-    let b = env.body_state();
-    let c = [b.block_cog_world.x, b.block_cog_world.y];
-    let mut d = [256.0 - c[0], 256.0 - c[1]];
-    let n = (d[0] * d[0] + d[1] * d[1]).sqrt() + 1e-9;
-    d = [d[0] / n, d[1] / n];
-    let q = [c[0] - 70.0 * d[0], c[1] - 70.0 * d[1]];
-    let a = env.agent_pos();
-    if ((a[0] - q[0]).powi(2) + (a[1] - q[1]).powi(2)).sqrt() > 20.0 {
-        q
-    } else {
-        [c[0] + 40.0 * d[0], c[1] + 40.0 * d[1]]
-    }
+/// Runs the episodes.
+pub fn run(driver: Driver<'_, '_>, cfg: &LoopConfig) -> Result<Summary, wrist_runtime::Error> {
+    run_with_progress(driver, cfg, &ProgressBar::hidden())
 }
 
-/// Runs the episodes.
-pub fn run(mut driver: Driver<'_, '_>, cfg: &LoopConfig) -> Result<Summary, wrist_runtime::Error> {
+/// [`run`], advancing `progress` by one after every episode. The bar is only touched between
+/// episodes, outside the control steps whose allocations are counted (and it must not tick on
+/// its own: a ticker thread allocating while the counter is armed would be counted).
+pub fn run_with_progress(
+    mut driver: Driver<'_, '_>,
+    cfg: &LoopConfig,
+    progress: &ProgressBar,
+) -> Result<Summary, wrist_runtime::Error> {
     let clock = StdClock::default();
     let mut env = PushT::new();
     let mut frame = Frame512::new();
@@ -340,6 +337,7 @@ pub fn run(mut driver: Driver<'_, '_>, cfg: &LoopConfig) -> Result<Summary, wris
             }
         }
         episodes.push(ep);
+        progress.inc(1);
     }
     let misses = episodes.iter().map(|e| e.deadline_misses).sum();
     let steps = episodes.iter().map(|e| e.steps).sum();

@@ -22,10 +22,12 @@
 //! The sampler is a SplitMix64 generator with Box–Muller normals seeded from the episode seed, so
 //! an episode is a pure function of its seed and the [`ExpertConfig`].
 
-use crate::device::scripted_action;
 use crate::env::PushT;
 use crate::geom::{keypoints, BLOCK_SHAPES, GOAL_POSE};
+use crate::scripted::scripted_action;
 use crate::vec2::{v2, V2};
+use indicatif::ProgressBar;
+use wrist_convert::Progress;
 
 /// Tuning of the expert.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -414,6 +416,17 @@ pub fn run_episodes(
     max_steps: u32,
     threads: usize,
 ) -> Vec<ExpertEpisode> {
+    run_episodes_with_progress(cfg, seeds, max_steps, threads, &ProgressBar::hidden())
+}
+
+/// [`run_episodes`], advancing `progress` by one as each episode ends.
+pub fn run_episodes_with_progress(
+    cfg: &ExpertConfig,
+    seeds: &[u64],
+    max_steps: u32,
+    threads: usize,
+    progress: &ProgressBar,
+) -> Vec<ExpertEpisode> {
     let threads = threads.clamp(1, seeds.len().max(1));
     let next = std::sync::atomic::AtomicUsize::new(0);
     let mut out: Vec<Option<ExpertEpisode>> = vec![None; seeds.len()];
@@ -427,6 +440,7 @@ pub fn run_episodes(
                 }
                 let ep = run_episode(cfg, seeds[i], max_steps);
                 results.lock().expect("results lock")[i] = Some(ep);
+                progress.inc(1);
             });
         }
     });
@@ -562,7 +576,9 @@ pub fn run_cli(a: &ExpertArgs) -> anyhow::Result<()> {
     let seeds: Vec<u64> = (0..a.episodes as u64).map(|i| a.seed + i).collect();
     let threads = threads_or_all(a.threads);
     let t = std::time::Instant::now();
-    let eps = run_episodes(&cfg, &seeds, a.max_steps, threads);
+    let bar = Progress::Terminal.bar(seeds.len() as u64, "expert episodes");
+    let eps = run_episodes_with_progress(&cfg, &seeds, a.max_steps, threads, &bar);
+    bar.finish_and_clear();
     print!("{}", format_report(&cfg, &eps, a.verbose));
     println!(
         "wall time {:.1} s on {threads} threads (decision times are per thread, measured while {threads} episodes run at once)",

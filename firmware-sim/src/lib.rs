@@ -4,8 +4,9 @@
 //! * [`geom`]: constants, block geometry, keypoints, coverage (exact convex clipping), reward.
 //! * [`physics`]: the Chipmunk 7 subset Push-T uses (GJK/EPA, contact clipping, arbiter cache,
 //!   warm starting, slop/bias position correction, damping 0).
-//! * [`env`]: the environment (reset, step, observations, info).
+//! * [`env`](mod@env): the environment (reset, step, observations, info).
 //! * [`render`]: pygame/cv2-exact 512×512 frame and 96×96 observation.
+//! * [`scripted`]: the scripted mover of the golden data.
 //! * [`device`]: the device loop (the runtime drives the simulator under a deadline).
 //! * [`media`]: GIF of an episode, PNG plots.
 //! * [`expert`]: the sampling-based MPC expert (cross-entropy method on the simulator itself).
@@ -24,6 +25,7 @@ pub mod physics;
 pub mod render;
 pub mod repo;
 pub mod rng;
+pub mod scripted;
 pub mod vec2;
 
 pub use env::{BodyState, PushT, StepInfo};

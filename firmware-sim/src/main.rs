@@ -8,9 +8,10 @@ use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use firmware_sim::device::{self, Driver, LoopConfig};
 use firmware_sim::media;
+use indicatif::ProgressBar;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use wrist_convert::{convert_dir, wgen, AlignedBytes, ConvertOptions};
+use wrist_convert::{convert_dir, wgen, AlignedBytes, ConvertOptions, Progress};
 use wrist_runtime::Policy;
 
 #[global_allocator]
@@ -126,6 +127,24 @@ struct CompareBlobsArgs {
     tol_px: f64,
 }
 
+/// A progress bar over `n` episodes of the device loop (on stderr when it is a terminal; only
+/// for more than one episode). It advances between episodes, never inside a control step.
+fn episodes_bar(n: usize, what: &str) -> ProgressBar {
+    if n > 1 {
+        Progress::Terminal.bar(n as u64, what)
+    } else {
+        ProgressBar::hidden()
+    }
+}
+
+/// The device loop with a progress bar over its episodes ([`episodes_bar`]).
+fn run_loop(driver: Driver<'_, '_>, cfg: &LoopConfig, what: &str) -> Result<device::Summary> {
+    let bar = episodes_bar(cfg.episodes, what);
+    let s = device::run_with_progress(driver, cfg, &bar);
+    bar.finish_and_clear();
+    Ok(s?)
+}
+
 fn load_blob(path: &Path) -> Result<(AlignedBytes, AlignedBytes)> {
     let bytes = AlignedBytes::read(path).with_context(|| format!("reading {}", path.display()))?;
     let need = Policy::arena_bytes(bytes.as_slice())
@@ -154,6 +173,7 @@ fn compare_blobs(a: CompareBlobsArgs) -> Result<()> {
     println!("  seed    first diverged step   cov A   cov B   cov B - A");
     let mut firsts = Vec::new();
     let mut dcov = Vec::new();
+    let bar = episodes_bar(a.episodes, "episodes (A and B)");
     for e in 0..a.episodes {
         let cfg = LoopConfig {
             episodes: 1,
@@ -170,17 +190,21 @@ fn compare_blobs(a: CompareBlobsArgs) -> Result<()> {
             .remove(0);
         let first = device::first_block_divergence(&ea, &eb, a.tol_px).map(|i| i + 1);
         let d = eb.final_coverage - ea.final_coverage;
-        println!(
-            "  {:>6}  {:>19}   {:.3}   {:.3}   {:+.3}",
-            cfg.seed,
-            first.map_or("never".to_string(), |s| s.to_string()),
-            ea.final_coverage,
-            eb.final_coverage,
-            d
-        );
+        bar.suspend(|| {
+            println!(
+                "  {:>6}  {:>19}   {:.3}   {:.3}   {:+.3}",
+                cfg.seed,
+                first.map_or("never".to_string(), |s| s.to_string()),
+                ea.final_coverage,
+                eb.final_coverage,
+                d
+            )
+        });
+        bar.inc(1);
         firsts.push(first);
         dcov.push(d.abs());
     }
+    bar.finish_and_clear();
     // Median over all episodes, "never" counting as later than any step.
     let mut keys: Vec<u32> = firsts
         .iter()
@@ -253,10 +277,10 @@ fn run(a: RunArgs) -> Result<()> {
         record_first_episode: a.gif.is_some(),
     };
     let mut summary = match a.driver {
-        DriverKind::Scripted => device::run(Driver::Scripted, &cfg)?,
+        DriverKind::Scripted => run_loop(Driver::Scripted, &cfg, "episodes")?,
         DriverKind::Expert => {
             let mut x = firmware_sim::expert::Expert::new(Default::default(), a.seed);
-            device::run(Driver::Expert(&mut x), &cfg)?
+            run_loop(Driver::Expert(&mut x), &cfg, "episodes")?
         }
         DriverKind::Policy => {
             let (path, untrained) = match &a.blob {
@@ -294,7 +318,7 @@ fn run(a: RunArgs) -> Result<()> {
                 m.n_obs_steps,
                 m.n_action_steps
             );
-            let mut s = device::run(Driver::Policy(&mut p), &cfg)?;
+            let mut s = run_loop(Driver::Policy(&mut p), &cfg, "episodes")?;
             s.blob_bytes = bytes.as_slice().len();
             s
         }
@@ -307,7 +331,11 @@ fn run(a: RunArgs) -> Result<()> {
             ..cfg.clone()
         };
         let mut x = firmware_sim::expert::Expert::new(Default::default(), a.seed);
-        let e = device::run(Driver::Expert(&mut x), &ecfg)?;
+        let e = run_loop(
+            Driver::Expert(&mut x),
+            &ecfg,
+            "MPC expert episodes (comparison)",
+        )?;
         let n = e.episodes.len().max(1) as f64;
         let succ = e.episodes.iter().filter(|x| x.success).count();
         let dec = device::pcts(&e.latencies.control_step_us);

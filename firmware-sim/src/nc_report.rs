@@ -2,23 +2,23 @@
 //! classes of Push-T episodes, for one blob or the change between two.
 //!
 //! Episodes are driven by the MPC expert ([`crate::expert`]), the scripted mover
-//! ([`crate::device::scripted_action`]) or the first blob's policy. At every `every`-th step the
+//! ([`crate::scripted::scripted_action`]) or the first blob's policy. At every `every`-th step the
 //! 96×96 observation is encoded by each blob's encoder ([`wrist_runtime::Policy::encode_frame`],
 //! the per-frame feature vector the UNet is conditioned on) and labelled goal- and action-based
 //! ([`crate::repo`]); both blobs see the same frames. The metrics ([`wrist_runtime::nc`]) are
 //! computed per labelling and class count (8, 64, 216). `--plots` draws, per blob, labelling and
 //! class count, the centred class means projected on their top two principal components.
 
-use crate::device::scripted_action;
 use crate::env::PushT;
 use crate::expert::{Expert, ExpertConfig};
 use crate::media::Canvas;
 use crate::render::{Frame512, Obs96};
 use crate::repo::{self, Labelling, BINS_PER_AXIS};
+use crate::scripted::scripted_action;
 use anyhow::{anyhow, bail, Context, Result};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
-use wrist_convert::AlignedBytes;
+use wrist_convert::{AlignedBytes, Progress};
 use wrist_runtime::nc::{storage_len, NcAccumulator, NcError, NcMetrics, MIN_CLASS_SAMPLES};
 use wrist_runtime::{Observation, Policy};
 
@@ -226,9 +226,19 @@ pub fn episode_samples(
 
 /// Drives the episodes (in parallel, results in seed order).
 pub fn collect(blobs: &[&[u8]], a: &NcReportArgs) -> Result<Vec<Sample>> {
+    collect_with_progress(blobs, a, Progress::Hidden)
+}
+
+/// [`collect`], with a progress bar over the episodes per [`Progress`].
+pub fn collect_with_progress(
+    blobs: &[&[u8]],
+    a: &NcReportArgs,
+    progress: Progress,
+) -> Result<Vec<Sample>> {
     let seeds: Vec<u64> = (0..a.episodes as u64).map(|i| a.seed + i).collect();
     let threads = crate::expert::threads_or_all(a.threads).clamp(1, seeds.len().max(1));
     let next = std::sync::atomic::AtomicUsize::new(0);
+    let bar = progress.bar(seeds.len() as u64, "episodes");
     let out: std::sync::Mutex<Vec<Option<Result<Vec<Sample>>>>> =
         std::sync::Mutex::new((0..seeds.len()).map(|_| None).collect());
     std::thread::scope(|s| {
@@ -247,9 +257,11 @@ pub fn collect(blobs: &[&[u8]], a: &NcReportArgs) -> Result<Vec<Sample>> {
                     !a.labels_only,
                 );
                 out.lock().expect("results lock")[i] = Some(r);
+                bar.inc(1);
             });
         }
     });
+    bar.finish_and_clear();
     let mut all = Vec::new();
     for r in out.into_inner().expect("results lock") {
         all.extend(r.expect("episode ran")?);
@@ -426,7 +438,7 @@ pub fn run_cli(a: &NcReportArgs) -> Result<()> {
     }
     let blobs: Vec<&[u8]> = loaded.iter().map(|l| l.bytes.as_slice()).collect();
     let t0 = std::time::Instant::now();
-    let samples = collect(&blobs, a)?;
+    let samples = collect_with_progress(&blobs, a, Progress::Terminal)?;
     let secs = t0.elapsed().as_secs_f64();
     let mut o = String::new();
     let _ = writeln!(

@@ -15,7 +15,7 @@
 //! ```
 //!
 //! The persistent regions live for the whole program. The work region is laid out by the
-//! liveness-based [`planner`](crate::planner): [`model_graph`] describes the execution order of
+//! liveness-based [`crate::planner`] (the generic placer): [`model_graph`] describes the execution order of
 //! one encoder run followed by one UNet call as ops and the tensors each uses (activations and
 //! op-local scratch), and [`planner::greedy`] gives every tensor an offset. The encoder and UNet
 //! never run at the same time, so their tensors share the region. [`encoder`](crate::encoder)
@@ -29,9 +29,7 @@
 #![forbid(unsafe_code)]
 
 use crate::config::{trunk_sides, ModelConfig, LAYER_CHANNELS, MAX_LEVELS, STEM_PAD};
-use crate::kernels::conv1d::conv1d_scratch;
-use crate::kernels::conv2d::Conv2dShape;
-use crate::kernels::padded::{conv2d_scratch_len, padded_len};
+use crate::layout::{conv1d_scratch, conv2d_scratch_len, padded_len, Conv2dShape};
 use crate::planner::{
     self, disjoint_mut, Graph, Kind, OpLabel, Phase, Stage, Tid, MAX_TENSORS, NONE,
 };

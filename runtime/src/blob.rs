@@ -56,7 +56,7 @@ pub enum DType {
     F32,
     /// IEEE binary16, little endian (weights only; converted to f32 inside the kernels).
     F16,
-    /// Signed 8-bit, symmetric per-output-channel: value = q · scale[channel]; the scales are
+    /// Signed 8-bit, symmetric per-output-channel: value = q · scale\[channel\]; the scales are
     /// the next tensor, `<name>.scale` (F32, one per output channel). Weights only.
     I8,
 }
@@ -80,7 +80,7 @@ pub enum Layout {
     Plain,
     /// A layer weight (or its i8 scales) in panels of 16 output channels along `axis`, the
     /// channel count zero-padded to whole panels: see [`crate::weights::packed_index`]. The
-    /// stored element count is numel / shape[axis] · ⌈shape[axis] / 16⌉ · 16.
+    /// stored element count is `numel / shape[axis] · ⌈shape[axis] / 16⌉ · 16`.
     Panels {
         /// Output-channel axis of the logical shape.
         axis: u8,

@@ -8,9 +8,9 @@ use crate::config::{
     backbone_groups, BackboneNorm, ModelConfig, Norm, IMAGE_CHANNELS, LAYER_CHANNELS, STEM_PAD,
 };
 use crate::error::Error;
-use crate::kernels::conv2d::Conv2dShape;
-use crate::kernels::padded::{conv2d_padded, conv2d_prepadded, padded_len};
 use crate::kernels::{conv2d, exp_shift_sum, group_norm, linear, max_pool2d_3x3s2p1, relu_inplace};
+use crate::kernels::{conv2d_padded, conv2d_prepadded};
+use crate::layout::{padded_len, Conv2dShape};
 use crate::normalize::normalize;
 use crate::tname;
 use crate::weights::{TensorSource, Weights};

@@ -33,6 +33,7 @@ pub mod ddim;
 pub mod encoder;
 pub mod error;
 pub mod kernels;
+pub mod layout;
 pub mod nc;
 pub mod normalize;
 pub mod planner;

@@ -84,7 +84,7 @@ impl Weights<'_> {
 }
 
 /// Output channels per panel.
-pub const LANES: usize = crate::kernels::gemm::LANES;
+pub use crate::layout::LANES;
 
 /// Stored elements of a layer weight of logical `shape` packed along output-channel `axis`:
 /// the channel count is rounded up to whole panels.
@@ -104,8 +104,8 @@ pub fn packed_len(shape: &[usize], axis: usize) -> usize {
 ///   element (o, r) goes to `[o / 16][r][o % 16]`, i.e. panel-major, then the reduction index
 ///   (ci, ky, kx), then the lane.
 /// - ConvTranspose1d(k 4, s 2, p 1) (cin, cout, 4), output channels on axis 1: repacked as two
-///   k = 2 convolutions, even outputs y[2m] = x[m−1]·W[..,3] + x[m]·W[..,1] and odd outputs
-///   y[2m+1] = x[m]·W[..,2] + x[m+1]·W[..,0]: element (ci, o, κ) goes to
+///   k = 2 convolutions, even outputs `y[2m] = x[m−1]·W[..,3] + x[m]·W[..,1]` and odd outputs
+///   `y[2m+1] = x[m]·W[..,2] + x[m+1]·W[..,0]`: element (ci, o, κ) goes to
 ///   `[o / 16][phase][ci][tap][o % 16]` with (phase, tap) = (0, 0) for κ = 3, (0, 1) for κ = 1,
 ///   (1, 0) for κ = 2 and (1, 1) for κ = 0 (tap t reads input m − 1 + t in phase 0, m + t in 1).
 pub fn packed_index(shape: &[usize], axis: usize, i: usize) -> Option<usize> {

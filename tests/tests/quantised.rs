@@ -5,7 +5,7 @@
 //!
 //! Fidelity against LeRobot's reference on every small golden case: the f16 preset within
 //! 0.5 px, calibrated all-i8 (`--calibrate`) within 5 px; the plain-rounding i8 mix is kept as a
-//! second measured setting. pusht-full is measured by `quant_measure` (README), not here.
+//! second measured setting. pusht-full is measured by `quant_measure` (docs/quantisation.md), not here.
 
 use wrist_convert::quant::WeightType;
 use wrist_convert::verify::{dequantize_blob, weight_type};
@@ -190,7 +190,7 @@ fn action_error_vs_lerobot(case: &str, opts: ConvertOptions) -> f64 {
 /// The measured f16 preset: f16 everywhere but the UNet's down levels (`--weights f16
 /// --keep-f32 unet.down_modules`) keeps the actions within the 0.5 px target of LeRobot's
 /// reference on every golden case (measured max 0.424 px on pusht-small; all-f16 reaches
-/// 0.552 / 0.599 px on pusht-small / obs3-h32-k3, see README). The bound is the target,
+/// 0.552 / 0.599 px on pusht-small / obs3-h32-k3, see docs/quantisation.md). The bound is the target,
 /// not a fitted one.
 #[test]
 fn f16_preset_within_half_pixel_of_lerobot_on_every_case() {
@@ -213,7 +213,7 @@ fn f16_preset_within_half_pixel_of_lerobot_on_every_case() {
 /// f16 for the smaller ones (`--weights i8 --i8-min-elements 500000`) keeps the actions within
 /// 5 px on these eight cases (measured max 2.61 px on nonsquare-crop, blobs 30–34 % of f32;
 /// all-i8 reaches 11–12 px on pusht-small and nonsquare-crop). Not a universal fix: on the full
-/// Push-T size the same option measures 7.10 px where all-i8 measures 4.20 px (README).
+/// Push-T size the same option measures 7.10 px where all-i8 measures 4.20 px (docs/quantisation.md).
 #[test]
 fn i8_preset_within_five_pixels_of_lerobot_on_every_case() {
     for case in wrist_tests::SMALL_GOLDEN_CASES {
@@ -238,7 +238,7 @@ fn i8_preset_within_five_pixels_of_lerobot_on_every_case() {
 /// every conv and linear weight i8, rounded with the inputs each layer sees on 64 gym-pusht
 /// frames of other episodes) keeps the actions within the 5 px of LeRobot's reference
 /// on every golden case. Measured max 4.08 px (pusht-small); plain rounding of the same blob
-/// reaches 11.3 px there (README). The bound is the target, not a fitted one.
+/// reaches 11.3 px there (docs/quantisation.md). The bound is the target, not a fitted one.
 #[test]
 fn calibrated_i8_within_five_pixels_of_lerobot_on_every_case() {
     let frames = wrist_tests::calibration_frames();

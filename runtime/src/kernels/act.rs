@@ -1,8 +1,8 @@
 //! Element-wise activations and the exponential, branch-free with a constant instruction count
 //! (nothing depends on the values), vectorised by the compiler over 16-lane chunks; the x86
-//! paths compile the same code with AVX2/AVX-512 enabled (see [`super::gemm::path`]).
+//! paths compile the same code with AVX2/AVX-512 enabled (see [`super::dispatch::path`]).
 
-use super::gemm::{path, Path, LANES};
+use super::simd::LANES;
 
 /// exp(x) for x in [−87, 88] (clamped there; NaN stays NaN): x = k·ln2 + r with k = round(x/ln2)
 /// (magic-number rounding), ln2 split in two (Cody–Waite), e^r by its degree-7 Taylor polynomial
@@ -84,46 +84,6 @@ pub fn exp_shift_sum_portable(x: &mut [f32], m: f32) -> f32 {
     s
 }
 
-/// Mish over a slice, in place.
-pub fn mish_inplace(x: &mut [f32]) {
-    match path() {
-        #[cfg(target_arch = "x86_64")]
-        Path::Avx512 => {
-            if let Some(t) = super::x86_avx512::Avx512::new() {
-                return t.mish(x);
-            }
-        }
-        #[cfg(target_arch = "x86_64")]
-        Path::Avx2 => {
-            if let Some(t) = super::x86_avx2::Avx2::new() {
-                return t.mish(x);
-            }
-        }
-        _ => {}
-    }
-    mish_portable(x)
-}
-
-/// exp(x − m) in place (the softmax numerators), returning their sum.
-pub fn exp_shift_sum(x: &mut [f32], m: f32) -> f32 {
-    match path() {
-        #[cfg(target_arch = "x86_64")]
-        Path::Avx512 => {
-            if let Some(t) = super::x86_avx512::Avx512::new() {
-                return t.exp_shift_sum(x, m);
-            }
-        }
-        #[cfg(target_arch = "x86_64")]
-        Path::Avx2 => {
-            if let Some(t) = super::x86_avx2::Avx2::new() {
-                return t.exp_shift_sum(x, m);
-            }
-        }
-        _ => {}
-    }
-    exp_shift_sum_portable(x, m)
-}
-
 /// ReLU over a slice, in place (NaN stays NaN, as in PyTorch).
 pub fn relu_inplace(x: &mut [f32]) {
     for v in x {
@@ -134,6 +94,7 @@ pub fn relu_inplace(x: &mut [f32]) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::kernels::dispatch::{exp_shift_sum, mish_inplace};
 
     /// Max error in ulps of the f32 result against `r` (f64).
     fn ulps(got: f32, r: f64) -> f64 {

@@ -2,15 +2,11 @@
 //! ConvTranspose1d(k 4, s 2, p 1), run by the padded kernel ([`super::padded`]) through an
 //! op-local scratch the memory plan provides ([`conv1d_scratch`] elements).
 
-use super::gemm::{Out, LANES};
-use super::padded::{pad_into, run, PGeom, MAX_TAPS, TAIL};
+use super::dispatch::run_padded;
+use super::gemm::Out;
+use super::padded::{pad_into, PGeom};
+use crate::layout::{conv1d_scratch, LANES, MAX_TAPS};
 use crate::weights::Weights;
-
-/// Elements of the scratch [`conv1d`] (padding `pad`) or [`conv_transpose1d_k4s2p1`] (`pad`
-/// 1) needs for a (cin, t) input: the zero-padded copy of the input and a zero tail.
-pub const fn conv1d_scratch(cin: usize, t: usize, pad: usize) -> usize {
-    cin * (t + 2 * pad) + TAIL
-}
 
 /// y = conv1d(x, w) + b with x (cin, t), w the packed (cout, cin, k) weight, y (cout, t_out),
 /// t_out = ⌊(t + 2p − k)/s⌋ + 1, stride 1 or 2; `scratch` has at least
@@ -58,13 +54,13 @@ pub fn conv1d(
             step: 1,
         },
     };
-    run(xp, &g, w, b, y)
+    run_padded(xp, &g, w, b, y)
 }
 
 /// ConvTranspose1d(c_in → c_out, kernel 4, stride 2, padding 1): y (c_out, 2t),
-/// y[o, j] = b[o] + Σ_i Σ_κ x[i, n]·W[i, o, κ] over j = 2n − 1 + κ. `w` is the (c_in, c_out, 4)
+/// `y[o, j] = b[o] + Σ_i Σ_κ x[i, n]·W[i, o, κ]` over `j = 2n − 1 + κ`. `w` is the (c_in, c_out, 4)
 /// weight packed as two k = 2 convolutions (see [`crate::weights::packed_index`]): even outputs
-/// y[2m] read x[m−1], x[m], odd outputs y[2m+1] read x[m], x[m+1]; over the input padded by one
+/// `y[2m]` read `x[m−1], x[m]`, odd outputs `y[2m+1]` read `x[m], x[m+1]`; over the input padded by one
 /// zero on each side both are plain k = 2 convolutions, the odd phase starting one element
 /// later. `scratch` has at least [`conv1d_scratch`]`(cin, t, 1)` elements.
 pub fn conv_transpose1d_k4s2p1(
@@ -103,7 +99,7 @@ pub fn conv_transpose1d_k4s2p1(
                 step: 2,
             },
         };
-        run(xp, &g, w, Some(b), y);
+        run_padded(xp, &g, w, Some(b), y);
     }
 }
 

@@ -1,52 +1,18 @@
 //! 2-D convolution (direct), for the ResNet18 trunk: 7×7/2, 3×3/1, 3×3/2, 1×1/2 and the 1×1
 //! keypoint conv.
 
-use super::gemm::{self, Call, Geom, Out};
+use super::dispatch::{run, run_padded};
+use super::gemm::{Call, Geom, Out};
+use super::padded::{pad_into, PGeom};
+use crate::layout::{conv2d_scratch_len, gathers, handles, padded_len, Conv2dShape, LANES};
 use crate::weights::Weights;
 
-/// Shape of a conv2d call.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Conv2dShape {
-    /// Input channels.
-    pub cin: usize,
-    /// Input height.
-    pub h: usize,
-    /// Input width.
-    pub w: usize,
-    /// Output channels.
-    pub cout: usize,
-    /// Square kernel side.
-    pub k: usize,
-    /// Stride.
-    pub stride: usize,
-    /// Zero padding on each side.
-    pub pad: usize,
-}
-
-impl Conv2dShape {
-    /// Output (height, width).
-    pub const fn out_hw(&self) -> (usize, usize) {
-        (
-            (self.h + 2 * self.pad - self.k) / self.stride + 1,
-            (self.w + 2 * self.pad - self.k) / self.stride + 1,
-        )
-    }
-    /// Output elements.
-    pub const fn out_len(&self) -> usize {
-        let (a, b) = self.out_hw();
-        self.cout * a * b
-    }
-}
-
 /// y = conv2d(x, w) + b. `x` is (cin, h, w), `wt` is the packed (cout, cin, k, k) weight in any
-/// stored type, `b` has cout entries, `y` is (cout, ho, wo). One [`gemm`] call.
+/// stored type, `b` has cout entries, `y` is (cout, ho, wo). One [`super::gemm`] call.
 pub fn conv2d(x: &[f32], s: Conv2dShape, wt: &Weights<'_>, b: Option<&[f32]>, y: &mut [f32]) {
     let (ho, wo) = s.out_hw();
     debug_assert_eq!(x.len(), s.cin * s.h * s.w);
-    debug_assert_eq!(
-        wt.len(),
-        s.cout.div_ceil(gemm::LANES) * gemm::LANES * s.cin * s.k * s.k
-    );
+    debug_assert_eq!(wt.len(), s.cout.div_ceil(LANES) * LANES * s.cin * s.k * s.k);
     debug_assert_eq!(y.len(), s.cout * ho * wo);
     let g = Geom {
         cin: s.cin,
@@ -60,13 +26,13 @@ pub fn conv2d(x: &[f32], s: Conv2dShape, wt: &Weights<'_>, b: Option<&[f32]>, y:
         ho,
         wo,
     };
-    gemm::run(
+    run(
         &Call {
             x,
             g,
             w: *wt,
             wbase: 0,
-            panel_stride: g.reduce() * gemm::LANES,
+            panel_stride: g.reduce() * LANES,
             cout: s.cout,
             bias: b,
             out: Out {
@@ -77,6 +43,59 @@ pub fn conv2d(x: &[f32], s: Conv2dShape, wt: &Weights<'_>, b: Option<&[f32]>, y:
         },
         y,
     );
+}
+
+/// y = conv2d(x, w) + b for a shape [`handles`] accepts, through `scratch` (at least
+/// [`conv2d_scratch_len`] elements; its contents on entry do not matter). Same result as
+/// [`conv2d`] up to f32 summation order (the same order, in fact: ci, ky, kx).
+pub fn conv2d_padded(
+    x: &[f32],
+    s: Conv2dShape,
+    wt: &Weights<'_>,
+    b: Option<&[f32]>,
+    scratch: &mut [f32],
+    y: &mut [f32],
+) {
+    assert!(handles(&s), "conv2d_padded: unsupported shape");
+    let (ho, wo) = s.out_hw();
+    let xp = &mut scratch[..conv2d_scratch_len(&s)];
+    let x = &x[..s.cin * s.h * s.w];
+    if gathers(&s) {
+        // every other row and column: a dense (cin, ho, wo) map
+        for c in 0..s.cin {
+            for oy in 0..ho {
+                let src = &x[(c * s.h + 2 * oy) * s.w..];
+                let dst = &mut xp[(c * ho + oy) * wo..(c * ho + oy + 1) * wo];
+                for (ox, d) in dst.iter_mut().enumerate() {
+                    *d = src[2 * ox];
+                }
+            }
+        }
+        xp[s.cin * ho * wo..].fill(0.0);
+        let g = PGeom::image(s.cin, ho, wo, 0, 1, 1, ho, wo, s.cout);
+        return run_padded(xp, &g, wt, b, y);
+    }
+    pad_into(x, s.cin, s.h, s.w, s.pad, s.pad, xp);
+    conv2d_prepadded(xp, s, wt, b, y)
+}
+
+/// [`conv2d_padded`] on an input that is already padded: `xp` holds (cin, h + 2·pad,
+/// w + 2·pad) with a zero border and at least [`TAIL`](crate::layout::TAIL) zeros after it (the encoder writes the
+/// stem's input this way).
+pub fn conv2d_prepadded(
+    xp: &[f32],
+    s: Conv2dShape,
+    wt: &Weights<'_>,
+    b: Option<&[f32]>,
+    y: &mut [f32],
+) {
+    assert!(
+        handles(&s) && !gathers(&s),
+        "conv2d_prepadded: unsupported shape"
+    );
+    let (ho, wo) = s.out_hw();
+    let g = PGeom::image(s.cin, s.h, s.w, s.pad, s.k, s.stride, ho, wo, s.cout);
+    run_padded(&xp[..padded_len(s.cin, s.h, s.w, s.pad)], &g, wt, b, y)
 }
 
 #[cfg(test)]

@@ -15,135 +15,16 @@
 //! The instruction set is abstracted by [`Simd`] (one 16-lane f32 vector and its loads); the same
 //! generic code is instantiated for the portable path here (fixed-size `[f32; 16]` arrays the
 //! compiler vectorises), and for AVX2+FMA+F16C and AVX-512 in `x86_avx2.rs` / `x86_avx512.rs`
-//! inside `#[target_feature]` functions. [`path`] picks one: at compile time from the enabled
+//! inside `#[target_feature]` functions. [`path`](super::dispatch::path) picks one: at compile time from the enabled
 //! target features, or (with the `std` feature) by runtime detection, cached; tests force one
-//! with [`set_path`].
+//! with `set_path`.
 #![forbid(unsafe_code)]
 
+use super::simd::{Elem, Simd, LANES};
 use crate::weights::Weights;
 
-/// Output channels per weight panel (vector lanes).
-pub const LANES: usize = 16;
 /// Longest staged row segment: (P − 1)·stride + kw for P ≤ 16, stride ≤ 2, kw ≤ 34.
 const LINE: usize = 64;
-
-/// A 16-lane f32 vector on some instruction set. Implementations exist only where the
-/// instructions do (the arch tokens are created after detection), so every method is safe.
-pub trait Simd: Copy {
-    /// The vector.
-    type V: Copy;
-    /// All zeros.
-    fn zero(self) -> Self::V;
-    /// `x` in every lane.
-    fn splat(self, x: f32) -> Self::V;
-    /// a·b + c (fused where the hardware fuses).
-    fn fma(self, a: Self::V, b: Self::V, c: Self::V) -> Self::V;
-    /// a + b.
-    fn add(self, a: Self::V, b: Self::V) -> Self::V;
-    /// Loads 16 f32.
-    fn load(self, v: &[f32; LANES]) -> Self::V;
-    /// Loads 16 f16 (bits) and widens them.
-    fn load_f16(self, v: &[u16; LANES]) -> Self::V;
-    /// Loads 16 i8 and converts them.
-    fn load_i8(self, v: &[i8; LANES]) -> Self::V;
-    /// Stores 16 f32.
-    fn store(self, v: Self::V, out: &mut [f32; LANES]);
-    /// Copies a short row segment (≤ 64 values) into the staging line.
-    #[inline(always)]
-    fn stage(self, dst: &mut [f32], src: &[f32]) {
-        stage(dst, src)
-    }
-}
-
-/// A stored weight element type.
-pub trait Elem: Copy {
-    /// Loads one panel row of 16 weights as f32.
-    fn load<S: Simd>(s: S, w: &[Self; LANES]) -> S::V;
-    /// The concrete type of three panel slices (for code written per stored type).
-    fn typed(w: [&[Self]; 3]) -> Typed3<'_>;
-}
-
-/// Three panel slices of one concrete stored type.
-#[derive(Clone, Copy, Debug)]
-pub enum Typed3<'a> {
-    /// f32.
-    F32([&'a [f32]; 3]),
-    /// f16 bits.
-    F16([&'a [u16]; 3]),
-    /// i8.
-    I8([&'a [i8]; 3]),
-}
-
-impl Elem for f32 {
-    #[inline(always)]
-    fn load<S: Simd>(s: S, w: &[f32; LANES]) -> S::V {
-        s.load(w)
-    }
-    #[inline(always)]
-    fn typed(w: [&[f32]; 3]) -> Typed3<'_> {
-        Typed3::F32(w)
-    }
-}
-impl Elem for u16 {
-    #[inline(always)]
-    fn load<S: Simd>(s: S, w: &[u16; LANES]) -> S::V {
-        s.load_f16(w)
-    }
-    #[inline(always)]
-    fn typed(w: [&[u16]; 3]) -> Typed3<'_> {
-        Typed3::F16(w)
-    }
-}
-impl Elem for i8 {
-    #[inline(always)]
-    fn load<S: Simd>(s: S, w: &[i8; LANES]) -> S::V {
-        s.load_i8(w)
-    }
-    #[inline(always)]
-    fn typed(w: [&[i8]; 3]) -> Typed3<'_> {
-        Typed3::I8(w)
-    }
-}
-
-/// The portable vector: 16 f32 in an array (the compiler vectorises the lane loops).
-#[derive(Clone, Copy, Debug)]
-pub struct Portable;
-
-impl Simd for Portable {
-    type V = [f32; LANES];
-    #[inline(always)]
-    fn zero(self) -> Self::V {
-        [0.0; LANES]
-    }
-    #[inline(always)]
-    fn splat(self, x: f32) -> Self::V {
-        [x; LANES]
-    }
-    #[inline(always)]
-    fn fma(self, a: Self::V, b: Self::V, c: Self::V) -> Self::V {
-        core::array::from_fn(|l| a[l] * b[l] + c[l])
-    }
-    #[inline(always)]
-    fn add(self, a: Self::V, b: Self::V) -> Self::V {
-        core::array::from_fn(|l| a[l] + b[l])
-    }
-    #[inline(always)]
-    fn load(self, v: &[f32; LANES]) -> Self::V {
-        *v
-    }
-    #[inline(always)]
-    fn load_f16(self, v: &[u16; LANES]) -> Self::V {
-        core::array::from_fn(|l| half::f16::from_bits(v[l]).to_f32())
-    }
-    #[inline(always)]
-    fn load_i8(self, v: &[i8; LANES]) -> Self::V {
-        core::array::from_fn(|l| v[l] as f32)
-    }
-    #[inline(always)]
-    fn store(self, v: Self::V, out: &mut [f32; LANES]) {
-        *out = v;
-    }
-}
 
 /// Geometry of one convolution: input (cin, h, w), kernel kh×kw, one stride for both axes,
 /// zero padding, output (ho, wo) (given, so a transposed conv's phases can use any length).
@@ -210,104 +91,6 @@ pub struct Call<'a> {
     pub bias: Option<&'a [f32]>,
     /// Output addressing.
     pub out: Out,
-}
-
-/// The instruction set the kernels use.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Path {
-    /// Portable code (compiler-vectorised arrays).
-    Portable = 1,
-    /// AVX2 + FMA + F16C.
-    Avx2 = 2,
-    /// AVX-512F.
-    Avx512 = 3,
-}
-
-impl Path {
-    /// Whether this machine (and build) can run the path.
-    pub fn available(self) -> bool {
-        match self {
-            Path::Portable => true,
-            #[cfg(target_arch = "x86_64")]
-            Path::Avx2 => super::x86_avx2::Avx2::new().is_some(),
-            #[cfg(target_arch = "x86_64")]
-            Path::Avx512 => super::x86_avx512::Avx512::new().is_some(),
-            #[cfg(not(target_arch = "x86_64"))]
-            _ => false,
-        }
-    }
-    fn best() -> Path {
-        if Path::Avx512.available() {
-            Path::Avx512
-        } else if Path::Avx2.available() {
-            Path::Avx2
-        } else {
-            Path::Portable
-        }
-    }
-}
-
-#[cfg(any(test, feature = "std"))]
-static PATH: core::sync::atomic::AtomicU8 = core::sync::atomic::AtomicU8::new(0);
-
-/// The path the kernels take: the best available, unless [`set_path`] chose another.
-#[inline]
-pub fn path() -> Path {
-    #[cfg(any(test, feature = "std"))]
-    {
-        use core::sync::atomic::Ordering::Relaxed;
-        match PATH.load(Relaxed) {
-            1 => Path::Portable,
-            2 => Path::Avx2,
-            3 => Path::Avx512,
-            _ => {
-                let p = Path::best();
-                PATH.store(p as u8, Relaxed);
-                p
-            }
-        }
-    }
-    #[cfg(not(any(test, feature = "std")))]
-    {
-        Path::best()
-    }
-}
-
-/// Forces a path (for tests and benches); `false` (and no change) when this machine lacks it.
-#[cfg(any(test, feature = "std"))]
-pub fn set_path(p: Path) -> bool {
-    if !p.available() {
-        return false;
-    }
-    PATH.store(p as u8, core::sync::atomic::Ordering::Relaxed);
-    true
-}
-
-/// Runs one convolution call on the current [`path`] (reported to the calibration probe
-/// first, see [`super::probe`]).
-pub fn run(c: &Call<'_>, y: &mut [f32]) {
-    super::probe::report(c);
-    run_unprobed(c, y)
-}
-
-/// [`run`] without the probe report (for callers that reported already).
-pub(crate) fn run_unprobed(c: &Call<'_>, y: &mut [f32]) {
-    match path() {
-        #[cfg(target_arch = "x86_64")]
-        Path::Avx512 => {
-            if let Some(t) = super::x86_avx512::Avx512::new() {
-                return t.conv(c, y);
-            }
-        }
-        #[cfg(target_arch = "x86_64")]
-        Path::Avx2 => {
-            if let Some(t) = super::x86_avx2::Avx2::new() {
-                return t.conv(c, y);
-            }
-        }
-        _ => {}
-    }
-    conv_any::<Portable, 4>(Portable, c, y)
 }
 
 /// [`conv`] for whichever stored type `c.w` has.
@@ -494,7 +277,9 @@ struct Tile<'t, E, V> {
     eps: &'t [Epilogue<V>; 4],
 }
 
-/// The tile menus: `small` for 4 accumulators (AVX2, portable), `large` for 16 (AVX-512).
+/// The tile menu: tiles of at most 4 accumulators (every path; on AVX-512 this kernel serves only
+/// the keypoint 1×1 conv, every other conv runs on the padded tiles, and linear layers on the
+/// matrix-vector path).
 macro_rules! tile_menu {
     (@arms $n:ident, $nr:ident, $np:ident, $s:ident, $c:ident, $t:ident, $y:ident, $S:ident,
      $E:ident, $ST:ident; $($npv:literal $r:literal: $($p:literal)*;)*) => {
@@ -511,16 +296,6 @@ macro_rules! tile_menu {
             1 4: 1;
             2 1: 1 2;
             4 1: 1;
-        )
-    };
-    (large, $($a:ident),*) => {
-        tile_menu!(@arms $($a),*;
-            1 1: 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16;
-            1 2: 1 2 3 4 5 6 7 8;
-            1 3: 1 2 3 4 5;
-            1 4: 1 2 3 4;
-            2 1: 1 2 3 4 5 6 7 8;
-            4 1: 1 2 3 4;
         )
     };
 }
@@ -540,30 +315,7 @@ fn tile_n<S: Simd, E: Elem, const PMAX: usize, const ST: usize>(
     t: &Tile<'_, E, S::V>,
     y: &mut [f32],
 ) {
-    if PMAX >= 16 {
-        tile_menu!(large, n, nr, np, s, c, t, y, S, E, ST)
-    } else {
-        tile_menu!(small, n, nr, np, s, c, t, y, S, E, ST)
-    }
-}
-
-/// Copies a short row segment (≤ 64 values) in 8-value blocks, inline (a `copy_from_slice` of
-/// unknown length becomes a call to `memmove`, which costs as much as the FMAs it feeds).
-#[inline(always)]
-pub(crate) fn stage(dst: &mut [f32], src: &[f32]) {
-    let n = dst.len().min(src.len());
-    let mut i = 0;
-    while i + 8 <= n {
-        let d: &mut [f32; 8] = (&mut dst[i..i + 8]).try_into().expect("8");
-        let s: &[f32; 8] = src[i..i + 8].try_into().expect("8");
-        *d = *s;
-        i += 8;
-    }
-    for k in 0..8 {
-        if i + k < n {
-            dst[i + k] = src[i + k];
-        }
-    }
+    tile_menu!(small, n, nr, np, s, c, t, y, S, E, ST)
 }
 
 /// Per-panel output transform: acc·scale + bias, lanes chan0.. of which `valid` are real.

@@ -1,6 +1,8 @@
-//! Fully connected layers: a [`gemm`] call with one output position (its matrix-vector path).
+//! Fully connected layers: a [`super::gemm`] call with one output position (its matrix-vector path).
 
-use super::gemm::{self, Call, Geom, Out, LANES};
+use super::dispatch::run;
+use super::gemm::{Call, Geom, Out};
+use crate::layout::LANES;
 use crate::weights::Weights;
 
 /// y = W·x + b. `w` is the packed (out, inp) weight (output channels on axis 0), `b` has `out`
@@ -19,7 +21,7 @@ pub fn linear(x: &[f32], w: &Weights<'_>, b: Option<&[f32]>, y: &mut [f32]) {
         ho: 1,
         wo: 1,
     };
-    gemm::run(
+    run(
         &Call {
             x,
             g,

@@ -6,41 +6,47 @@
 //! the trunk's convs and all of the UNet's 1-D convs run over a zero-padded copy of their
 //! input ([`padded`]), linear layers and the keypoint conv on the general implicit-GEMM
 //! micro-kernel ([`gemm`]), which is also what the padded kernel uses off AVX-512; GroupNorm, Mish and the softmax
-//! exponential are branch-free loops over 16-lane chunks. The instruction set is chosen in
-//! [`gemm::path`]: AVX-512 (`x86_avx512`), AVX2+FMA+F16C (`x86_avx2`) or portable code. Only
-//! the two x86 modules contain `unsafe`.
+//! exponential are branch-free loops over 16-lane chunks. Everything is written against the
+//! vector abstraction of [`simd`]; [`dispatch`] picks the instruction set (AVX-512 in
+//! `x86_avx512`, AVX2+FMA+F16C in `x86_avx2`, or portable code) and is the one place each
+//! kernel is dispatched on it. Only the two x86 modules contain `unsafe`.
+//!
+//! Floors, bottom up: `simd`; `gemm`, `padded`, `act`, `norm`, `pool`, `probe`; the x86
+//! instantiations; `dispatch`; the entry points `conv2d`, `conv1d`, `linear`.
 #![deny(unsafe_code)]
 
 pub mod act;
 pub mod conv1d;
 pub mod conv2d;
+pub mod dispatch;
 pub mod gemm;
 pub mod linear;
 pub mod norm;
 pub mod padded;
 pub mod pool;
 pub mod probe;
-#[cfg(target_arch = "x86_64")]
+pub mod simd;
+// The x86 paths are compiled where they can be reached: on x86_64 with the `std` feature
+// (runtime detection) or with their target features enabled (see build.rs).
+#[cfg(all(target_arch = "x86_64", any(test, wrist_avx2)))]
 mod x86_avx2;
-#[cfg(target_arch = "x86_64")]
+#[cfg(all(target_arch = "x86_64", any(test, wrist_avx512)))]
 mod x86_avx512;
 
-pub use act::{exp_shift_sum, mish, mish_inplace, relu_inplace};
+pub use act::{mish, relu_inplace};
 pub use conv1d::{conv1d, conv_transpose1d_k4s2p1};
-pub use conv2d::conv2d;
+pub use conv2d::{conv2d, conv2d_padded, conv2d_prepadded};
 #[cfg(any(test, feature = "std"))]
-pub use gemm::set_path;
-pub use gemm::{path, Path};
+pub use dispatch::set_path;
+pub use dispatch::{exp_shift_sum, group_norm, mish_inplace, path, Path};
 pub use linear::linear;
-pub use norm::group_norm;
-pub use padded::{conv2d_padded, conv2d_prepadded};
 pub use pool::max_pool2d_3x3s2p1;
 
 #[cfg(test)]
 pub(crate) mod testutil {
     //! Runs a kernel on every path and weight type against a naive f64 reference.
-    use super::conv2d::Conv2dShape;
-    use super::gemm::{set_path, Path};
+    use super::dispatch::{set_path, Path};
+    use crate::layout::Conv2dShape;
     use crate::weights::{pack, packed_len, Weights};
     use std::vec::Vec;
 

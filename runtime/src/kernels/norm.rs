@@ -1,34 +1,5 @@
 //! GroupNorm.
 
-/// GroupNorm in place over `x` laid out (C, L): `groups` groups of C/groups consecutive channels;
-/// statistics per group over (C/groups)·L values, biased variance, accumulated in f64 (8 partial
-/// sums, two passes); y = (x − μ)·rstd·γ_c + β_c with rstd = 1/√(σ² + eps).
-pub fn group_norm(
-    x: &mut [f32],
-    channels: usize,
-    groups: usize,
-    gamma: &[f32],
-    beta: &[f32],
-    eps: f32,
-) {
-    match super::gemm::path() {
-        #[cfg(target_arch = "x86_64")]
-        super::gemm::Path::Avx512 => {
-            if let Some(t) = super::x86_avx512::Avx512::new() {
-                return t.group_norm(x, channels, groups, gamma, beta, eps);
-            }
-        }
-        #[cfg(target_arch = "x86_64")]
-        super::gemm::Path::Avx2 => {
-            if let Some(t) = super::x86_avx2::Avx2::new() {
-                return t.group_norm(x, channels, groups, gamma, beta, eps);
-            }
-        }
-        _ => {}
-    }
-    group_norm_portable(x, channels, groups, gamma, beta, eps)
-}
-
 /// Σ f(v) over `x` in f64, 8 partial sums.
 #[inline(always)]
 fn sum_f64(x: &[f32], f: impl Fn(f64) -> f64) -> f64 {
@@ -45,7 +16,7 @@ fn sum_f64(x: &[f32], f: impl Fn(f64) -> f64) -> f64 {
     ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]))
 }
 
-/// [`group_norm`], portable code (the arch paths compile this with their features).
+/// [`group_norm`](super::dispatch::group_norm), portable code (the arch paths compile this with their features).
 #[inline(always)]
 pub fn group_norm_portable(
     x: &mut [f32],
@@ -78,7 +49,7 @@ pub fn group_norm_portable(
 
 #[cfg(test)]
 mod tests {
-    use super::*;
+    use crate::kernels::dispatch::group_norm;
     #[test]
     fn normalises_each_group() {
         let mut x = [1.0, 2.0, 3.0, 4.0, 10.0, 10.0, 20.0, 20.0];

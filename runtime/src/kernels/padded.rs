@@ -5,7 +5,7 @@
 //!
 //! The input is written, with a border of zeros (`pad` rows/columns on each side) and a zero
 //! tail, into a scratch buffer the memory plan provides (an op-local tensor of
-//! [`padded_len`] elements; see [`crate::arena`]). The stem's input is written padded by the
+//! [`padded_len`](crate::layout::padded_len) elements; see [`crate::arena`]). The stem's input is written padded by the
 //! encoder's normalise-crop step, so it has no copy. Every tap of every output position then
 //! reads inside that buffer, so a tile is `P` output positions whose inputs are `P` equally
 //! spaced scalars: position `j`, tap `(ky, kx)` of channel `ci` reads
@@ -33,99 +33,10 @@
 //! function of the shapes only.
 #![forbid(unsafe_code)]
 
-use super::conv2d::Conv2dShape;
-use super::gemm::{self, Call, Elem, Geom, Out, Path, Simd, LANES};
+use super::gemm::Out;
+use super::simd::{stage, Elem, Simd, LANES};
+use crate::layout::MAX_TAPS;
 use crate::weights::Weights;
-
-/// Zero elements after the padded planes (the longest run's overshoot past the last plane:
-/// ≤ 11·2 + 7 for a stride-2 run of 12 with a 7-wide kernel).
-pub const TAIL: usize = 40;
-/// Most kernel taps (kh·kw) a padded conv may have (the 7×7 stem).
-pub const MAX_TAPS: usize = 49;
-
-/// Elements of the padded buffer for an input of (cin, h, w) and padding `pad` on all sides.
-pub const fn padded_len(cin: usize, h: usize, w: usize, pad: usize) -> usize {
-    cin * (h + 2 * pad) * (w + 2 * pad) + TAIL
-}
-
-/// Elements of the scratch [`conv2d_padded`] needs for `s`.
-pub const fn conv2d_scratch_len(s: &Conv2dShape) -> usize {
-    if gathers(s) {
-        let (ho, wo) = s.out_hw();
-        s.cin * ho * wo + TAIL
-    } else {
-        padded_len(s.cin, s.h, s.w, s.pad)
-    }
-}
-
-/// A 1×1 stride-2 conv without padding: gathered, then run as stride 1.
-const fn gathers(s: &Conv2dShape) -> bool {
-    s.k == 1 && s.stride == 2 && s.pad == 0
-}
-
-/// Whether [`conv2d_padded`] handles `s` (stride 1 or 2, at most [`MAX_TAPS`] taps, a
-/// non-empty output).
-pub const fn handles(s: &Conv2dShape) -> bool {
-    (s.stride == 1 || s.stride == 2)
-        && s.k >= 1
-        && s.k * s.k <= MAX_TAPS
-        && s.cin > 0
-        && s.h + 2 * s.pad >= s.k
-        && s.w + 2 * s.pad >= s.k
-}
-
-/// y = conv2d(x, w) + b for a shape [`handles`] accepts, through `scratch` (at least
-/// [`conv2d_scratch_len`] elements; its contents on entry do not matter). Same result as
-/// [`super::conv2d::conv2d`] up to f32 summation order (the same order, in fact: ci, ky, kx).
-pub fn conv2d_padded(
-    x: &[f32],
-    s: Conv2dShape,
-    wt: &Weights<'_>,
-    b: Option<&[f32]>,
-    scratch: &mut [f32],
-    y: &mut [f32],
-) {
-    assert!(handles(&s), "conv2d_padded: unsupported shape");
-    let (ho, wo) = s.out_hw();
-    let xp = &mut scratch[..conv2d_scratch_len(&s)];
-    let x = &x[..s.cin * s.h * s.w];
-    if gathers(&s) {
-        // every other row and column: a dense (cin, ho, wo) map
-        for c in 0..s.cin {
-            for oy in 0..ho {
-                let src = &x[(c * s.h + 2 * oy) * s.w..];
-                let dst = &mut xp[(c * ho + oy) * wo..(c * ho + oy + 1) * wo];
-                for (ox, d) in dst.iter_mut().enumerate() {
-                    *d = src[2 * ox];
-                }
-            }
-        }
-        xp[s.cin * ho * wo..].fill(0.0);
-        let g = PGeom::image(s.cin, ho, wo, 0, 1, 1, ho, wo, s.cout);
-        return run(xp, &g, wt, b, y);
-    }
-    pad_into(x, s.cin, s.h, s.w, s.pad, s.pad, xp);
-    conv2d_prepadded(xp, s, wt, b, y)
-}
-
-/// [`conv2d_padded`] on an input that is already padded: `xp` holds (cin, h + 2·pad,
-/// w + 2·pad) with a zero border and at least [`TAIL`] zeros after it (the encoder writes the
-/// stem's input this way).
-pub fn conv2d_prepadded(
-    xp: &[f32],
-    s: Conv2dShape,
-    wt: &Weights<'_>,
-    b: Option<&[f32]>,
-    y: &mut [f32],
-) {
-    assert!(
-        handles(&s) && !gathers(&s),
-        "conv2d_prepadded: unsupported shape"
-    );
-    let (ho, wo) = s.out_hw();
-    let g = PGeom::image(s.cin, s.h, s.w, s.pad, s.k, s.stride, ho, wo, s.cout);
-    run(&xp[..padded_len(s.cin, s.h, s.w, s.pad)], &g, wt, b, y)
-}
 
 /// Writes (cin, h, w) `x` into `xp` as (cin, h + 2·ph, w + 2·pw) with a zero border, then
 /// zeros to the end of `xp` (the tail).
@@ -147,45 +58,9 @@ pub(crate) fn pad_into(
     for c in 0..cin {
         for r in 0..h {
             let d = c * plane + (r + ph) * wp + pw;
-            gemm::stage(&mut xp[d..d + w], &x[(c * h + r) * w..(c * h + r + 1) * w]);
+            stage(&mut xp[d..d + w], &x[(c * h + r) * w..(c * h + r + 1) * w]);
         }
     }
-}
-
-/// Runs one padded convolution on the current path (reported to the calibration probe first,
-/// as the valid convolution of the padded input that it is; see [`super::probe`]).
-pub(crate) fn run(xp: &[f32], g: &PGeom, wt: &Weights<'_>, b: Option<&[f32]>, y: &mut [f32]) {
-    // The general kernel's view: a valid (unpadded) convolution of the padded input.
-    let call = Call {
-        x: &xp[g.x0..g.x0 + g.cin * g.plane],
-        g: Geom {
-            cin: g.cin,
-            h: g.plane / g.pitch,
-            w: g.pitch,
-            kh: g.kh,
-            kw: g.kw,
-            stride: g.stride,
-            pad_h: 0,
-            pad_w: 0,
-            ho: g.ho,
-            wo: g.wo,
-        },
-        w: *wt,
-        wbase: g.wbase,
-        panel_stride: g.panel_stride,
-        cout: g.cout,
-        bias: b,
-        out: g.out,
-    };
-    super::probe::report(&call);
-    #[cfg(target_arch = "x86_64")]
-    if gemm::path() == Path::Avx512 {
-        if let Some(t) = super::x86_avx512::Avx512::new() {
-            return t.conv_padded(xp, g, wt, b, y);
-        }
-    }
-    // Other paths: the general kernel on that view.
-    gemm::run_unprobed(&call, y);
 }
 
 /// Geometry of a padded convolution.
@@ -222,7 +97,7 @@ pub struct PGeom {
 impl PGeom {
     /// A (cin, h, w) image padded by `pad`, a k×k kernel, written as (cout, ho, wo).
     #[allow(clippy::too_many_arguments)]
-    const fn image(
+    pub(crate) const fn image(
         cin: usize,
         h: usize,
         w: usize,
@@ -259,17 +134,6 @@ impl PGeom {
         self.kh * self.kw
     }
 }
-
-/// Run lengths the tiles are instantiated for: with three panels per tile (18 accumulators
-/// at most: with the 3 weight vectors and the broadcasts in flight they stay in the 32
-/// registers — 3 × 8 spilled and ran no faster than 2 × 6), two, and one (a panel count's
-/// last panels). Measured on 21×21 … 3×3 maps on the AVX-512 Xeon this was tuned on: 3 panels ×
-/// 6 positions 72–93 GMAC/s, 2 × 12 53.
-const MENU3: [usize; 2] = [4, 6];
-/// See [`MENU3`].
-const MENU2: [usize; 3] = [4, 6, 8];
-/// See [`MENU3`].
-const MENU1: [usize; 3] = [4, 8, 12];
 
 /// The run length from `menu` that computes the fewest positions for lines of `len` outputs
 /// (each line is cut into runs of `p`, the last one as short as the menu allows); ties go to the
@@ -317,15 +181,28 @@ fn fit(menu: &[usize], n: usize) -> usize {
         .unwrap_or(menu[menu.len() - 1])
 }
 
-/// The tiles of an instruction set that has them (AVX-512): one tile computes positions
+/// The tiles of an instruction set that has them (AVX-512, AVX2): one tile computes positions
 /// j0..j0+P of `line` (and of the R − 1 output rows below it: R > 1 only for a row line) for
-/// panels p..p+NP, accumulating over (ci, tap), then calls [`Ctx::finish`].
+/// panels p..p+NP, accumulating over (ci, tap), then calls [`Ctx::finish`]. Each instruction
+/// set names the tiles that fit its registers: the run lengths per panel count, the most
+/// panels a tile takes, and whether a 3×3 output map is one tile per panel pair.
 pub trait Tiles: Simd {
-    /// One tile.
+    /// Run lengths of tiles with 1, 2 and 3 panels (`MENUS[np - 1]`, ascending; entries for
+    /// panel counts above [`Tiles::MAX_NP`] are unused).
+    const MENUS: [&'static [usize]; 3];
+    /// The most panels one tile takes (1..=3).
+    const MAX_NP: usize;
+    /// Whether a 3×3 output map runs as one tile (R = 3, P = 3) per pair of panels.
+    const MAP3: bool;
+    /// One tile with `np` panels, `rows` rows and `n` positions, `n` from the menu of `np`
+    /// (or `rows` = 3 = `n` for a 3×3 map): the instruction set's `padded_tile` of that shape.
     #[allow(clippy::too_many_arguments)]
-    fn padded_tile<E: Elem, const R: usize, const P: usize, const NP: usize, const ST: usize>(
+    fn tile_n<E: Elem>(
         self,
         ctx: &Ctx<'_, Self>,
+        np: usize,
+        rows: usize,
+        n: usize,
         w: [&[E]; 3],
         p: usize,
         line: &Line,
@@ -406,7 +283,7 @@ fn conv_padded<S: Tiles, E: Elem>(
     // A 3×3 output map is one tile per panel pair: each weight is read once, no position is
     // wasted (its flat line would be 13 positions, 9 of them outputs, in 3 runs re-reading the
     // weights; layer 4's are 4.7–9.4 MB and come from beyond the L2).
-    if g.ho == 3 && g.wo == 3 {
+    if S::MAP3 && g.ho == 3 && g.wo == 3 {
         let line = Line {
             base: g.x0,
             len: 3,
@@ -417,19 +294,15 @@ fn conv_padded<S: Tiles, E: Elem>(
         while p < panels {
             let np = (panels - p).min(2);
             let wps: [&[E]; 3] = core::array::from_fn(|k| panel(p + k.min(np - 1)));
-            ctx.tile_n(np, 3, 3, wps, p, &line, 0, y);
+            s.tile_n(&ctx, np, 3, 3, wps, p, &line, 0, y);
             p += np;
         }
         return;
     }
     let mut p = 0;
     while p < panels {
-        let np = (panels - p).min(3);
-        let menu: &[usize] = match np {
-            3 => &MENU3,
-            2 => &MENU2,
-            _ => &MENU1,
-        };
+        let np = (panels - p).min(S::MAX_NP);
+        let menu: &[usize] = S::MENUS[np - 1];
         // A stride-1 map runs per row instead when that computes at least 10 % fewer positions
         // (where the flat line's 2·pad dropped positions per row cost more than the rows'
         // rounding up to a run length). Measured on the trunk (f32, 84×84 crop): 6×6 maps
@@ -458,7 +331,7 @@ fn conv_padded<S: Tiles, E: Elem>(
             while j0 < line.len {
                 let left = line.len - j0;
                 let n = if left >= run { run } else { fit(menu, left) };
-                ctx.tile_n(np, 1, n, wps, p, &line, j0, y);
+                s.tile_n(&ctx, np, 1, n, wps, p, &line, j0, y);
                 j0 += n;
             }
         }
@@ -480,45 +353,6 @@ pub struct Ctx<'c, S> {
     pub scale: Option<&'c [f32]>,
     /// Bias.
     pub bias: Option<&'c [f32]>,
-}
-
-impl<S: Tiles> Ctx<'_, S> {
-    #[allow(clippy::too_many_arguments)]
-    #[inline(always)]
-    fn tile_n<E: Elem>(
-        &self,
-        np: usize,
-        rows: usize,
-        n: usize,
-        w: [&[E]; 3],
-        p: usize,
-        line: &Line,
-        j0: usize,
-        y: &mut [f32],
-    ) {
-        let (s, st) = (self.s, self.g.stride);
-        macro_rules! go {
-            ($np:literal, $r:literal, $p:literal) => {
-                if st == 1 {
-                    s.padded_tile::<E, $r, $p, $np, 1>(self, w, p, line, j0, y)
-                } else {
-                    s.padded_tile::<E, $r, $p, $np, 2>(self, w, p, line, j0, y)
-                }
-            };
-        }
-        match (np, rows, n) {
-            (2, 3, _) => go!(2, 3, 3),
-            (1, 3, _) => go!(1, 3, 3),
-            (3, _, 4) => go!(3, 1, 4),
-            (3, _, _) => go!(3, 1, 6),
-            (2, _, 4) => go!(2, 1, 4),
-            (2, _, 6) => go!(2, 1, 6),
-            (2, _, _) => go!(2, 1, 8),
-            (1, _, 4) => go!(1, 1, 4),
-            (1, _, 8) => go!(1, 1, 8),
-            _ => go!(1, 1, 12),
-        }
-    }
 }
 
 impl<S: Simd> Ctx<'_, S> {
@@ -583,7 +417,14 @@ impl<S: Simd> Ctx<'_, S> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::kernels::conv2d::{conv2d_padded, conv2d_prepadded};
     use crate::kernels::testutil::{each_variant, naive_conv2d, test_input, test_weights};
+    use crate::layout::{conv2d_scratch_len, gathers, handles, padded_len, Conv2dShape};
+
+    // the AVX-512 menus (x86_avx512.rs)
+    const MENU1: [usize; 3] = [4, 8, 12];
+    const MENU2: [usize; 3] = [4, 6, 8];
+    const MENU3: [usize; 2] = [4, 6];
 
     #[test]
     fn menu_choice_minimises_computed_positions() {

@@ -1,7 +1,7 @@
 //! Calibration probe: with the `probe` feature (host only, implies `std`), every convolution
 //! and linear call reports its [`Call`] (input, geometry, weights) to a hook the caller installs
 //! on its own thread. The converter uses it to collect the inputs each layer sees on
-//! calibration frames (`wrist convert --calibrate`). Without the feature, [`report`] is empty
+//! calibration frames (`wrist convert --calibrate`). Without the feature, `report` is empty
 //! and the kernels carry no trace of it. With it and no hook installed, each call costs one
 //! thread-local read; the work stays a function of the shapes only.
 #![forbid(unsafe_code)]
@@ -40,7 +40,7 @@ pub(crate) fn report(c: &Call<'_>) {
 #[cfg(all(test, feature = "probe"))]
 mod tests {
     use super::*;
-    use crate::kernels::conv2d::Conv2dShape;
+    use crate::layout::Conv2dShape;
     use crate::weights::Weights;
     use std::{rc::Rc, vec, vec::Vec};
 
@@ -68,7 +68,7 @@ mod tests {
             stride: 1,
             pad: 1,
         };
-        let mut scratch = vec![0.0; crate::kernels::padded::conv2d_scratch_len(&s)];
+        let mut scratch = vec![0.0; crate::layout::conv2d_scratch_len(&s)];
         let mut y = vec![0.0; s.out_len()];
         crate::kernels::conv2d_padded(&x, s, &Weights::F32(&w), None, &mut scratch, &mut y);
         let wl = vec![0.25f32; 16 * 4];
@@ -76,7 +76,7 @@ mod tests {
         crate::kernels::linear(&[1.0, 2.0, 3.0, 4.0], &Weights::F32(&wl), None, &mut yl);
         let wt = vec![0.1f32; 16 * 3 * 4];
         let xt = vec![1.0f32; 3 * 4];
-        let mut st = vec![0.0; crate::kernels::conv1d::conv1d_scratch(3, 4, 1)];
+        let mut st = vec![0.0; crate::layout::conv1d_scratch(3, 4, 1)];
         let mut yt = vec![0.0; 2 * 8];
         crate::kernels::conv_transpose1d_k4s2p1(
             &xt,

@@ -1,11 +1,17 @@
-//! AVX2 + FMA + F16C instantiation of the kernels: a 16-lane vector is two ymm registers, up to
-//! 4 output positions per tile (16 registers). The generic code lives in [`super::gemm`],
-//! [`super::act`] and [`super::norm`]; here it is compiled inside `#[target_feature]` functions,
-//! which may only be reached through an [`Avx2`] token, and a token exists only where the CPU
-//! has the instructions (compile-time target features, or runtime detection with `std`).
+//! AVX2 + FMA + F16C instantiation of the kernels: a 16-lane vector is two ymm registers. The
+//! padded convolution ([`super::padded`]) runs on tiles of one panel and up to 6 positions (12
+//! accumulators, the panel's two weight halves and one broadcast: 15 of the 16 registers); the
+//! general kernel ([`super::gemm`], linear layers and the keypoint conv) on up to 4 positions.
+//! The generic code lives in [`super::gemm`], [`super::padded`], [`super::act`] and
+//! [`super::norm`]; here it is compiled inside `#[target_feature]` functions, which may only be
+//! reached through an [`Avx2`] token, and a token exists only where the CPU has the
+//! instructions (compile-time target features, or runtime detection with `std`).
 #![allow(unsafe_code)]
 
-use super::gemm::{conv_any, Call, Simd, LANES};
+use super::gemm::{conv_any, Call};
+use super::padded::{conv_padded_any, Ctx, Line, PGeom, Tiles};
+use super::simd::{Elem, Simd, Typed3, LANES};
+use crate::weights::Weights;
 use core::arch::x86_64::*;
 
 /// Proof that AVX2, FMA and F16C are available.
@@ -61,6 +67,19 @@ impl Avx2 {
         unsafe { conv_impl(self, c, y) }
     }
 
+    /// A convolution over a padded input (see [`super::padded`]).
+    pub fn conv_padded(
+        self,
+        xp: &[f32],
+        g: &PGeom,
+        w: &Weights<'_>,
+        b: Option<&[f32]>,
+        y: &mut [f32],
+    ) {
+        // SAFETY: as in `conv`.
+        unsafe { padded_impl(self, xp, g, w, b, y) }
+    }
+
     /// Mish over a slice, in place.
     pub fn mish(self, x: &mut [f32]) {
         // SAFETY: as in `conv`.
@@ -91,6 +110,173 @@ impl Avx2 {
 #[target_feature(enable = "avx2,fma,f16c")]
 fn conv_impl(t: Avx2, c: &Call<'_>, y: &mut [f32]) {
     conv_any::<Avx2, 4>(t, c, y)
+}
+
+#[target_feature(enable = "avx2,fma,f16c")]
+fn padded_impl(t: Avx2, xp: &[f32], g: &PGeom, w: &Weights<'_>, b: Option<&[f32]>, y: &mut [f32]) {
+    conv_padded_any::<Avx2>(t, xp, g, w, b, y)
+}
+
+/// A stored weight type, loaded from a raw pointer as the two halves of a 16-lane row.
+trait RawElem: Copy {
+    /// 16 weights from `p` as f32, lanes 0..8 and 8..16.
+    ///
+    /// # Safety
+    /// AVX2, FMA and F16C are available and `p` points at 16 readable elements.
+    unsafe fn ld(p: *const Self) -> (__m256, __m256);
+}
+impl RawElem for f32 {
+    #[inline(always)]
+    unsafe fn ld(p: *const f32) -> (__m256, __m256) {
+        // SAFETY: per the contract (unaligned loads).
+        unsafe { (_mm256_loadu_ps(p), _mm256_loadu_ps(p.add(8))) }
+    }
+}
+impl RawElem for u16 {
+    #[inline(always)]
+    unsafe fn ld(p: *const u16) -> (__m256, __m256) {
+        // SAFETY: per the contract, `p` is 16 readable u16.
+        unsafe { Avx2(()).load_f16(&*(p as *const [u16; LANES])) }
+    }
+}
+impl RawElem for i8 {
+    #[inline(always)]
+    unsafe fn ld(p: *const i8) -> (__m256, __m256) {
+        // SAFETY: per the contract, `p` is 16 readable i8.
+        unsafe { Avx2(()).load_i8(&*(p as *const [i8; LANES])) }
+    }
+}
+
+/// How far ahead of its loads the padded kernel prefetches each weight panel (as on AVX-512:
+/// the UNet's weights stream from DRAM, each used by at most 16 positions).
+const PREFETCH_BYTES: usize = 4096;
+
+/// Run lengths of the AVX2 tiles (one panel each): 6 positions fill the registers, the shorter
+/// ones serve short lines (a 3-wide row, the UNet's T = 4 and T = 2).
+const MENU1: [usize; 4] = [2, 3, 4, 6];
+
+impl Tiles for Avx2 {
+    const MENUS: [&'static [usize]; 3] = [&MENU1, &MENU1, &MENU1];
+    const MAX_NP: usize = 1;
+    const MAP3: bool = false;
+
+    #[inline(always)]
+    fn tile_n<E: Elem>(
+        self,
+        ctx: &Ctx<'_, Self>,
+        _np: usize,
+        _rows: usize,
+        n: usize,
+        w: [&[E]; 3],
+        p: usize,
+        line: &Line,
+        j0: usize,
+        y: &mut [f32],
+    ) {
+        let st = ctx.g.stride;
+        macro_rules! go {
+            ($p:literal) => {
+                if st == 1 {
+                    padded_tile::<E, $p, 1>(ctx, w, p, line, j0, y)
+                } else {
+                    padded_tile::<E, $p, 2>(ctx, w, p, line, j0, y)
+                }
+            };
+        }
+        match n {
+            2 => go!(2),
+            3 => go!(3),
+            4 => go!(4),
+            _ => go!(6),
+        }
+    }
+}
+
+/// One tile of `Tiles::tile_n`'s shapes, on the stored type of `w`.
+#[inline(always)]
+fn padded_tile<E: Elem, const P: usize, const ST: usize>(
+    ctx: &Ctx<'_, Avx2>,
+    w: [&[E]; 3],
+    p: usize,
+    line: &Line,
+    j0: usize,
+    y: &mut [f32],
+) {
+    // SAFETY: the token (`ctx.s`) exists only where AVX2, FMA and F16C are available.
+    unsafe {
+        match E::typed(w) {
+            Typed3::F32(w) => padded_tile_impl::<f32, P, ST>(ctx, w[0], p, line, j0, y),
+            Typed3::F16(w) => padded_tile_impl::<u16, P, ST>(ctx, w[0], p, line, j0, y),
+            Typed3::I8(w) => padded_tile_impl::<i8, P, ST>(ctx, w[0], p, line, j0, y),
+        }
+    }
+}
+
+/// One tile of the padded kernel: positions j0..j0+P of `line` for panel `p`, both 8-lane
+/// halves of the panel in the same pass over (ci, tap) (so each weight is read once), as its
+/// own function with raw-pointer loads after one bounds check (see the AVX-512 tile).
+#[target_feature(enable = "avx2,fma,f16c")]
+#[inline(never)]
+// index loops on purpose: iterators over the accumulators let them escape to memory
+#[allow(clippy::needless_range_loop)]
+fn padded_tile_impl<W: RawElem, const P: usize, const ST: usize>(
+    ctx: &Ctx<'_, Avx2>,
+    w: &[W],
+    p: usize,
+    line: &Line,
+    j0: usize,
+    y: &mut [f32],
+) {
+    let g = ctx.g;
+    let taps = g.taps();
+    let base = line.base + j0 * ST;
+    let red = g.cin * taps * LANES;
+    assert!(
+        g.cin > 0 && taps >= 1 && taps <= ctx.offs.len(),
+        "padded tile shape"
+    );
+    let offs = &ctx.offs[..taps];
+    // every input read is below `last` (the tap offsets grow with the tap index), every weight
+    // read below `red`
+    let last = base + (g.cin - 1) * g.plane + offs[taps - 1] + (P - 1) * ST + 1;
+    assert!(last <= ctx.xp.len(), "padded tile input bounds");
+    assert!(w.len() >= red, "padded tile weight bounds");
+    let xp = ctx.xp.as_ptr();
+    let wp = w.as_ptr();
+    let mut lo = [_mm256_setzero_ps(); P];
+    let mut hi = [_mm256_setzero_ps(); P];
+    let ahead = PREFETCH_BYTES / core::mem::size_of::<W>();
+    let mut wi = 0;
+    for ci in 0..g.cin {
+        let xc = base + ci * g.plane;
+        for &off in offs {
+            let o = xc + off;
+            // SAFETY: AVX2/FMA/F16C are available; wi + 16 ≤ red ≤ w.len() (wi counts the
+            // cin·taps rows of 16), and o + j·ST < last ≤ xp.len() (checked above; `off` ≤
+            // offs[taps − 1]). A prefetch never faults; `wrapping_add` keeps the address
+            // computation defined past the end of the slice.
+            unsafe {
+                _mm_prefetch::<_MM_HINT_T0>(wp.wrapping_add(wi + ahead) as *const i8);
+                let (w0, w1) = W::ld(wp.add(wi));
+                let xr = xp.add(o);
+                for j in 0..P {
+                    let xb = _mm256_set1_ps(*xr.add(j * ST));
+                    lo[j] = _mm256_fmadd_ps(w0, xb, lo[j]);
+                    hi[j] = _mm256_fmadd_ps(w1, xb, hi[j]);
+                }
+            }
+            wi += LANES;
+        }
+    }
+    let mut sums = [[[[0.0f32; LANES]; P]; 1]; 1];
+    for j in 0..P {
+        // SAFETY: AVX is available; each target is 8 writable f32.
+        unsafe {
+            _mm256_storeu_ps(sums[0][0][j].as_mut_ptr(), lo[j]);
+            _mm256_storeu_ps(sums[0][0][j].as_mut_ptr().add(8), hi[j]);
+        }
+    }
+    ctx.finish::<1, P, 1>(&sums, p, line, j0, y)
 }
 
 #[target_feature(enable = "avx2,fma,f16c")]

@@ -5,8 +5,9 @@
 //! instructions (compile-time target feature, or runtime detection with `std`).
 #![allow(unsafe_code)]
 
-use super::gemm::{conv_any, Call, Elem, Simd, Typed3, LANES};
+use super::gemm::{conv_any, Call};
 use super::padded::{conv_padded_any, Ctx, Line, PGeom, Tiles};
+use super::simd::{Elem, Simd, Typed3, LANES};
 use crate::weights::Weights;
 use core::arch::x86_64::*;
 
@@ -84,7 +85,7 @@ impl Avx512 {
 
 #[target_feature(enable = "avx512f")]
 fn conv_impl(t: Avx512, c: &Call<'_>, y: &mut [f32]) {
-    conv_any::<Avx512, 16>(t, c, y)
+    conv_any::<Avx512, 4>(t, c, y)
 }
 
 #[target_feature(enable = "avx512f")]
@@ -218,24 +219,76 @@ fn padded_tile_impl<
     ctx.finish::<R, P, NP>(&sums, p, line, j0, y)
 }
 
+/// Run lengths the tiles are instantiated for: with three panels per tile (18 accumulators
+/// at most: with the 3 weight vectors and the broadcasts in flight they stay in the 32
+/// registers — 3 × 8 spilled and ran no faster than 2 × 6), two, and one (a panel count's
+/// last panels). Measured on 21×21 … 3×3 maps on the 2-core Intel Xeon this was tuned on:
+/// 3 panels × 6 positions 72–93 GMAC/s, 2 × 12 53.
+const MENU1: [usize; 3] = [4, 8, 12];
+/// See [`MENU1`].
+const MENU2: [usize; 3] = [4, 6, 8];
+/// See [`MENU1`].
+const MENU3: [usize; 2] = [4, 6];
+
 impl Tiles for Avx512 {
+    const MENUS: [&'static [usize]; 3] = [&MENU1, &MENU2, &MENU3];
+    const MAX_NP: usize = 3;
+    const MAP3: bool = true;
+
     #[inline(always)]
-    fn padded_tile<E: Elem, const R: usize, const P: usize, const NP: usize, const ST: usize>(
+    fn tile_n<E: Elem>(
         self,
         ctx: &Ctx<'_, Self>,
+        np: usize,
+        rows: usize,
+        n: usize,
         w: [&[E]; 3],
         p: usize,
         line: &Line,
         j0: usize,
         y: &mut [f32],
     ) {
-        // SAFETY: the token exists only where AVX-512F is available.
-        unsafe {
-            match E::typed(w) {
-                Typed3::F32(w) => padded_tile_impl::<f32, R, P, NP, ST>(ctx, w, p, line, j0, y),
-                Typed3::F16(w) => padded_tile_impl::<u16, R, P, NP, ST>(ctx, w, p, line, j0, y),
-                Typed3::I8(w) => padded_tile_impl::<i8, R, P, NP, ST>(ctx, w, p, line, j0, y),
-            }
+        let st = ctx.g.stride;
+        macro_rules! go {
+            ($np:literal, $r:literal, $p:literal) => {
+                if st == 1 {
+                    padded_tile::<E, $r, $p, $np, 1>(ctx, w, p, line, j0, y)
+                } else {
+                    padded_tile::<E, $r, $p, $np, 2>(ctx, w, p, line, j0, y)
+                }
+            };
+        }
+        match (np, rows, n) {
+            (2, 3, _) => go!(2, 3, 3),
+            (1, 3, _) => go!(1, 3, 3),
+            (3, _, 4) => go!(3, 1, 4),
+            (3, _, _) => go!(3, 1, 6),
+            (2, _, 4) => go!(2, 1, 4),
+            (2, _, 6) => go!(2, 1, 6),
+            (2, _, _) => go!(2, 1, 8),
+            (1, _, 4) => go!(1, 1, 4),
+            (1, _, 8) => go!(1, 1, 8),
+            _ => go!(1, 1, 12),
+        }
+    }
+}
+
+/// One tile of `Tiles::tile_n`'s shapes, on the stored type of `w`.
+#[inline(always)]
+fn padded_tile<E: Elem, const R: usize, const P: usize, const NP: usize, const ST: usize>(
+    ctx: &Ctx<'_, Avx512>,
+    w: [&[E]; 3],
+    p: usize,
+    line: &Line,
+    j0: usize,
+    y: &mut [f32],
+) {
+    // SAFETY: the token exists only where AVX-512F is available.
+    unsafe {
+        match E::typed(w) {
+            Typed3::F32(w) => padded_tile_impl::<f32, R, P, NP, ST>(ctx, w, p, line, j0, y),
+            Typed3::F16(w) => padded_tile_impl::<u16, R, P, NP, ST>(ctx, w, p, line, j0, y),
+            Typed3::I8(w) => padded_tile_impl::<i8, R, P, NP, ST>(ctx, w, p, line, j0, y),
         }
     }
 }

@@ -1,0 +1,143 @@
+//! The vector abstraction every kernel is written against: [`Simd`] (one 16-lane f32 vector
+//! and its loads) and [`Elem`] (a stored weight type). The portable implementation is here;
+//! `x86_avx2.rs` and `x86_avx512.rs` implement it with intrinsics.
+#![forbid(unsafe_code)]
+
+pub use crate::layout::LANES;
+
+/// A 16-lane f32 vector on some instruction set. Implementations exist only where the
+/// instructions do (the arch tokens are created after detection), so every method is safe.
+pub trait Simd: Copy {
+    /// The vector.
+    type V: Copy;
+    /// All zeros.
+    fn zero(self) -> Self::V;
+    /// `x` in every lane.
+    fn splat(self, x: f32) -> Self::V;
+    /// a·b + c (fused where the hardware fuses).
+    fn fma(self, a: Self::V, b: Self::V, c: Self::V) -> Self::V;
+    /// a + b.
+    fn add(self, a: Self::V, b: Self::V) -> Self::V;
+    /// Loads 16 f32.
+    fn load(self, v: &[f32; LANES]) -> Self::V;
+    /// Loads 16 f16 (bits) and widens them.
+    fn load_f16(self, v: &[u16; LANES]) -> Self::V;
+    /// Loads 16 i8 and converts them.
+    fn load_i8(self, v: &[i8; LANES]) -> Self::V;
+    /// Stores 16 f32.
+    fn store(self, v: Self::V, out: &mut [f32; LANES]);
+    /// Copies a short row segment (≤ 64 values) into the staging line.
+    #[inline(always)]
+    fn stage(self, dst: &mut [f32], src: &[f32]) {
+        stage(dst, src)
+    }
+}
+
+/// A stored weight element type.
+pub trait Elem: Copy {
+    /// Loads one panel row of 16 weights as f32.
+    fn load<S: Simd>(s: S, w: &[Self; LANES]) -> S::V;
+    /// The concrete type of three panel slices (for code written per stored type).
+    fn typed(w: [&[Self]; 3]) -> Typed3<'_>;
+}
+
+/// Three panel slices of one concrete stored type.
+#[derive(Clone, Copy, Debug)]
+pub enum Typed3<'a> {
+    /// f32.
+    F32([&'a [f32]; 3]),
+    /// f16 bits.
+    F16([&'a [u16]; 3]),
+    /// i8.
+    I8([&'a [i8]; 3]),
+}
+
+impl Elem for f32 {
+    #[inline(always)]
+    fn load<S: Simd>(s: S, w: &[f32; LANES]) -> S::V {
+        s.load(w)
+    }
+    #[inline(always)]
+    fn typed(w: [&[f32]; 3]) -> Typed3<'_> {
+        Typed3::F32(w)
+    }
+}
+impl Elem for u16 {
+    #[inline(always)]
+    fn load<S: Simd>(s: S, w: &[u16; LANES]) -> S::V {
+        s.load_f16(w)
+    }
+    #[inline(always)]
+    fn typed(w: [&[u16]; 3]) -> Typed3<'_> {
+        Typed3::F16(w)
+    }
+}
+impl Elem for i8 {
+    #[inline(always)]
+    fn load<S: Simd>(s: S, w: &[i8; LANES]) -> S::V {
+        s.load_i8(w)
+    }
+    #[inline(always)]
+    fn typed(w: [&[i8]; 3]) -> Typed3<'_> {
+        Typed3::I8(w)
+    }
+}
+
+/// The portable vector: 16 f32 in an array (the compiler vectorises the lane loops).
+#[derive(Clone, Copy, Debug)]
+pub struct Portable;
+
+impl Simd for Portable {
+    type V = [f32; LANES];
+    #[inline(always)]
+    fn zero(self) -> Self::V {
+        [0.0; LANES]
+    }
+    #[inline(always)]
+    fn splat(self, x: f32) -> Self::V {
+        [x; LANES]
+    }
+    #[inline(always)]
+    fn fma(self, a: Self::V, b: Self::V, c: Self::V) -> Self::V {
+        core::array::from_fn(|l| a[l] * b[l] + c[l])
+    }
+    #[inline(always)]
+    fn add(self, a: Self::V, b: Self::V) -> Self::V {
+        core::array::from_fn(|l| a[l] + b[l])
+    }
+    #[inline(always)]
+    fn load(self, v: &[f32; LANES]) -> Self::V {
+        *v
+    }
+    #[inline(always)]
+    fn load_f16(self, v: &[u16; LANES]) -> Self::V {
+        core::array::from_fn(|l| half::f16::from_bits(v[l]).to_f32())
+    }
+    #[inline(always)]
+    fn load_i8(self, v: &[i8; LANES]) -> Self::V {
+        core::array::from_fn(|l| v[l] as f32)
+    }
+    #[inline(always)]
+    fn store(self, v: Self::V, out: &mut [f32; LANES]) {
+        *out = v;
+    }
+}
+
+/// Copies a short row segment (≤ 64 values) in 8-value blocks, inline (a `copy_from_slice` of
+/// unknown length becomes a call to `memmove`, which costs as much as the FMAs it feeds).
+#[inline(always)]
+pub fn stage(dst: &mut [f32], src: &[f32]) {
+    let n = dst.len().min(src.len());
+    let mut i = 0;
+    while i + 8 <= n {
+        let d: &mut [f32; 8] = (&mut dst[i..i + 8]).try_into().expect("8");
+        let s: &[f32; 8] = src[i..i + 8].try_into().expect("8");
+        *d = *s;
+        i += 8;
+    }
+    for k in 0..8 {
+        if i + k < n {
+            dst[i + k] = src[i + k];
+        }
+    }
+}
