@@ -147,6 +147,31 @@ fn fmt_int(n: u64) -> String {
     out
 }
 
+/// Who signed a blob, and whether the signature verifies with the signer's own key (which
+/// says the bytes are the ones that key signed; whether to trust the key is the loader's
+/// question: `wrist inspect --trust`, `Policy::new_trusted`).
+pub fn signature_line(bytes: &[u8]) -> String {
+    match wrist_runtime::blob::framing(bytes) {
+        Err(e) => format!("signature   unreadable: {e}"),
+        Ok(fr) => match fr.signature {
+            None => "signature   none (unsigned: loaders that require a trusted signer refuse it)"
+                .to_string(),
+            Some(sec) => {
+                let ok = wrist_runtime::signature::verify(&bytes[..fr.signed_len], &sec);
+                format!(
+                    "signature   Ed25519 over SHA-512 by key {} (id {:016x}): {}",
+                    crate::sign::hex(&sec.signer),
+                    wrist_runtime::signature::key_id(&sec.signer),
+                    match ok {
+                        Ok(()) => "verifies".to_string(),
+                        Err(e) => format!("DOES NOT VERIFY ({e})"),
+                    }
+                )
+            }
+        },
+    }
+}
+
 /// The report `wrist inspect` prints.
 pub fn report(blob: &Blob<'_>) -> String {
     let h = &blob.header;
@@ -154,9 +179,14 @@ pub fn report(blob: &Blob<'_>) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "wrist policy blob, format v{}, {} bytes",
+        "wrist policy blob, format v{}, {} bytes{}",
         wrist_runtime::blob::FORMAT_VERSION,
-        fmt_int(blob.total_len() as u64)
+        fmt_int(blob.total_len() as u64),
+        if blob.signature().is_some() {
+            " + 108-byte signature section"
+        } else {
+            ""
+        }
     );
     let _ = writeln!(
         s,

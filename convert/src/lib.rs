@@ -2,7 +2,7 @@
 //!
 //! Host side of wrist: reads LeRobot diffusion-policy checkpoints ([`lerobot`]), writes the
 //! runtime's blob ([`write`](mod@write)), inspects blobs ([`inspect`]), runs the golden closed rollout
-//! ([`rollout`]) and rebuilds deterministic test weights ([`wgen`]). The `wrist` binary is the CLI.
+//! ([`rollout`]), rebuilds deterministic test weights ([`wgen`]) and signs blobs ([`sign`]). The `wrist` binary is the CLI.
 #![deny(missing_docs)]
 #![deny(unsafe_code)]
 
@@ -17,6 +17,7 @@ pub mod progress;
 pub mod quant;
 pub mod rollout;
 pub mod schedule;
+pub mod sign;
 pub mod st_write;
 pub mod verify;
 pub mod wgen;

@@ -69,6 +69,28 @@ enum Cmd {
         /// them (GPTQ-style error feedback) instead of plainly; scales and blob size are the same.
         #[arg(long)]
         calibrate: Option<PathBuf>,
+        /// Sign the blob with this secret key file (`wrist keygen`): devices that trust the
+        /// key's public half load it with `Policy::new_trusted`.
+        #[arg(long)]
+        sign: Option<PathBuf>,
+    },
+    /// Make an Ed25519 key pair for signing blobs: <OUT>.key (secret, mode 0600) and <OUT>.pub
+    /// (the public key a firmware embeds).
+    Keygen {
+        /// Path prefix of the two files.
+        #[arg(short, long)]
+        out: PathBuf,
+    },
+    /// Sign a blob (replacing a signature it may carry).
+    Sign {
+        /// The blob.
+        blob: PathBuf,
+        /// Secret key file from `wrist keygen`.
+        #[arg(long)]
+        key: PathBuf,
+        /// Where to write the signed blob (default: in place).
+        #[arg(short, long)]
+        out: Option<PathBuf>,
     },
     /// Compare a (quantised) blob with the f32 path: per-layer SQNR, features, chunk and action
     /// errors on a rollout; exits non-zero outside the bounds.
@@ -86,6 +108,10 @@ enum Cmd {
     Inspect {
         /// The blob.
         blob: PathBuf,
+        /// Public key files to check the signature against (exit non-zero unless the blob is
+        /// signed by one of them and verifies).
+        #[arg(long, value_delimiter = ',')]
+        trust: Vec<PathBuf>,
     },
     /// Run the golden closed rollout on io.safetensors inputs and write the outputs.
     Run {
@@ -144,8 +170,12 @@ fn main() -> Result<()> {
             keep_f16,
             i8_min_elements,
             calibrate,
+            sign,
         } => {
             let t = Instant::now();
+            let key = sign
+                .map(|p| wrist_convert::sign::SigningKey::read(&p))
+                .transpose()?;
             let calibrate = calibrate
                 .map(|p| wrist_convert::calibrate::read_frames(&p))
                 .transpose()?;
@@ -164,11 +194,16 @@ fn main() -> Result<()> {
             for w in &c.warnings {
                 eprintln!("warning: {w}");
             }
-            std::fs::write(&out, &c.blob).with_context(|| format!("writing {}", out.display()))?;
+            let blob_bytes = match &key {
+                Some(k) => wrist_convert::sign::sign_blob(&c.blob, k)?,
+                None => c.blob.clone(),
+            };
+            std::fs::write(&out, &blob_bytes)
+                .with_context(|| format!("writing {}", out.display()))?;
             println!(
-                "wrote {} ({} bytes, DDIM {} steps, statistics from {:?}{}) in {:.1} s",
+                "wrote {} ({} bytes, DDIM {} steps, statistics from {:?}{}{}) in {:.1} s",
                 out.display(),
-                c.blob.len(),
+                blob_bytes.len(),
                 c.ddim_steps,
                 c.stats_source,
                 if c.calibrated > 0 {
@@ -176,7 +211,33 @@ fn main() -> Result<()> {
                 } else {
                     String::new()
                 },
+                key.map(|k| format!(", signed by key {}", wrist_convert::sign::hex(&k.public())))
+                    .unwrap_or_default(),
                 t.elapsed().as_secs_f64()
+            );
+        }
+        Cmd::Keygen { out } => {
+            let k = wrist_convert::sign::SigningKey::generate()?;
+            let (sec, public) = wrist_convert::sign::write_key_pair(&k, &out)?;
+            println!("secret key  {sec} (keep it off the robot; mode 0600)");
+            println!("public key  {public}");
+            println!("key         {}", wrist_convert::sign::hex(&k.public()));
+            println!("to trust it in a firmware, embed the .pub file or this constant:");
+            print!("{}", wrist_convert::sign::rust_const(&k.public()));
+        }
+        Cmd::Sign { blob, key, out } => {
+            let k = wrist_convert::sign::SigningKey::read(&key)?;
+            let bytes =
+                std::fs::read(&blob).with_context(|| format!("reading {}", blob.display()))?;
+            let signed = wrist_convert::sign::sign_blob(&bytes, &k)
+                .map_err(|e| anyhow!("{}: {e}", blob.display()))?;
+            let out = out.unwrap_or(blob);
+            std::fs::write(&out, &signed).with_context(|| format!("writing {}", out.display()))?;
+            println!(
+                "signed {} ({} bytes) with key {}",
+                out.display(),
+                signed.len(),
+                wrist_convert::sign::hex(&k.public())
             );
         }
         Cmd::Verify {
@@ -210,11 +271,28 @@ fn main() -> Result<()> {
                 std::process::exit(1);
             }
         }
-        Cmd::Inspect { blob } => {
+        Cmd::Inspect { blob, trust } => {
             let bytes = load(&blob)?;
             let b =
                 Blob::parse(bytes.as_slice()).map_err(|e| anyhow!("{}: {e}", blob.display()))?;
             print!("{}", inspect::report(&b));
+            println!("{}", inspect::signature_line(bytes.as_slice()));
+            if !trust.is_empty() {
+                let keys = trust
+                    .iter()
+                    .map(|p| wrist_convert::sign::read_public_key(p))
+                    .collect::<Result<Vec<_>, _>>()?;
+                match wrist_runtime::blob::verify_trusted(bytes.as_slice(), &keys) {
+                    Ok(k) => println!(
+                        "trusted     yes: signed by {} and every byte verifies",
+                        wrist_convert::sign::hex(&k)
+                    ),
+                    Err(e) => {
+                        println!("trusted     NO: {e}");
+                        std::process::exit(1);
+                    }
+                }
+            }
         }
         Cmd::Run { blob, inputs, out } => {
             let bytes = load(&blob)?;

@@ -11,8 +11,9 @@
 //! 32+H              ..    zero padding up to weights_offset
 //! weights_offset    W     weight section: each tensor at a WEIGHT_ALIGN-aligned offset, little endian
 //! weights_offset+W  4     CRC-32 (IEEE) of every preceding byte, u32 LE
+//! weights_offset+W+4 108  optional: the signature section (see [`crate::signature`])
 //! ```
-//! The blob is exactly `weights_offset + weights_len + 4` bytes. Tensor offsets are relative to
+//! The blob is exactly `weights_offset + weights_len + 4` bytes, or 108 more when signed. Tensor offsets are relative to
 //! the weight section, ascending, non-overlapping, each `WEIGHT_ALIGN`-aligned, and the tensors
 //! come in the order the runtime binds them (see [`crate::weights`]): the runtime checks each
 //! tensor's name and shape against the one its config implies at that position. The blob must be
@@ -22,6 +23,7 @@
 use crate::config::{ModelConfig, Norm, MAX_DDIM_STEPS};
 use crate::crc::crc32;
 use crate::error::{Error, Shape};
+use crate::signature::{self, PublicKey, SignatureSection};
 use heapless::Vec;
 use serde::{Deserialize, Serialize};
 
@@ -29,7 +31,8 @@ use serde::{Deserialize, Serialize};
 pub const MAGIC: [u8; 8] = *b"WRISTPOL";
 /// The format version this runtime reads and `wrist convert` writes.
 /// Version 2: layer weights packed in panels of 16 output channels ([`Layout::Panels`]).
-pub const FORMAT_VERSION: u32 = 2;
+/// Version 3: an optional Ed25519 signature section after the CRC ([`crate::signature`]).
+pub const FORMAT_VERSION: u32 = 3;
 /// Bytes before the header.
 pub const PREAMBLE_LEN: usize = 32;
 /// Alignment of the weight section and of every tensor in it.
@@ -192,6 +195,7 @@ pub struct Blob<'a> {
     table: &'a [u8],
     weights: &'a [u8],
     total_len: usize,
+    signature: Option<SignatureSection>,
 }
 
 fn u32_at(b: &[u8], o: usize) -> u32 {
@@ -222,68 +226,8 @@ impl<'a> Blob<'a> {
     /// Reads the preamble, checks magic, version, section bounds, alignment and the CRC, decodes
     /// the header, validates every header field and the whole tensor table.
     pub fn parse(bytes: &'a [u8]) -> Result<Self, Error> {
-        let got = bytes.len() as u64;
-        if bytes.len() < PREAMBLE_LEN + 4 {
-            return Err(Error::Truncated {
-                what: "preamble",
-                needed: (PREAMBLE_LEN + 4) as u64,
-                got,
-            });
-        }
-        if bytes[..8] != MAGIC {
-            return Err(Error::BadMagic);
-        }
-        let version = u32_at(bytes, 8);
-        if version != FORMAT_VERSION {
-            return Err(Error::UnsupportedVersion {
-                found: version,
-                supported: FORMAT_VERSION,
-            });
-        }
-        let header_len = u32_at(bytes, 12) as u64;
-        let weights_offset = u64_at(bytes, 16);
-        let weights_len = u64_at(bytes, 24);
-        if header_len > MAX_HEADER_LEN as u64 {
-            return Err(Error::InvalidField {
-                field: "header_len",
-                reason: "larger than 1 MiB",
-            });
-        }
-        let header_end = PREAMBLE_LEN as u64 + header_len;
-        if header_end > got {
-            return Err(Error::Truncated {
-                what: "header",
-                needed: header_end,
-                got,
-            });
-        }
-        if weights_offset < header_end || !weights_offset.is_multiple_of(WEIGHT_ALIGN as u64) {
-            return Err(Error::InvalidField {
-                field: "weights_offset",
-                reason: "must follow the header and be a multiple of 64",
-            });
-        }
-        let total = weights_offset
-            .checked_add(weights_len)
-            .and_then(|v| v.checked_add(4))
-            .ok_or(Error::InvalidField {
-                field: "weights_len",
-                reason: "overflows",
-            })?;
-        if total > got {
-            return Err(Error::Truncated {
-                what: "weight section and checksum",
-                needed: total,
-                got,
-            });
-        }
-        if total != got {
-            return Err(Error::InvalidField {
-                field: "weights_len",
-                reason: "blob has trailing bytes after the checksum",
-            });
-        }
-        let n = bytes.len();
+        let fr = framing(bytes)?;
+        let n = fr.signed_len;
         let stored = u32_at(bytes, n - 4);
         let computed = crc32(&bytes[..n - 4]);
         if stored != computed {
@@ -295,11 +239,13 @@ impl<'a> Blob<'a> {
                 align: BLOB_ALIGN as u32,
             });
         }
-        Self::parse_sections(
-            &bytes[PREAMBLE_LEN..header_end as usize],
-            &bytes[weights_offset as usize..(weights_offset + weights_len) as usize],
+        let mut blob = Self::parse_sections(
+            &bytes[PREAMBLE_LEN..fr.header_end],
+            &bytes[fr.weights_offset..fr.weights_end],
             n,
-        )
+        )?;
+        blob.signature = fr.signature;
+        Ok(blob)
     }
 
     /// Validates a header (postcard header + tensor table) and a weight section given
@@ -323,6 +269,7 @@ impl<'a> Blob<'a> {
             table,
             weights,
             total_len,
+            signature: None,
         };
         // Walk the whole table once: every entry decodes, lies in the section, is aligned,
         // ascending and of the length its shape implies; nothing is left over.
@@ -400,10 +347,133 @@ impl<'a> Blob<'a> {
         &self.weights[e.offset as usize..(e.offset + e.len) as usize]
     }
 
-    /// Total blob length in bytes.
+    /// Blob length in bytes up to and including the CRC (without the signature section).
     pub fn total_len(&self) -> usize {
         self.total_len
     }
+
+    /// The signature section, if the blob is signed. [`Blob::parse`] checks its framing only;
+    /// [`verify_trusted`] checks the signature.
+    pub fn signature(&self) -> Option<&SignatureSection> {
+        self.signature.as_ref()
+    }
+}
+
+/// Where a blob's sections are, from its preamble.
+#[derive(Clone, Copy, Debug)]
+pub struct Framing {
+    /// End of the postcard header (32 + header_len).
+    pub header_end: usize,
+    /// Start of the weight section.
+    pub weights_offset: usize,
+    /// End of the weight section.
+    pub weights_end: usize,
+    /// Bytes up to and including the CRC: what the CRC (minus its own 4 bytes) and the signature
+    /// cover.
+    pub signed_len: usize,
+    /// The signature section, when present (framing and algorithm ids checked).
+    pub signature: Option<SignatureSection>,
+}
+
+/// Reads the preamble: magic, version, section bounds, and the signature section's framing.
+/// Checks no CRC, hash or signature.
+pub fn framing(bytes: &[u8]) -> Result<Framing, Error> {
+    let got = bytes.len() as u64;
+    if bytes.len() < PREAMBLE_LEN + 4 {
+        return Err(Error::Truncated {
+            what: "preamble",
+            needed: (PREAMBLE_LEN + 4) as u64,
+            got,
+        });
+    }
+    if bytes[..8] != MAGIC {
+        return Err(Error::BadMagic);
+    }
+    let version = u32_at(bytes, 8);
+    if version != FORMAT_VERSION {
+        return Err(Error::UnsupportedVersion {
+            found: version,
+            supported: FORMAT_VERSION,
+        });
+    }
+    let header_len = u32_at(bytes, 12) as u64;
+    let weights_offset = u64_at(bytes, 16);
+    let weights_len = u64_at(bytes, 24);
+    if header_len > MAX_HEADER_LEN as u64 {
+        return Err(Error::InvalidField {
+            field: "header_len",
+            reason: "larger than 1 MiB",
+        });
+    }
+    let header_end = PREAMBLE_LEN as u64 + header_len;
+    if header_end > got {
+        return Err(Error::Truncated {
+            what: "header",
+            needed: header_end,
+            got,
+        });
+    }
+    if weights_offset < header_end || !weights_offset.is_multiple_of(WEIGHT_ALIGN as u64) {
+        return Err(Error::InvalidField {
+            field: "weights_offset",
+            reason: "must follow the header and be a multiple of 64",
+        });
+    }
+    let total = weights_offset
+        .checked_add(weights_len)
+        .and_then(|v| v.checked_add(4))
+        .ok_or(Error::InvalidField {
+            field: "weights_len",
+            reason: "overflows",
+        })?;
+    if total > got {
+        return Err(Error::Truncated {
+            what: "weight section and checksum",
+            needed: total,
+            got,
+        });
+    }
+    // `total ≤ got = bytes.len()`, so every offset below fits a usize.
+    let signed_len = total as usize;
+    let signature = if signed_len == bytes.len() {
+        None
+    } else {
+        Some(SignatureSection::parse(&bytes[signed_len..])?)
+    };
+    Ok(Framing {
+        header_end: header_end as usize,
+        weights_offset: weights_offset as usize,
+        weights_end: (weights_offset + weights_len) as usize,
+        signed_len,
+        signature,
+    })
+}
+
+/// Checks that `bytes` is a blob signed by one of `trusted`, and that no byte of it changed
+/// since it was signed. Refuses an unsigned blob ([`Error::Unsigned`]), a blob signed by another
+/// key ([`Error::UntrustedSigner`]) and any altered byte ([`Error::BadSignature`]); a malformed
+/// preamble or signature section gets the error [`framing`] gives. Returns the signer's key.
+///
+/// Reads the blob once, in place (SHA-512 over every byte before the signature section, then one
+/// Ed25519 verification): no memory beyond a few hundred bytes of stack. Checks no CRC or header
+/// field; [`Blob::parse`] does (`crate::Policy::new_trusted` runs both).
+pub fn verify_trusted(bytes: &[u8], trusted: &[PublicKey]) -> Result<PublicKey, Error> {
+    let fr = framing(bytes)?;
+    let section = fr.signature.ok_or(Error::Unsigned)?;
+    if !trusted.contains(&section.signer) {
+        return Err(Error::UntrustedSigner {
+            key_id: signature::key_id(&section.signer),
+        });
+    }
+    signature::verify(&bytes[..fr.signed_len], &section)?;
+    Ok(section.signer)
+}
+
+/// Bytes of `bytes` that a signature section would follow: the blob up to and including its CRC
+/// (the whole blob when unsigned). For signing tools.
+pub fn signed_part(bytes: &[u8]) -> Result<&[u8], Error> {
+    let fr = framing(bytes)?;
+    Ok(&bytes[..fr.signed_len])
 }
 
 /// Iterator over the tensor table.

@@ -106,6 +106,28 @@ pub enum Error {
         /// Index of the first non-finite element.
         index: u32,
     },
+    /// The caller requires a signed blob and this one has no signature section.
+    Unsigned,
+    /// The blob is signed, by a key the caller does not trust.
+    UntrustedSigner {
+        /// The signer's key id (its first 8 bytes, big-endian).
+        key_id: u64,
+    },
+    /// The signature does not verify: a byte of the blob or of the signature was changed after
+    /// signing (or the signature was never made with that key).
+    BadSignature,
+    /// The bytes after the checksum are not a well-formed signature section.
+    SignatureSection {
+        /// What is wrong with it.
+        reason: &'static str,
+    },
+    /// The signature section names an algorithm this runtime does not verify.
+    UnsupportedSignature {
+        /// Signature algorithm id (1 = Ed25519).
+        signature_alg: u8,
+        /// Hash algorithm id (1 = SHA-512).
+        hash_alg: u8,
+    },
 }
 
 impl fmt::Display for Error {
@@ -161,6 +183,28 @@ impl fmt::Display for Error {
             Error::NonFiniteInput { what, index } => {
                 write!(f, "{what}: element {index} is NaN or infinite")
             }
+            Error::Unsigned => write!(
+                f,
+                "blob is not signed, and this loader accepts only blobs signed by a trusted key (`wrist sign`)"
+            ),
+            Error::UntrustedSigner { key_id } => write!(
+                f,
+                "blob is signed by key {key_id:016x}…, which is not one of the trusted keys"
+            ),
+            Error::BadSignature => write!(
+                f,
+                "blob signature does not verify: the blob or its signature was altered after signing"
+            ),
+            Error::SignatureSection { reason } => {
+                write!(f, "blob signature section is malformed: {reason}")
+            }
+            Error::UnsupportedSignature {
+                signature_alg,
+                hash_alg,
+            } => write!(
+                f,
+                "blob signature uses signature algorithm {signature_alg} with hash algorithm {hash_alg}; this runtime verifies only Ed25519 (1) over SHA-512 (1)"
+            ),
         }
     }
 }
@@ -218,6 +262,23 @@ impl defmt::Format for Error {
             Error::NonFiniteInput { what, index } => {
                 defmt::write!(f, "NonFiniteInput({=str}, {=u32})", what, index)
             }
+            Error::Unsigned => defmt::write!(f, "Unsigned"),
+            Error::UntrustedSigner { key_id } => {
+                defmt::write!(f, "UntrustedSigner({=u64:x})", key_id)
+            }
+            Error::BadSignature => defmt::write!(f, "BadSignature"),
+            Error::SignatureSection { reason } => {
+                defmt::write!(f, "SignatureSection({=str})", reason)
+            }
+            Error::UnsupportedSignature {
+                signature_alg,
+                hash_alg,
+            } => defmt::write!(
+                f,
+                "UnsupportedSignature({=u8}, {=u8})",
+                signature_alg,
+                hash_alg
+            ),
         }
     }
 }

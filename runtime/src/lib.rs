@@ -6,7 +6,8 @@
 //!
 //! Where things are:
 //! - [`blob`]: the blob format (preamble, postcard header, aligned weight section, CRC) and its
-//!   validation. [`config`]: the model configuration the header carries.
+//!   validation; [`signature`]: the optional Ed25519 signature section and its verification
+//!   against trusted keys ([`Policy::new_trusted`]). [`config`]: the model configuration the header carries.
 //! - [`kernels`]: conv2d, conv1d, transposed conv1d, linear (one SIMD micro-kernel on packed
 //!   weights, AVX-512/AVX2/portable), GroupNorm, activations, pooling.
 //! - [`encoder`]: the ResNet18 trunk, SpatialSoftmax and head. [`unet`]: ConditionalUnet1D.
@@ -41,6 +42,7 @@ pub mod platform;
 pub mod policy;
 pub mod queue;
 pub mod rng;
+pub mod signature;
 pub mod unet;
 pub mod weights;
 

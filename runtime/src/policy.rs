@@ -187,6 +187,19 @@ impl<'a> Policy<'a> {
         })
     }
 
+    /// Like [`Policy::new`], for a blob that must be signed by one of `trusted` (keys compiled
+    /// into the firmware, say): the signature is checked first ([`crate::blob::verify_trusted`]:
+    /// `Unsigned`, `UntrustedSigner` or `BadSignature` for a blob that is not, and the arena is
+    /// not touched), then everything [`Policy::new`] checks.
+    pub fn new_trusted(
+        blob: &'a [u8],
+        arena: &'a mut [u8],
+        trusted: &[crate::signature::PublicKey],
+    ) -> Result<Self, Error> {
+        crate::blob::verify_trusted(blob, trusted)?;
+        Self::new(blob, arena)
+    }
+
     /// Arena bytes a blob needs (from its header, after full validation: it equals the memory
     /// plan of the config and is at most [`crate::blob::MAX_ARENA_BYTES`]).
     pub fn arena_bytes(blob: &[u8]) -> Result<usize, Error> {

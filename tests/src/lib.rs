@@ -247,6 +247,19 @@ pub fn tiny_checkpoint() -> Result<(tempfile::TempDir, Vec<u8>)> {
     Ok((tmp, c.blob))
 }
 
+/// The test signing key (a fixed seed: committed, so NEVER trust it on a real device). The
+/// firmware image's `trusted.pub` is its public key.
+pub fn test_signing_key() -> wrist_convert::sign::SigningKey {
+    wrist_convert::sign::SigningKey::from_seed(*b"wrist TEST key: never trust it!!", "test key")
+        .expect("non-zero seed")
+}
+
+/// A second fixed key, trusted nowhere.
+pub fn other_signing_key() -> wrist_convert::sign::SigningKey {
+    wrist_convert::sign::SigningKey::from_seed(*b"another key, trusted by no image", "other key")
+        .expect("non-zero seed")
+}
+
 /// Re-encodes a blob after `edit` changed its header or tensor table, keeping the weight
 /// section, with a valid CRC: for hostile-header tests that must get past the checksum.
 pub fn rebuild_blob(

@@ -1,6 +1,8 @@
 //! The freestanding firmware image (firmware-sim/image: #![no_std], #![no_main], no libc, no
 //! heap, static arena, painted stack) is built, run on a blob, and must print exactly the
-//! actions the host runtime computes for the same blob and fixed inputs.
+//! actions the host runtime computes for the same blob and fixed inputs. It runs only blobs signed
+//! by the key it embeds (`firmware-sim/image/trusted.pub`, the test key): unsigned blobs, blobs
+//! signed by another key and altered bytes are refused with the runtime's typed error.
 
 use std::io::Write;
 use std::path::Path;
@@ -63,24 +65,74 @@ fn host_actions(blob: &[u8]) -> Vec<String> {
     out
 }
 
-#[test]
-fn firmware_image_matches_host_runtime() {
-    let exe = build_image();
-    let (_tmp, blob) = wrist_tests::tiny_checkpoint().unwrap();
-    let mut child = Command::new(&exe)
+fn run_image(exe: &Path, blob: &[u8]) -> (std::process::ExitStatus, String) {
+    let mut child = Command::new(exe)
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
         .spawn()
         .expect("image runs");
-    child.stdin.take().unwrap().write_all(&blob).unwrap();
+    child.stdin.take().unwrap().write_all(blob).unwrap();
     let out = child.wait_with_output().unwrap();
-    let text = String::from_utf8_lossy(&out.stdout).to_string();
-    println!("{text}");
-    assert!(
-        out.status.success(),
-        "image exited with {:?}: {text}",
-        out.status
+    (out.status, String::from_utf8_lossy(&out.stdout).to_string())
+}
+
+#[test]
+fn firmware_image_matches_host_runtime() {
+    let exe = build_image();
+    // The image embeds the test key's public half.
+    let embedded = std::fs::read(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../firmware-sim/image/trusted.pub"),
+    )
+    .unwrap();
+    let test_key = wrist_tests::test_signing_key();
+    assert_eq!(
+        embedded,
+        wrist_convert::sign::public_key_file_bytes(&test_key.public())
     );
+    let (_tmp, unsigned) = wrist_tests::tiny_checkpoint().unwrap();
+    let blob = wrist_convert::sign::sign_blob(&unsigned, &test_key).unwrap();
+
+    // Refused: unsigned, signed by another key, one weight byte altered (CRC fixed up).
+    let other =
+        wrist_convert::sign::sign_blob(&unsigned, &wrist_tests::other_signing_key()).unwrap();
+    let mut altered = blob.clone();
+    let s = unsigned.len();
+    altered[s / 2] ^= 0x08;
+    wrist_tests::fix_crc(&mut altered[..s]);
+    for (what, bad, want) in [
+        (
+            "unsigned",
+            &unsigned,
+            wrist_runtime::Error::Unsigned.to_string(),
+        ),
+        (
+            "another key",
+            &other,
+            wrist_runtime::Error::UntrustedSigner {
+                key_id: wrist_runtime::signature::key_id(
+                    &wrist_tests::other_signing_key().public(),
+                ),
+            }
+            .to_string(),
+        ),
+        (
+            "altered",
+            &altered,
+            wrist_runtime::Error::BadSignature.to_string(),
+        ),
+    ] {
+        let (st, text) = run_image(&exe, bad);
+        assert_eq!(st.code(), Some(1), "{what}: {text}");
+        assert!(
+            text.contains(&format!("error: {want}")),
+            "{what}: image printed {text:?}"
+        );
+        assert!(!text.contains("action "), "{what}: ran anyway");
+    }
+
+    let (status, text) = run_image(&exe, &blob);
+    println!("{text}");
+    assert!(status.success(), "image exited with {:?}: {text}", status);
     let got: Vec<String> = text
         .lines()
         .filter(|l| l.starts_with("action "))

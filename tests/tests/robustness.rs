@@ -98,16 +98,11 @@ fn truncated_at_every_section_boundary() {
             "cut at {cut}: {r:?}"
         );
     }
-    // trailing garbage is refused too
+    // trailing garbage is refused too: after the CRC only a 108-byte signature section may
+    // follow (tests/tests/signed.rs has the signature cases)
     let mut long = b.to_vec();
     long.extend_from_slice(&[0; 8]);
-    assert!(matches!(
-        load(&long),
-        Err(Error::InvalidField {
-            field: "weights_len",
-            ..
-        })
-    ));
+    assert!(matches!(load(&long), Err(Error::SignatureSection { .. })));
 }
 
 #[test]

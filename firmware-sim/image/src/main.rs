@@ -4,6 +4,12 @@
 //! reports the actions (exact f32 bits), the arena and blob sizes and the stack high-water mark
 //! with raw `write` system calls. Linux x86_64 only (the one target this project has).
 //!
+//! It loads only blobs signed by the key in `trusted.pub` (embedded at build time,
+//! `Policy::new_trusted`): an unsigned blob, a blob signed by another key or an altered byte
+//! makes it print the runtime's error and exit 1. The committed `trusted.pub` is the test key of
+//! `wrist-tests` (`test_signing_key`, whose secret is in the repository): replace it with the
+//! `.pub` file of your own `wrist keygen` before building an image for a real arm.
+//!
 //! Fixed inputs (the host test reproduces them): for step s = 0..=n_action_steps, frame byte i is
 //! `(i·31 + s·17) mod 251`, state[j] = 100 + 10·s + j, and the chunk's initial noise element k is
 //! `sin(0.37·k)` computed as `libm::sinf(0.37 * k as f32)`.
@@ -13,6 +19,14 @@
 use core::fmt::Write;
 use core::panic::PanicInfo;
 use wrist_runtime::{Observation, Policy};
+
+/// The keys whose blobs this image runs (a malformed `trusted.pub` fails the build).
+const TRUSTED_KEYS: [wrist_runtime::signature::PublicKey; 1] = [
+    match wrist_runtime::signature::public_key_from_file(include_bytes!("../trusted.pub")) {
+        Some(k) => k,
+        None => panic!("trusted.pub is not a wrist public key file (wrist keygen writes one)"),
+    },
+];
 
 /// Largest blob the image reads (the ResNet18 trunk alone is 45 MB of f32).
 const BLOB_CAP: usize = 96 << 20;
@@ -123,7 +137,7 @@ extern "C" fn run() {
         )
     };
     let mut o = Out::new();
-    let mut p = match Policy::new(blob, arena) {
+    let mut p = match Policy::new_trusted(blob, arena, &TRUSTED_KEYS) {
         Ok(p) => p,
         Err(e) => fail(&e),
     };
@@ -134,8 +148,9 @@ extern "C" fn run() {
     }
     let _ = writeln!(
         o,
-        "blob {} bytes, arena {} of {} bytes",
+        "blob {} bytes signed by trusted key {:016x}, arena {} of {} bytes",
         blob.len(),
+        wrist_runtime::signature::key_id(&TRUSTED_KEYS[0]),
         p.plan().total_bytes,
         ARENA_CAP
     );
