@@ -9,7 +9,7 @@ secs=${2:-1860}
 [ -d corpus ] || bash make_corpus.sh
 log=campaign.log
 : > "$log"
-for t in blob_header config_json safetensors_parse; do
+for t in blob_header config_json safetensors_parse signed_blob; do
   echo "== $t: -runs=$runs" | tee -a "$log"
   cargo +nightly fuzz run -O "$t" "corpus/$t" -- -runs="$runs" -max_len=16384 -rss_limit_mb=4096 -print_final_stats=1 2>&1 \
     | grep -E "DONE|stat::|panicked|ERROR|deadly|Test unit" | tee -a "$log"

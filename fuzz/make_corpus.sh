@@ -7,7 +7,7 @@ root=$(cd "$(dirname "$0")/.." && pwd)
 wrist="$root/target/release/wrist"
 [ -x "$wrist" ] || cargo build --release -q -p wrist-convert --manifest-path "$root/Cargo.toml"
 c="$root/fuzz/corpus"
-mkdir -p "$c/blob_header" "$c/policy_inference" "$c/config_json" "$c/safetensors_parse"
+mkdir -p "$c/blob_header" "$c/policy_inference" "$c/config_json" "$c/safetensors_parse" "$c/signed_blob"
 tmp=$(mktemp -d); trap 'rm -rf "$tmp"' EXIT
 header() { # blob → its postcard header + tensor table
   local n; n=$(od -An -tu4 -j12 -N4 "$1" | tr -d ' ')

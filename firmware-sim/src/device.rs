@@ -191,6 +191,9 @@ pub struct Summary {
     pub blob_bytes: usize,
     /// Heap allocations inside `select_action` over the whole run.
     pub heap_allocations_during_control: u64,
+    /// FNV-1a (64-bit) over the bits of every action the driver took, in order: equal digests
+    /// mean bit-identical actions (runs in different processes compare with it).
+    pub action_digest: u64,
     /// 512×512 RGB frames of the first episode with the action target (not serialised).
     #[serde(skip)]
     pub frames: Vec<Vec<u8>>,
@@ -223,14 +226,48 @@ pub fn run(driver: Driver<'_, '_>, cfg: &LoopConfig) -> Result<Summary, wrist_ru
 /// episodes, outside the control steps whose allocations are counted (and it must not tick on
 /// its own: a ticker thread allocating while the counter is armed would be counted).
 pub fn run_with_progress(
+    driver: Driver<'_, '_>,
+    cfg: &LoopConfig,
+    progress: &ProgressBar,
+) -> Result<Summary, wrist_runtime::Error> {
+    run_on(&mut Rig::new(), driver, cfg, progress)
+}
+
+/// The simulator side of the loop: the environment and the frame buffers, allocated once and
+/// reused by every [`run_on`] (a long run in several parts allocates them once).
+pub struct Rig {
+    env: PushT,
+    frame: Frame512,
+    obs: Box<Obs96>,
+}
+
+impl Rig {
+    /// A new environment and frame buffers.
+    pub fn new() -> Self {
+        Rig {
+            env: PushT::new(),
+            frame: Frame512::new(),
+            obs: Box::new([0; 96 * 96 * 3]),
+        }
+    }
+}
+
+impl Default for Rig {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// [`run_with_progress`] on a given [`Rig`].
+pub fn run_on(
+    rig: &mut Rig,
     mut driver: Driver<'_, '_>,
     cfg: &LoopConfig,
     progress: &ProgressBar,
 ) -> Result<Summary, wrist_runtime::Error> {
     let clock = StdClock::default();
-    let mut env = PushT::new();
-    let mut frame = Frame512::new();
-    let mut obs: Obs96 = [0; 96 * 96 * 3];
+    let Rig { env, frame, obs } = rig;
+    let obs: &mut Obs96 = obs;
     let mut lat = Latencies::default();
     let mut episodes = Vec::new();
     let mut frames = Vec::new();
@@ -241,6 +278,7 @@ pub fn run_with_progress(
     };
     let mut act = [0.0f32; 2];
     let mut control_allocs = 0u64;
+    let mut digest = Fnv1a::new();
     for e in 0..cfg.episodes {
         let seed = cfg.seed + e as u64;
         env.reset(Some(seed));
@@ -263,7 +301,7 @@ pub fn run_with_progress(
         };
         for _ in 0..cfg.max_steps {
             let t = clock.now_us();
-            let agent = env.pixels_agent_pos(&mut frame, &mut obs);
+            let agent = env.pixels_agent_pos(frame, obs);
             lat.render_us.push((clock.now_us() - t) as u32);
             let target = match &mut driver {
                 Driver::Policy(p) => {
@@ -272,7 +310,7 @@ pub fn run_with_progress(
                     let (r, n) = count_allocations(|| {
                         p.select_action_timed(
                             &Observation {
-                                image: &obs,
+                                image: &obs[..],
                                 state: &state,
                             },
                             None,
@@ -296,7 +334,7 @@ pub fn run_with_progress(
                 }
                 Driver::Scripted => {
                     let t0 = clock.now_us();
-                    let a = scripted_action(&env);
+                    let a = scripted_action(env);
                     let dt = clock.now_us() - t0;
                     lat.control_step_us.push(dt as u32);
                     if dt > cfg.deadline_us {
@@ -306,7 +344,7 @@ pub fn run_with_progress(
                 }
                 Driver::Expert(x) => {
                     let t0 = clock.now_us();
-                    let a = x.act(&env);
+                    let a = x.act(env);
                     let dt = clock.now_us() - t0;
                     lat.control_step_us.push(dt as u32);
                     if dt > cfg.deadline_us {
@@ -316,11 +354,13 @@ pub fn run_with_progress(
                 }
             };
             if cfg.record_first_episode && e == 0 {
-                env.render_512(&mut frame);
+                env.render_512(frame);
                 let mut rgb = frame.px.clone();
                 draw_action_marker(&mut rgb, target);
                 frames.push(rgb);
             }
+            digest.add(&target[0].to_bits().to_le_bytes());
+            digest.add(&target[1].to_bits().to_le_bytes());
             let t = clock.now_us();
             let info = env.step(target);
             lat.sim_step_us.push((clock.now_us() - t) as u32);
@@ -351,8 +391,34 @@ pub fn run_with_progress(
         arena_bytes,
         blob_bytes,
         heap_allocations_during_control: control_allocs,
+        action_digest: digest.0,
         frames,
     })
+}
+
+/// FNV-1a, 64-bit: a small, fixed, dependency-free digest for comparing runs (not a
+/// cryptographic hash).
+#[derive(Clone, Copy, Debug)]
+pub struct Fnv1a(pub u64);
+
+impl Fnv1a {
+    /// The offset basis.
+    pub fn new() -> Self {
+        Fnv1a(0xcbf2_9ce4_8422_2325)
+    }
+    /// Absorbs bytes.
+    pub fn add(&mut self, b: &[u8]) {
+        for &x in b {
+            self.0 ^= x as u64;
+            self.0 = self.0.wrapping_mul(0x0100_0000_01b3);
+        }
+    }
+}
+
+impl Default for Fnv1a {
+    fn default() -> Self {
+        Self::new()
+    }
 }
 
 /// The first step (0-based index into `block_pose`) at which the two episodes' block positions

@@ -8,6 +8,8 @@
 //! * [`render`]: pygame/cv2-exact 512×512 frame and 96×96 observation.
 //! * [`scripted`]: the scripted mover of the golden data.
 //! * [`device`]: the device loop (the runtime drives the simulator under a deadline).
+//! * [`soak`]: the device loop over many episodes, checking allocations, arena, blob, memory
+//!   and latency drift.
 //! * [`media`]: GIF of an episode, PNG plots.
 //! * [`expert`]: the sampling-based MPC expert (cross-entropy method on the simulator itself).
 //! * [`dataset`]: LeRobot v3.0 demonstration datasets (parquet, PNG image features).
@@ -26,6 +28,7 @@ pub mod render;
 pub mod repo;
 pub mod rng;
 pub mod scripted;
+pub mod soak;
 pub mod vec2;
 
 pub use env::{BodyState, PushT, StepInfo};

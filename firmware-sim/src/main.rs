@@ -43,6 +43,9 @@ enum Cmd {
     /// Closed loop with two blobs of the same policy on the same seeds: per seed, the first step
     /// at which the block positions differ by more than --tol-px, and the final coverages.
     CompareBlobs(CompareBlobsArgs),
+    /// The device loop over many episodes in one process (default 1,000 = 300,000 control
+    /// ticks): heap allocations, arena guard, blob hash, memory growth, latency drift, digest.
+    Soak(SoakArgs),
     /// Check the simulator against a folder in the gym-pusht golden format.
     CheckGolden {
         /// The folder.
@@ -103,6 +106,25 @@ struct RunArgs {
     /// Skip the comparison line (the MPC expert on the same seeds).
     #[arg(long)]
     no_expert_comparison: bool,
+}
+
+#[derive(clap::Args, Clone)]
+struct SoakArgs {
+    /// Policy blob (default: the small untrained default policy).
+    #[arg(long)]
+    blob: Option<PathBuf>,
+    /// Episodes (300 control steps each unless one succeeds earlier).
+    #[arg(long, default_value_t = 1000)]
+    episodes: usize,
+    /// Seed of the first episode.
+    #[arg(long, default_value_t = 100_000)]
+    seed: u64,
+    /// Control-step compute deadline in milliseconds.
+    #[arg(long, default_value_t = 100.0)]
+    deadline_ms: f64,
+    /// Write the report as JSON.
+    #[arg(long)]
+    report: Option<PathBuf>,
 }
 
 #[derive(clap::Args, Clone)]
@@ -250,8 +272,18 @@ fn default_blob(size: Size, ddim: usize) -> Result<PathBuf> {
         .parent()
         .map(Path::to_path_buf)
         .unwrap_or_else(std::env::temp_dir);
-    let blob = dir.join(format!("wrist-default-policy-{tag}-ddim{ddim}.blob"));
-    if !blob.exists() {
+    // The format version is in the name, so a wrist that reads another format builds its own;
+    // a cached blob that does not load (damaged, or an older build's) is rebuilt too.
+    let blob = dir.join(format!(
+        "wrist-default-policy-{tag}-ddim{ddim}-v{}.blob",
+        wrist_runtime::blob::FORMAT_VERSION
+    ));
+    let loads = |p: &Path| {
+        AlignedBytes::read(p)
+            .ok()
+            .is_some_and(|b| Policy::arena_bytes(b.as_slice()).is_ok())
+    };
+    if !loads(&blob) {
         eprintln!("building the default policy (untrained, generator seed 1, down_dims {dims:?}, DDIM {ddim}) → {}", blob.display());
         let ck = dir.join(format!("wrist-default-checkpoint-{tag}"));
         wgen::synth_pusht_checkpoint(&ck, dims, 1)?;
@@ -379,6 +411,44 @@ fn run(a: RunArgs) -> Result<()> {
     Ok(())
 }
 
+fn soak(a: SoakArgs) -> Result<()> {
+    let path = match &a.blob {
+        Some(p) => p.clone(),
+        None => default_blob(Size::Small, 10)?,
+    };
+    let bytes = AlignedBytes::read(&path).with_context(|| format!("reading {}", path.display()))?;
+    println!(
+        "soak: {} ({} bytes), {} episodes from seed {}, deadline {} ms; one process, one policy, one arena",
+        path.display(),
+        bytes.as_slice().len(),
+        a.episodes,
+        a.seed,
+        a.deadline_ms
+    );
+    let bar = Progress::Terminal.bar(a.episodes as u64, "soak episodes");
+    let r = firmware_sim::soak::run(
+        bytes.as_slice(),
+        a.episodes,
+        a.seed,
+        (a.deadline_ms * 1000.0) as u64,
+        |b| {
+            bar.suspend(|| println!("{}", firmware_sim::soak::format_block(b)));
+            bar.inc(b.episodes as u64);
+        },
+    )
+    .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    bar.finish_and_clear();
+    print!("{}", firmware_sim::soak::format_report(&r));
+    if let Some(p) = &a.report {
+        std::fs::write(p, serde_json::to_string_pretty(&r)?)?;
+        println!("report → {}", p.display());
+    }
+    if !r.failures().is_empty() {
+        bail!("soak failed: {}", r.failures().join("; "));
+    }
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.cmd {
@@ -403,6 +473,7 @@ fn main() -> ExitCode {
         },
         Some(Cmd::Run(a)) => report(run(a)),
         Some(Cmd::CompareBlobs(a)) => report(compare_blobs(a)),
+        Some(Cmd::Soak(a)) => report(soak(a)),
         Some(Cmd::NcReport(a)) => report(firmware_sim::nc_report::run_cli(&a)),
         Some(Cmd::Expert(a)) => report(firmware_sim::expert::run_cli(&a)),
         Some(Cmd::Record(a)) => report(firmware_sim::dataset::run_cli(&a)),

@@ -61,3 +61,27 @@ pub fn as_bytes_mut(v: &mut [u64]) -> &mut [u8] {
     // the words' bytes and the unique borrow is carried over.
     unsafe { std::slice::from_raw_parts_mut(v.as_mut_ptr() as *mut u8, n) }
 }
+
+/// The key the `signed_blob` target trusts (a fixed test seed).
+pub fn fuzz_key() -> &'static wrist_convert::sign::SigningKey {
+    static K: OnceLock<wrist_convert::sign::SigningKey> = OnceLock::new();
+    K.get_or_init(|| {
+        wrist_convert::sign::SigningKey::from_seed([0x42; 32], "fuzz key").expect("non-zero")
+    })
+}
+
+/// A small blob, signed by [`fuzz_key`]: the real blob's header around a 256-byte weight
+/// section (framing, CRC and signature are valid; the tensor table points past the section, so
+/// `Blob::parse` refuses it after the signature checks, which is what keeps each run fast).
+pub fn small_signed_blob() -> &'static [u8] {
+    static B: OnceLock<Vec<u8>> = OnceLock::new();
+    B.get_or_init(|| {
+        let mut words = Vec::new();
+        let n = assemble(header_of(real_blob()), &[7u8; 256], &mut words);
+        let unsigned = as_bytes_mut(&mut words)[..n].to_vec();
+        let signed = wrist_runtime::blob::signed_part(&unsigned).expect("framing").to_vec();
+        let mut out = signed.clone();
+        out.extend_from_slice(&fuzz_key().sign_section(&signed).to_bytes());
+        out
+    })
+}

@@ -89,6 +89,12 @@ fn firmware_image_matches_host_runtime() {
         embedded,
         wrist_convert::sign::public_key_file_bytes(&test_key.public())
     );
+    // ... and its secret half is committed beside it (for the README's tour), as the same key.
+    let committed = wrist_convert::sign::SigningKey::read(
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join("../firmware-sim/image/test.key"),
+    )
+    .unwrap();
+    assert_eq!(committed.public(), test_key.public());
     let (_tmp, unsigned) = wrist_tests::tiny_checkpoint().unwrap();
     let blob = wrist_convert::sign::sign_blob(&unsigned, &test_key).unwrap();
 

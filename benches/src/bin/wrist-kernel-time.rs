@@ -1,0 +1,94 @@
+//! `wrist-kernel-time`: one UNet Conv1d layer (k 5, stride 1, "same" padding) of each Push-T
+//! UNet level, timed per weight type on the current kernel path, single-threaded: milliseconds,
+//! GMAC/s and the weight bytes streamed per second. For locating what limits a weight type
+//! (compute or memory) against `wrist-peak`'s FMA peak and bandwidth.
+//!
+//! ```text
+//! WRIST_KERNEL_PATH=portable|avx2|avx512 wrist-kernel-time [--runs 30]
+//! ```
+//! The weights of one layer (2048 channels: 84 MB in f32) do not fit any cache, and each run
+//! cycles through 4 copies, so the weights stream from DRAM as in a real chunk.
+
+use std::hint::black_box;
+use std::time::Instant;
+use wrist_runtime::kernels::{conv1d, set_path, Path};
+use wrist_runtime::layout::conv1d_scratch;
+use wrist_runtime::weights::{pack, packed_len, Weights};
+
+fn main() {
+    let mut runs = 30usize;
+    let mut args = std::env::args().skip(1);
+    while let Some(a) = args.next() {
+        if a == "--runs" {
+            runs = args.next().and_then(|v| v.parse().ok()).expect("--runs N");
+        }
+    }
+    if let Ok(p) = std::env::var("WRIST_KERNEL_PATH") {
+        let path = match p.as_str() {
+            "portable" => Path::Portable,
+            "avx2" => Path::Avx2,
+            "avx512" => Path::Avx512,
+            other => panic!("unknown WRIST_KERNEL_PATH {other}"),
+        };
+        assert!(set_path(path), "this machine lacks the {p} path");
+    }
+    println!(
+        "kernel path {:?}; Conv1d k 5 s 1 p 2, single thread, median of {runs}",
+        wrist_runtime::kernels::path()
+    );
+    println!("| cin→cout | T | weights | ms | GMAC/s | weight GB/s |");
+    println!("|---|---|---|---|---|---|");
+    const COPIES: usize = 4;
+    for (c, t) in [(512usize, 16usize), (1024, 8), (2048, 4)] {
+        let k = 5;
+        let shape = [c, c, k];
+        let n = packed_len(&shape, 0);
+        let logical: Vec<f32> = (0..c * c * k)
+            .map(|i| ((i.wrapping_mul(2654435761) >> 7) % 255) as f32 / 127.0 - 1.0)
+            .collect();
+        let mut pf = vec![0.0f32; n];
+        assert!(pack(&logical, &shape, 0, 0.0, &mut pf));
+        let ph: Vec<u16> = pf
+            .iter()
+            .map(|&v| half::f16::from_f32(v).to_bits())
+            .collect();
+        let pq: Vec<i8> = pf.iter().map(|&v| (v * 127.0).round() as i8).collect();
+        let scale = vec![1.0f32 / 127.0; c.div_ceil(16) * 16];
+        let x: Vec<f32> = (0..c * t).map(|i| (i % 17) as f32 * 0.05 - 0.4).collect();
+        let b = vec![0.1f32; c];
+        let mut sc = vec![0.0f32; conv1d_scratch(c, t, 2)];
+        let mut y = vec![0.0f32; c * t];
+        let macs = (c * c * k * t) as f64;
+        let copies_f32: Vec<Vec<f32>> = (0..COPIES).map(|_| pf.clone()).collect();
+        let copies_f16: Vec<Vec<u16>> = (0..COPIES).map(|_| ph.clone()).collect();
+        let copies_i8: Vec<Vec<i8>> = (0..COPIES).map(|_| pq.clone()).collect();
+        for (name, bytes_per) in [("f32", 4usize), ("f16", 2), ("i8", 1)] {
+            let mut times = Vec::with_capacity(runs);
+            for r in 0..runs + 3 {
+                let i = r % COPIES;
+                let w = match name {
+                    "f32" => Weights::F32(&copies_f32[i]),
+                    "f16" => Weights::F16(&copies_f16[i]),
+                    _ => Weights::I8 {
+                        q: &copies_i8[i],
+                        scale: &scale,
+                    },
+                };
+                let t0 = Instant::now();
+                conv1d(black_box(&x), c, t, &w, Some(&b), k, 1, 2, &mut sc, &mut y);
+                black_box(&y);
+                if r >= 3 {
+                    times.push(t0.elapsed().as_secs_f64());
+                }
+            }
+            times.sort_by(f64::total_cmp);
+            let s = times[times.len() / 2];
+            println!(
+                "| {c}→{c} | {t} | {name} | {:.3} | {:.2} | {:.2} |",
+                s * 1e3,
+                macs / s / 1e9,
+                (n * bytes_per) as f64 / s / 1e9
+            );
+        }
+    }
+}
