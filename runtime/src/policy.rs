@@ -8,7 +8,10 @@
 //! pop the front action and unnormalise it.
 //!
 //! Features are cached per frame: LeRobot re-encodes every queued frame for every chunk, which
-//! gives the same numbers because the encoder is a pure function of the frame.
+//! gives the same numbers because the encoder is a pure function of the frame. With the cache
+//! on (the default), a frame the next chunk will use is encoded in the call it arrives in
+//! (look-ahead), so a chunk call runs at most one encoder pass (after a reset: one, for the
+//! copies of the first frame).
 #![forbid(unsafe_code)]
 
 use crate::arena::{plan, Plan};
@@ -332,48 +335,61 @@ impl<'a> Policy<'a> {
         for (i, a) in action.iter_mut().enumerate() {
             *a = unnormalize(&self.header.norm.action, i, r.actions[slot * a_dim + i]);
         }
+        // Look-ahead encoding: the next chunk is computed `queued + 1` calls from now, on the
+        // frames of the last n_obs_steps calls then; this call's frame is among them when
+        // `queued ≤ n_obs_steps − 2`. Encoding it now (into the per-frame feature cache) leaves
+        // the chunk call at most one encoder run. The features are the same numbers (the
+        // encoder is a pure function of the frame), so the actions are bit-identical.
+        if self.cache_features && self.actions.len() + 2 <= n_obs {
+            self.encode_slot(n_obs - 1, clock, &mut info);
+        }
         Ok(info)
     }
 
-    /// Encodes the queued frames whose features are not cached; returns how many it ran.
+    /// Encodes the queued frames whose features are not cached.
     fn encode_queue<C: Clock>(&mut self, clock: &C, info: &mut StepInfo) {
+        for i in 0..self.obs.capacity() {
+            self.encode_slot(i, clock, info);
+        }
+    }
+
+    /// Encodes the frame at window position `i` (0 = oldest) unless its features are cached.
+    fn encode_slot<C: Clock>(&mut self, i: usize, clock: &C, info: &mut StepInfo) {
         let cfg = &self.header.model;
         let f = cfg.feature_dim();
         let fl = self.plan.frame_len;
         let n_obs = self.obs.capacity();
-        for i in 0..n_obs {
-            let p = self.obs.slot(i);
-            if self.obs.is_encoded(p) {
-                continue;
-            }
-            let r = regions(self.mem, &self.plan);
-            // Another slot may hold the same frame (copies after reset): reuse its features
-            // (unless caching is off: then every slot is encoded, as LeRobot does).
-            let twin = (0..n_obs).map(|j| self.obs.slot(j)).find(|&q| {
-                self.cache_features
-                    && q != p
-                    && self.obs.frame_id(q) == self.obs.frame_id(p)
-                    && self.obs.is_encoded(q)
-            });
-            match twin {
-                Some(q) => r.features.copy_within(q * f..(q + 1) * f, p * f),
-                None => {
-                    let t0 = clock.now_us();
-                    self.encoder.forward(
-                        cfg,
-                        &self.header.norm.image,
-                        &self.plan,
-                        &self.frames[p * fl..(p + 1) * fl],
-                        r.work,
-                        &mut r.features[p * f..(p + 1) * f],
-                    );
-                    info.frames_encoded += 1;
-                    // capacity n_obs_steps ≤ MAX_OBS_STEPS
-                    let _ = info.encode_us.push(elapsed(clock, t0));
-                }
-            }
-            self.obs.set_encoded(p);
+        let p = self.obs.slot(i);
+        if self.obs.is_encoded(p) {
+            return;
         }
+        let r = regions(self.mem, &self.plan);
+        // Another slot may hold the same frame (copies after reset): reuse its features
+        // (unless caching is off: then every slot is encoded, as LeRobot does).
+        let twin = (0..n_obs).map(|j| self.obs.slot(j)).find(|&q| {
+            self.cache_features
+                && q != p
+                && self.obs.frame_id(q) == self.obs.frame_id(p)
+                && self.obs.is_encoded(q)
+        });
+        match twin {
+            Some(q) => r.features.copy_within(q * f..(q + 1) * f, p * f),
+            None => {
+                let t0 = clock.now_us();
+                self.encoder.forward(
+                    cfg,
+                    &self.header.norm.image,
+                    &self.plan,
+                    &self.frames[p * fl..(p + 1) * fl],
+                    r.work,
+                    &mut r.features[p * f..(p + 1) * f],
+                );
+                info.frames_encoded += 1;
+                // capacity n_obs_steps ≤ MAX_OBS_STEPS
+                let _ = info.encode_us.push(elapsed(clock, t0));
+            }
+        }
+        self.obs.set_encoded(p);
     }
 
     fn fill_cond_from_queue(&mut self) {

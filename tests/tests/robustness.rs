@@ -636,3 +636,63 @@ fn fuzz_regressions_replay() {
     }
     assert!(n >= 1);
 }
+
+#[test]
+fn look_ahead_encoding_leaves_chunk_calls_one_encoder_pass_and_changes_no_bit() {
+    // With the feature cache on, the frame of the call before a chunk is encoded in that call;
+    // the chunk call then encodes only its own frame. Off, every chunk encodes every frame (as
+    // LeRobot). Actions, chunks and features must be bit-identical either way.
+    let a = AlignedBytes::from_slice(blob());
+    let need = Policy::arena_bytes(a.as_slice()).unwrap();
+    let run = |cache: bool| {
+        let mut arena = AlignedBytes::zeroed(need);
+        let mut p = Policy::new(a.as_slice(), arena.as_mut_slice()).unwrap();
+        p.set_feature_cache(cache);
+        p.set_seed(3);
+        let cfg = p.config().clone();
+        let (n_obs, n_act) = (cfg.n_obs_steps as usize, cfg.n_action_steps as usize);
+        let mut bits = Vec::new();
+        let mut per_call = Vec::new();
+        let mut act = [0.0f32; 2];
+        p.reset();
+        for s in 0..3 * n_act + 2 {
+            let im = frame(&cfg, (11 + 37 * s) as u8);
+            let info = p
+                .select_action(
+                    &Observation {
+                        image: &im,
+                        state: &[20.0 * s as f32, 300.0 - s as f32],
+                    },
+                    None,
+                    &mut act,
+                )
+                .unwrap();
+            bits.extend(act.iter().map(|v| v.to_bits()));
+            if info.chunk_computed {
+                bits.extend(p.last_chunk().iter().map(|v| v.to_bits()));
+                for k in 0..n_obs {
+                    bits.extend(p.last_features(k).iter().map(|v| v.to_bits()));
+                }
+            }
+            per_call.push((info.chunk_computed, info.frames_encoded));
+        }
+        (bits, per_call, n_obs, n_act)
+    };
+    let (on, calls_on, n_obs, n_act) = run(true);
+    let (off, calls_off, _, _) = run(false);
+    assert_eq!(on, off, "look-ahead must not change a bit");
+    assert_eq!(n_obs, 2, "the test case is the Push-T config");
+    for (s, &(chunk, enc)) in calls_on.iter().enumerate() {
+        let before_chunk = (s + 1) % n_act == 0;
+        let want = if chunk || before_chunk { 1 } else { 0 };
+        assert_eq!(chunk, s % n_act == 0, "call {s}");
+        assert_eq!(enc, want, "call {s}: frames encoded with look-ahead");
+    }
+    for (s, &(chunk, enc)) in calls_off.iter().enumerate() {
+        assert_eq!(
+            enc,
+            if chunk { n_obs as u32 } else { 0 },
+            "call {s}: cache off"
+        );
+    }
+}

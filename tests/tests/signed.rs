@@ -273,7 +273,7 @@ fn random_signature_sections_never_panic() {
             let i = s + (x as usize % SIG_SECTION_LEN);
             b[i] = (x >> 32) as u8;
         }
-        let cut = if x % 7 == 0 {
+        let cut = if x.is_multiple_of(7) {
             b.len() - (x >> 40) as usize % 50
         } else {
             b.len()

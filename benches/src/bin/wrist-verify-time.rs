@@ -52,7 +52,7 @@ fn main() {
     println!("|---|---|---|---|---|---|");
     for p in &paths {
         let raw = std::fs::read(p).unwrap_or_else(|e| panic!("{p}: {e}"));
-        let signed = match framing(&AlignedBytes::from_slice(&raw).as_slice()[..]) {
+        let signed = match framing(&raw) {
             Ok(f) if f.signature.is_some() => raw,
             _ => sign_blob(&raw, &key).unwrap_or_else(|e| panic!("{p}: {e}")),
         };
