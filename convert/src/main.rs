@@ -74,7 +74,7 @@ enum Cmd {
         #[arg(long)]
         sign: Option<PathBuf>,
     },
-    /// Make an Ed25519 key pair for signing blobs: <OUT>.key (secret, mode 0600) and <OUT>.pub
+    /// Make an Ed25519 key pair for signing blobs: OUT.key (secret, mode 0600) and OUT.pub
     /// (the public key a firmware embeds).
     Keygen {
         /// Path prefix of the two files.
