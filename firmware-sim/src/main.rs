@@ -412,6 +412,9 @@ fn run(a: RunArgs) -> Result<()> {
 }
 
 fn soak(a: SoakArgs) -> Result<()> {
+    if a.episodes == 0 {
+        bail!("--episodes must be at least 1");
+    }
     let path = match &a.blob {
         Some(p) => p.clone(),
         None => default_blob(Size::Small, 10)?,

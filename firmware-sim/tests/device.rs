@@ -46,13 +46,14 @@ fn policy_loop_allocates_nothing_and_counts_misses() {
     assert_eq!(s.heap_allocations_during_control, 0);
     assert_eq!(s.latencies.chunk_us.len(), 3);
     assert_eq!(s.latencies.denoise_step_us.len(), 3 * 4);
-    // first chunk encodes one frame (the queue holds copies), later ones two
-    assert_eq!(s.latencies.encoder_us.len(), 1 + 2 + 2);
+    // the first chunk encodes one frame (the queue holds copies); the steps before the later
+    // chunks (7, 15) encode their frame ahead, so those chunks encode one each
+    assert_eq!(s.latencies.encoder_us.len(), 1 + (1 + 1) + (1 + 1));
     assert_eq!(s.deadline_misses, 0);
-    // a 1 ms deadline: every chunk step misses (an encoder run alone takes far longer), and the
-    // steps that only pop an action do not
+    // a 1 ms deadline: every chunk step and every look-ahead step misses (an encoder run alone
+    // takes far longer), and the steps that only pop an action do not
     let s2 = device::run(Driver::Policy(&mut p), &cfg(17, 1_000)).unwrap();
-    assert_eq!(s2.deadline_misses, 3);
+    assert_eq!(s2.deadline_misses, 3 + 2);
     // same seed, same episode
     assert_eq!(s.episodes[0].coverage, s2.episodes[0].coverage);
 }

@@ -51,11 +51,15 @@ fn pusht_full() {
     golden("pusht-full");
 }
 
-/// Feature caching (each frame encoded once) gives actions identical, bit for bit, to the
-/// re-encoding path (LeRobot's: every queued frame encoded for every chunk), on golden cases.
+/// Feature caching (each frame encoded once, frames the next chunk uses encoded in the call they
+/// arrive: look-ahead) gives actions identical, bit for bit, to the re-encoding path (LeRobot's:
+/// every queued frame encoded for every chunk), on golden cases. The encoder runs: with the
+/// cache, one per distinct frame a chunk uses, plus the look-ahead frames of the last
+/// n_obs_steps − 1 calls when the rollout ends just before a chunk (both rollouts do: 5 + 1 and
+/// 4 + 2); without it, n_obs_steps per chunk.
 #[test]
 fn feature_cache_equals_reencoding() {
-    for (case, cached, reencoded) in [("pusht-small", 5, 6), ("obs3-h32-k3", 4, 6)] {
+    for (case, cached, reencoded) in [("pusht-small", 5 + 1, 6), ("obs3-h32-k3", 4 + 2, 6)] {
         let c = materialize(case).unwrap();
         let (e1, b, on) = run_golden_with(&c.model_dir(), &c.io_path(), true).unwrap();
         let (_, _, off) = run_golden_with(&c.model_dir(), &c.io_path(), false).unwrap();
