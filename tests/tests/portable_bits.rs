@@ -29,7 +29,10 @@ fn digest(v: &[&[f32]]) -> String {
 
 #[test]
 fn portable_path_bits_match_the_recorded_x86_64_digests() {
-    assert!(set_path(KernelPath::Portable), "the portable path always exists");
+    assert!(
+        set_path(KernelPath::Portable),
+        "the portable path always exists"
+    );
     let mut got = BTreeMap::new();
     for case in SMALL_GOLDEN_CASES {
         let c = materialize(case).expect("fixture rebuilds");
@@ -56,5 +59,8 @@ fn portable_path_bits_match_the_recorded_x86_64_digests() {
     for (case, d) in &got {
         println!("{case}: {d}");
     }
-    assert_eq!(got, want, "portable-path bits differ from the x86_64 record");
+    assert_eq!(
+        got, want,
+        "portable-path bits differ from the x86_64 record"
+    );
 }
