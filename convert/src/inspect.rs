@@ -149,26 +149,24 @@ fn fmt_int(n: u64) -> String {
 
 /// Who signed a blob, and whether the signature verifies with the signer's own key (which
 /// says the bytes are the ones that key signed; whether to trust the key is the loader's
-/// question: `wrist inspect --trust`, `Policy::new_trusted`).
-pub fn signature_line(bytes: &[u8]) -> String {
-    match wrist_runtime::blob::framing(bytes) {
-        Err(e) => format!("signature   unreadable: {e}"),
-        Ok(fr) => match fr.signature {
-            None => "signature   none (unsigned: loaders that require a trusted signer refuse it)"
-                .to_string(),
-            Some(sec) => {
-                let ok = wrist_runtime::signature::verify(&bytes[..fr.signed_len], &sec);
-                format!(
-                    "signature   Ed25519 over SHA-512 by key {} (id {:016x}): {}",
-                    crate::sign::hex(&sec.signer),
-                    wrist_runtime::signature::key_id(&sec.signer),
-                    match ok {
-                        Ok(()) => "verifies".to_string(),
-                        Err(e) => format!("DOES NOT VERIFY ({e})"),
-                    }
-                )
-            }
-        },
+/// question: `wrist inspect --trust`, `Policy::new_trusted`). `bytes` are the bytes `blob` was
+/// parsed from.
+pub fn signature_line(blob: &Blob<'_>, bytes: &[u8]) -> String {
+    match blob.signature() {
+        None => "signature   none (unsigned: loaders that require a trusted signer refuse it)"
+            .to_string(),
+        Some(sec) => {
+            let ok = wrist_runtime::signature::verify(&bytes[..blob.total_len()], sec);
+            format!(
+                "signature   Ed25519 over SHA-512 by key {} (id {:016x}): {}",
+                crate::sign::hex(&sec.signer),
+                wrist_runtime::signature::key_id(&sec.signer),
+                match ok {
+                    Ok(()) => "verifies".to_string(),
+                    Err(e) => format!("DOES NOT VERIFY ({e})"),
+                }
+            )
+        }
     }
 }
 

@@ -276,7 +276,7 @@ fn main() -> Result<()> {
             let b =
                 Blob::parse(bytes.as_slice()).map_err(|e| anyhow!("{}: {e}", blob.display()))?;
             print!("{}", inspect::report(&b));
-            println!("{}", inspect::signature_line(bytes.as_slice()));
+            println!("{}", inspect::signature_line(&b, bytes.as_slice()));
             if !trust.is_empty() {
                 let keys = trust
                     .iter()

@@ -16,7 +16,7 @@ use crate::aligned::AlignedBytes;
 use ed25519_compact::{KeyPair, Seed};
 use std::path::Path;
 use thiserror::Error;
-use wrist_runtime::blob::{self, Blob};
+use wrist_runtime::blob::Blob;
 use wrist_runtime::signature::{
     self, PublicKey, SignatureSection, HASH_ALG_SHA512, PUBLIC_KEY_FILE_LEN, PUBLIC_KEY_FILE_MAGIC,
     SIG_ALG_ED25519,
@@ -254,8 +254,8 @@ pub fn write_key_pair(k: &SigningKey, prefix: &Path) -> Result<(String, String),
 /// drops a signature section it may already carry, and appends a new one.
 pub fn sign_blob(bytes: &[u8], key: &SigningKey) -> Result<Vec<u8>, KeyError> {
     let a = AlignedBytes::from_slice(bytes);
-    Blob::parse(a.as_slice()).map_err(KeyError::NotABlob)?;
-    let signed = blob::signed_part(a.as_slice()).map_err(KeyError::NotABlob)?;
+    let parsed = Blob::parse(a.as_slice()).map_err(KeyError::NotABlob)?;
+    let signed = &a.as_slice()[..parsed.total_len()];
     let mut out = Vec::with_capacity(signed.len() + signature::SIG_SECTION_LEN);
     out.extend_from_slice(signed);
     out.extend_from_slice(&key.sign_section(signed).to_bytes());

@@ -20,6 +20,7 @@
 use crate::device::{self, pcts, Driver, LoopConfig, Pcts, Summary};
 use serde::Serialize;
 use sha2::{Digest, Sha256};
+use wrist_convert::sign::hex;
 use wrist_runtime::Policy;
 
 /// Bytes of guard on each side of the arena.
@@ -126,10 +127,6 @@ pub fn rss_bytes() -> u64 {
             l.split_whitespace().nth(1)?.parse::<u64>().ok()
         })
         .map_or(0, |kb| kb * 1024)
-}
-
-fn hex(b: &[u8]) -> String {
-    b.iter().map(|x| format!("{x:02x}")).collect()
 }
 
 fn absorb(h: &mut Sha256, s: &Summary) {

@@ -11,7 +11,7 @@
 
 use std::hint::black_box;
 use std::time::Instant;
-use wrist_runtime::kernels::{conv1d, set_path, Path};
+use wrist_runtime::kernels::conv1d;
 use wrist_runtime::layout::conv1d_scratch;
 use wrist_runtime::weights::{pack, packed_len, Weights};
 
@@ -23,15 +23,7 @@ fn main() {
             runs = args.next().and_then(|v| v.parse().ok()).expect("--runs N");
         }
     }
-    if let Ok(p) = std::env::var("WRIST_KERNEL_PATH") {
-        let path = match p.as_str() {
-            "portable" => Path::Portable,
-            "avx2" => Path::Avx2,
-            "avx512" => Path::Avx512,
-            other => panic!("unknown WRIST_KERNEL_PATH {other}"),
-        };
-        assert!(set_path(path), "this machine lacks the {p} path");
-    }
+    wrist_benches::kernel_path_from_env();
     println!(
         "kernel path {:?}; Conv1d k 5 s 1 p 2, single thread, median of {runs}",
         wrist_runtime::kernels::path()

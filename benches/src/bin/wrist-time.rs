@@ -38,7 +38,7 @@ use std::hint::black_box;
 use std::time::Instant;
 use wrist_convert::AlignedBytes;
 use wrist_runtime::blob::{Blob, DType};
-use wrist_runtime::kernels::{path, set_path, Path};
+use wrist_runtime::kernels::path;
 use wrist_runtime::platform::Clock;
 use wrist_runtime::{Observation, Policy};
 
@@ -262,21 +262,7 @@ fn main() {
             std::process::exit(2);
         }
     };
-    if let Ok(want) = std::env::var("WRIST_KERNEL_PATH") {
-        let p = match want.as_str() {
-            "portable" => Path::Portable,
-            "avx2" => Path::Avx2,
-            "avx512" => Path::Avx512,
-            other => {
-                eprintln!("WRIST_KERNEL_PATH={other}: expected portable, avx2 or avx512");
-                std::process::exit(2);
-            }
-        };
-        if !set_path(p) {
-            eprintln!("this machine lacks the {p:?} kernel path");
-            std::process::exit(2);
-        }
-    }
+    wrist_benches::kernel_path_from_env();
     let blob = AlignedBytes::read(std::path::Path::new(&a.blob)).unwrap_or_else(|e| {
         eprintln!("reading {}: {e}", a.blob);
         std::process::exit(1)
