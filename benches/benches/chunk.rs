@@ -93,16 +93,8 @@ fn bench_blob(c: &mut Criterion, name: &str, dims: &[usize], blob: &AlignedBytes
 }
 
 fn benches(c: &mut Criterion) {
-    use wrist_runtime::kernels::{path, set_path, Path};
-    if let Ok(p) = std::env::var("WRIST_KERNEL_PATH") {
-        let want = match p.as_str() {
-            "portable" => Path::Portable,
-            "avx2" => Path::Avx2,
-            "avx512" => Path::Avx512,
-            other => panic!("WRIST_KERNEL_PATH={other}: expected portable, avx2 or avx512"),
-        };
-        assert!(set_path(want), "this machine lacks the {want:?} path");
-    }
+    use wrist_runtime::kernels::path;
+    wrist_benches::kernel_path_from_env();
     println!("kernel path: {:?}", path());
     bench_config(c, "small_64_128_256", &[64, 128, 256]);
     if std::env::var_os("WRIST_BENCH_SKIP_FULL").is_none() {

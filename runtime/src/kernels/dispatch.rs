@@ -1,9 +1,11 @@
 //! The choice of instruction set and the one place each kernel is dispatched on it: AVX-512
-//! (`x86_avx512`), AVX2+FMA+F16C (`x86_avx2`) or portable code. [`path`] picks one at compile
+//! (`x86_avx512`), AVX2+FMA+F16C (`x86_avx2`), NEON (`aarch64_neon`) or portable code. [`path`] picks one at compile
 //! time from the enabled target features, or (with the `std` feature) by runtime detection,
 //! cached; tests and benches force one with [`set_path`].
 #![forbid(unsafe_code)]
 
+#[cfg(all(target_arch = "aarch64", target_feature = "neon"))]
+use super::aarch64_neon;
 use super::gemm::{conv_any, Call, Geom};
 use super::padded::PGeom;
 use super::simd::Portable;
@@ -23,6 +25,8 @@ pub enum Path {
     Avx2 = 2,
     /// AVX-512F.
     Avx512 = 3,
+    /// aarch64 NEON (Advanced SIMD).
+    Neon = 4,
 }
 
 impl Path {
@@ -34,6 +38,8 @@ impl Path {
             Path::Avx2 => x86_avx2::Avx2::new().is_some(),
             #[cfg(all(target_arch = "x86_64", any(test, wrist_avx512)))]
             Path::Avx512 => x86_avx512::Avx512::new().is_some(),
+            #[cfg(all(target_arch = "aarch64", target_feature = "neon"))]
+            Path::Neon => aarch64_neon::Neon::new().is_some(),
             #[allow(unreachable_patterns)]
             _ => false,
         }
@@ -43,6 +49,8 @@ impl Path {
             Path::Avx512
         } else if Path::Avx2.available() {
             Path::Avx2
+        } else if Path::Neon.available() {
+            Path::Neon
         } else {
             Path::Portable
         }
@@ -62,6 +70,7 @@ pub fn path() -> Path {
             1 => Path::Portable,
             2 => Path::Avx2,
             3 => Path::Avx512,
+            4 => Path::Neon,
             _ => {
                 let p = Path::best();
                 PATH.store(p as u8, Relaxed);
@@ -107,6 +116,12 @@ pub fn run_unprobed(c: &Call<'_>, y: &mut [f32]) {
                 return t.conv(c, y);
             }
         }
+        #[cfg(all(target_arch = "aarch64", target_feature = "neon"))]
+        Path::Neon => {
+            if let Some(t) = aarch64_neon::Neon::new() {
+                return t.conv(c, y);
+            }
+        }
         _ => {}
     }
     conv_any::<Portable, 4>(Portable, c, y)
@@ -148,6 +163,12 @@ pub fn run_padded(xp: &[f32], g: &PGeom, wt: &Weights<'_>, b: Option<&[f32]>, y:
         #[cfg(all(target_arch = "x86_64", any(test, wrist_avx2)))]
         Path::Avx2 => {
             if let Some(t) = x86_avx2::Avx2::new() {
+                return t.conv_padded(xp, g, wt, b, y);
+            }
+        }
+        #[cfg(all(target_arch = "aarch64", target_feature = "neon"))]
+        Path::Neon => {
+            if let Some(t) = aarch64_neon::Neon::new() {
                 return t.conv_padded(xp, g, wt, b, y);
             }
         }
@@ -224,4 +245,27 @@ pub fn group_norm(
         _ => {}
     }
     norm::group_norm_portable(x, channels, groups, gamma, beta, eps)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Each architecture's own path is found where the architecture guarantees it, so the kernel
+    /// tests (which skip paths a host lacks) cannot skip it silently.
+    #[test]
+    fn the_architecture_path_is_available_where_guaranteed() {
+        assert!(Path::Portable.available());
+        #[cfg(target_arch = "aarch64")]
+        {
+            assert!(
+                Path::Neon.available(),
+                "NEON is in aarch64's base architecture"
+            );
+            assert!(!Path::Avx2.available() && !Path::Avx512.available());
+            assert_eq!(Path::best(), Path::Neon);
+        }
+        #[cfg(target_arch = "x86_64")]
+        assert!(!Path::Neon.available());
+    }
 }

@@ -8,11 +8,11 @@
 //! micro-kernel ([`gemm`]), which is also what the padded kernel uses off AVX-512; GroupNorm, Mish and the softmax
 //! exponential are branch-free loops over 16-lane chunks. Everything is written against the
 //! vector abstraction of [`simd`]; [`dispatch`] picks the instruction set (AVX-512 in
-//! `x86_avx512`, AVX2+FMA+F16C in `x86_avx2`, or portable code) and is the one place each
-//! kernel is dispatched on it. Only the two x86 modules contain `unsafe`.
+//! `x86_avx512`, AVX2+FMA+F16C in `x86_avx2`, NEON in `aarch64_neon`, or portable code) and is
+//! the one place each kernel is dispatched on it. Only those three modules contain `unsafe`.
 //!
 //! Floors, bottom up: `simd`; `gemm`, `padded`, `act`, `norm`, `pool`, `probe`; the x86
-//! instantiations; `dispatch`; the entry points `conv2d`, `conv1d`, `linear`.
+//! and aarch64 instantiations; `dispatch`; the entry points `conv2d`, `conv1d`, `linear`.
 #![deny(unsafe_code)]
 
 pub mod act;
@@ -32,6 +32,9 @@ pub mod simd;
 mod x86_avx2;
 #[cfg(all(target_arch = "x86_64", any(test, wrist_avx512)))]
 mod x86_avx512;
+// NEON is in aarch64's base architecture (every aarch64 target but the soft-float one).
+#[cfg(all(target_arch = "aarch64", target_feature = "neon"))]
+mod aarch64_neon;
 
 pub use act::{mish, relu_inplace};
 pub use conv1d::{conv1d, conv_transpose1d_k4s2p1};
@@ -111,7 +114,7 @@ pub(crate) mod testutil {
         ];
         for (tn, wv, wl) in variants {
             let mut portable: Option<Vec<f32>> = None;
-            for p in [Path::Portable, Path::Avx2, Path::Avx512] {
+            for p in [Path::Portable, Path::Avx2, Path::Avx512, Path::Neon] {
                 if !set_path(p) {
                     std::println!("{what} {tn}: skipping {p:?} (not on this host)");
                     continue;
@@ -138,7 +141,7 @@ pub(crate) mod testutil {
             }
         }
         // back to the best path
-        for p in [Path::Avx512, Path::Avx2, Path::Portable] {
+        for p in [Path::Avx512, Path::Avx2, Path::Neon, Path::Portable] {
             if set_path(p) {
                 break;
             }
