@@ -3,7 +3,9 @@
 # Debian-unstable root made with debootstrap, holding rustc/cargo (Debian's), the aarch64
 # standard library for that rustc, the aarch64 cross linker, qemu-user (aarch64 Linux binaries
 # on this x86_64 host), rust-src (core for bare-metal targets) and qemu-system-arm (Cortex-M
-# boards). Idempotent: a finished root is reused (marker file); a half-made one is completed.
+# boards), and binutils-arm-none-eabi (the Cortex-M image's linker and size). Idempotent: a
+# finished root is reused (marker file) and gets packages added to the list since; a half-made
+# one is completed.
 #
 #   bash tests/arm/setup.sh            # root in $WRIST_ARM_ROOT (default ~/.cache/wrist-arm/sid)
 #
@@ -12,11 +14,26 @@
 set -euo pipefail
 root=${WRIST_ARM_ROOT:-$HOME/.cache/wrist-arm/sid}
 mirror=${WRIST_ARM_MIRROR:-http://deb.debian.org/debian}
-packages="rustc cargo libstd-rust-dev:arm64 gcc-aarch64-linux-gnu libc6-dev-arm64-cross qemu-user rust-src qemu-system-arm ca-certificates"
+packages="rustc cargo libstd-rust-dev:arm64 gcc-aarch64-linux-gnu libc6-dev-arm64-cross qemu-user rust-src qemu-system-arm ca-certificates binutils-arm-none-eabi"
 
 die() { echo "arm setup: $*" >&2; exit 1; }
 [ "$(id -u)" = 0 ] || die "needs root (debootstrap and chroot)"
+missing() { # the packages of $packages not installed in the root
+  for p in $packages; do
+    chroot "$root" dpkg-query -W -f='${Status}\n' "$p" 2>/dev/null | grep -q '^install ok installed$' || echo "$p"
+  done
+}
 if [ -f "$root/.wrist-ready" ]; then
+  # a root made before a package joined the list gets the new ones
+  new=$(missing | tr '\n' ' ')
+  if [ -n "${new// /}" ]; then
+    echo "arm setup: $root is ready but lacks: $new; installing them"
+    chroot "$root" env DEBIAN_FRONTEND=noninteractive apt-get -q -o Acquire::Check-Valid-Until=false update >/dev/null \
+      || die "apt-get update failed inside $root"
+    # shellcheck disable=SC2086
+    chroot "$root" env DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends $new >"$root.apt.log" 2>&1 \
+      || die "package installation failed; see $root.apt.log"
+  fi
   echo "arm setup: $root is ready ($(chroot "$root" rustc --version))"
   exit 0
 fi

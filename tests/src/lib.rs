@@ -247,6 +247,52 @@ pub fn tiny_checkpoint() -> Result<(tempfile::TempDir, Vec<u8>)> {
     Ok((tmp, c.blob))
 }
 
+/// The firmware images' fixed inputs (firmware-sim/image and firmware-sim/cortex-m), run through
+/// the host runtime on the kernel path those images take: the portable one (they are built
+/// without target features or `std`; the AVX paths fuse multiply-adds and sum in other orders, so
+/// they agree only to rounding). For step s = 0..=n_action_steps, frame byte i is
+/// `(i·31 + s·17) mod 251`, state[j] = 100 + 10·s + j, and the chunk's initial noise element k is
+/// `libm::sinf(0.37·k as f32)`. One line per step, as the images print them:
+/// `action <s> <f32 bits as 8 hex digits>...`.
+pub fn firmware_actions(blob: &[u8]) -> Vec<String> {
+    use wrist_runtime::kernels::{set_path, Path};
+    use wrist_runtime::{Observation, Policy};
+    assert!(set_path(Path::Portable));
+    let a = AlignedBytes::from_slice(blob);
+    let mut arena = AlignedBytes::zeroed(Policy::arena_bytes(a.as_slice()).unwrap());
+    let mut p = Policy::new(a.as_slice(), arena.as_mut_slice()).unwrap();
+    let cfg = p.config().clone();
+    let noise: Vec<f32> = (0..cfg.chunk_len())
+        .map(|k| libm::sinf(0.37 * k as f32))
+        .collect();
+    let mut out = Vec::new();
+    let mut act = vec![0.0f32; cfg.action_dim as usize];
+    p.reset();
+    for s in 0..=cfg.n_action_steps as usize {
+        let frame: Vec<u8> = (0..cfg.image.frame_bytes())
+            .map(|i| ((i * 31 + s * 17) % 251) as u8)
+            .collect();
+        let state: Vec<f32> = (0..cfg.state_dim as usize)
+            .map(|j| 100.0 + 10.0 * s as f32 + j as f32)
+            .collect();
+        p.select_action(
+            &Observation {
+                image: &frame,
+                state: &state,
+            },
+            Some(&noise),
+            &mut act,
+        )
+        .unwrap();
+        let mut line = format!("action {s}");
+        for v in &act {
+            line += &format!(" {:08x}", v.to_bits());
+        }
+        out.push(line);
+    }
+    out
+}
+
 /// The test signing key (a fixed seed: committed, so NEVER trust it on a real device). The
 /// firmware image's `trusted.pub` is its public key.
 pub fn test_signing_key() -> wrist_convert::sign::SigningKey {

@@ -7,8 +7,6 @@
 use std::io::Write;
 use std::path::Path;
 use std::process::{Command, Stdio};
-use wrist_convert::AlignedBytes;
-use wrist_runtime::{Observation, Policy};
 
 fn build_image() -> std::path::PathBuf {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../firmware-sim/image");
@@ -22,47 +20,6 @@ fn build_image() -> std::path::PathBuf {
     let st = cmd.status().expect("cargo runs");
     assert!(st.success(), "building the firmware image failed");
     dir.join("target/x86_64-unknown-linux-gnu/release/wrist-firmware-image")
-}
-
-/// The image's fixed inputs, run through the host runtime, on the kernel path the image takes
-/// (it is built without target features or `std`, so its kernels are the portable ones; the
-/// AVX paths fuse multiply-adds and sum in other orders, so they agree only to rounding).
-fn host_actions(blob: &[u8]) -> Vec<String> {
-    use wrist_runtime::kernels::{set_path, Path};
-    assert!(set_path(Path::Portable));
-    let a = AlignedBytes::from_slice(blob);
-    let mut arena = AlignedBytes::zeroed(Policy::arena_bytes(a.as_slice()).unwrap());
-    let mut p = Policy::new(a.as_slice(), arena.as_mut_slice()).unwrap();
-    let cfg = p.config().clone();
-    let noise: Vec<f32> = (0..cfg.chunk_len())
-        .map(|k| libm::sinf(0.37 * k as f32))
-        .collect();
-    let mut out = Vec::new();
-    let mut act = vec![0.0f32; cfg.action_dim as usize];
-    p.reset();
-    for s in 0..=cfg.n_action_steps as usize {
-        let frame: Vec<u8> = (0..cfg.image.frame_bytes())
-            .map(|i| ((i * 31 + s * 17) % 251) as u8)
-            .collect();
-        let state: Vec<f32> = (0..cfg.state_dim as usize)
-            .map(|j| 100.0 + 10.0 * s as f32 + j as f32)
-            .collect();
-        p.select_action(
-            &Observation {
-                image: &frame,
-                state: &state,
-            },
-            Some(&noise),
-            &mut act,
-        )
-        .unwrap();
-        let mut line = format!("action {s}");
-        for v in &act {
-            line += &format!(" {:08x}", v.to_bits());
-        }
-        out.push(line);
-    }
-    out
 }
 
 fn run_image(exe: &Path, blob: &[u8]) -> (std::process::ExitStatus, String) {
@@ -144,7 +101,11 @@ fn firmware_image_matches_host_runtime() {
         .filter(|l| l.starts_with("action "))
         .map(str::to_string)
         .collect();
-    assert_eq!(got, host_actions(&blob), "bit-exact actions");
+    assert_eq!(
+        got,
+        wrist_tests::firmware_actions(&blob),
+        "bit-exact actions"
+    );
     let hw = text
         .lines()
         .find_map(|l| l.strip_prefix("stack high-water "))
