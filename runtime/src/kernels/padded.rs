@@ -26,11 +26,11 @@
 //!   conv.
 //!
 //! `P` is picked per call from a short menu (the fewest computed positions), each tile keeps
-//! `NP`·`P` ≤ 24 accumulators of 16 lanes. Only the AVX-512 path instantiates the tiles (32
-//! vector registers; `x86_avx512.rs`, raw-pointer loads after one bounds check per tile); AVX2
-//! and the portable path run [`super::gemm`]'s kernel on the same padded buffer (a valid
-//! convolution, so it never takes its edge path). Like every kernel here, the work is a
-//! function of the shapes only.
+//! `NP`·`P` ≤ 24 accumulators of 16 lanes. The AVX-512 (`x86_avx512.rs`), AVX2 (`x86_avx2.rs`)
+//! and NEON (`aarch64_neon.rs`) paths instantiate the tiles that fit their registers (raw-pointer
+//! loads after one bounds check per tile); the portable path runs [`super::gemm`]'s kernel on the
+//! same padded buffer (a valid convolution, so it never takes its edge path). Like every kernel
+//! here, the work is a function of the shapes only.
 #![forbid(unsafe_code)]
 
 use super::gemm::Out;
@@ -181,7 +181,7 @@ fn fit(menu: &[usize], n: usize) -> usize {
         .unwrap_or(menu[menu.len() - 1])
 }
 
-/// The tiles of an instruction set that has them (AVX-512, AVX2): one tile computes positions
+/// The tiles of an instruction set that has them (AVX-512, AVX2, NEON): one tile computes positions
 /// j0..j0+P of `line` (and of the R − 1 output rows below it: R > 1 only for a row line) for
 /// panels p..p+NP, accumulating over (ci, tap), then calls [`Ctx::finish`]. Each instruction
 /// set names the tiles that fit its registers: the run lengths per panel count, the most
