@@ -75,7 +75,9 @@ echo "cortex-m: root: building the defmt decoder (tests/arm/defmt-lines)"
 in_root "cd /work/wrist/tests/arm/defmt-lines && cargo build --release -q"
 
 echo "cortex-m: refusal: the image with the unsigned blob"
+t_u=$(now)
 build_image target/cortex-m/unsigned.blob
+echo "cortex-m: built in $(secs "$t_u" "$(now)") s (the first build also builds core and the dependencies)"
 rc=0; boot unsigned || rc=$?
 sed 's/^/  | /' "$out/unsigned.txt"
 [ "$rc" = 1 ] || die "unsigned blob: QEMU exited $rc, want 1"
