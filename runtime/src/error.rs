@@ -106,6 +106,9 @@ pub enum Error {
         /// Index of the first non-finite element.
         index: u32,
     },
+    /// `advance_chunk` was called with no chunk in progress (none begun, or the one begun was
+    /// replaced by a synchronous chunk of `select_action`).
+    NoChunkInProgress,
     /// The caller requires a signed blob and this one has no signature section.
     Unsigned,
     /// The blob is signed, by a key the caller does not trust.
@@ -183,6 +186,10 @@ impl fmt::Display for Error {
             Error::NonFiniteInput { what, index } => {
                 write!(f, "{what}: element {index} is NaN or infinite")
             }
+            Error::NoChunkInProgress => write!(
+                f,
+                "no chunk in progress: call begin_chunk first (a synchronous select_action chunk replaces one in progress)"
+            ),
             Error::Unsigned => write!(
                 f,
                 "blob is not signed, and this loader accepts only blobs signed by a trusted key (`wrist sign`)"
@@ -262,6 +269,7 @@ impl defmt::Format for Error {
             Error::NonFiniteInput { what, index } => {
                 defmt::write!(f, "NonFiniteInput({=str}, {=u32})", what, index)
             }
+            Error::NoChunkInProgress => defmt::write!(f, "NoChunkInProgress"),
             Error::Unsigned => defmt::write!(f, "Unsigned"),
             Error::UntrustedSigner { key_id } => {
                 defmt::write!(f, "UntrustedSigner({=u64:x})", key_id)

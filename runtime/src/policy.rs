@@ -56,6 +56,23 @@ fn elapsed(c: &impl Clock, t0: u64) -> u32 {
     c.now_us().saturating_sub(t0).min(u32::MAX as u64) as u32
 }
 
+/// How far a chunk computed piecewise has come ([`Policy::begin_chunk`],
+/// [`Policy::advance_chunk`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ChunkProgress {
+    /// DDIM steps run so far.
+    pub steps_done: usize,
+    /// DDIM steps of the blob's schedule.
+    pub steps_total: usize,
+}
+
+impl ChunkProgress {
+    /// Whether every step has run (the chunk is in [`Policy::last_chunk`]).
+    pub fn is_ready(&self) -> bool {
+        self.steps_done == self.steps_total
+    }
+}
+
 /// The encoder prefix for the checkpoint's key layout.
 pub fn encoder_prefix(cfg: &ModelConfig) -> &'static str {
     if cfg.encoder.separate_per_camera {
@@ -89,6 +106,9 @@ pub struct Policy<'a> {
     rng: NoiseRng,
     next_frame: u32,
     cache_features: bool,
+    /// The chunk in progress: DDIM steps already applied to the chunk region (conditioned on
+    /// the cond region), `None` when there is none.
+    job: Option<usize>,
 }
 
 /// Disjoint views of the f32 region.
@@ -187,6 +207,7 @@ impl<'a> Policy<'a> {
             rng: NoiseRng::new(0),
             next_frame: 0,
             cache_features: true,
+            job: None,
         })
     }
 
@@ -404,14 +425,41 @@ impl<'a> Policy<'a> {
         }
     }
 
-    /// Runs the DDIM loop from the noise region into the chunk region.
+    /// Runs the DDIM loop from the noise region into the chunk region, in one go.
     fn denoise<C: Clock>(&mut self, clock: &C, info: &mut StepInfo) {
+        self.start_job();
+        self.run_steps(usize::MAX, clock, info);
+        self.job = None;
+    }
+
+    /// Loads the noise region into the chunk region: a chunk in progress with no step done.
+    fn start_job(&mut self) {
+        let n = self.header.model.chunk_len();
+        let r = regions(self.mem, &self.plan);
+        r.chunk[..n].copy_from_slice(&r.noise[..n]);
+        self.job = Some(0);
+    }
+
+    /// Runs up to `max_steps` more DDIM steps of the chunk in progress (each: one UNet call
+    /// into the model-output region, one DDIM update of the chunk region). Only the chunk and
+    /// cond regions carry the job from one call to the next: the UNet's activations live in
+    /// the work region only inside one step, so anything may use the work region in between
+    /// (encoding new frames, say). Returns the progress.
+    fn run_steps<C: Clock>(
+        &mut self,
+        max_steps: usize,
+        clock: &C,
+        info: &mut StepInfo,
+    ) -> ChunkProgress {
         let cfg = &self.header.model;
         let n = cfg.chunk_len();
         let g = cfg.global_cond_dim();
+        let total = self.header.schedule.steps.len();
+        let done = self.job.unwrap_or(total);
+        let end = done.saturating_add(max_steps).min(total);
         let r = regions(self.mem, &self.plan);
-        r.chunk[..n].copy_from_slice(&r.noise[..n]);
-        for (i, st) in self.header.schedule.steps.iter().enumerate() {
+        for i in done..end {
+            let st = &self.header.schedule.steps[i];
             let t0 = clock.now_us();
             self.unet.forward(
                 cfg,
@@ -432,20 +480,25 @@ impl<'a> Policy<'a> {
             // capacity: steps ≤ MAX_DDIM_STEPS
             let _ = info.step_us.push(elapsed(clock, t0));
         }
+        self.job = Some(end);
+        ChunkProgress {
+            steps_done: end,
+            steps_total: total,
+        }
     }
 
-    /// LeRobot `predict_action_chunk` on empty queues: encodes `window` (n_obs_steps
-    /// observations, oldest first), denoises from `noise` and writes the normalised chunk
-    /// (horizon × action_dim) into `chunk`. The queues are not touched.
-    pub fn predict_chunk(
-        &mut self,
-        window: &[Observation<'_>],
-        noise: &[f32],
-        chunk: &mut [f32],
-    ) -> Result<(), Error> {
+    /// Starts a chunk on `window` (n_obs_steps observations, oldest first) from `noise`, to be
+    /// denoised piecewise by [`Policy::advance_chunk`]: the window's frames are encoded now
+    /// (one encoder pass each) and its global_cond built; no DDIM step runs yet. The queues
+    /// are not touched. Between `advance_chunk` calls anything else may run —
+    /// [`encode_frame`](Policy::encode_frame), another policy on another arena — except what
+    /// replaces the chunk in progress: `begin_chunk`, [`predict_chunk`](Policy::predict_chunk)
+    /// and a `select_action` call that computes a chunk. Stepping a chunk to the end in any
+    /// number of calls gives the bits of [`predict_chunk`](Policy::predict_chunk) on the same
+    /// inputs.
+    pub fn begin_chunk(&mut self, window: &[Observation<'_>], noise: &[f32]) -> Result<(), Error> {
         let cfg = &self.header.model;
         let (s, f) = (cfg.state_dim as usize, cfg.feature_dim());
-        let chunk_len = cfg.chunk_len();
         check_len("observation window", cfg.n_obs_steps as usize, window.len())?;
         for o in window {
             check_len("image", self.plan.frame_len, o.image.len())?;
@@ -454,7 +507,6 @@ impl<'a> Policy<'a> {
         }
         check_len("noise", cfg.chunk_len(), noise.len())?;
         check_finite("noise", noise)?;
-        check_len("chunk output", cfg.chunk_len(), chunk.len())?;
         let r = regions(self.mem, &self.plan);
         for (i, o) in window.iter().enumerate() {
             let base = i * (s + f);
@@ -473,7 +525,45 @@ impl<'a> Policy<'a> {
             );
         }
         r.noise[..noise.len()].copy_from_slice(noise);
-        self.denoise(&NoClock, &mut StepInfo::default());
+        self.start_job();
+        Ok(())
+    }
+
+    /// Runs up to `max_steps` more DDIM steps (one UNet call each) of the chunk
+    /// [`begin_chunk`](Policy::begin_chunk) started; when the progress is ready the chunk
+    /// (normalised, horizon × action_dim) is in [`last_chunk`](Policy::last_chunk). Steps past
+    /// the end are not run, so a ready chunk stays as it is. `NoChunkInProgress` when none was
+    /// begun or a synchronous chunk replaced it.
+    pub fn advance_chunk(&mut self, max_steps: usize) -> Result<ChunkProgress, Error> {
+        if self.job.is_none() {
+            return Err(Error::NoChunkInProgress);
+        }
+        Ok(self.run_steps(max_steps, &NoClock, &mut StepInfo::default()))
+    }
+
+    /// The progress of the chunk begun with [`begin_chunk`](Policy::begin_chunk), `None` when
+    /// there is none.
+    pub fn chunk_progress(&self) -> Option<ChunkProgress> {
+        self.job.map(|d| ChunkProgress {
+            steps_done: d,
+            steps_total: self.header.schedule.steps.len(),
+        })
+    }
+
+    /// LeRobot `predict_action_chunk` on empty queues: encodes `window` (n_obs_steps
+    /// observations, oldest first), denoises from `noise` and writes the normalised chunk
+    /// (horizon × action_dim) into `chunk`. The queues are not touched.
+    pub fn predict_chunk(
+        &mut self,
+        window: &[Observation<'_>],
+        noise: &[f32],
+        chunk: &mut [f32],
+    ) -> Result<(), Error> {
+        let chunk_len = self.header.model.chunk_len();
+        check_len("chunk output", chunk_len, chunk.len())?;
+        self.begin_chunk(window, noise)?;
+        self.run_steps(usize::MAX, &NoClock, &mut StepInfo::default());
+        self.job = None;
         let r = regions(self.mem, &self.plan);
         chunk.copy_from_slice(&r.chunk[..chunk_len]);
         Ok(())

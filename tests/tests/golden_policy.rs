@@ -75,3 +75,77 @@ fn feature_cache_equals_reencoding() {
         );
     }
 }
+
+/// A chunk denoised piecewise (`begin_chunk`, then `advance_chunk` by 1, 2 or 3 DDIM steps per
+/// call, with an encoder pass on another frame and a UNet step on another sample between the
+/// calls: they use the same work region) has the bits of the uninterrupted chunk on the same
+/// window and noise — and that chunk is the golden rollout's first chunk, which matches LeRobot.
+#[test]
+fn resumable_chunk_equals_uninterrupted_chunk() {
+    use wrist_runtime::{Observation, Policy};
+    for case in ["pusht-small", "obs3-h32-k3"] {
+        let c = materialize(case).unwrap();
+        let (e, b, golden) = run_golden_with(&c.model_dir(), &c.io_path(), true).unwrap();
+        assert_within(case, &e, &b);
+        let inputs = wrist_convert::rollout::read_inputs(&c.io_path()).unwrap();
+        let conv = wrist_convert::convert_dir(
+            &c.model_dir(),
+            &wrist_convert::ConvertOptions {
+                ddim_steps: inputs.ddim_steps,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        let blob = wrist_convert::AlignedBytes::from_slice(&conv.blob);
+        let mut arena =
+            wrist_convert::AlignedBytes::zeroed(Policy::arena_bytes(blob.as_slice()).unwrap());
+        let mut p = Policy::new(blob.as_slice(), arena.as_mut_slice()).unwrap();
+        let cfg = p.config().clone();
+        let (fl, sd, n) = (cfg.image.frame_bytes(), inputs.state_dim, cfg.chunk_len());
+        let n_obs = cfg.n_obs_steps as usize;
+        // the first chunk's window: after a reset, n_obs copies of observation 0
+        let window: Vec<Observation<'_>> = (0..n_obs)
+            .map(|_| Observation {
+                image: &inputs.images[..fl],
+                state: &inputs.states[..sd],
+            })
+            .collect();
+        let noise = &inputs.noise[..n];
+        let mut whole = vec![0.0f32; n];
+        p.predict_chunk(&window, noise, &mut whole).unwrap();
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(
+            bits(&whole),
+            bits(&golden.chunk[..n]),
+            "{case}: first chunk"
+        );
+        let total = p.header().schedule.steps.len();
+        let other_frame = &inputs.images[fl..2 * fl];
+        let mut feat = vec![0.0f32; cfg.feature_dim()];
+        let mut scratch = vec![0.0f32; n];
+        for per_call in [1usize, 2, 3] {
+            p.begin_chunk(&window, noise).unwrap();
+            let mut calls = 0;
+            loop {
+                let pr = p.advance_chunk(per_call).unwrap();
+                calls += 1;
+                assert_eq!(pr.steps_done, (calls * per_call).min(total));
+                if pr.is_ready() {
+                    break;
+                }
+                // between calls: other work in the same work region
+                p.encode_frame(other_frame, &mut feat).unwrap();
+                p.unet_step(0, &whole, &mut scratch).unwrap();
+            }
+            assert_eq!(calls, total.div_ceil(per_call), "{case}: calls");
+            assert_eq!(
+                bits(p.last_chunk()),
+                bits(&whole),
+                "{case}: {per_call} per call"
+            );
+            // a ready chunk stays as it is
+            assert!(p.advance_chunk(5).unwrap().is_ready());
+            assert_eq!(bits(p.last_chunk()), bits(&whole));
+        }
+    }
+}

@@ -1,5 +1,6 @@
-//! Zero heap allocations during `select_action` and `predict_chunk`: a counting global
-//! allocator in this test binary (one test per binary, so no other thread allocates meanwhile).
+//! Zero heap allocations during `select_action`, `predict_chunk` and `begin_chunk` /
+//! `advance_chunk`: a counting global allocator in this test binary (one test per binary, so no
+//! other thread allocates meanwhile).
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
@@ -75,6 +76,9 @@ fn select_action_allocates_nothing() {
         },
     ];
     p.predict_chunk(&w, &noise, &mut chunk).unwrap();
+    // a chunk denoised piecewise
+    p.begin_chunk(&w, &noise).unwrap();
+    while !p.advance_chunk(1).unwrap().is_ready() {}
     p.reset();
     ARMED.store(false, Ordering::SeqCst);
     assert_eq!(chunks, 3);

@@ -696,3 +696,65 @@ fn look_ahead_encoding_leaves_chunk_calls_one_encoder_pass_and_changes_no_bit() 
         );
     }
 }
+
+#[test]
+fn resumable_chunk_api_errors_and_replacement() {
+    use wrist_runtime::ChunkProgress;
+    let a = AlignedBytes::from_slice(blob());
+    let need = Policy::arena_bytes(a.as_slice()).unwrap();
+    let mut arena = AlignedBytes::zeroed(need);
+    let mut p = Policy::new(a.as_slice(), arena.as_mut_slice()).unwrap();
+    let cfg = p.config().clone();
+    let total = p.header().schedule.steps.len();
+    let noise: Vec<f32> = (0..cfg.chunk_len())
+        .map(|i| (i as f32 * 0.4).sin())
+        .collect();
+    let f0 = frame(&cfg, 77);
+    let o = Observation {
+        image: &f0,
+        state: &[200.0, 210.0],
+    };
+    let w = vec![o; cfg.n_obs_steps as usize];
+    // nothing in progress
+    assert_eq!(p.chunk_progress(), None);
+    assert_eq!(p.advance_chunk(1), Err(Error::NoChunkInProgress));
+    // bad inputs are refused and start nothing
+    assert!(matches!(
+        p.begin_chunk(&w[..1], &noise),
+        Err(Error::InputSize { .. })
+    ));
+    let mut bad = noise.clone();
+    bad[3] = f32::NAN;
+    assert!(matches!(
+        p.begin_chunk(&w, &bad),
+        Err(Error::NonFiniteInput {
+            what: "noise",
+            index: 3
+        })
+    ));
+    assert_eq!(p.chunk_progress(), None);
+    p.begin_chunk(&w, &noise).unwrap();
+    assert_eq!(
+        p.chunk_progress(),
+        Some(ChunkProgress {
+            steps_done: 0,
+            steps_total: total
+        })
+    );
+    assert_eq!(p.advance_chunk(1).unwrap().steps_done, 1);
+    // a refused begin_chunk leaves the chunk in progress alone
+    assert!(p.begin_chunk(&w, &bad).is_err());
+    assert_eq!(p.chunk_progress().unwrap().steps_done, 1);
+    // a synchronous select_action chunk replaces it
+    let mut act = [0.0f32; 2];
+    let info = p.select_action(&o, Some(&noise), &mut act).unwrap();
+    assert!(info.chunk_computed);
+    assert_eq!(p.chunk_progress(), None);
+    assert_eq!(p.advance_chunk(1), Err(Error::NoChunkInProgress));
+    // and the chunk that select_action computed equals the piecewise one on its window
+    let sync = p.last_chunk().to_vec();
+    p.begin_chunk(&w, &noise).unwrap();
+    while !p.advance_chunk(1).unwrap().is_ready() {}
+    assert_eq!(p.last_chunk(), &sync[..]);
+    assert!(!Error::NoChunkInProgress.to_string().is_empty());
+}
