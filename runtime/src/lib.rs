@@ -47,4 +47,4 @@ pub mod unet;
 pub mod weights;
 
 pub use error::Error;
-pub use policy::{ChunkProgress, Observation, Policy, StepInfo};
+pub use policy::{Aggregate, ChunkAhead, ChunkProgress, Observation, Policy, Schedule, StepInfo};

@@ -40,7 +40,7 @@ pub struct Observation<'b> {
 /// [`Policy::select_action_timed`]; all zero with [`select_action`](Policy::select_action)).
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub struct StepInfo {
-    /// Whether a new chunk was denoised in this call.
+    /// Whether a new chunk was finished in this call (and its actions queued).
     pub chunk_computed: bool,
     /// Frames run through the encoder in this call.
     pub frames_encoded: u32,
@@ -48,7 +48,8 @@ pub struct StepInfo {
     pub encode_us: heapless::Vec<u32, MAX_OBS_STEPS>,
     /// Microseconds of each denoising step (UNet call + DDIM update) of this call.
     pub step_us: heapless::Vec<u32, MAX_DDIM_STEPS>,
-    /// Microseconds of the whole chunk (encoding, conditioning, denoising), 0 without a chunk.
+    /// Microseconds of this call's chunk work (encoding, conditioning, denoising; with
+    /// chunk-ahead, the DDIM steps run in this call), 0 without any.
     pub chunk_us: u32,
 }
 
@@ -71,6 +72,52 @@ impl ChunkProgress {
     pub fn is_ready(&self) -> bool {
         self.steps_done == self.steps_total
     }
+}
+
+/// When `select_action` computes chunks ([`Policy::set_schedule`]).
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub enum Schedule {
+    /// LeRobot's `select_action`: a whole chunk in the call whose action queue is empty (with
+    /// look-ahead encoding when the feature cache is on: at most one encoder pass in that call).
+    #[default]
+    Synchronous,
+    /// LeRobot's asynchronous inference, on the policy's own CPU: see [`ChunkAhead`].
+    ChunkAhead(ChunkAhead),
+}
+
+/// Chunk-ahead scheduling, LeRobot's async-inference semantics computed in the control loop's
+/// own calls. Every call encodes its frame (one encoder pass). When, after a call's action is
+/// popped, at most `threshold` actions remain and no chunk is in progress, a chunk begins on
+/// the current observation window (that call's noise, or the generator's); each later call
+/// runs `steps_per_tick` of its DDIM steps. A chunk begun in call t holds the actions for calls
+/// t, t+1, …, t+n_action_steps−1; when it is ready (in call t′), the actions for calls before
+/// t′ are dropped and the rest merged with the queue ([`Aggregate`]) before call t′ pops its
+/// action. If the queue runs empty first, the call that finds it empty finishes the chunk in
+/// progress (or, with none, computes one synchronously): the only calls with more work.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ChunkAhead {
+    /// Queued actions at or below which the next chunk begins (1 ≤ threshold < n_action_steps;
+    /// LeRobot's `chunk_size_threshold` is this divided by n_action_steps).
+    pub threshold: usize,
+    /// DDIM steps run per call while a chunk is in progress (≥ 1).
+    pub steps_per_tick: usize,
+    /// How a ready chunk's actions combine with the queued ones for the same calls.
+    pub aggregate: Aggregate,
+}
+
+/// How a new chunk's action combines with a queued action for the same call (LeRobot's
+/// `aggregate_fn_name`); applied to normalised actions (the same as on raw ones in exact
+/// arithmetic: the weights sum to 1 and the unnormalisation is affine).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Aggregate {
+    /// `latest_only`: the new action.
+    LatestOnly,
+    /// `old_weight`·old + (1 − old_weight)·new: LeRobot's `weighted_average` is 0.3, `average`
+    /// 0.5, `conservative` 0.7.
+    Blend {
+        /// Weight of the queued action, in [0, 1].
+        old_weight: f32,
+    },
 }
 
 /// The encoder prefix for the checkpoint's key layout.
@@ -109,6 +156,9 @@ pub struct Policy<'a> {
     /// The chunk in progress: DDIM steps already applied to the chunk region (conditioned on
     /// the cond region), `None` when there is none.
     job: Option<usize>,
+    /// The call (frame id) a chunk-ahead chunk in progress began in.
+    job_tick: Option<u32>,
+    schedule: Schedule,
 }
 
 /// Disjoint views of the f32 region.
@@ -208,6 +258,8 @@ impl<'a> Policy<'a> {
             next_frame: 0,
             cache_features: true,
             job: None,
+            job_tick: None,
+            schedule: Schedule::Synchronous,
         })
     }
 
@@ -243,10 +295,51 @@ impl<'a> Policy<'a> {
         &self.plan
     }
 
-    /// Clears the observation and action queues (call on every environment reset).
+    /// Clears the observation and action queues and drops any chunk in progress (call on every
+    /// environment reset).
     pub fn reset(&mut self) {
         self.obs.clear();
         self.actions.clear();
+        self.job = None;
+        self.job_tick = None;
+    }
+
+    /// Chooses when `select_action` computes chunks (default [`Schedule::Synchronous`]); drops
+    /// any chunk in progress. `InvalidField` for a chunk-ahead threshold outside
+    /// 1..n_action_steps, zero steps per tick, or a blend weight outside [0, 1].
+    pub fn set_schedule(&mut self, schedule: Schedule) -> Result<(), Error> {
+        if let Schedule::ChunkAhead(ca) = schedule {
+            let n_act = self.header.model.n_action_steps as usize;
+            if ca.threshold == 0 || ca.threshold >= n_act {
+                return Err(Error::InvalidField {
+                    field: "chunk-ahead threshold",
+                    reason: "must be at least 1 and below n_action_steps",
+                });
+            }
+            if ca.steps_per_tick == 0 {
+                return Err(Error::InvalidField {
+                    field: "chunk-ahead steps_per_tick",
+                    reason: "must be at least 1",
+                });
+            }
+            if let Aggregate::Blend { old_weight } = ca.aggregate {
+                if !(0.0..=1.0).contains(&old_weight) {
+                    return Err(Error::InvalidField {
+                        field: "chunk-ahead blend weight",
+                        reason: "must be in [0, 1]",
+                    });
+                }
+            }
+        }
+        self.schedule = schedule;
+        self.job = None;
+        self.job_tick = None;
+        Ok(())
+    }
+
+    /// The schedule in use.
+    pub fn schedule(&self) -> Schedule {
+        self.schedule
     }
 
     /// Reseeds the built-in noise generator (used when `select_action` gets no noise).
@@ -321,9 +414,37 @@ impl<'a> Policy<'a> {
         }
 
         let mut info = StepInfo::default();
+        let ahead = match self.schedule {
+            Schedule::ChunkAhead(ca) => Some(ca),
+            Schedule::Synchronous => None,
+        };
+        if let Some(ca) = ahead {
+            // every frame is encoded in the call it arrives in, so a chunk begins with its
+            // whole window cached
+            self.encode_slot(n_obs - 1, clock, &mut info);
+            if self.job_tick.is_some() {
+                let t0 = clock.now_us();
+                if self
+                    .run_steps(ca.steps_per_tick, clock, &mut info)
+                    .is_ready()
+                {
+                    self.merge_ahead(id, ca.aggregate);
+                    info.chunk_computed = true;
+                }
+                info.chunk_us = elapsed(clock, t0);
+            }
+            if self.actions.is_empty() && self.job_tick.is_some() {
+                // the queue ran out first: finish the chunk in progress now
+                let t0 = clock.now_us();
+                self.run_steps(usize::MAX, clock, &mut info);
+                self.merge_ahead(id, ca.aggregate);
+                info.chunk_computed = true;
+                info.chunk_us = info.chunk_us.saturating_add(elapsed(clock, t0));
+            }
+        }
         if self.actions.is_empty() {
             let t0 = clock.now_us();
-            if !self.cache_features {
+            if !self.cache_features && ahead.is_none() {
                 self.obs.invalidate_features();
             }
             self.encode_queue(clock, &mut info);
@@ -356,6 +477,20 @@ impl<'a> Policy<'a> {
         for (i, a) in action.iter_mut().enumerate() {
             *a = unnormalize(&self.header.norm.action, i, r.actions[slot * a_dim + i]);
         }
+        if let Some(ca) = ahead {
+            if self.job_tick.is_none() && self.actions.len() <= ca.threshold {
+                // begin the next chunk on this call's window (every feature is cached)
+                self.fill_cond_from_queue();
+                let r = regions(self.mem, &self.plan);
+                match noise {
+                    Some(n) => r.noise[..n.len()].copy_from_slice(n),
+                    None => self.rng.fill_normal(&mut r.noise[..chunk_len]),
+                }
+                self.start_job();
+                self.job_tick = Some(id);
+            }
+            return Ok(info);
+        }
         // Look-ahead encoding: the next chunk is computed `queued + 1` calls from now, on the
         // frames of the last n_obs_steps calls then; this call's frame is among them when
         // `queued ≤ n_obs_steps − 2`. Encoding it now (into the per-frame feature cache) leaves
@@ -365,6 +500,41 @@ impl<'a> Policy<'a> {
             self.encode_slot(n_obs - 1, clock, &mut info);
         }
         Ok(info)
+    }
+
+    /// Merges the ready chunk-ahead chunk into the action queue in call `now` (before it pops):
+    /// the chunk begun in call t₀ holds the actions of calls t₀ … t₀ + n_action_steps − 1; those
+    /// before `now` are dropped, the others aggregated with the queued action of the same call
+    /// where there is one, as LeRobot's client does (queued actions past the chunk's end are
+    /// dropped too). The merged queue is assembled in the model-output region (free once the
+    /// chunk is ready), then copied to the front of the action region.
+    fn merge_ahead(&mut self, now: u32, agg: Aggregate) {
+        let cfg = &self.header.model;
+        let (a_dim, n_obs, n_act) = (
+            cfg.action_dim as usize,
+            cfg.n_obs_steps as usize,
+            cfg.n_action_steps as usize,
+        );
+        let t0 = self.job_tick.take().unwrap_or(now);
+        self.job = None;
+        let late = (now.wrapping_sub(t0) as usize).min(n_act);
+        let m = n_act - late;
+        let r = regions(self.mem, &self.plan);
+        for k in 0..m {
+            let src = (n_obs - 1 + late + k) * a_dim;
+            let old = (k < self.actions.len()).then(|| self.actions.slot(k) * a_dim);
+            for i in 0..a_dim {
+                let new = r.chunk[src + i];
+                r.model_out[k * a_dim + i] = match (agg, old) {
+                    (Aggregate::Blend { old_weight }, Some(o)) => {
+                        old_weight * r.actions[o + i] + (1.0 - old_weight) * new
+                    }
+                    _ => new,
+                };
+            }
+        }
+        r.actions[..m * a_dim].copy_from_slice(&r.model_out[..m * a_dim]);
+        self.actions.fill_n(m);
     }
 
     /// Encodes the queued frames whose features are not cached.
@@ -430,6 +600,7 @@ impl<'a> Policy<'a> {
         self.start_job();
         self.run_steps(usize::MAX, clock, info);
         self.job = None;
+        self.job_tick = None;
     }
 
     /// Loads the noise region into the chunk region: a chunk in progress with no step done.
@@ -497,6 +668,12 @@ impl<'a> Policy<'a> {
     /// number of calls gives the bits of [`predict_chunk`](Policy::predict_chunk) on the same
     /// inputs.
     pub fn begin_chunk(&mut self, window: &[Observation<'_>], noise: &[f32]) -> Result<(), Error> {
+        if matches!(self.schedule, Schedule::ChunkAhead(_)) {
+            return Err(Error::InvalidField {
+                field: "schedule",
+                reason: "begin_chunk needs the synchronous schedule (chunk-ahead owns the chunk in progress)",
+            });
+        }
         let cfg = &self.header.model;
         let (s, f) = (cfg.state_dim as usize, cfg.feature_dim());
         check_len("observation window", cfg.n_obs_steps as usize, window.len())?;
@@ -535,7 +712,8 @@ impl<'a> Policy<'a> {
     /// the end are not run, so a ready chunk stays as it is. `NoChunkInProgress` when none was
     /// begun or a synchronous chunk replaced it.
     pub fn advance_chunk(&mut self, max_steps: usize) -> Result<ChunkProgress, Error> {
-        if self.job.is_none() {
+        // (a chunk-ahead schedule's chunk is advanced by select_action only)
+        if self.job.is_none() || self.job_tick.is_some() {
             return Err(Error::NoChunkInProgress);
         }
         Ok(self.run_steps(max_steps, &NoClock, &mut StepInfo::default()))

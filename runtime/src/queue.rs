@@ -133,6 +133,16 @@ impl ActionQueue {
         self.head = 0;
         self.len = self.cap;
     }
+    /// Marks the queue as holding `n` ≤ `cap` actions in slots 0..n (after a merged chunk was
+    /// written there).
+    pub fn fill_n(&mut self, n: usize) {
+        self.head = 0;
+        self.len = n.min(self.cap);
+    }
+    /// Slot of the `i`-th queued action (0 = front), `i` < len.
+    pub fn slot(&self, i: usize) -> usize {
+        (self.head + i) % self.cap
+    }
     /// Slot of the front action, removed from the queue; `None` when empty.
     pub fn pop(&mut self) -> Option<usize> {
         if self.len == 0 {
