@@ -12,7 +12,7 @@ use indicatif::ProgressBar;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use wrist_convert::{convert_dir, wgen, AlignedBytes, ConvertOptions, Progress};
-use wrist_runtime::Policy;
+use wrist_runtime::{Aggregate, ChunkAhead, Policy, Schedule};
 
 #[global_allocator]
 static ALLOC: device::CountingAlloc = device::CountingAlloc;
@@ -63,6 +63,83 @@ enum DriverKind {
     Expert,
 }
 
+#[derive(Clone, Copy, PartialEq, ValueEnum)]
+enum ScheduleKind {
+    /// LeRobot's select_action: the whole chunk in the call whose action queue is empty (the
+    /// frame before it encoded ahead).
+    Sync,
+    /// LeRobot's async inference on this CPU: the next chunk begins when --threshold actions
+    /// remain and runs --steps-per-tick DDIM steps per control step.
+    ChunkAhead,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum AggregateKind {
+    /// The new chunk's action.
+    LatestOnly,
+    /// 0.3·queued + 0.7·new (LeRobot's default).
+    WeightedAverage,
+    /// 0.5·queued + 0.5·new.
+    Average,
+    /// 0.7·queued + 0.3·new.
+    Conservative,
+}
+
+/// When the policy computes its chunks.
+#[derive(clap::Args, Clone)]
+struct ScheduleArgs {
+    /// Schedule.
+    #[arg(long, value_enum, default_value_t = ScheduleKind::Sync)]
+    schedule: ScheduleKind,
+    /// chunk-ahead: queued actions at or below which the next chunk begins.
+    #[arg(long, default_value_t = 4)]
+    threshold: usize,
+    /// chunk-ahead: DDIM steps per control step.
+    #[arg(long, default_value_t = 3)]
+    steps_per_tick: usize,
+    /// chunk-ahead: how a new chunk's actions combine with the queued ones.
+    #[arg(long, value_enum, default_value_t = AggregateKind::WeightedAverage)]
+    aggregate: AggregateKind,
+}
+
+fn schedule_of(kind: ScheduleKind, threshold: usize, steps: usize, agg: AggregateKind) -> Schedule {
+    match kind {
+        ScheduleKind::Sync => Schedule::Synchronous,
+        ScheduleKind::ChunkAhead => Schedule::ChunkAhead(ChunkAhead {
+            threshold,
+            steps_per_tick: steps,
+            aggregate: match agg {
+                AggregateKind::LatestOnly => Aggregate::LatestOnly,
+                AggregateKind::WeightedAverage => Aggregate::Blend { old_weight: 0.3 },
+                AggregateKind::Average => Aggregate::Blend { old_weight: 0.5 },
+                AggregateKind::Conservative => Aggregate::Blend { old_weight: 0.7 },
+            },
+        }),
+    }
+}
+
+impl ScheduleArgs {
+    fn schedule(&self) -> Schedule {
+        schedule_of(
+            self.schedule,
+            self.threshold,
+            self.steps_per_tick,
+            self.aggregate,
+        )
+    }
+}
+
+/// A schedule in words.
+fn describe(s: Schedule) -> String {
+    match s {
+        Schedule::Synchronous => "synchronous (as LeRobot's select_action)".into(),
+        Schedule::ChunkAhead(c) => format!(
+            "chunk-ahead (threshold {}, {} DDIM steps per control step, {:?})",
+            c.threshold, c.steps_per_tick, c.aggregate
+        ),
+    }
+}
+
 #[derive(Clone, Copy, ValueEnum)]
 enum Size {
     /// down_dims (64, 128, 256): 16.1 M parameters.
@@ -106,6 +183,8 @@ struct RunArgs {
     /// Skip the comparison line (the MPC expert on the same seeds).
     #[arg(long)]
     no_expert_comparison: bool,
+    #[command(flatten)]
+    schedule: ScheduleArgs,
 }
 
 #[derive(clap::Args, Clone)]
@@ -132,9 +211,25 @@ struct CompareBlobsArgs {
     /// The reference blob (e.g. f32).
     #[arg(long)]
     blob: PathBuf,
-    /// The blob compared with it (e.g. i8 or f16 of the same policy).
+    /// The blob compared with it (e.g. i8 or f16 of the same policy; default: the same blob,
+    /// to compare schedules).
     #[arg(long)]
-    blob_b: PathBuf,
+    blob_b: Option<PathBuf>,
+    /// A's schedule (and its --threshold, --steps-per-tick, --aggregate).
+    #[command(flatten)]
+    schedule: ScheduleArgs,
+    /// B's schedule.
+    #[arg(long, value_enum, default_value_t = ScheduleKind::Sync)]
+    b_schedule: ScheduleKind,
+    /// B's chunk-ahead threshold.
+    #[arg(long, default_value_t = 4)]
+    b_threshold: usize,
+    /// B's chunk-ahead DDIM steps per control step.
+    #[arg(long, default_value_t = 3)]
+    b_steps_per_tick: usize,
+    /// B's chunk-ahead aggregation.
+    #[arg(long, value_enum, default_value_t = AggregateKind::WeightedAverage)]
+    b_aggregate: AggregateKind,
     /// Episodes (seeds seed, seed+1, …).
     #[arg(long, default_value_t = 20)]
     episodes: usize,
@@ -175,17 +270,32 @@ fn load_blob(path: &Path) -> Result<(AlignedBytes, AlignedBytes)> {
 }
 
 fn compare_blobs(a: CompareBlobsArgs) -> Result<()> {
+    let blob_b = a.blob_b.clone().unwrap_or_else(|| a.blob.clone());
     let (ba, mut aa) = load_blob(&a.blob)?;
-    let (bb, mut ab) = load_blob(&a.blob_b)?;
+    let (bb, mut ab) = load_blob(&blob_b)?;
     let mut pa = Policy::new(ba.as_slice(), aa.as_mut_slice())
         .map_err(|e| anyhow::anyhow!("{}: {e}", a.blob.display()))?;
     let mut pb = Policy::new(bb.as_slice(), ab.as_mut_slice())
-        .map_err(|e| anyhow::anyhow!("{}: {e}", a.blob_b.display()))?;
+        .map_err(|e| anyhow::anyhow!("{}: {e}", blob_b.display()))?;
+    let (sa, sb) = (
+        a.schedule.schedule(),
+        schedule_of(
+            a.b_schedule,
+            a.b_threshold,
+            a.b_steps_per_tick,
+            a.b_aggregate,
+        ),
+    );
+    pa.set_schedule(sa)
+        .map_err(|e| anyhow::anyhow!("A's schedule: {e}"))?;
+    pb.set_schedule(sb)
+        .map_err(|e| anyhow::anyhow!("B's schedule: {e}"))?;
+    println!("A schedule: {}; B schedule: {}", describe(sa), describe(sb));
     println!(
         "A = {} ({} bytes), B = {} ({} bytes); {} episodes from seed {}, {} steps max, diverged = block position > {} px apart",
         a.blob.display(),
         ba.as_slice().len(),
-        a.blob_b.display(),
+        blob_b.display(),
         bb.as_slice().len(),
         a.episodes,
         a.seed,
@@ -336,9 +446,12 @@ fn run(a: RunArgs) -> Result<()> {
                     bail!("{} was converted with {steps} DDIM steps; re-run `wrist convert --ddim-steps {d}`", path.display());
                 }
             }
+            let sched = a.schedule.schedule();
+            p.set_schedule(sched)
+                .map_err(|e| anyhow::anyhow!("--schedule: {e}"))?;
             let m = p.config();
             println!(
-                "policy {}{}: down_dims {:?}, DDIM {} steps, {} obs steps, {} action steps",
+                "policy {}{}: down_dims {:?}, DDIM {} steps, {} obs steps, {} action steps; schedule {}",
                 path.display(),
                 if untrained {
                     " — UNTRAINED (random weights from the deterministic generator): the coverage is not meaningful, the latency and memory are"
@@ -348,7 +461,8 @@ fn run(a: RunArgs) -> Result<()> {
                 m.unet.down_dims.as_slice(),
                 steps,
                 m.n_obs_steps,
-                m.n_action_steps
+                m.n_action_steps,
+                describe(sched)
             );
             let mut s = run_loop(Driver::Policy(&mut p), &cfg, "episodes")?;
             s.blob_bytes = bytes.as_slice().len();

@@ -24,9 +24,9 @@ fn noise(n: usize, t: usize) -> Vec<f32> {
 }
 
 /// Runs `calls` calls of `select_action` under `ca` and checks every action bit for bit
-/// against the model; returns how many chunks began ahead and how many calls finished a chunk
-/// because the queue ran out.
-fn check(blob: &[u8], ca: ChunkAhead, calls: usize) -> (usize, usize) {
+/// against the model; returns the calls in which chunks began ahead and how many calls finished
+/// a chunk because the queue ran out.
+fn check(blob: &[u8], ca: ChunkAhead, calls: usize) -> (Vec<usize>, usize) {
     let need = Policy::arena_bytes(blob).unwrap();
     let mut arena = AlignedBytes::zeroed(need);
     let mut arena_ref = AlignedBytes::zeroed(need);
@@ -67,7 +67,7 @@ fn check(blob: &[u8], ca: ChunkAhead, calls: usize) -> (usize, usize) {
     // the model: queued normalised actions (front = this call's), the chunk in progress
     let mut queue: VecDeque<Vec<f32>> = VecDeque::new();
     let mut job: Option<(usize, usize)> = None; // (call it began in, steps done)
-    let (mut began, mut forced) = (0, 0);
+    let (mut began, mut forced) = (Vec::new(), 0);
     let merge = |queue: &mut VecDeque<Vec<f32>>, t0: usize, now: usize, c: &[f32]| {
         let late = (now - t0).min(n_act);
         let merged: VecDeque<Vec<f32>> = (0..n_act - late)
@@ -128,7 +128,7 @@ fn check(blob: &[u8], ca: ChunkAhead, calls: usize) -> (usize, usize) {
         let front = queue.pop_front().unwrap();
         if job.is_none() && queue.len() <= ca.threshold {
             job = Some((t, 0));
-            began += 1;
+            began.push(t);
         }
         let want: Vec<u32> = front
             .iter()
@@ -176,9 +176,20 @@ fn chunk_ahead_follows_lerobot_async_semantics() {
             aggregate,
         };
         let (began, forced) = check(b.as_slice(), ca, 40);
-        assert!(began >= 4, "{ca:?}: {began} chunks began ahead");
-        if threshold >= 4 {
+        assert!(began.len() >= 4, "{ca:?}: chunks began in calls {began:?}");
+        let r = 4usize.div_ceil(steps_per_tick);
+        if r <= threshold {
+            // ready in time; in steady state a chunk begins every max(r, n_act − 1 − threshold)
+            // calls (docs/runtime-api.md)
             assert_eq!(forced, 0, "{ca:?}");
+            let period = r.max(8 - 1 - threshold);
+            for w in began[1..].windows(2) {
+                assert_eq!(
+                    w[1] - w[0],
+                    period,
+                    "{ca:?}: chunks began in calls {began:?}"
+                );
+            }
         } else {
             assert!(forced > 0, "{ca:?}");
         }
