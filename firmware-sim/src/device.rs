@@ -131,7 +131,8 @@ pub struct Latencies {
     pub encoder_us: Vec<u32>,
     /// One denoising step (UNet + DDIM update) each.
     pub denoise_step_us: Vec<u32>,
-    /// One whole chunk each.
+    /// The chunk work of each call that finished a chunk (synchronous: the whole chunk;
+    /// chunk-ahead: that call's DDIM steps).
     pub chunk_us: Vec<u32>,
     /// One control step's compute (select_action) each.
     pub control_step_us: Vec<u32>,
@@ -175,6 +176,8 @@ pub fn pcts(v: &[u32]) -> Pcts {
 pub struct Summary {
     /// What drove the block.
     pub driver: String,
+    /// The policy's chunk schedule (`synchronous` or `chunk-ahead`; empty for other drivers).
+    pub schedule: String,
     /// Episodes.
     pub episodes: Vec<Episode>,
     /// Latency samples.
@@ -271,6 +274,13 @@ pub fn run_on(
     let mut lat = Latencies::default();
     let mut episodes = Vec::new();
     let mut frames = Vec::new();
+    let schedule = match &driver {
+        Driver::Policy(p) => match p.schedule() {
+            wrist_runtime::Schedule::Synchronous => "synchronous".to_string(),
+            wrist_runtime::Schedule::ChunkAhead(_) => "chunk-ahead".to_string(),
+        },
+        _ => String::new(),
+    };
     let (arena_bytes, blob_bytes, name) = match &driver {
         Driver::Policy(p) => (p.plan().total_bytes, 0, "policy".to_string()),
         Driver::Scripted => (0, 0, "scripted mover".to_string()),
@@ -383,6 +393,7 @@ pub fn run_on(
     let steps = episodes.iter().map(|e| e.steps).sum();
     Ok(Summary {
         driver: name,
+        schedule,
         episodes,
         latencies: lat,
         deadline_us: cfg.deadline_us,
@@ -462,7 +473,14 @@ pub fn format_summary(s: &Summary) -> String {
     for (k, v) in [
         ("encoder, one frame", &l.encoder_us),
         ("one denoising step", &l.denoise_step_us),
-        ("whole chunk", &l.chunk_us),
+        (
+            if s.schedule == "chunk-ahead" {
+                "chunk work, finishing call"
+            } else {
+                "whole chunk"
+            },
+            &l.chunk_us,
+        ),
         ("control step (compute)", &l.control_step_us),
         ("render 96x96 (sim)", &l.render_us),
         ("sim step (sim)", &l.sim_step_us),

@@ -464,6 +464,20 @@ fn run(a: RunArgs) -> Result<()> {
                 m.n_action_steps,
                 describe(sched)
             );
+            if let Schedule::ChunkAhead(c) = sched {
+                // when every chunk is ready before the queue runs out (docs/runtime-api.md)
+                let r = steps.div_ceil(c.steps_per_tick);
+                let n_act = m.n_action_steps as usize;
+                let in_time = r <= c.threshold + 1 && 2 * r <= n_act;
+                println!(
+                    "chunk-ahead: a chunk is ready {r} control steps after it begins; {}",
+                    if in_time {
+                        "every chunk is ready before the action queue runs out".to_string()
+                    } else {
+                        format!("NOT always before the queue runs out (needs r ≤ threshold + 1 and 2r ≤ {n_act}): those steps finish the chunk")
+                    }
+                );
+            }
             let mut s = run_loop(Driver::Policy(&mut p), &cfg, "episodes")?;
             s.blob_bytes = bytes.as_slice().len();
             s

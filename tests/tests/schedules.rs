@@ -162,8 +162,10 @@ fn chunk_ahead_follows_lerobot_async_semantics() {
     let b = tiny_blob();
     // 4 DDIM steps, 8 actions per chunk
     for (threshold, steps_per_tick, aggregate) in [
-        // ready before the queue runs out: every call runs at most one step
+        // ready before the queue runs out: every call runs at most its steps
         (4, 1, Aggregate::LatestOnly),
+        (3, 1, Aggregate::LatestOnly),
+        (7, 1, Aggregate::LatestOnly),
         (4, 1, Aggregate::Blend { old_weight: 0.3 }),
         (6, 2, Aggregate::Blend { old_weight: 0.7 }),
         // the queue runs out first: that call finishes the chunk
@@ -178,7 +180,8 @@ fn chunk_ahead_follows_lerobot_async_semantics() {
         let (began, forced) = check(b.as_slice(), ca, 40);
         assert!(began.len() >= 4, "{ca:?}: chunks began in calls {began:?}");
         let r = 4usize.div_ceil(steps_per_tick);
-        if r <= threshold {
+        // in time (docs/runtime-api.md) iff r ≤ threshold + 1 and 2r ≤ n_action_steps
+        if r <= threshold + 1 && 2 * r <= 8 {
             // ready in time; in steady state a chunk begins every max(r, n_act − 1 − threshold)
             // calls (docs/runtime-api.md)
             assert_eq!(forced, 0, "{ca:?}");
