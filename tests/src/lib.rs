@@ -251,7 +251,7 @@ pub fn tiny_checkpoint() -> Result<(tempfile::TempDir, Vec<u8>)> {
 /// the host runtime on the kernel path those images take: the portable one (they are built
 /// without target features or `std`; the AVX paths fuse multiply-adds and sum in other orders, so
 /// they agree only to rounding). For step s = 0..=n_action_steps, frame byte i is
-/// `(i·31 + s·17) mod 251`, state[j] = 100 + 10·s + j, and the chunk's initial noise element k is
+/// `(i·31 + s·17) mod 251`, `state[j] = 100 + 10·s + j`, and the chunk's initial noise element k is
 /// `libm::sinf(0.37·k as f32)`. One line per step, as the images print them:
 /// `action <s> <f32 bits as 8 hex digits>...`.
 pub fn firmware_actions(blob: &[u8]) -> Vec<String> {
