@@ -280,6 +280,12 @@ pub fn report(blob: &Blob<'_>) -> String {
         g.ops()[p.peak_op],
         fmt_int(4 * g.live_at(p.peak_op) as u64)
     );
+    let _ = writeln!(
+        s,
+        "  per schedule: synchronous {} bytes, chunk-ahead {} bytes (a chunk in progress across calls keeps only the chunk and cond regions above; the UNet's activations live inside one DDIM step)",
+        fmt_int(h.arena_bytes),
+        fmt_int(h.arena_bytes)
+    );
     for ph in [Phase::Encoder, Phase::Unet] {
         let (live, op) = (0..g.ops().len())
             .filter(|&i| g.ops()[i].phase == ph)

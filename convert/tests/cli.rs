@@ -57,6 +57,18 @@ fn convert_inspect_run() {
         "{text}"
     );
     assert!(text.contains("arena:"), "{text}");
+    // the arena is the same under both schedules (a chunk in progress needs no more memory)
+    let planned = text
+        .split("arena: ")
+        .nth(1)
+        .and_then(|t| t.split(" bytes planned").next())
+        .expect("arena line");
+    assert!(
+        text.contains(&format!(
+            "per schedule: synchronous {planned} bytes, chunk-ahead {planned} bytes"
+        )),
+        "{text}"
+    );
     let out = tmp.path().join("out.safetensors");
     let io = fx.join("io.safetensors");
     let o = wrist(&[

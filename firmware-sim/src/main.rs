@@ -185,6 +185,9 @@ struct RunArgs {
     no_expert_comparison: bool,
     #[command(flatten)]
     schedule: ScheduleArgs,
+    /// Kernel threads (a fixed pool created before the first episode; 1 = this thread only).
+    #[arg(long, default_value_t = 1)]
+    threads: usize,
 }
 
 #[derive(clap::Args, Clone)]
@@ -446,12 +449,16 @@ fn run(a: RunArgs) -> Result<()> {
                     bail!("{} was converted with {steps} DDIM steps; re-run `wrist convert --ddim-steps {d}`", path.display());
                 }
             }
+            let threads = wrist_runtime::kernels::set_threads(a.threads);
+            if threads != a.threads.max(1) {
+                bail!("--threads {}: at most {} are supported", a.threads, threads);
+            }
             let sched = a.schedule.schedule();
             p.set_schedule(sched)
                 .map_err(|e| anyhow::anyhow!("--schedule: {e}"))?;
             let m = p.config();
             println!(
-                "policy {}{}: down_dims {:?}, DDIM {} steps, {} obs steps, {} action steps; schedule {}",
+                "policy {}{}: down_dims {:?}, DDIM {} steps, {} obs steps, {} action steps; schedule {}; {} kernel thread(s)",
                 path.display(),
                 if untrained {
                     " — UNTRAINED (random weights from the deterministic generator): the coverage is not meaningful, the latency and memory are"
@@ -462,7 +469,8 @@ fn run(a: RunArgs) -> Result<()> {
                 steps,
                 m.n_obs_steps,
                 m.n_action_steps,
-                describe(sched)
+                describe(sched),
+                threads
             );
             if let Schedule::ChunkAhead(c) = sched {
                 // when every chunk is ready before the queue runs out (docs/runtime-api.md)

@@ -9,7 +9,8 @@
 //!   validation; [`signature`]: the optional Ed25519 signature section and its verification
 //!   against trusted keys ([`Policy::new_trusted`]). [`config`]: the model configuration the header carries.
 //! - [`kernels`]: conv2d, conv1d, transposed conv1d, linear (one SIMD micro-kernel on packed
-//!   weights, AVX-512/AVX2/portable), GroupNorm, activations, pooling.
+//!   weights, AVX-512/AVX2/NEON/portable; with `std`, optionally on several threads), GroupNorm,
+//!   activations, pooling.
 //! - [`encoder`]: the ResNet18 trunk, SpatialSoftmax and head. [`unet`]: ConditionalUnet1D.
 //! - [`ddim`]: the sampler step. [`normalize`]: LeRobot's (un)normalisation.
 //! - [`queue`]: LeRobot's observation and action queue semantics. [`policy`]: `Policy`, which

@@ -149,3 +149,27 @@ fn resumable_chunk_equals_uninterrupted_chunk() {
         }
     }
 }
+
+/// Two and three kernel threads give the bits of one (each thread computes whole output panels
+/// with the same tiles and reduction order), on a golden case that matches LeRobot.
+#[test]
+fn threads_give_the_same_bits_on_a_golden_case() {
+    use wrist_runtime::kernels::set_threads;
+    let c = materialize("pusht-small").unwrap();
+    let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    assert_eq!(set_threads(1), 1);
+    let (e, b, one) = run_golden_with(&c.model_dir(), &c.io_path(), true).unwrap();
+    assert_within("pusht-small", &e, &b);
+    for t in [3, 2] {
+        assert_eq!(set_threads(t), t);
+        let (_, _, out) = run_golden_with(&c.model_dir(), &c.io_path(), true).unwrap();
+        set_threads(1);
+        assert_eq!(bits(&out.action), bits(&one.action), "{t} threads: actions");
+        assert_eq!(bits(&out.chunk), bits(&one.chunk), "{t} threads: chunks");
+        assert_eq!(
+            bits(&out.features),
+            bits(&one.features),
+            "{t} threads: features"
+        );
+    }
+}

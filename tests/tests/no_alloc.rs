@@ -1,6 +1,6 @@
 //! Zero heap allocations during `select_action`, `predict_chunk` and `begin_chunk` /
-//! `advance_chunk`: a counting global allocator in this test binary (one test per binary, so no
-//! other thread allocates meanwhile).
+//! `advance_chunk`, on one thread and on two (`kernels::set_threads`): a counting global
+//! allocator in this test binary (one test per binary, so no other thread allocates meanwhile).
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
@@ -81,6 +81,24 @@ fn select_action_allocates_nothing() {
     while !p.advance_chunk(1).unwrap().is_ready() {}
     p.reset();
     ARMED.store(false, Ordering::SeqCst);
+    // on two threads (the pool is created, with its threads, before control starts)
+    assert_eq!(wrist_runtime::kernels::set_threads(2), 2);
+    ARMED.store(true, Ordering::SeqCst);
+    p.predict_chunk(&w, &noise, &mut chunk).unwrap();
+    for (s, f) in frames.iter().enumerate() {
+        let state = [s as f32 * 10.0, 200.0];
+        p.select_action(
+            &Observation {
+                image: f,
+                state: &state,
+            },
+            None,
+            &mut act,
+        )
+        .unwrap();
+    }
+    ARMED.store(false, Ordering::SeqCst);
+    wrist_runtime::kernels::set_threads(1);
     assert_eq!(chunks, 3);
     assert_eq!(
         COUNT.load(Ordering::SeqCst),

@@ -127,11 +127,10 @@ pub fn run_unprobed(c: &Call<'_>, y: &mut [f32]) {
     conv_any::<Portable, 4>(Portable, c, y)
 }
 
-/// Runs one padded convolution on the current path (reported to the calibration probe first,
-/// as the valid convolution of the padded input that it is; see [`super::probe`]).
-pub fn run_padded(xp: &[f32], g: &PGeom, wt: &Weights<'_>, b: Option<&[f32]>, y: &mut [f32]) {
-    // The general kernel's view: a valid (unpadded) convolution of the padded input.
-    let call = Call {
+/// The general kernel's view of a padded convolution: a valid (unpadded) convolution of the
+/// padded input.
+fn padded_view<'c>(xp: &'c [f32], g: &PGeom, wt: &Weights<'c>, b: Option<&'c [f32]>) -> Call<'c> {
+    Call {
         x: &xp[g.x0..g.x0 + g.cin * g.plane],
         g: Geom {
             cin: g.cin,
@@ -151,8 +150,25 @@ pub fn run_padded(xp: &[f32], g: &PGeom, wt: &Weights<'_>, b: Option<&[f32]>, y:
         cout: g.cout,
         bias: b,
         out: g.out,
-    };
-    probe::report(&call);
+    }
+}
+
+/// Runs one padded convolution on the current path (reported to the calibration probe first,
+/// as the valid convolution of the padded input that it is; see [`super::probe`]), on the
+/// threads [`super::threads::set_threads`] chose (`std` only; one by default).
+pub fn run_padded(xp: &[f32], g: &PGeom, wt: &Weights<'_>, b: Option<&[f32]>, y: &mut [f32]) {
+    probe::report(&padded_view(xp, g, wt, b));
+    #[cfg(any(test, feature = "std"))]
+    if let Some((pool, n)) = super::threads::active() {
+        if run_padded_split(pool, n, xp, g, wt, b, y) {
+            return;
+        }
+    }
+    padded_on_path(xp, g, wt, b, y)
+}
+
+/// One padded convolution on the current path, on this thread.
+fn padded_on_path(xp: &[f32], g: &PGeom, wt: &Weights<'_>, b: Option<&[f32]>, y: &mut [f32]) {
     match path() {
         #[cfg(all(target_arch = "x86_64", any(test, wrist_avx512)))]
         Path::Avx512 => {
@@ -175,7 +191,94 @@ pub fn run_padded(xp: &[f32], g: &PGeom, wt: &Weights<'_>, b: Option<&[f32]>, y:
         _ => {}
     }
     // Other paths: the general kernel on that view.
-    run_unprobed(&call, y);
+    run_unprobed(&padded_view(xp, g, wt, b), y);
+}
+
+/// MACs below which a padded convolution is not split across threads. Measured on an AMD EPYC
+/// (Zen 3, 2 cores, AVX2): the small UNet's convs (at most 1.3 M MACs each) took 0.7 ms per
+/// DDIM step on one thread and 1.1 ms split over two; 4 M MACs is about 0.1 ms of one core.
+#[cfg(all(not(test), feature = "std"))]
+const MIN_SPLIT_MACS: usize = 4_000_000;
+/// The unit tests split every conv (their shapes are small).
+#[cfg(test)]
+const MIN_SPLIT_MACS: usize = 0;
+
+/// Splits one padded convolution's output panels into `n` contiguous ranges, one per thread of
+/// `pool`, each written into its own part of `y` (channel c's outputs lie in
+/// `[off + c·cstride, off + (c+1)·cstride)` when the last position's offset is below
+/// `cstride`, so panel ranges are disjoint slices). `false` (nothing done) when the layout does
+/// not allow it or there are too few panels.
+#[cfg(any(test, feature = "std"))]
+#[allow(clippy::too_many_arguments)]
+fn run_padded_split(
+    pool: &super::threads::Pool,
+    n: usize,
+    xp: &[f32],
+    g: &PGeom,
+    wt: &Weights<'_>,
+    b: Option<&[f32]>,
+    y: &mut [f32],
+) -> bool {
+    use super::simd::LANES;
+    use super::threads::MAX_THREADS;
+    use std::sync::Mutex;
+    let panels = g.cout.div_ceil(LANES);
+    let n = n.min(panels).min(MAX_THREADS);
+    let positions = g.ho * g.wo;
+    if n < 2 || positions == 0 || (positions - 1) * g.out.step >= g.out.cstride {
+        return false;
+    }
+    // A small conv runs on this thread: waking the workers costs more than it saves.
+    if g.cout * g.cin * g.taps() * positions < MIN_SPLIT_MACS {
+        return false;
+    }
+    // panel range k: first[k] .. first[k + 1]
+    let first: [usize; MAX_THREADS + 1] = core::array::from_fn(|k| panels * k.min(n) / n);
+    let start = |k: usize| g.out.off + first[k] * LANES * g.out.cstride;
+    // y cut at the first element of each range but the first
+    let mut parts: [Mutex<Option<&mut [f32]>>; MAX_THREADS] = Default::default();
+    let mut rest = y;
+    let mut taken = 0;
+    for (k, part) in parts.iter_mut().enumerate().take(n) {
+        let end = if k + 1 < n {
+            start(k + 1)
+        } else {
+            taken + rest.len()
+        };
+        let (mine, tail) = rest.split_at_mut(end - taken);
+        *part.get_mut().unwrap_or_else(|e| e.into_inner()) = Some(mine);
+        rest = tail;
+        taken = end;
+    }
+    let task = |k: usize| {
+        if k >= n {
+            return;
+        }
+        let Some(yk) = parts[k].lock().unwrap_or_else(|e| e.into_inner()).take() else {
+            return;
+        };
+        let (p0, p1) = (first[k], first[k + 1]);
+        let c0 = p0 * LANES;
+        let sub = PGeom {
+            cout: (p1 * LANES).min(g.cout) - c0,
+            wbase: g.wbase + p0 * g.panel_stride,
+            out: super::gemm::Out {
+                off: if k == 0 { g.out.off } else { 0 },
+                ..g.out
+            },
+            ..*g
+        };
+        let wk = match *wt {
+            Weights::I8 { q, scale } => Weights::I8 {
+                q,
+                scale: &scale[c0..],
+            },
+            w => w,
+        };
+        padded_on_path(xp, &sub, &wk, b.map(|b| &b[c0..]), yk);
+    };
+    pool.run(&task);
+    true
 }
 
 /// Mish over a slice, in place.

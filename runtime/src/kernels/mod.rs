@@ -9,7 +9,9 @@
 //! exponential are branch-free loops over 16-lane chunks. Everything is written against the
 //! vector abstraction of [`simd`]; [`dispatch`] picks the instruction set (AVX-512 in
 //! `x86_avx512`, AVX2+FMA+F16C in `x86_avx2`, NEON in `aarch64_neon`, or portable code) and is
-//! the one place each kernel is dispatched on it. Only those three modules contain `unsafe`.
+//! the one place each kernel is dispatched on it. With the `std` feature, [`threads`] splits a
+//! padded convolution's output panels over a fixed thread pool (bit-identical results). Only
+//! those three instruction-set modules and `threads` contain `unsafe`.
 //!
 //! Floors, bottom up: `simd`; `gemm`, `padded`, `act`, `norm`, `pool`, `probe`; the x86
 //! and aarch64 instantiations; `dispatch`; the entry points `conv2d`, `conv1d`, `linear`.
@@ -26,6 +28,8 @@ pub mod padded;
 pub mod pool;
 pub mod probe;
 pub mod simd;
+#[cfg(any(test, feature = "std"))]
+pub mod threads;
 // The x86 paths are compiled where they can be reached: on x86_64 with the `std` feature
 // (runtime detection) or with their target features enabled (see build.rs).
 #[cfg(all(target_arch = "x86_64", any(test, wrist_avx2)))]
@@ -44,6 +48,8 @@ pub use dispatch::set_path;
 pub use dispatch::{exp_shift_sum, group_norm, mish_inplace, path, Path};
 pub use linear::linear;
 pub use pool::max_pool2d_3x3s2p1;
+#[cfg(any(test, feature = "std"))]
+pub use threads::set_threads;
 
 #[cfg(test)]
 pub(crate) mod testutil {

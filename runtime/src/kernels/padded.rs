@@ -498,6 +498,53 @@ mod tests {
     }
 
     #[test]
+    fn threads_give_the_same_bits() {
+        use crate::kernels::threads::set_threads;
+        // panel counts 1..4 over 2 and 3 threads (uneven splits, fewer panels than threads)
+        for (cin, h, w, cout, k, stride, pad) in [
+            (5, 13, 7, 21, 3, 1, 1),
+            (3, 9, 11, 48, 3, 2, 1),
+            (4, 3, 3, 33, 3, 1, 1),
+            (7, 21, 21, 64, 7, 2, 3),
+            (3, 6, 6, 16, 1, 2, 0),
+        ] {
+            let s = Conv2dShape {
+                cin,
+                h,
+                w,
+                cout,
+                k,
+                stride,
+                pad,
+            };
+            if !handles(&s) {
+                continue;
+            }
+            let x = test_input(cin * h * w);
+            let wt = test_weights(cout * cin * k * k);
+            let b: std::vec::Vec<f32> = (0..cout).map(|i| i as f32 * 0.1 - 0.2).collect();
+            let what = std::format!("threads {s:?}");
+            each_variant(&what, &wt, &[cout, cin, k, k], 0, |wv, wl| {
+                let run = |t: usize| {
+                    assert_eq!(set_threads(t), t);
+                    let mut scratch = std::vec![f32::NAN; conv2d_scratch_len(&s)];
+                    let mut y = std::vec![f32::NAN; s.out_len()];
+                    conv2d_padded(&x, s, wv, Some(&b), &mut scratch, &mut y);
+                    y
+                };
+                let one = run(1);
+                for t in [3, 2] {
+                    let bits =
+                        |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<std::vec::Vec<_>>();
+                    assert_eq!(bits(&run(t)), bits(&one), "{what}: {t} threads");
+                }
+                set_threads(1);
+                (one, naive_conv2d(&x, s, wl, Some(&b)))
+            });
+        }
+    }
+
+    #[test]
     fn pad_into_writes_border_interior_and_tail() {
         let x: std::vec::Vec<f32> = (0..2 * 2 * 3).map(|i| i as f32 + 1.0).collect();
         let mut xp = std::vec![f32::NAN; padded_len(2, 2, 3, 1)];
