@@ -229,6 +229,7 @@ fn run_padded_split(
         return false;
     }
     // A small conv runs on this thread: waking the workers costs more than it saves.
+    #[allow(clippy::absurd_extreme_comparisons)] // MIN_SPLIT_MACS is 0 in the unit tests
     if g.cout * g.cin * g.taps() * positions < MIN_SPLIT_MACS {
         return false;
     }

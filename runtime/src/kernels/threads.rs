@@ -1,6 +1,6 @@
 //! The optional multi-threaded executor (`std` feature only; a `no_std` build has none): a
 //! fixed pool of worker threads created once by [`set_threads`], and the split of one padded
-//! convolution's output panels across it ([`super::dispatch::run_padded`] asks [`active`]).
+//! convolution's output panels across it ([`super::dispatch::run_padded`] asks `active`).
 //!
 //! Each thread computes a contiguous range of 16-channel panels into its own disjoint part of
 //! the output, with the same tiles and the same reduction order as one thread, so the results
