@@ -211,6 +211,60 @@ pub trait Tiles: Simd {
     );
 }
 
+/// Implements [`Tiles`] for an instruction set whose tiles take one panel and 2, 3, 4 or 6
+/// positions (AVX2: 12 of 16 ymm registers as accumulators; NEON: 24 of 32 q registers), given
+/// its tile function `tile::<E, P, STRIDE>(ctx, w, p, line, j0, y)`. Six positions fill the
+/// registers; the shorter runs serve short lines (a 3-wide row, the UNet's T = 4 and T = 2).
+#[cfg(any(
+    all(target_arch = "x86_64", any(test, wrist_avx2)),
+    all(target_arch = "aarch64", target_feature = "neon")
+))]
+macro_rules! one_panel_tiles {
+    ($isa:ty, $tile:ident) => {
+        impl $crate::kernels::padded::Tiles for $isa {
+            const MENUS: [&'static [usize]; 3] = [&[2, 3, 4, 6], &[2, 3, 4, 6], &[2, 3, 4, 6]];
+            const MAX_NP: usize = 1;
+            const MAP3: bool = false;
+
+            #[inline(always)]
+            fn tile_n<E: $crate::kernels::simd::Elem>(
+                self,
+                ctx: &$crate::kernels::padded::Ctx<'_, Self>,
+                _np: usize,
+                _rows: usize,
+                n: usize,
+                w: [&[E]; 3],
+                p: usize,
+                line: &$crate::kernels::padded::Line,
+                j0: usize,
+                y: &mut [f32],
+            ) {
+                let st = ctx.g.stride;
+                macro_rules! go {
+                    ($p:literal) => {
+                        if st == 1 {
+                            $tile::<E, $p, 1>(ctx, w, p, line, j0, y)
+                        } else {
+                            $tile::<E, $p, 2>(ctx, w, p, line, j0, y)
+                        }
+                    };
+                }
+                match n {
+                    2 => go!(2),
+                    3 => go!(3),
+                    4 => go!(4),
+                    _ => go!(6),
+                }
+            }
+        }
+    };
+}
+#[cfg(any(
+    all(target_arch = "x86_64", any(test, wrist_avx2)),
+    all(target_arch = "aarch64", target_feature = "neon")
+))]
+pub(crate) use one_panel_tiles;
+
 /// The padded convolution on one instruction set (called from the `#[target_feature]`
 /// wrappers).
 #[inline(always)]

@@ -9,7 +9,7 @@
 #![allow(unsafe_code)]
 
 use super::gemm::{conv_any, Call};
-use super::padded::{conv_padded_any, Ctx, Line, PGeom, Tiles};
+use super::padded::{conv_padded_any, Ctx, Line, PGeom};
 use super::simd::{Elem, Simd, Typed3, LANES};
 use crate::weights::Weights;
 use core::arch::x86_64::*;
@@ -151,46 +151,7 @@ impl RawElem for i8 {
 /// the UNet's weights stream from DRAM, each used by at most 16 positions).
 const PREFETCH_BYTES: usize = 4096;
 
-/// Run lengths of the AVX2 tiles (one panel each): 6 positions fill the registers, the shorter
-/// ones serve short lines (a 3-wide row, the UNet's T = 4 and T = 2).
-const MENU1: [usize; 4] = [2, 3, 4, 6];
-
-impl Tiles for Avx2 {
-    const MENUS: [&'static [usize]; 3] = [&MENU1, &MENU1, &MENU1];
-    const MAX_NP: usize = 1;
-    const MAP3: bool = false;
-
-    #[inline(always)]
-    fn tile_n<E: Elem>(
-        self,
-        ctx: &Ctx<'_, Self>,
-        _np: usize,
-        _rows: usize,
-        n: usize,
-        w: [&[E]; 3],
-        p: usize,
-        line: &Line,
-        j0: usize,
-        y: &mut [f32],
-    ) {
-        let st = ctx.g.stride;
-        macro_rules! go {
-            ($p:literal) => {
-                if st == 1 {
-                    padded_tile::<E, $p, 1>(ctx, w, p, line, j0, y)
-                } else {
-                    padded_tile::<E, $p, 2>(ctx, w, p, line, j0, y)
-                }
-            };
-        }
-        match n {
-            2 => go!(2),
-            3 => go!(3),
-            4 => go!(4),
-            _ => go!(6),
-        }
-    }
-}
+super::padded::one_panel_tiles!(Avx2, padded_tile);
 
 /// One tile of `Tiles::tile_n`'s shapes, on the stored type of `w`.
 #[inline(always)]
