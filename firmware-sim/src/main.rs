@@ -473,10 +473,9 @@ fn run(a: RunArgs) -> Result<()> {
                 threads
             );
             if let Schedule::ChunkAhead(c) = sched {
-                // when every chunk is ready before the queue runs out (docs/runtime-api.md)
-                let r = steps.div_ceil(c.steps_per_tick);
+                let r = c.ready_after(steps);
                 let n_act = m.n_action_steps as usize;
-                let in_time = r <= c.threshold + 1 && 2 * r <= n_act;
+                let in_time = c.ready_in_time(steps, n_act);
                 println!(
                     "chunk-ahead: a chunk is ready {r} control steps after it begins; {}",
                     if in_time {

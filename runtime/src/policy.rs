@@ -105,6 +105,23 @@ pub struct ChunkAhead {
     pub aggregate: Aggregate,
 }
 
+impl ChunkAhead {
+    /// Calls from a chunk's beginning to the call that finishes it: ⌈ddim_steps / steps_per_tick⌉.
+    pub fn ready_after(&self, ddim_steps: usize) -> usize {
+        ddim_steps.div_ceil(self.steps_per_tick.max(1))
+    }
+
+    /// Whether every chunk is ready before the action queue runs out (no call finishes one
+    /// with more than `steps_per_tick` steps): r ≤ threshold + 1 and 2r ≤ n_action_steps, r
+    /// from [`ChunkAhead::ready_after`] (a chunk finishing in its r-th call is merged before that
+    /// call pops, and in steady state a chunk begins right after a merge with
+    /// n_action_steps − r − 1 actions left).
+    pub fn ready_in_time(&self, ddim_steps: usize, n_action_steps: usize) -> bool {
+        let r = self.ready_after(ddim_steps);
+        r <= self.threshold + 1 && 2 * r <= n_action_steps
+    }
+}
+
 /// How a new chunk's action combines with a queued action for the same call (LeRobot's
 /// `aggregate_fn_name`); applied to normalised actions (the same as on raw ones in exact
 /// arithmetic: the weights sum to 1 and the unnormalisation is affine).
@@ -449,11 +466,7 @@ impl<'a> Policy<'a> {
             }
             self.encode_queue(clock, &mut info);
             self.fill_cond_from_queue();
-            let r = regions(self.mem, &self.plan);
-            match noise {
-                Some(n) => r.noise[..n.len()].copy_from_slice(n),
-                None => self.rng.fill_normal(&mut r.noise[..chunk_len]),
-            }
+            self.load_noise(noise);
             self.denoise(clock, &mut info);
             let r = regions(self.mem, &self.plan);
             let start = (n_obs - 1) * a_dim;
@@ -481,11 +494,7 @@ impl<'a> Policy<'a> {
             if self.job_tick.is_none() && self.actions.len() <= ca.threshold {
                 // begin the next chunk on this call's window (every feature is cached)
                 self.fill_cond_from_queue();
-                let r = regions(self.mem, &self.plan);
-                match noise {
-                    Some(n) => r.noise[..n.len()].copy_from_slice(n),
-                    None => self.rng.fill_normal(&mut r.noise[..chunk_len]),
-                }
+                self.load_noise(noise);
                 self.start_job();
                 self.job_tick = Some(id);
             }
@@ -500,6 +509,17 @@ impl<'a> Policy<'a> {
             self.encode_slot(n_obs - 1, clock, &mut info);
         }
         Ok(info)
+    }
+
+    /// Writes a chunk's initial noise into the noise region: `noise` (checked by the caller), or
+    /// the built-in generator's next draw.
+    fn load_noise(&mut self, noise: Option<&[f32]>) {
+        let n = self.header.model.chunk_len();
+        let r = regions(self.mem, &self.plan);
+        match noise {
+            Some(v) => r.noise[..n].copy_from_slice(v),
+            None => self.rng.fill_normal(&mut r.noise[..n]),
+        }
     }
 
     /// Merges the ready chunk-ahead chunk into the action queue in call `now` (before it pops):

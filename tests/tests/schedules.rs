@@ -178,6 +178,8 @@ fn chunk_ahead_follows_lerobot_async_semantics() {
             aggregate,
         };
         let (began, forced) = check(b.as_slice(), ca, 40);
+        // the runtime's own statement of the rule agrees with what happened
+        assert_eq!(ca.ready_in_time(4, 8), forced == 0, "{ca:?}");
         assert!(began.len() >= 4, "{ca:?}: chunks began in calls {began:?}");
         let r = 4usize.div_ceil(steps_per_tick);
         // in time (docs/runtime-api.md) iff r ≤ threshold + 1 and 2r ≤ n_action_steps
