@@ -7,20 +7,26 @@ For each config (``small`` = down_dims 64,128,256; ``pusht`` = 512,1024,2048):
    does not depend on the values) and ``wrist convert`` turns it into f32 / f16 / i8 blobs
    (DDIM 10 steps).
 2. LeRobot 0.6.1 loads the same checkpoint (``DiffusionPolicy.from_pretrained``, sampling with
-   DDIM 10 steps as the blobs do) and PyTorch is timed single-threaded
-   (``torch.set_num_threads(1)``, eval, inference_mode): the RGB encoder on 1 and on 2 images,
-   one UNet call, and a DDIM-10 chunk = the policy's own ``DiffusionModel.generate_actions``
-   (encoder on the 2 queued images + 10 UNet calls + the diffusers DDIM scheduler).
+   DDIM 10 steps as the blobs do) and PyTorch is timed at each thread count n of ``--threads``
+   (``torch.set_num_threads(n)``, interop 1, eval, inference_mode): the RGB encoder on 1 and
+   on 2 images, one UNet call, and a DDIM-10 chunk = the policy's own
+   ``DiffusionModel.generate_actions`` (encoder on the 2 queued images + 10 UNet calls + the
+   diffusers DDIM scheduler).
 3. The encoder (the ``rgb_encoder`` module, batch 1 and batch 2) and the UNet (one call; inputs
    sample [1, horizon, A], timestep int64 [1], global_cond [1, G]) are exported to ONNX and
-   timed in onnxruntime (CPU provider, intra_op_num_threads=1, inter_op_num_threads=1,
-   ORT_ENABLE_ALL, ORT_SEQUENTIAL). The ORT chunk = encoder(2 images) + 10 UNet runs + the DDIM
-   update in numpy (the same float32 formula as diffusers' DDIMScheduler.step, eta 0).
-4. ``wrist-time`` times each blob (Rust, std::time::Instant, single thread).
+   timed in onnxruntime (CPU provider, intra_op_num_threads=n, inter_op_num_threads=1,
+   ORT_ENABLE_ALL, ORT_SEQUENTIAL; one set of sessions per n). The ORT chunk = encoder(2
+   images) + 10 UNet runs + the DDIM update in numpy (the same float32 formula as diffusers'
+   DDIMScheduler.step, eta 0).
+4. ``wrist-time --threads n`` times each blob (Rust, std::time::Instant; the kernel thread pool
+   of ``wrist_runtime::kernels::set_threads``, the calling thread only for n = 1).
 5. Agreement: on one observation (the queue after reset: both slots the same frame) and the same
    noise, PyTorch's global_cond and chunk, ORT's, and ``wrist run``'s (f32 blob) are compared.
 
-Prints one table and the target ratios, and writes everything to ``--out`` (JSON).
+Prints one table (rows grouped by config, then thread count) and the target ratios (ORT ÷ wrist
+between rows of the same thread count), and writes everything to ``--out`` (JSON): every
+measurement row (``pytorch``, ``ort``, ``wrist.<weights>``) has a ``threads`` field; a config's
+top-level rows are those of the lowest count, ``extra_threads`` holds the others by count.
 Timings are medians. ``benches/compare/run.sh`` is the documented entry point.
 """
 
@@ -142,10 +148,21 @@ def normalised_batch(pre, frames: np.ndarray, states: np.ndarray):
     }
 
 
-def time_pytorch(policy, batch, noise, runs, warmup) -> dict:
+def set_torch_threads(n: int) -> int:
+    """torch.set_num_threads(n), checked: exits when torch.get_num_threads() differs."""
     import torch
 
-    torch.set_num_threads(1)
+    torch.set_num_threads(n)
+    got = torch.get_num_threads()
+    if got != n:
+        raise SystemExit(f"torch.set_num_threads({n}): torch.get_num_threads() is {got}")
+    return got
+
+
+def time_pytorch(policy, batch, noise, runs, warmup, threads: int) -> dict:
+    import torch
+
+    got = set_torch_threads(threads)
     dm = policy.diffusion
     enc = dm.rgb_encoder
     imgs = batch["observation.images"][0, :, 0]  # [n_obs, 3, H, W]
@@ -154,7 +171,7 @@ def time_pytorch(policy, batch, noise, runs, warmup) -> dict:
     nz = torch.from_numpy(noise)
     dm.noise_scheduler.set_timesteps(DDIM_STEPS)
     t0 = torch.full((1,), int(dm.noise_scheduler.timesteps[0]), dtype=torch.long)
-    out = {}
+    out = {"threads": threads, "torch_num_threads": got, "torch_num_interop_threads": torch.get_num_interop_threads()}
     with torch.inference_mode():
         out["encoder_1_image"] = timeit(lambda: enc(x1), runs, warmup)
         out["encoder_2_images"] = timeit(lambda: enc(x2), runs, warmup)
@@ -167,6 +184,8 @@ def time_pytorch(policy, batch, noise, runs, warmup) -> dict:
             return dm.conditional_sample(1, global_cond=g, noise=nz)
 
         out["stream_chunk"] = timeit(stream, runs, warmup)
+    if torch.get_num_threads() != threads:  # nothing in between may have changed it
+        raise SystemExit(f"torch.get_num_threads() became {torch.get_num_threads()} while timing at {threads}")
     return out
 
 
@@ -221,11 +240,11 @@ def export_onnx(policy, batch, work: Path, name: str) -> dict:
     return paths, exporters
 
 
-def ort_sessions(paths: dict) -> dict:
+def ort_sessions(paths: dict, threads: int) -> dict:
     import onnxruntime as ort
 
     so = ort.SessionOptions()
-    so.intra_op_num_threads = 1
+    so.intra_op_num_threads = threads
     so.inter_op_num_threads = 1
     so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
     so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
@@ -286,13 +305,14 @@ class OrtPolicy:
         return self.denoise(gc, noise)
 
 
-def time_ort(op: OrtPolicy, batch, gc, noise, runs, warmup) -> dict:
+def time_ort(op: OrtPolicy, batch, gc, noise, runs, warmup, threads: int) -> dict:
     imgs = batch["observation.images"][0, :, 0].numpy()
     x1, x2 = np.ascontiguousarray(imgs[:1]), np.ascontiguousarray(imgs)
     st = batch["observation.state"][0].numpy()
     gcn = gc.numpy()
     t0 = op.tsteps[0]
     return {
+        "threads": threads,
         "encoder_1_image": timeit(lambda: op.enc(x1), runs, warmup),
         "encoder_2_images": timeit(lambda: op.enc(x2), runs, warmup),
         "unet_step": timeit(lambda: op.unet(noise, t0, gcn), runs, warmup),
@@ -354,9 +374,24 @@ def agreement(policy, pre, op: OrtPolicy, wrist: Path, blob: Path, work: Path, n
 # ---------------------------------------------------------------------------------------------
 
 
-def wrist_time(bin_: Path, blob: Path, runs: int, warmup: int) -> dict:
-    p = run([bin_, "--blob", blob, "--runs", runs, "--warmup", warmup], stdout=subprocess.PIPE, text=True)
-    return json.loads(p.stdout)
+def wrist_time(bin_: Path, blob: Path, runs: int, warmup: int, threads: int) -> dict:
+    p = run([bin_, "--blob", blob, "--runs", runs, "--warmup", warmup, "--threads", threads],
+            stdout=subprocess.PIPE, text=True)
+    d = json.loads(p.stdout)
+    if d.get("threads") != threads:  # wrist-time exits 2 itself when the pool gives fewer
+        raise SystemExit(f"wrist-time --threads {threads} reports threads {d.get('threads')!r}")
+    return d
+
+
+def parse_threads(s: str) -> list[int]:
+    """'1,2' -> [1, 2]: distinct counts >= 1, ascending (the first is a config's top-level rows)."""
+    try:
+        counts = sorted({int(t) for t in s.split(",") if t.strip()})
+    except ValueError:
+        raise SystemExit(f"--threads {s!r}: expected a comma list of thread counts, e.g. 1,2") from None
+    if not counts or counts[0] < 1:
+        raise SystemExit(f"--threads {s!r}: expected a comma list of counts >= 1, e.g. 1,2")
+    return counts
 
 
 def fmt(v):
@@ -378,7 +413,10 @@ def main(argv=None):
     ap.add_argument("--bin", required=True, help="folder with the release `wrist` and `wrist-time` binaries")
     ap.add_argument("--out", default=None, help="JSON results (default WORK/results.json)")
     ap.add_argument("--seed", type=int, default=7, help="inputs seed")
+    ap.add_argument("--threads", default="1",
+                    help="comma list of thread counts; every runtime is timed at each (default 1)")
     args = ap.parse_args(argv)
+    counts = parse_threads(args.threads)
 
     import onnxruntime
     import torch
@@ -389,13 +427,20 @@ def main(argv=None):
     bin_ = Path(args.bin)
     wrist, wtime = bin_ / "wrist", bin_ / "wrist-time"
     weights = [w for w in args.weights.split(",") if w]
-    torch.set_num_threads(1)
     torch.set_num_interop_threads(1)
+    set_torch_threads(counts[0])
+    if counts[-1] > (os.cpu_count() or 1):
+        log(f"warning: {counts[-1]} threads on {os.cpu_count()} CPUs")
     env = {
         "machine": platform.machine(), "processor": cpu_model(), "simd": simd_features(), "cpus": os.cpu_count(),
         "python": platform.python_version(), "torch": torch.__version__, "lerobot": lerobot.__version__,
         "onnxruntime": onnxruntime.__version__, "numpy": np.__version__,
-        "threads": "1 (torch.set_num_threads(1); ORT intra/inter 1; wrist single-threaded)",
+        "threads": "1 (torch.set_num_threads(1); ORT intra/inter 1; wrist single-threaded)" if counts == [1] else
+        f"{','.join(map(str, counts))}, each row's `threads` = n (torch.set_num_threads(n), interop 1; "
+        "ORT intra n, inter 1, sequential; wrist-time --threads n)",
+        "thread_counts": counts,
+        "omp_num_threads": os.environ.get("OMP_NUM_THREADS"),
+        "mkl_num_threads": os.environ.get("MKL_NUM_THREADS"),
         "loadavg_start": os.getloadavg(),
     }
     results = {"env": env, "ddim_steps": DDIM_STEPS, "configs": {}}
@@ -408,20 +453,31 @@ def main(argv=None):
         batch = normalised_batch(pre, frames, states)
         gc = policy.diffusion._prepare_global_conditioning(batch)
         paths, exporters = export_onnx(policy, batch, work, name)
-        op = OrtPolicy(ort_sessions(paths), policy)
         r = {"down_dims": CONFIGS[name], "runs": runs, "warmup": args.warmup, "onnx_exporter": exporters}
-        r["agreement"] = agreement(policy, pre, op, wrist, blobs.get("f32", next(iter(blobs.values()))),
-                                   work, name, args.seed + 1)
-        log("agreement:", json.dumps(r["agreement"]))
-        log("timing PyTorch")
-        r["pytorch"] = time_pytorch(policy, batch, noise, runs, args.warmup)
-        log("timing ONNX Runtime")
-        r["ort"] = time_ort(op, batch, gc, noise, runs, args.warmup)
-        del op, policy
-        r["wrist"] = {}
+        if len(counts) > 1:
+            r["threads"] = counts
+        # one set of rows per thread count: {"pytorch": ..., "ort": ..., "wrist": {weights: ...}}
+        sets = {n: {} for n in counts}
+        for n in counts:
+            op = OrtPolicy(ort_sessions(paths, n), policy)
+            if n == counts[0]:
+                set_torch_threads(n)
+                r["agreement"] = agreement(policy, pre, op, wrist, blobs.get("f32", next(iter(blobs.values()))),
+                                           work, name, args.seed + 1)
+                log("agreement:", json.dumps(r["agreement"]))
+            log(f"timing PyTorch, {n} thread(s)")
+            sets[n]["pytorch"] = time_pytorch(policy, batch, noise, runs, args.warmup, n)
+            log(f"timing ONNX Runtime, {n} thread(s)")
+            sets[n]["ort"] = time_ort(op, batch, gc, noise, runs, args.warmup, n)
+            del op
+        del policy
         for w, b in blobs.items():
-            log(f"timing wrist {w}")
-            r["wrist"][w] = wrist_time(wtime, b, runs, args.warmup)
+            for n in counts:
+                log(f"timing wrist {w}, {n} thread(s)")
+                sets[n].setdefault("wrist", {})[w] = wrist_time(wtime, b, runs, args.warmup, n)
+        r.update(sets[counts[0]])
+        if len(counts) > 1:
+            r["extra_threads"] = {str(n): sets[n] for n in counts[1:]}
         results["configs"][name] = r
         # free the big files of the full size early
         for p in paths.values():
@@ -430,7 +486,7 @@ def main(argv=None):
                     q.unlink()
     env["loadavg_end"] = os.getloadavg()
     env["wrist_kernel_path"] = ",".join(sorted({t.get("kernel_path", "?") for c in results["configs"].values()
-                                                 for t in c["wrist"].values()}))
+                                                 for _, s in thread_sets(c) for t in s["wrist"].values()}))
     results["targets"] = targets(results)
     out = Path(args.out) if args.out else work / "results.json"
     out.write_text(json.dumps(results, indent=1))
@@ -466,62 +522,90 @@ def med(d, key):
     return v["median_ms"] if isinstance(v, dict) else None
 
 
+def thread_sets(r):
+    """(thread count, {"pytorch", "ort", "wrist"}) of one config, lowest count first: the
+    config's top-level rows, then `extra_threads` (JSON without `threads` fields: 1 thread)."""
+    yield r["pytorch"].get("threads", 1), r
+    for n, s in sorted(r.get("extra_threads", {}).items(), key=lambda kv: int(kv[0])):
+        yield int(n), s
+
+
 def rows(results):
     for name, r in results["configs"].items():
-        for rt in ("pytorch", "ort"):
-            d = r[rt]
-            yield name, rt, "f32", d
-        for w, d in r["wrist"].items():
-            yield name, "wrist", w, d
+        for n, s in thread_sets(r):
+            for rt in ("pytorch", "ort"):
+                yield name, n, rt, "f32", s[rt]
+            for w, d in s["wrist"].items():
+                yield name, n, "wrist", w, d
 
 
 def targets(results) -> list:
     c = results["configs"]
     out = []
 
-    def add(what, cfg, num, den, need):
+    def add(what, cfg, n, num, den, need):
         r = ratio(num, den)
-        out.append({"target": what, "config": cfg, "ratio": r, "need": need,
+        out.append({"target": what, "config": cfg, "threads": n, "ratio": r, "need": need,
                     "pass": (r is not None and r >= need)})
 
+    # ORT and wrist rows of the same thread count only
     for cfg in c:
-        ort = c[cfg]["ort"]
-        w = c[cfg]["wrist"]
-        if "f32" in w:
-            add("f32 chunk >= ORT speed (ORT chunk / wrist f32 chunk)", cfg, med(ort, "chunk"), med(w["f32"], "chunk"), 1.0)
-        if "i8" in w:
-            add("i8 chunk >= 3x ORT f32 (ORT chunk / wrist i8 chunk)", cfg, med(ort, "chunk"), med(w["i8"], "chunk"), 3.0)
-        if "f32" in w:
-            add("streaming chunk >= 2.5x ORT (ORT chunk / wrist f32 streaming chunk)", cfg, med(ort, "chunk"),
-                med(w["f32"], "stream_chunk"), 2.5)
-            add("encoder, one 84x84 image >= ORT (ORT / wrist f32)", cfg, med(ort, "encoder_1_image"),
-                med(w["f32"], "encoder_1_image"), 1.0)
-            mm = w["f32"]["chunk"]["max_over_median"]
-            out.append({"target": "max/median wall time of a chunk <= 1.2 (wrist f32)", "config": cfg,
-                        "ratio": mm, "need": 1.2, "pass": mm <= 1.2, "lower_is_better": True})
+        for n, s in thread_sets(c[cfg]):
+            ort = s["ort"]
+            w = s["wrist"]
+            if "f32" in w:
+                add("f32 chunk >= ORT speed (ORT chunk / wrist f32 chunk)", cfg, n, med(ort, "chunk"),
+                    med(w["f32"], "chunk"), 1.0)
+            if "i8" in w:
+                add("i8 chunk >= 3x ORT f32 (ORT chunk / wrist i8 chunk)", cfg, n, med(ort, "chunk"),
+                    med(w["i8"], "chunk"), 3.0)
+            if "f32" in w:
+                add("streaming chunk >= 2.5x ORT (ORT chunk / wrist f32 streaming chunk)", cfg, n, med(ort, "chunk"),
+                    med(w["f32"], "stream_chunk"), 2.5)
+                add("encoder, one 84x84 image >= ORT (ORT / wrist f32)", cfg, n, med(ort, "encoder_1_image"),
+                    med(w["f32"], "encoder_1_image"), 1.0)
+                mm = w["f32"]["chunk"]["max_over_median"]
+                out.append({"target": "max/median wall time of a chunk <= 1.2 (wrist f32)", "config": cfg,
+                            "threads": n, "ratio": mm, "need": 1.2, "pass": mm <= 1.2, "lower_is_better": True})
     return out
 
 
 def print_table(results):
     env = results["env"]
+    counts = env.get("thread_counts", [1])
+    thr = "single thread" if counts == [1] else f"threads {','.join(map(str, counts))} (column `threads`)"
     print(f"\nmachine: {env['processor']} ({env['cpus']} CPUs; SIMD: {env.get('simd', '?')}; wrist kernel path: "
-          f"{env.get('wrist_kernel_path', '?')}), single thread, batch 1, medians in ms; "
+          f"{env.get('wrist_kernel_path', '?')}), {thr}, batch 1, medians in ms; "
           f"load average {env['loadavg_start'][0]:.2f} at start, {env['loadavg_end'][0]:.2f} at end")
     print(f"torch {env['torch']}, lerobot {env['lerobot']}, onnxruntime {env['onnxruntime']}; DDIM {results['ddim_steps']} steps")
-    hdr = ["config", "runtime", "weights", "enc 1 img", "enc 2 img", "UNet step", "chunk", "stream chunk", "chunk max/med"]
-    print("\n" + " | ".join(f"{h:>9}" for h in hdr))
-    print("-" * 12 * len(hdr))
-    for name, rt, w, d in rows(results):
+    hdr = ["config", "threads", "runtime", "weights", "enc 1 img", "enc 2 img", "UNet step", "chunk", "stream chunk",
+           "chunk max/med"]
+    wid = [max(9, len(h)) for h in hdr]
+    print("\n| " + " | ".join(f"{h:>{k}}" for h, k in zip(hdr, wid)) + " |")
+    print("|" + "|".join("-" * (k + 1) + ":" for k in wid) + "|")
+    for name, n, rt, w, d in rows(results):
         ch = d.get("chunk", {})
         mm = ch.get("max_over_median") if isinstance(ch, dict) else None
-        print(" | ".join([f"{name:>9}", f"{rt:>9}", f"{w:>9}", fmt(med(d, "encoder_1_image")),
-                          fmt(med(d, "encoder_2_images")), fmt(med(d, "unet_step")), fmt(med(d, "chunk")),
-                          fmt(med(d, "stream_chunk")), fmt(mm)]))
-    print("\nratios vs ORT (f32, same run):")
+        cells = [name, n, rt, w, fmt(med(d, "encoder_1_image")), fmt(med(d, "encoder_2_images")),
+                 fmt(med(d, "unet_step")), fmt(med(d, "chunk")), fmt(med(d, "stream_chunk")), fmt(mm)]
+        print("| " + " | ".join(f"{c:>{k}}" for c, k in zip(cells, wid)) + " |")
+    print("\nratios vs ORT (f32, same run, same thread count):")
     for t in results["targets"]:
         r = "n/a" if t["ratio"] is None else f"{t['ratio']:.3f}"
         cmp_ = "<=" if t.get("lower_is_better") else ">="
-        print(f"  [{'PASS' if t['pass'] else 'FAIL'}] {t['config']:>5}: {t['target']}: {r} (need {cmp_} {t['need']})")
+        print(f"  [{'PASS' if t['pass'] else 'FAIL'}] {t['config']:>5}, {t.get('threads', 1)} thread(s): {t['target']}: "
+              f"{r} (need {cmp_} {t['need']})")
+    if len(counts) > 1:
+        print(f"\nthread scaling (chunk median at {counts[0]} thread(s) / at n):")
+        by = {}  # (config, runtime, weights) -> {threads: chunk median}
+        for name, n, rt, w, d in rows(results):
+            by.setdefault((name, rt, w), {})[n] = med(d, "chunk")
+        for (name, rt, w), m in by.items():
+            parts = []
+            for n in counts[1:]:
+                x = ratio(m.get(counts[0]), m.get(n))
+                parts.append(f"{n} threads {'n/a' if x is None else f'{x:.2f}x'}")
+            print(f"  {name:>5} {rt:>7} {w:>3}: " + ", ".join(parts))
     print("\nagreement (max abs difference, normalised units; same checkpoint, same inputs and noise):")
     for name, r in results["configs"].items():
         a = r["agreement"]

@@ -101,6 +101,11 @@ pub struct LoopConfig {
     pub max_steps: u32,
     /// Keep the 512×512 frames (with the action target) of the first episode.
     pub record_first_episode: bool,
+    /// The arm waits for the policy's first action of an episode (LeRobot's async client
+    /// does: it acts once the first chunk has arrived): the first control step has no
+    /// deadline, its compute is reported as "first action" instead. Off, it is a control
+    /// step like the others.
+    pub first_action_waits: bool,
 }
 
 /// One episode.
@@ -134,8 +139,11 @@ pub struct Latencies {
     /// The chunk work of each call that finished a chunk (synchronous: the whole chunk;
     /// chunk-ahead: that call's DDIM steps).
     pub chunk_us: Vec<u32>,
-    /// One control step's compute (select_action) each.
+    /// One control step's compute (select_action) each (steps with a deadline).
     pub control_step_us: Vec<u32>,
+    /// The first control step of each episode, when the arm waits for it
+    /// ([`LoopConfig::first_action_waits`]).
+    pub first_action_us: Vec<u32>,
     /// Rendering the observation (simulator side, not firmware) each.
     pub render_us: Vec<u32>,
     /// One simulator step each.
@@ -188,6 +196,9 @@ pub struct Summary {
     pub deadline_misses: u32,
     /// Control steps over all episodes.
     pub control_steps: u32,
+    /// Control steps that had a deadline (all but the first of each episode when
+    /// [`LoopConfig::first_action_waits`]).
+    pub deadline_steps: u32,
     /// Arena bytes (0 for the scripted driver).
     pub arena_bytes: usize,
     /// Blob bytes (0 for the scripted driver).
@@ -309,7 +320,8 @@ pub fn run_on(
             deadline_misses: 0,
             block_pose: Vec::new(),
         };
-        for _ in 0..cfg.max_steps {
+        for k in 0..cfg.max_steps {
+            let waits = k == 0 && cfg.first_action_waits;
             let t = clock.now_us();
             let agent = env.pixels_agent_pos(frame, obs);
             lat.render_us.push((clock.now_us() - t) as u32);
@@ -331,13 +343,17 @@ pub fn run_on(
                     control_allocs += n;
                     let info = r?;
                     let dt = clock.now_us() - t0;
-                    lat.control_step_us.push(dt as u32);
+                    if waits {
+                        lat.first_action_us.push(dt as u32);
+                    } else {
+                        lat.control_step_us.push(dt as u32);
+                    }
                     lat.encoder_us.extend_from_slice(&info.encode_us);
                     lat.denoise_step_us.extend_from_slice(&info.step_us);
                     if info.chunk_computed {
                         lat.chunk_us.push(info.chunk_us);
                     }
-                    if dt > cfg.deadline_us {
+                    if dt > cfg.deadline_us && !waits {
                         ep.deadline_misses += 1;
                     }
                     [act[0] as f64, act[1] as f64]
@@ -390,7 +406,12 @@ pub fn run_on(
         progress.inc(1);
     }
     let misses = episodes.iter().map(|e| e.deadline_misses).sum();
-    let steps = episodes.iter().map(|e| e.steps).sum();
+    let steps: u32 = episodes.iter().map(|e| e.steps).sum();
+    let exempt = if cfg.first_action_waits && matches!(driver, Driver::Policy(_)) {
+        episodes.iter().filter(|e| e.steps > 0).count() as u32
+    } else {
+        0
+    };
     Ok(Summary {
         driver: name,
         schedule,
@@ -399,6 +420,7 @@ pub fn run_on(
         deadline_us: cfg.deadline_us,
         deadline_misses: misses,
         control_steps: steps,
+        deadline_steps: steps - exempt,
         arena_bytes,
         blob_bytes,
         heap_allocations_during_control: control_allocs,
@@ -482,6 +504,7 @@ pub fn format_summary(s: &Summary) -> String {
             &l.chunk_us,
         ),
         ("control step (compute)", &l.control_step_us),
+        ("first action (waited)", &l.first_action_us),
         ("render 96x96 (sim)", &l.render_us),
         ("sim step (sim)", &l.sim_step_us),
     ] {
@@ -499,11 +522,16 @@ pub fn format_summary(s: &Summary) -> String {
     }
     let _ = writeln!(
         o,
-        "deadline {} ms: {} misses in {} control steps ({:.1}%)",
+        "deadline {} ms: {} misses in {} control steps ({:.1}%){}",
         s.deadline_us as f64 / 1000.0,
         s.deadline_misses,
-        s.control_steps,
-        100.0 * s.deadline_misses as f64 / s.control_steps.max(1) as f64
+        s.deadline_steps,
+        100.0 * s.deadline_misses as f64 / s.deadline_steps.max(1) as f64,
+        if s.deadline_steps < s.control_steps {
+            " — the arm waited for each episode's first action"
+        } else {
+            ""
+        }
     );
     let _ = writeln!(
         o,

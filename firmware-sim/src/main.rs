@@ -12,7 +12,7 @@ use indicatif::ProgressBar;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use wrist_convert::{convert_dir, wgen, AlignedBytes, ConvertOptions, Progress};
-use wrist_runtime::{Aggregate, ChunkAhead, Policy, Schedule};
+use wrist_runtime::{Aggregate, ChunkAhead, Policy, Schedule, Work};
 
 #[global_allocator]
 static ALLOC: device::CountingAlloc = device::CountingAlloc;
@@ -97,17 +97,31 @@ struct ScheduleArgs {
     /// chunk-ahead: DDIM steps per control step.
     #[arg(long, default_value_t = 3)]
     steps_per_tick: usize,
+    /// chunk-ahead: instead of whole steps, UNet ops up to this many multiply-accumulates per
+    /// control step (a step may be spread over several; the arena grows to keep what a pause
+    /// inside a step holds).
+    #[arg(long, conflicts_with = "steps_per_tick")]
+    macs_per_tick: Option<u64>,
     /// chunk-ahead: how a new chunk's actions combine with the queued ones.
     #[arg(long, value_enum, default_value_t = AggregateKind::WeightedAverage)]
     aggregate: AggregateKind,
 }
 
-fn schedule_of(kind: ScheduleKind, threshold: usize, steps: usize, agg: AggregateKind) -> Schedule {
+fn schedule_of(
+    kind: ScheduleKind,
+    threshold: usize,
+    steps: usize,
+    macs: Option<u64>,
+    agg: AggregateKind,
+) -> Schedule {
     match kind {
         ScheduleKind::Sync => Schedule::Synchronous,
         ScheduleKind::ChunkAhead => Schedule::ChunkAhead(ChunkAhead {
             threshold,
-            steps_per_tick: steps,
+            work_per_tick: match macs {
+                Some(m) => Work::Macs(m),
+                None => Work::Steps(steps),
+            },
             aggregate: match agg {
                 AggregateKind::LatestOnly => Aggregate::LatestOnly,
                 AggregateKind::WeightedAverage => Aggregate::Blend { old_weight: 0.3 },
@@ -124,6 +138,7 @@ impl ScheduleArgs {
             self.schedule,
             self.threshold,
             self.steps_per_tick,
+            self.macs_per_tick,
             self.aggregate,
         )
     }
@@ -134,8 +149,13 @@ fn describe(s: Schedule) -> String {
     match s {
         Schedule::Synchronous => "synchronous (as LeRobot's select_action)".into(),
         Schedule::ChunkAhead(c) => format!(
-            "chunk-ahead (threshold {}, {} DDIM steps per control step, {:?})",
-            c.threshold, c.steps_per_tick, c.aggregate
+            "chunk-ahead (threshold {}, {} per control step, {:?})",
+            c.threshold,
+            match c.work_per_tick {
+                Work::Steps(n) => format!("{n} DDIM steps"),
+                Work::Macs(m) => format!("UNet ops up to {m} MACs"),
+            },
+            c.aggregate
         ),
     }
 }
@@ -188,6 +208,22 @@ struct RunArgs {
     /// Kernel threads (a fixed pool created before the first episode; 1 = this thread only).
     #[arg(long, default_value_t = 1)]
     threads: usize,
+    /// chunk-ahead: measure the policy's costs here first (`--reps` each, this thread count)
+    /// and let the budget planner pick the work per control step and the threshold for the
+    /// deadline (overrides --threshold, --steps-per-tick, --macs-per-tick).
+    #[arg(long)]
+    auto_budget: bool,
+    /// With --auto-budget: the share of the deadline the planner may fill (the rest is margin
+    /// for what the measured slowest times did not see).
+    #[arg(long, default_value_t = 0.8)]
+    budget_share: f64,
+    /// With --auto-budget: repetitions of each measured op.
+    #[arg(long, default_value_t = 5)]
+    reps: u32,
+    /// The arm waits for each episode's first action (the first control step has no
+    /// deadline; its compute is reported as "first action"), as LeRobot's async client does.
+    #[arg(long)]
+    first_action_waits: bool,
 }
 
 #[derive(clap::Args, Clone)]
@@ -230,6 +266,9 @@ struct CompareBlobsArgs {
     /// B's chunk-ahead DDIM steps per control step.
     #[arg(long, default_value_t = 3)]
     b_steps_per_tick: usize,
+    /// B's chunk-ahead MAC budget per control step (instead of whole steps).
+    #[arg(long, conflicts_with = "b_steps_per_tick")]
+    b_macs_per_tick: Option<u64>,
     /// B's chunk-ahead aggregation.
     #[arg(long, value_enum, default_value_t = AggregateKind::WeightedAverage)]
     b_aggregate: AggregateKind,
@@ -286,6 +325,7 @@ fn compare_blobs(a: CompareBlobsArgs) -> Result<()> {
             a.b_schedule,
             a.b_threshold,
             a.b_steps_per_tick,
+            a.b_macs_per_tick,
             a.b_aggregate,
         ),
     );
@@ -316,6 +356,7 @@ fn compare_blobs(a: CompareBlobsArgs) -> Result<()> {
             deadline_us: u64::MAX,
             max_steps: a.max_steps,
             record_first_episode: false,
+            first_action_waits: false,
         };
         let ea = device::run(Driver::Policy(&mut pa), &cfg)?
             .episodes
@@ -413,6 +454,64 @@ fn default_blob(size: Size, ddim: usize) -> Result<PathBuf> {
     Ok(blob)
 }
 
+/// Measures the policy's costs on this machine (an observation of the simulator's first
+/// frame), runs the budget planner for the deadline and prints what it chose.
+fn auto_budget(p: &mut Policy<'_>, a: &RunArgs) -> Result<Schedule> {
+    use wrist_runtime::schedule::{plan_chunk_ahead, OpCosts};
+    let mut env = firmware_sim::env::PushT::new();
+    env.reset(Some(a.seed));
+    let mut frame = firmware_sim::render::Frame512::new();
+    let mut obs: firmware_sim::render::Obs96 = [0u8; 96 * 96 * 3];
+    let agent = env.pixels_agent_pos(&mut frame, &mut obs);
+    let state = [agent[0] as f32, agent[1] as f32];
+    let o = wrist_runtime::Observation {
+        image: &obs,
+        state: &state,
+    };
+    let mut costs = OpCosts::default();
+    p.measure_costs(&device::StdClock::default(), &o, a.reps, &mut costs)
+        .map_err(|e| anyhow::anyhow!("measuring costs: {e}"))?;
+    let cfg = p.config();
+    let steps = p.header().schedule.steps.len();
+    let budget = (a.deadline_ms * 1000.0 * a.budget_share) as u64;
+    let plan = wrist_runtime::arena::plan_for(cfg, wrist_runtime::arena::Pauses::Ops);
+    let t = plan_chunk_ahead(&plan, steps, cfg.n_action_steps as usize, &costs, budget).map_err(
+        |e| {
+            anyhow::anyhow!(
+                "no chunk-ahead budget fits {budget} µs of compute per control step: {e:?}"
+            )
+        },
+    )?;
+    println!(
+        "budget planner: encoder {:.2} ms, UNet step {:.2} ms, call {:.2} ms (slowest of {} reps) → {} per control step, a chunk every {} steps, threshold {} (range {}..={}), predicted slowest control step {:.2} ms of {:.2} ms (synchronous chunk step {:.2} ms)",
+        costs.encoder.max_us as f64 / 1e3,
+        costs.step_max_us() as f64 / 1e3,
+        costs.call_overhead.max_us as f64 / 1e3,
+        costs.reps,
+        match t.work {
+            Work::Macs(m) => format!("UNet ops up to {m} MACs"),
+            Work::Steps(n) => format!("{n} DDIM steps"),
+        },
+        t.ready_after,
+        t.threshold_max,
+        t.threshold_min,
+        t.threshold_max,
+        t.worst_call_us as f64 / 1e3,
+        budget as f64 / 1e3,
+        t.synchronous_call_us as f64 / 1e3,
+    );
+    Ok(Schedule::ChunkAhead(ChunkAhead {
+        threshold: t.threshold_max,
+        work_per_tick: t.work,
+        aggregate: match a.schedule.aggregate {
+            AggregateKind::LatestOnly => Aggregate::LatestOnly,
+            AggregateKind::WeightedAverage => Aggregate::Blend { old_weight: 0.3 },
+            AggregateKind::Average => Aggregate::Blend { old_weight: 0.5 },
+            AggregateKind::Conservative => Aggregate::Blend { old_weight: 0.7 },
+        },
+    }))
+}
+
 fn run(a: RunArgs) -> Result<()> {
     let cfg = LoopConfig {
         episodes: a.episodes,
@@ -420,6 +519,7 @@ fn run(a: RunArgs) -> Result<()> {
         deadline_us: (a.deadline_ms * 1000.0) as u64,
         max_steps: 300,
         record_first_episode: a.gif.is_some(),
+        first_action_waits: a.first_action_waits,
     };
     let mut summary = match a.driver {
         DriverKind::Scripted => run_loop(Driver::Scripted, &cfg, "episodes")?,
@@ -437,7 +537,17 @@ fn run(a: RunArgs) -> Result<()> {
             };
             let bytes =
                 AlignedBytes::read(&path).with_context(|| format!("reading {}", path.display()))?;
-            let need = Policy::arena_bytes(bytes.as_slice())
+            // --auto-budget always plans with UNet-op pauses
+            let arena_schedule = if a.auto_budget {
+                Schedule::ChunkAhead(ChunkAhead {
+                    threshold: 1,
+                    work_per_tick: Work::Macs(1),
+                    aggregate: Aggregate::LatestOnly,
+                })
+            } else {
+                a.schedule.schedule()
+            };
+            let need = Policy::arena_bytes_for(bytes.as_slice(), &arena_schedule)
                 .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
             // The arena is allocated once, before the first control step.
             let mut arena = AlignedBytes::zeroed(need);
@@ -453,7 +563,11 @@ fn run(a: RunArgs) -> Result<()> {
             if threads != a.threads.max(1) {
                 bail!("--threads {}: at most {} are supported", a.threads, threads);
             }
-            let sched = a.schedule.schedule();
+            let sched = if a.auto_budget {
+                auto_budget(&mut p, &a)?
+            } else {
+                a.schedule.schedule()
+            };
             p.set_schedule(sched)
                 .map_err(|e| anyhow::anyhow!("--schedule: {e}"))?;
             let m = p.config();
@@ -473,9 +587,9 @@ fn run(a: RunArgs) -> Result<()> {
                 threads
             );
             if let Schedule::ChunkAhead(c) = sched {
-                let r = c.ready_after(steps);
+                let r = c.ready_after(p.plan(), steps);
                 let n_act = m.n_action_steps as usize;
-                let in_time = c.ready_in_time(steps, n_act);
+                let in_time = c.ready_in_time(p.plan(), steps, n_act);
                 println!(
                     "chunk-ahead: a chunk is ready {r} control steps after it begins; {}",
                     if in_time {
@@ -495,6 +609,7 @@ fn run(a: RunArgs) -> Result<()> {
         // What success looks like in this simulator: the expert on the same seeds.
         let ecfg = LoopConfig {
             record_first_episode: false,
+            first_action_waits: false,
             ..cfg.clone()
         };
         let mut x = firmware_sim::expert::Expert::new(Default::default(), a.seed);

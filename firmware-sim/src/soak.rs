@@ -183,6 +183,7 @@ pub fn run(
             deadline_us,
             max_steps: 300,
             record_first_episode: false,
+            first_action_waits: false,
         };
         let s = device::run_on(
             &mut rig,

@@ -29,6 +29,7 @@ fn cfg(steps: u32, deadline_us: u64) -> LoopConfig {
         deadline_us,
         max_steps: steps,
         record_first_episode: false,
+        first_action_waits: false,
     }
 }
 
@@ -66,6 +67,7 @@ fn scripted_mover_is_deterministic_and_moves_the_block() {
         deadline_us: 100_000,
         max_steps: 120,
         record_first_episode: true,
+        first_action_waits: false,
     };
     let a = device::run(Driver::Scripted, &c).unwrap();
     let b = device::run(Driver::Scripted, &c).unwrap();

@@ -80,6 +80,7 @@ fn drives_the_device_loop() {
         deadline_us: 10_000_000,
         max_steps: 300,
         record_first_episode: false,
+        first_action_waits: false,
     };
     let s = run(Driver::Expert(&mut x), &cfg).unwrap();
     assert_eq!(s.episodes.len(), 2);

@@ -282,21 +282,26 @@ fn res_block(g: &mut Graph, cfg: &ModelConfig, mcond: Tid, x: Tid, r: Rb) -> Res
         r.cout
     };
     let mut ids = ResIds::EMPTY;
-    let pad = cfg.unet.kernel_size as usize / 2;
+    let k = cfg.unet.kernel_size as usize;
+    let pad = k / 2;
     unet_op(g, r.stage, r.a, r.b, Kind::Conv1GnMish);
+    g.set_macs((r.cout * r.cin * k * r.t) as u64);
     g.use_(x);
     ids.p1 = g.def(conv1d_scratch(r.cin, r.t, pad));
     ids.h = g.def(r.cout * r.t);
     unet_op(g, r.stage, r.a, r.b, Kind::Film);
+    g.set_macs((cfg.cond_dim() * film_n) as u64);
     g.use_(mcond);
     g.use_(ids.h);
     ids.film = g.def(film_n);
     unet_op(g, r.stage, r.a, r.b, Kind::Conv2GnMish);
+    g.set_macs((r.cout * r.cout * k * r.t) as u64);
     g.use_(ids.h);
     ids.p2 = g.def(conv1d_scratch(r.cout, r.t, pad));
     ids.y = g.def(r.y_size);
     if r.cin != r.cout {
         unet_op(g, r.stage, r.a, r.b, Kind::ResidualConvAdd);
+        g.set_macs((r.cout * r.cin * r.t) as u64);
         g.use_(x);
         g.use_(ids.y);
         ids.pr = g.def(conv1d_scratch(r.cin, r.t, 0));
@@ -362,6 +367,7 @@ fn unet_graph(g: &mut Graph, cfg: &ModelConfig) -> UnetIds {
         if l + 1 < levels {
             let to = t / 2;
             unet_op(g, Stage::Down, la, X, Kind::DownsampleConv);
+            g.set_macs((c * c * 3 * to) as u64);
             g.use_(x);
             ids.pdown[l] = g.def(conv1d_scratch(c, t, 1));
             let out = g.def(c * to);
@@ -404,6 +410,7 @@ fn unet_graph(g: &mut Graph, cfg: &ModelConfig) -> UnetIds {
         x = block(g, x, rb(0, 2 * din));
         x = block(g, x, rb(1, dout));
         unet_op(g, Stage::Up, ia, X, Kind::UpsampleConvT);
+        g.set_macs((dout * dout * 4 * t) as u64);
         g.use_(x);
         ids.pup[i] = g.def(conv1d_scratch(dout, t, 1));
         let to = 2 * t;
@@ -420,10 +427,12 @@ fn unet_graph(g: &mut Graph, cfg: &ModelConfig) -> UnetIds {
     ids.blocks = blocks;
     let d0 = dims(0);
     unet_op(g, Stage::Final, X, X, Kind::ConvGnMish);
+    g.set_macs((d0 * d0 * cfg.unet.kernel_size as usize * t) as u64);
     g.use_(x);
     ids.pfin_f = g.def(conv1d_scratch(d0, t, cfg.unet.kernel_size as usize / 2));
     ids.fin_f = g.def(d0 * t);
     unet_op(g, Stage::Final, X, X, Kind::Conv1x1);
+    g.set_macs((a * d0 * t) as u64);
     g.use_(ids.fin_f);
     ids.pfin_o = g.def(conv1d_scratch(d0, t, 0));
     ids.fin_o = g.def(a * t);
@@ -432,10 +441,31 @@ fn unet_graph(g: &mut Graph, cfg: &ModelConfig) -> UnetIds {
     ids
 }
 
+/// Where a chunk in progress may pause, leaving the arena's work region to other work (an
+/// encoder run for the frame of the next control tick, say) until it resumes.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum Pauses {
+    /// Between DDIM steps only: nothing of a UNet call outlives it, so the encoder and the
+    /// UNet share the work region freely. The plan the blob header records.
+    #[default]
+    Steps,
+    /// Also between any two UNet ops: the UNet tensors alive across an op boundary (the
+    /// skips, the current activation, Mish(cond)) must not share memory with the encoder's.
+    Ops,
+}
+
 /// The execution order of one encoder run followed by one UNet call, for `cfg` (which must have
-/// passed [`ModelConfig::validate`]).
+/// passed [`ModelConfig::validate`]), pausable between steps.
 pub fn model_graph(cfg: &ModelConfig) -> ModelGraph {
+    model_graph_for(cfg, Pauses::Steps)
+}
+
+/// [`model_graph`] for the given pause points (the graph is [pausable](Graph::set_pausable)
+/// for [`Pauses::Ops`]).
+pub fn model_graph_for(cfg: &ModelConfig, pauses: Pauses) -> ModelGraph {
     let mut graph = Graph::new();
+    graph.set_pausable(pauses == Pauses::Ops);
     let encoder = encoder_graph(&mut graph, cfg);
     let unet = unet_graph(&mut graph, cfg);
     ModelGraph {
@@ -486,6 +516,14 @@ pub struct Plan {
     pub lower_bound_op: usize,
     /// The op where the planned work region reaches its end.
     pub peak_op: usize,
+    /// Where a chunk in progress may pause.
+    pub pauses: Pauses,
+    /// Index in [`model_graph`] of the UNet's first op (the ones before are the encoder's).
+    pub unet_op0: usize,
+    /// Ops of one UNet call.
+    pub unet_ops: usize,
+    /// Multiply-accumulates of each UNet op, in execution order (`unet_ops` entries).
+    pub unet_op_macs: [u64; planner::MAX_OPS],
 }
 
 impl Plan {
@@ -524,8 +562,14 @@ fn round_up(n: usize, to: usize) -> usize {
     n.div_ceil(to) * to
 }
 
-/// The whole plan for `cfg` (which must have passed [`ModelConfig::validate`]).
+/// The whole plan for `cfg` (which must have passed [`ModelConfig::validate`]), pausable
+/// between DDIM steps: the plan the blob header records.
 pub fn plan(cfg: &ModelConfig) -> Plan {
+    plan_for(cfg, Pauses::Steps)
+}
+
+/// The whole plan for `cfg` with the given pause points.
+pub fn plan_for(cfg: &ModelConfig, pauses: Pauses) -> Plan {
     let n_obs = cfg.n_obs_steps as usize;
     let frame_len = cfg.image.frame_bytes();
     let frame_bytes = round_up(n_obs * frame_len, 16);
@@ -545,8 +589,16 @@ pub fn plan(cfg: &ModelConfig) -> Plan {
     let model_out = take(chunk_len);
     let noise = take(chunk_len);
     let actions = take(cfg.n_action_steps as usize * cfg.action_dim as usize);
-    let mg = model_graph(cfg);
+    let mg = model_graph_for(cfg, pauses);
     let placed = planner::greedy(&mg.graph);
+    let ops = mg.graph.ops();
+    let unet_op0 = ops
+        .iter()
+        .position(|o| o.phase == Phase::Unet)
+        .unwrap_or(ops.len());
+    let unet_ops = ops.len() - unet_op0;
+    let mut unet_op_macs = [0u64; planner::MAX_OPS];
+    unet_op_macs[..unet_ops].copy_from_slice(&mg.graph.macs()[unet_op0..]);
     let work = take(placed.extent);
     let f32_len = off;
     let mut spans = [(0usize, 0usize); MAX_TENSORS];
@@ -576,16 +628,27 @@ pub fn plan(cfg: &ModelConfig) -> Plan {
         lower_bound_bytes: n_obs * frame_len + 4 * (persistent + lb),
         lower_bound_op,
         peak_op: planner::peak_op(&mg.graph, &placed),
+        pauses,
+        unet_op0,
+        unet_ops,
+        unet_op_macs,
     }
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::config::*;
     use heapless::Vec;
 
-    fn cfg(dims: &[u32], h: u16, w: u16, crop: Option<(u16, u16)>, horizon: u16) -> ModelConfig {
+    /// A test config: n_obs 2, n_action 8, state/action dim 2, GroupNorm, 32 keypoints.
+    pub(crate) fn cfg(
+        dims: &[u32],
+        h: u16,
+        w: u16,
+        crop: Option<(u16, u16)>,
+        horizon: u16,
+    ) -> ModelConfig {
         ModelConfig {
             n_obs_steps: 2,
             horizon,

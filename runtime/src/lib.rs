@@ -43,9 +43,11 @@ pub mod platform;
 pub mod policy;
 pub mod queue;
 pub mod rng;
+pub mod schedule;
 pub mod signature;
 pub mod unet;
 pub mod weights;
 
 pub use error::Error;
-pub use policy::{Aggregate, ChunkAhead, ChunkProgress, Observation, Policy, Schedule, StepInfo};
+pub use policy::{ChunkProgress, Observation, Policy, StepInfo};
+pub use schedule::{Aggregate, ChunkAhead, Schedule, Work};

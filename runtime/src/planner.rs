@@ -231,12 +231,20 @@ impl TensorInfo {
 }
 
 /// An execution order: ops and the tensors they use.
+///
+/// A graph may be *pausable*: then the UNet ops may be interrupted between any two of them
+/// and a whole encoder run executed in the pause (a chunk computed a few ops per control
+/// tick while every tick encodes its frame). Every UNet tensor alive across an op boundary
+/// (written by one op, read by a later one) then conflicts with every encoder tensor, on top
+/// of the usual lifetime overlaps ([`Graph::conflicts`]).
 #[derive(Clone, Debug)]
 pub struct Graph {
     tensors: [TensorInfo; MAX_TENSORS],
     n_tensors: usize,
     ops: [OpLabel; MAX_OPS],
+    macs: [u64; MAX_OPS],
     n_ops: usize,
+    pausable: bool,
 }
 
 impl Default for Graph {
@@ -256,8 +264,58 @@ impl Graph {
             }; MAX_TENSORS],
             n_tensors: 0,
             ops: [OpLabel::EMPTY; MAX_OPS],
+            macs: [0; MAX_OPS],
             n_ops: 0,
+            pausable: false,
         }
+    }
+
+    /// Makes the graph pausable between UNet ops (see the type's docs) or not.
+    pub fn set_pausable(&mut self, on: bool) {
+        self.pausable = on;
+    }
+
+    /// Whether the graph is pausable between UNet ops.
+    pub fn pausable(&self) -> bool {
+        self.pausable
+    }
+
+    /// Sets the multiply-accumulates of the current op.
+    pub fn set_macs(&mut self, m: u64) {
+        let c = self.cur() as usize;
+        self.macs[c] = m;
+    }
+
+    /// Multiply-accumulates of each op (convolutions and linears; 0 for element-wise ops), in
+    /// execution order.
+    pub fn macs(&self) -> &[u64] {
+        &self.macs[..self.n_ops]
+    }
+
+    /// The phase of the op that writes tensor `t`.
+    pub fn phase_of(&self, t: usize) -> Phase {
+        self.ops[self.tensors[t].first as usize].phase
+    }
+
+    /// Whether tensor `t` is a UNet tensor alive across an op boundary (one a pause between
+    /// UNet ops must keep).
+    pub fn crosses_pause(&self, t: usize) -> bool {
+        let ti = &self.tensors[t];
+        self.phase_of(t) == Phase::Unet && ti.first < ti.last
+    }
+
+    /// Whether tensors `a` and `b` must not share memory: their lifetimes overlap, or (in a
+    /// pausable graph) one is an encoder tensor and the other a UNet tensor kept across a pause.
+    pub fn conflicts(&self, a: usize, b: usize) -> bool {
+        if self.tensors[a].overlaps(&self.tensors[b]) {
+            return true;
+        }
+        if !self.pausable {
+            return false;
+        }
+        let (pa, pb) = (self.phase_of(a), self.phase_of(b));
+        (pa == Phase::Encoder && self.crosses_pause(b))
+            || (pb == Phase::Encoder && self.crosses_pause(a))
     }
 
     /// Starts the next op; the `def`/`use_` calls that follow belong to it.
@@ -313,7 +371,10 @@ impl Graph {
     }
 
     /// The lower bound: the largest number of elements alive at one op, and the first op where
-    /// it is reached.
+    /// it is reached. In a pausable graph an encoder op may also run in any pause between UNet
+    /// ops, with that pause's kept tensors alive beside its own: the bound is then the larger
+    /// of the plain one and (encoder tensors at their worst op + kept tensors at the worst
+    /// pause), reported at that encoder op.
     pub fn lower_bound(&self) -> (usize, usize) {
         let mut best = (0, 0);
         for i in 0..self.n_ops {
@@ -322,7 +383,38 @@ impl Graph {
                 best = (l, i);
             }
         }
+        if self.pausable {
+            let (mut enc, mut enc_op) = (0, 0);
+            let mut kept = 0;
+            for i in 0..self.n_ops {
+                match self.ops[i].phase {
+                    Phase::Encoder => {
+                        let l = self.live_at(i);
+                        if l > enc {
+                            (enc, enc_op) = (l, i);
+                        }
+                    }
+                    Phase::Unet => kept = kept.max(self.kept_after(i)),
+                }
+            }
+            if enc + kept > best.0 {
+                best = (enc + kept, enc_op);
+            }
+        }
         best
+    }
+
+    /// Elements of the UNet tensors a pause right after op `i` keeps (written at or before
+    /// `i`, read after it).
+    pub fn kept_after(&self, i: usize) -> usize {
+        let i = i as u16;
+        (0..self.n_tensors)
+            .filter(|&t| {
+                let ti = &self.tensors[t];
+                self.phase_of(t) == Phase::Unet && ti.first <= i && i < ti.last
+            })
+            .map(|t| self.tensors[t].size)
+            .sum()
     }
 }
 
@@ -337,7 +429,8 @@ pub struct Placement {
 
 /// Greedy-by-size, first-fit placement: tensors sorted by size (largest first, ties by index),
 /// each put at the lowest offset (multiple of [`ALIGN_ELEMS`]) where it overlaps no placed
-/// tensor that is alive at the same time.
+/// tensor that it conflicts with ([`Graph::conflicts`]: alive at the same time, or kept across
+/// a pause in which it runs).
 pub fn greedy(g: &Graph) -> Placement {
     let ts = g.tensors();
     let n = ts.len();
@@ -364,7 +457,7 @@ pub fn greedy(g: &Graph) -> Placement {
         }
         let mut m = 0;
         for &p in &placed[..n_placed] {
-            if ts[p as usize].overlaps(&ti) {
+            if g.conflicts(p as usize, t as usize) {
                 live[m] = p;
                 m += 1;
             }
@@ -386,12 +479,13 @@ pub fn greedy(g: &Graph) -> Placement {
     Placement { offsets, extent }
 }
 
-/// The first pair of tensors alive at the same op whose (exact) ranges overlap, if any.
+/// The first pair of conflicting tensors ([`Graph::conflicts`]) whose (exact) ranges overlap,
+/// if any.
 pub fn conflict(g: &Graph, p: &Placement) -> Option<(Tid, Tid)> {
     let ts = g.tensors();
     for (i, a) in ts.iter().enumerate() {
         for (j, b) in ts.iter().enumerate().skip(i + 1) {
-            if a.size == 0 || b.size == 0 || !a.overlaps(b) {
+            if a.size == 0 || b.size == 0 || !g.conflicts(i, j) {
                 continue;
             }
             let (oa, ob) = (p.offsets[i], p.offsets[j]);

@@ -14,7 +14,7 @@
 //! copies of the first frame).
 #![forbid(unsafe_code)]
 
-use crate::arena::{plan, Plan};
+use crate::arena::{plan, plan_for, Pauses, Plan};
 use crate::blob::{Blob, Header};
 use crate::config::{ModelConfig, MAX_DDIM_STEPS, MAX_OBS_STEPS};
 use crate::ddim;
@@ -24,6 +24,8 @@ use crate::normalize::{normalize_vec, unnormalize};
 use crate::platform::{Clock, NoClock};
 use crate::queue::{ActionQueue, ObsQueue};
 use crate::rng::NoiseRng;
+use crate::schedule::{advance, Cursor, OpCosts, Work};
+pub use crate::schedule::{Aggregate, ChunkAhead, Schedule};
 use crate::unet::Unet;
 use crate::weights::{f32_view_mut, BlobSource, TensorSource};
 
@@ -61,10 +63,14 @@ fn elapsed(c: &impl Clock, t0: u64) -> u32 {
 /// [`Policy::advance_chunk`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct ChunkProgress {
-    /// DDIM steps run so far.
+    /// DDIM steps finished so far.
     pub steps_done: usize,
     /// DDIM steps of the blob's schedule.
     pub steps_total: usize,
+    /// UNet ops of the next step already run (0 unless paused inside a step).
+    pub ops_done: usize,
+    /// UNet ops per step ([`Plan::unet_ops`]).
+    pub ops_per_step: usize,
 }
 
 impl ChunkProgress {
@@ -72,69 +78,6 @@ impl ChunkProgress {
     pub fn is_ready(&self) -> bool {
         self.steps_done == self.steps_total
     }
-}
-
-/// When `select_action` computes chunks ([`Policy::set_schedule`]).
-#[derive(Clone, Copy, Debug, PartialEq, Default)]
-pub enum Schedule {
-    /// LeRobot's `select_action`: a whole chunk in the call whose action queue is empty (with
-    /// look-ahead encoding when the feature cache is on: at most one encoder pass in that call).
-    #[default]
-    Synchronous,
-    /// LeRobot's asynchronous inference, on the policy's own CPU: see [`ChunkAhead`].
-    ChunkAhead(ChunkAhead),
-}
-
-/// Chunk-ahead scheduling, LeRobot's async-inference semantics computed in the control loop's
-/// own calls. Every call encodes its frame (one encoder pass). When, after a call's action is
-/// popped, at most `threshold` actions remain and no chunk is in progress, a chunk begins on
-/// the current observation window (that call's noise, or the generator's); each later call
-/// runs `steps_per_tick` of its DDIM steps. A chunk begun in call t holds the actions for calls
-/// t, t+1, …, t+n_action_steps−1; when it is ready (in call t′), the actions for calls before
-/// t′ are dropped and the rest merged with the queue ([`Aggregate`]) before call t′ pops its
-/// action. If the queue runs empty first, the call that finds it empty finishes the chunk in
-/// progress (or, with none, computes one synchronously): the only calls with more work.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct ChunkAhead {
-    /// Queued actions at or below which the next chunk begins (1 ≤ threshold < n_action_steps;
-    /// LeRobot's `chunk_size_threshold` is this divided by n_action_steps).
-    pub threshold: usize,
-    /// DDIM steps run per call while a chunk is in progress (≥ 1).
-    pub steps_per_tick: usize,
-    /// How a ready chunk's actions combine with the queued ones for the same calls.
-    pub aggregate: Aggregate,
-}
-
-impl ChunkAhead {
-    /// Calls from a chunk's beginning to the call that finishes it: ⌈ddim_steps / steps_per_tick⌉.
-    pub fn ready_after(&self, ddim_steps: usize) -> usize {
-        ddim_steps.div_ceil(self.steps_per_tick.max(1))
-    }
-
-    /// Whether every chunk is ready before the action queue runs out (no call finishes one
-    /// with more than `steps_per_tick` steps): r ≤ threshold + 1 and 2r ≤ n_action_steps, r
-    /// from [`ChunkAhead::ready_after`] (a chunk finishing in its r-th call is merged before that
-    /// call pops, and in steady state a chunk begins right after a merge with
-    /// n_action_steps − r − 1 actions left).
-    pub fn ready_in_time(&self, ddim_steps: usize, n_action_steps: usize) -> bool {
-        let r = self.ready_after(ddim_steps);
-        r <= self.threshold + 1 && 2 * r <= n_action_steps
-    }
-}
-
-/// How a new chunk's action combines with a queued action for the same call (LeRobot's
-/// `aggregate_fn_name`); applied to normalised actions (the same as on raw ones in exact
-/// arithmetic: the weights sum to 1 and the unnormalisation is affine).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum Aggregate {
-    /// `latest_only`: the new action.
-    LatestOnly,
-    /// `old_weight`·old + (1 − old_weight)·new: LeRobot's `weighted_average` is 0.3, `average`
-    /// 0.5, `conservative` 0.7.
-    Blend {
-        /// Weight of the queued action, in [0, 1].
-        old_weight: f32,
-    },
 }
 
 /// The encoder prefix for the checkpoint's key layout.
@@ -171,8 +114,8 @@ pub struct Policy<'a> {
     next_frame: u32,
     cache_features: bool,
     /// The chunk in progress: DDIM steps already applied to the chunk region (conditioned on
-    /// the cond region), `None` when there is none.
-    job: Option<usize>,
+    /// the cond region) and UNet ops of the next step run, `None` when there is none.
+    job: Option<Cursor>,
     /// The call (frame id) a chunk-ahead chunk in progress began in.
     job_tick: Option<u32>,
     schedule: Schedule,
@@ -255,7 +198,10 @@ impl<'a> Policy<'a> {
         let mut src = BlobSource::new(&parsed);
         let (encoder, unet) = bind_model(&mut src, cfg, parsed.header.schedule.steps.len())?;
         src.finish()?;
-        let (frames, rest) = arena[..p.total_bytes].split_at_mut(p.frame_bytes);
+        // The policy keeps the whole arena: a schedule that pauses inside UNet steps may need
+        // more of it than the header's plan ([`Policy::set_schedule`]).
+        let whole = p.frame_bytes + (arena.len() - p.frame_bytes) / 4 * 4;
+        let (frames, rest) = arena[..whole].split_at_mut(p.frame_bytes);
         let mem = f32_view_mut(rest).ok_or(Error::Misaligned {
             what: "arena",
             align: 4,
@@ -323,7 +269,9 @@ impl<'a> Policy<'a> {
 
     /// Chooses when `select_action` computes chunks (default [`Schedule::Synchronous`]); drops
     /// any chunk in progress. `InvalidField` for a chunk-ahead threshold outside
-    /// 1..n_action_steps, zero steps per tick, or a blend weight outside [0, 1].
+    /// 1..n_action_steps, zero work per tick, or a blend weight outside [0, 1];
+    /// `ArenaTooSmall` when the schedule pauses inside UNet steps ([`Work::Macs`]) and the
+    /// arena is smaller than that plan ([`Policy::arena_bytes_for`]). Nothing changes on error.
     pub fn set_schedule(&mut self, schedule: Schedule) -> Result<(), Error> {
         if let Schedule::ChunkAhead(ca) = schedule {
             let n_act = self.header.model.n_action_steps as usize;
@@ -333,9 +281,9 @@ impl<'a> Policy<'a> {
                     reason: "must be at least 1 and below n_action_steps",
                 });
             }
-            if ca.steps_per_tick == 0 {
+            if !ca.work_per_tick.is_valid() {
                 return Err(Error::InvalidField {
-                    field: "chunk-ahead steps_per_tick",
+                    field: "chunk-ahead work_per_tick",
                     reason: "must be at least 1",
                 });
             }
@@ -348,10 +296,49 @@ impl<'a> Policy<'a> {
                 }
             }
         }
+        if schedule.pauses() == Pauses::Ops {
+            self.set_pauses(Pauses::Ops)?;
+        }
         self.schedule = schedule;
         self.job = None;
         self.job_tick = None;
         Ok(())
+    }
+
+    /// Lays the arena out for `pauses` ([`Pauses::Ops`]: a chunk may pause between any two
+    /// UNet ops while frames are encoded, as [`Policy::advance_chunk_by`] with [`Work::Macs`]
+    /// needs); drops any chunk in progress, keeps the queues (the regions before the work
+    /// region do not move). `ArenaTooSmall` when the arena cannot hold that plan;
+    /// `InvalidField` for [`Pauses::Steps`] while the schedule pauses inside steps. Nothing
+    /// changes on error.
+    pub fn set_pauses(&mut self, pauses: Pauses) -> Result<(), Error> {
+        if pauses == Pauses::Steps && self.schedule.pauses() == Pauses::Ops {
+            return Err(Error::InvalidField {
+                field: "pauses",
+                reason: "the chunk-ahead schedule's Work::Macs pauses inside UNet steps",
+            });
+        }
+        if pauses != self.plan.pauses {
+            let p = plan_for(&self.header.model, pauses);
+            let have = self.frames.len() + 4 * self.mem.len();
+            if p.total_bytes > have {
+                return Err(Error::ArenaTooSmall {
+                    needed: p.total_bytes as u64,
+                    got: have as u64,
+                });
+            }
+            self.plan = p;
+        }
+        self.job = None;
+        self.job_tick = None;
+        Ok(())
+    }
+
+    /// Arena bytes a blob needs under `schedule` ([`Policy::arena_bytes`] unless it pauses
+    /// inside UNet steps).
+    pub fn arena_bytes_for(blob: &[u8], schedule: &Schedule) -> Result<usize, Error> {
+        let b = Blob::parse(blob)?;
+        Ok(plan_for(&b.header.model, schedule.pauses()).total_bytes)
     }
 
     /// The schedule in use.
@@ -441,10 +428,7 @@ impl<'a> Policy<'a> {
             self.encode_slot(n_obs - 1, clock, &mut info);
             if self.job_tick.is_some() {
                 let t0 = clock.now_us();
-                if self
-                    .run_steps(ca.steps_per_tick, clock, &mut info)
-                    .is_ready()
-                {
+                if self.run_work(ca.work_per_tick, clock, &mut info).is_ready() {
                     self.merge_ahead(id, ca.aggregate);
                     info.chunk_computed = true;
                 }
@@ -453,7 +437,7 @@ impl<'a> Policy<'a> {
             if self.actions.is_empty() && self.job_tick.is_some() {
                 // the queue ran out first: finish the chunk in progress now
                 let t0 = clock.now_us();
-                self.run_steps(usize::MAX, clock, &mut info);
+                self.run_work(Work::Steps(usize::MAX), clock, &mut info);
                 self.merge_ahead(id, ca.aggregate);
                 info.chunk_computed = true;
                 info.chunk_us = info.chunk_us.saturating_add(elapsed(clock, t0));
@@ -618,7 +602,7 @@ impl<'a> Policy<'a> {
     /// Runs the DDIM loop from the noise region into the chunk region, in one go.
     fn denoise<C: Clock>(&mut self, clock: &C, info: &mut StepInfo) {
         self.start_job();
-        self.run_steps(usize::MAX, clock, info);
+        self.run_work(Work::Steps(usize::MAX), clock, info);
         self.job = None;
         self.job_tick = None;
     }
@@ -628,53 +612,72 @@ impl<'a> Policy<'a> {
         let n = self.header.model.chunk_len();
         let r = regions(self.mem, &self.plan);
         r.chunk[..n].copy_from_slice(&r.noise[..n]);
-        self.job = Some(0);
+        self.job = Some(Cursor::default());
     }
 
-    /// Runs up to `max_steps` more DDIM steps of the chunk in progress (each: one UNet call
-    /// into the model-output region, one DDIM update of the chunk region). Only the chunk and
-    /// cond regions carry the job from one call to the next: the UNet's activations live in
-    /// the work region only inside one step, so anything may use the work region in between
-    /// (encoding new frames, say). Returns the progress.
-    fn run_steps<C: Clock>(
-        &mut self,
-        max_steps: usize,
-        clock: &C,
-        info: &mut StepInfo,
-    ) -> ChunkProgress {
+    /// Advances the chunk in progress by `work` ([`advance`]: whole DDIM steps, or UNet ops up
+    /// to a MAC budget; each step is one UNet call into the model-output region, then one DDIM
+    /// update of the chunk region). Between calls only the chunk and cond regions carry the job
+    /// — and, paused inside a step, the UNet tensors a [`Pauses::Ops`] plan keeps apart from
+    /// the encoder's — so frames may be encoded in between. Times each step run whole in this
+    /// call into `info.step_us`. Returns the progress.
+    fn run_work<C: Clock>(&mut self, work: Work, clock: &C, info: &mut StepInfo) -> ChunkProgress {
         let cfg = &self.header.model;
         let n = cfg.chunk_len();
         let g = cfg.global_cond_dim();
         let total = self.header.schedule.steps.len();
-        let done = self.job.unwrap_or(total);
-        let end = done.saturating_add(max_steps).min(total);
+        let n_ops = self.plan.unet_ops;
+        let mut c = self.job.unwrap_or(Cursor { step: total, op: 0 });
+        let target = advance(work, c, &self.plan, total);
         let r = regions(self.mem, &self.plan);
-        for i in done..end {
-            let st = &self.header.schedule.steps[i];
+        while c != target {
+            let end = if c.step == target.step {
+                target.op
+            } else {
+                n_ops
+            };
+            let whole = c.op == 0 && end == n_ops;
             let t0 = clock.now_us();
-            self.unet.forward(
+            self.unet.forward_ops(
                 cfg,
                 &self.plan,
-                i,
+                c.step,
                 &r.chunk[..n],
                 &r.cond[..g],
                 r.work,
                 &mut r.model_out[..n],
+                c.op..end,
             );
-            ddim::step(
-                st,
-                cfg.prediction,
-                cfg.clip_sample,
-                &r.model_out[..n],
-                &mut r.chunk[..n],
-            );
-            // capacity: steps ≤ MAX_DDIM_STEPS
-            let _ = info.step_us.push(elapsed(clock, t0));
+            if end == n_ops {
+                ddim::step(
+                    &self.header.schedule.steps[c.step],
+                    cfg.prediction,
+                    cfg.clip_sample,
+                    &r.model_out[..n],
+                    &mut r.chunk[..n],
+                );
+                if whole {
+                    // capacity: steps ≤ MAX_DDIM_STEPS
+                    let _ = info.step_us.push(elapsed(clock, t0));
+                }
+                c = Cursor {
+                    step: c.step + 1,
+                    op: 0,
+                };
+            } else {
+                c.op = end;
+            }
         }
-        self.job = Some(end);
+        self.job = Some(c);
+        self.progress(c)
+    }
+
+    fn progress(&self, c: Cursor) -> ChunkProgress {
         ChunkProgress {
-            steps_done: end,
-            steps_total: total,
+            steps_done: c.step,
+            steps_total: self.header.schedule.steps.len(),
+            ops_done: c.op,
+            ops_per_step: self.plan.unet_ops,
         }
     }
 
@@ -732,20 +735,38 @@ impl<'a> Policy<'a> {
     /// the end are not run, so a ready chunk stays as it is. `NoChunkInProgress` when none was
     /// begun or a synchronous chunk replaced it.
     pub fn advance_chunk(&mut self, max_steps: usize) -> Result<ChunkProgress, Error> {
+        self.advance_chunk_by(Work::Steps(max_steps))
+    }
+
+    /// [`advance_chunk`](Policy::advance_chunk) by any [`Work`]: [`Work::Macs`] runs UNet ops up
+    /// to that many multiply-accumulates and may pause inside a step, which needs the
+    /// [`Pauses::Ops`] layout ([`Policy::set_pauses`]; `InvalidField` otherwise) — then
+    /// [`encode_frame`](Policy::encode_frame) may run between calls and the chunk's bits stay
+    /// those of an uninterrupted one.
+    pub fn advance_chunk_by(&mut self, work: Work) -> Result<ChunkProgress, Error> {
         // (a chunk-ahead schedule's chunk is advanced by select_action only)
         if self.job.is_none() || self.job_tick.is_some() {
             return Err(Error::NoChunkInProgress);
         }
-        Ok(self.run_steps(max_steps, &NoClock, &mut StepInfo::default()))
+        if !work.is_valid() {
+            return Err(Error::InvalidField {
+                field: "work",
+                reason: "must be at least 1",
+            });
+        }
+        if matches!(work, Work::Macs(_)) && self.plan.pauses != Pauses::Ops {
+            return Err(Error::InvalidField {
+                field: "work",
+                reason: "pausing inside a UNet step needs set_pauses(Pauses::Ops)",
+            });
+        }
+        Ok(self.run_work(work, &NoClock, &mut StepInfo::default()))
     }
 
     /// The progress of the chunk begun with [`begin_chunk`](Policy::begin_chunk), `None` when
     /// there is none.
     pub fn chunk_progress(&self) -> Option<ChunkProgress> {
-        self.job.map(|d| ChunkProgress {
-            steps_done: d,
-            steps_total: self.header.schedule.steps.len(),
-        })
+        self.job.map(|c| self.progress(c))
     }
 
     /// LeRobot `predict_action_chunk` on empty queues: encodes `window` (n_obs_steps
@@ -760,7 +781,7 @@ impl<'a> Policy<'a> {
         let chunk_len = self.header.model.chunk_len();
         check_len("chunk output", chunk_len, chunk.len())?;
         self.begin_chunk(window, noise)?;
-        self.run_steps(usize::MAX, &NoClock, &mut StepInfo::default());
+        self.run_work(Work::Steps(usize::MAX), &NoClock, &mut StepInfo::default());
         self.job = None;
         let r = regions(self.mem, &self.plan);
         chunk.copy_from_slice(&r.chunk[..chunk_len]);
@@ -802,6 +823,127 @@ impl<'a> Policy<'a> {
         let r = regions(self.mem, &self.plan);
         self.unet
             .forward(cfg, &self.plan, step, sample, &r.cond[..g], r.work, out);
+        // the work region now holds this call's tensors: a chunk paused inside a step is gone
+        if self.job.is_some_and(|c| c.op > 0) {
+            self.job = None;
+            self.job_tick = None;
+        }
+        Ok(())
+    }
+
+    /// Measures what each piece of a chunk-ahead call costs here, with `clock` and the current
+    /// thread count, `reps` times each (the slowest and fastest kept): one encoder run of
+    /// `obs.image`, every UNet op of the plan in order (the DDIM update counted in the last op;
+    /// the steps taken in turn, from generator noise, conditioned on `obs`), and a call that
+    /// only pops a queued action. The planner ([`crate::schedule::plan_chunk_ahead`]) turns
+    /// the table into a work per tick. Uses the queues and the arena: the policy is
+    /// [`reset`](Policy::reset) afterwards. `InvalidField` for `reps` = 0, the usual input
+    /// errors for `obs`.
+    pub fn measure_costs<C: Clock>(
+        &mut self,
+        clock: &C,
+        obs: &Observation<'_>,
+        reps: u32,
+        costs: &mut OpCosts,
+    ) -> Result<(), Error> {
+        check_len("image", self.plan.frame_len, obs.image.len())?;
+        check_len(
+            "state",
+            self.header.model.state_dim as usize,
+            obs.state.len(),
+        )?;
+        check_finite("state", obs.state)?;
+        if reps == 0 {
+            return Err(Error::InvalidField {
+                field: "reps",
+                reason: "must be at least 1",
+            });
+        }
+        self.reset();
+        let cfg = self.header.model.clone();
+        let (n, g, f, s_dim) = (
+            cfg.chunk_len(),
+            cfg.global_cond_dim(),
+            cfg.feature_dim(),
+            cfg.state_dim as usize,
+        );
+        let total = self.header.schedule.steps.len();
+        let n_ops = self.plan.unet_ops;
+        *costs = OpCosts {
+            unet_ops: n_ops,
+            reps,
+            ..OpCosts::default()
+        };
+        for rep in 0..reps {
+            let r = regions(self.mem, &self.plan);
+            let t0 = clock.now_us();
+            self.encoder.forward(
+                &cfg,
+                &self.header.norm.image,
+                &self.plan,
+                obs.image,
+                r.work,
+                &mut r.features[..f],
+            );
+            costs.encoder.add(elapsed(clock, t0), rep == 0);
+        }
+        {
+            let r = regions(self.mem, &self.plan);
+            for i in 0..cfg.n_obs_steps as usize {
+                let base = i * (s_dim + f);
+                normalize_vec(
+                    &self.header.norm.state,
+                    obs.state,
+                    &mut r.cond[base..base + s_dim],
+                );
+                r.cond[base + s_dim..base + s_dim + f].copy_from_slice(&r.features[..f]);
+            }
+            self.rng.fill_normal(&mut r.chunk[..n]);
+        }
+        for rep in 0..reps {
+            let step = rep as usize % total.max(1);
+            let r = regions(self.mem, &self.plan);
+            for k in 0..n_ops {
+                let t0 = clock.now_us();
+                self.unet.forward_ops(
+                    &cfg,
+                    &self.plan,
+                    step,
+                    &r.chunk[..n],
+                    &r.cond[..g],
+                    r.work,
+                    &mut r.model_out[..n],
+                    k..k + 1,
+                );
+                if k + 1 == n_ops {
+                    ddim::step(
+                        &self.header.schedule.steps[step],
+                        cfg.prediction,
+                        cfg.clip_sample,
+                        &r.model_out[..n],
+                        &mut r.chunk[..n],
+                    );
+                }
+                costs.unet_op[k].add(elapsed(clock, t0), rep == 0);
+            }
+        }
+        // a call that only pops: the synchronous schedule with a full action queue
+        let schedule = core::mem::take(&mut self.schedule);
+        let mut action = [0.0f32; crate::config::MAX_VEC_DIM];
+        let a_dim = cfg.action_dim as usize;
+        for rep in 0..reps {
+            self.actions.fill();
+            let t0 = clock.now_us();
+            let res = self.select_action_timed(obs, None, &mut action[..a_dim], &NoClock);
+            costs.call_overhead.add(elapsed(clock, t0), rep == 0);
+            if let Err(e) = res {
+                self.schedule = schedule;
+                self.reset();
+                return Err(e);
+            }
+        }
+        self.schedule = schedule;
+        self.reset();
         Ok(())
     }
 

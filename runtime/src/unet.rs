@@ -17,7 +17,34 @@ use crate::kernels::{conv1d, conv_transpose1d_k4s2p1, group_norm, linear, mish_i
 use crate::planner::Tid;
 use crate::tname;
 use crate::weights::{TensorSource, Weights};
+use core::ops::Range;
 use heapless::Vec;
+
+/// Ops of one residual block in the plan's graph: conv1, FiLM, conv2, residual.
+const RES_OPS: usize = 4;
+
+/// Walks the UNet's ops in the plan's order and says which of them to run: those whose
+/// index lies in `want`.
+struct OpCursor {
+    next: usize,
+    want: Range<usize>,
+}
+
+impl OpCursor {
+    /// Whether the next op runs; moves past it.
+    fn take(&mut self) -> bool {
+        let k = self.next;
+        self.next += 1;
+        self.want.contains(&k)
+    }
+    /// Whether any of the next `n` ops runs (without moving).
+    fn any(&self, n: usize) -> bool {
+        self.next < self.want.end && self.want.start < self.next + n
+    }
+    fn skip(&mut self, n: usize) {
+        self.next += n;
+    }
+}
 
 /// GroupNorm eps in the UNet.
 const GN_EPS: f32 = 1e-5;
@@ -124,32 +151,52 @@ impl<'a> ResBlock<'a> {
         })
     }
 
-    /// x (cin, t) → y (cout, t), all buffers taken from `plan` (`ids`, `mcond`: Mish(cond)).
-    fn run(&self, plan: &Plan, work: &mut [f32], ids: &ResIds, x: Tid, t: usize, mcond: Tid) {
+    /// x (cin, t) → y (cout, t), all buffers taken from `plan` (`ids`, `mcond`: Mish(cond));
+    /// its four ops (conv1, FiLM, conv2, residual) run where `cur` says so.
+    #[allow(clippy::too_many_arguments)]
+    fn run(
+        &self,
+        plan: &Plan,
+        work: &mut [f32],
+        ids: &ResIds,
+        x: Tid,
+        t: usize,
+        mcond: Tid,
+        cur: &mut OpCursor,
+    ) {
         let cout = self.conv1.cout;
         let cin = self.conv1.cin;
         let n = cout * t;
-        let [xb, h, p1] = plan.bufs(work, [x, ids.h, ids.p1]);
-        self.conv1.run(&xb[..cin * t], t, p1, h);
-        let [mc, h, film] = plan.bufs(work, [mcond, ids.h, ids.film]);
-        let film = &mut film[..self.film_b.len()];
-        linear(mc, &self.film_w, Some(self.film_b), film);
-        for c in 0..cout {
-            let row = &mut h[c * t..(c + 1) * t];
-            if self.film_scale {
-                let (sc, bi) = (film[c], film[cout + c]);
-                for v in row {
-                    *v = sc * *v + bi;
-                }
-            } else {
-                let bi = film[c];
-                for v in row {
-                    *v += bi;
+        if cur.take() {
+            let [xb, h, p1] = plan.bufs(work, [x, ids.h, ids.p1]);
+            self.conv1.run(&xb[..cin * t], t, p1, h);
+        }
+        if cur.take() {
+            let [mc, h, film] = plan.bufs(work, [mcond, ids.h, ids.film]);
+            let film = &mut film[..self.film_b.len()];
+            linear(mc, &self.film_w, Some(self.film_b), film);
+            for c in 0..cout {
+                let row = &mut h[c * t..(c + 1) * t];
+                if self.film_scale {
+                    let (sc, bi) = (film[c], film[cout + c]);
+                    for v in row {
+                        *v = sc * *v + bi;
+                    }
+                } else {
+                    let bi = film[c];
+                    for v in row {
+                        *v += bi;
+                    }
                 }
             }
         }
-        let [h, y, p2] = plan.bufs(work, [ids.h, ids.y, ids.p2]);
-        self.conv2.run(&h[..n], t, p2, y);
+        if cur.take() {
+            let [h, y, p2] = plan.bufs(work, [ids.h, ids.y, ids.p2]);
+            self.conv2.run(&h[..n], t, p2, y);
+        }
+        if !cur.take() {
+            return;
+        }
         match self.residual {
             Some((w, b)) => {
                 let [xb, r, y, pr] = plan.bufs(work, [x, ids.r, ids.y, ids.pr]);
@@ -285,13 +332,46 @@ impl<'a> Unet<'a> {
         work: &mut [f32],
         out: &mut [f32],
     ) {
+        self.forward_ops(
+            cfg,
+            plan,
+            step,
+            sample,
+            global_cond,
+            work,
+            out,
+            0..plan.unet_ops,
+        );
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    /// The UNet ops `ops` (indices into the plan's UNet ops, [`Plan::unet_ops`] in all) of one
+    /// call at DDIM step `step`: running `0..a`, then `a..b`, …, then `..unet_ops` in separate
+    /// calls gives the bits of one [`Unet::forward`], provided the work region's tensors kept
+    /// across each pause are left alone in between (what a [`Pauses::Ops`] plan guarantees
+    /// for encoder runs). `sample` is read by the op at index 1, `global_cond` by op 0, `out`
+    /// written by the last.
+    ///
+    /// [`Pauses::Ops`]: crate::arena::Pauses::Ops
+    pub fn forward_ops(
+        &self,
+        cfg: &ModelConfig,
+        plan: &Plan,
+        step: usize,
+        sample: &[f32],
+        global_cond: &[f32],
+        work: &mut [f32],
+        out: &mut [f32],
+        ops: Range<usize>,
+    ) {
         let ids = &plan.unet;
         let t0 = cfg.horizon as usize;
         let a = cfg.action_dim as usize;
         let e = cfg.unet.step_embed_dim as usize;
+        let mut cur = OpCursor { next: 0, want: ops };
 
         // cond = [step embedding, global_cond]; every block applies Mish to it first.
-        {
+        if cur.take() {
             let [mcond] = plan.bufs(work, [ids.mcond]);
             mcond[..e].copy_from_slice(&self.step_embedding[step * e..(step + 1) * e]);
             mcond[e..e + global_cond.len()].copy_from_slice(global_cond);
@@ -299,7 +379,7 @@ impl<'a> Unet<'a> {
         }
 
         // (T, A) → (A, T)
-        {
+        if cur.take() {
             let [xin] = plan.bufs(work, [ids.xin]);
             for tt in 0..t0 {
                 for c in 0..a {
@@ -310,11 +390,22 @@ impl<'a> Unet<'a> {
         let mut x = ids.xin;
         let mut t = t0;
         let mut bi = 0;
+        let block = |blk: &ResBlock<'a>,
+                     bi: usize,
+                     x: Tid,
+                     t: usize,
+                     work: &mut [f32],
+                     cur: &mut OpCursor| {
+            if cur.any(RES_OPS) {
+                blk.run(plan, work, &ids.blocks[bi], x, t, ids.mcond, cur);
+            } else {
+                cur.skip(RES_OPS);
+            }
+            ids.blocks[bi].y
+        };
         for (l, lv) in self.down.iter().enumerate() {
             for blk in &lv.blocks {
-                let b = &ids.blocks[bi];
-                blk.run(plan, work, b, x, t, ids.mcond);
-                x = b.y;
+                x = block(blk, bi, x, t, work, &mut cur);
                 bi += 1;
             }
             // the output stays alive as a skip (level 0's is pushed but never popped)
@@ -322,80 +413,89 @@ impl<'a> Unet<'a> {
                 let n = lv.ch * t;
                 let to = t / 2;
                 let o = ids.down[l];
-                let [xb, y, sc] = plan.bufs(work, [x, o, ids.pdown[l]]);
-                conv1d(
-                    &xb[..n],
-                    lv.ch,
-                    t,
-                    &w,
-                    Some(b),
-                    3,
-                    2,
-                    1,
-                    sc,
-                    &mut y[..lv.ch * to],
-                );
+                if cur.take() {
+                    let [xb, y, sc] = plan.bufs(work, [x, o, ids.pdown[l]]);
+                    conv1d(
+                        &xb[..n],
+                        lv.ch,
+                        t,
+                        &w,
+                        Some(b),
+                        3,
+                        2,
+                        1,
+                        sc,
+                        &mut y[..lv.ch * to],
+                    );
+                }
                 x = o;
                 t = to;
             }
         }
         for blk in &self.mid {
-            let b = &ids.blocks[bi];
-            blk.run(plan, work, b, x, t, ids.mcond);
-            x = b.y;
+            x = block(blk, bi, x, t, work, &mut cur);
             bi += 1;
         }
         let mut ch = cfg.unet.down_dims[self.down.len() - 1] as usize;
         for (i, lv) in self.up.iter().enumerate() {
             // x = cat([x, skip], channels): x was written into the front of its buffer
-            {
+            if cur.take() {
                 let [xb, sk] = plan.bufs(work, [x, ids.skip[i]]);
                 let n = sk.len();
                 xb[ch * t..ch * t + n].copy_from_slice(sk);
             }
             for blk in &lv.blocks {
-                let b = &ids.blocks[bi];
-                blk.run(plan, work, b, x, t, ids.mcond);
-                x = b.y;
+                x = block(blk, bi, x, t, work, &mut cur);
                 bi += 1;
             }
-            let [xb, y, sc] = plan.bufs(work, [x, ids.up[i], ids.pup[i]]);
-            conv_transpose1d_k4s2p1(
-                &xb[..lv.ch * t],
-                lv.ch,
-                t,
-                &lv.up_w,
-                lv.up_b,
-                sc,
-                &mut y[..lv.ch * 2 * t],
-            );
+            if cur.take() {
+                let [xb, y, sc] = plan.bufs(work, [x, ids.up[i], ids.pup[i]]);
+                conv_transpose1d_k4s2p1(
+                    &xb[..lv.ch * t],
+                    lv.ch,
+                    t,
+                    &lv.up_w,
+                    lv.up_b,
+                    sc,
+                    &mut y[..lv.ch * 2 * t],
+                );
+            }
             x = ids.up[i];
             t *= 2;
             ch = lv.ch;
         }
         let d0 = self.final_block.cout;
-        {
+        if cur.take() {
             let [xb, f, sc] = plan.bufs(work, [x, ids.fin_f, ids.pfin_f]);
             self.final_block.run(&xb[..d0 * t], t, sc, f);
         }
-        let [f, o, sc] = plan.bufs(work, [ids.fin_f, ids.fin_o, ids.pfin_o]);
-        conv1d(
-            &f[..d0 * t],
-            d0,
-            t,
-            &self.final_w,
-            Some(self.final_b),
-            1,
-            1,
-            0,
-            sc,
-            &mut o[..a * t],
-        );
+        if cur.take() {
+            let [f, o, sc] = plan.bufs(work, [ids.fin_f, ids.fin_o, ids.pfin_o]);
+            conv1d(
+                &f[..d0 * t],
+                d0,
+                t,
+                &self.final_w,
+                Some(self.final_b),
+                1,
+                1,
+                0,
+                sc,
+                &mut o[..a * t],
+            );
+        }
         // (A, T) → (T, A)
-        for tt in 0..t {
-            for c in 0..a {
-                out[tt * a + c] = o[c * t + tt];
+        if cur.take() {
+            let [o] = plan.bufs(work, [ids.fin_o]);
+            for tt in 0..t {
+                for c in 0..a {
+                    out[tt * a + c] = o[c * t + tt];
+                }
             }
         }
+        debug_assert_eq!(
+            cur.next, plan.unet_ops,
+            "the UNet's ops and the plan's drifted apart"
+        );
     }
 }

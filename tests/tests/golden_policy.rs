@@ -147,6 +147,54 @@ fn resumable_chunk_equals_uninterrupted_chunk() {
             assert!(p.advance_chunk(5).unwrap().is_ready());
             assert_eq!(bits(p.last_chunk()), bits(&whole));
         }
+
+        // Paused inside UNet steps (a MAC budget per call), with a whole encoder pass on
+        // another frame in every pause: the arena laid out for it keeps the UNet tensors alive
+        // across a pause apart from the encoder's.
+        use wrist_runtime::arena::Pauses;
+        use wrist_runtime::Work;
+        let mut arena = wrist_convert::AlignedBytes::zeroed(
+            wrist_runtime::arena::plan_for(&cfg, Pauses::Ops).total_bytes,
+        );
+        let mut p = Policy::new(blob.as_slice(), arena.as_mut_slice()).unwrap();
+        p.set_pauses(Pauses::Ops).unwrap();
+        let plan = *p.plan();
+        let step: u64 = plan.unet_op_macs[..plan.unet_ops].iter().sum();
+        for macs in [1, step / 5, step / 2 + 1, 2 * step + step / 3] {
+            p.begin_chunk(&window, noise).unwrap();
+            let mut calls = 0;
+            let mut paused_inside = 0;
+            loop {
+                let pr = p.advance_chunk_by(Work::Macs(macs)).unwrap();
+                calls += 1;
+                if pr.is_ready() {
+                    break;
+                }
+                paused_inside += (pr.ops_done > 0) as usize;
+                p.encode_frame(other_frame, &mut feat).unwrap();
+            }
+            assert!(
+                paused_inside > 0,
+                "{case}: {macs} MACs never paused inside a step"
+            );
+            assert_eq!(
+                calls,
+                wrist_runtime::schedule::ticks_per_chunk(Work::Macs(macs), &plan, total)
+            );
+            assert_eq!(
+                bits(p.last_chunk()),
+                bits(&whole),
+                "{case}: {macs} MACs per call"
+            );
+        }
+        // a UNet step run in a pause inside a step replaces the work region: the chunk is gone
+        p.begin_chunk(&window, noise).unwrap();
+        assert!(p.advance_chunk_by(Work::Macs(step / 3)).unwrap().ops_done > 0);
+        p.unet_step(0, &whole, &mut scratch).unwrap();
+        assert_eq!(
+            p.advance_chunk_by(Work::Macs(1)),
+            Err(wrist_runtime::Error::NoChunkInProgress)
+        );
     }
 }
 

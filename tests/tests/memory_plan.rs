@@ -1,9 +1,11 @@
 //! The liveness-based memory plan on every golden configuration: no two tensors alive at the same
 //! op share bytes, every tensor fits the work region, the plan is at least the lower bound, and
-//! the Push-T size (the pusht-full case) fits 1 MiB within 10 % of the bound.
+//! the Push-T size (the pusht-full case) fits 1 MiB within 10 % of the bound. The same for the
+//! plan that lets a chunk pause between UNet ops while an encoder run uses the arena
+//! (`Pauses::Ops`): no UNet tensor kept across a pause shares bytes with an encoder tensor.
 
 use std::path::Path;
-use wrist_runtime::arena::{model_graph, plan};
+use wrist_runtime::arena::{model_graph_for, plan, plan_for, Pauses};
 use wrist_runtime::planner::conflict;
 
 #[test]
@@ -21,24 +23,54 @@ fn golden_configs_plan_without_overlap() {
             continue;
         };
         let cfg = wrist_convert::lerobot::parse_config(&text).unwrap().model;
-        let mg = model_graph(&cfg);
-        let p = plan(&cfg);
-        assert_eq!(conflict(&mg.graph, &p.placement()), None, "{case:?}");
-        for (i, t) in mg.graph.tensors().iter().enumerate() {
-            assert!(p.spans[i].0 + t.size <= p.work_len, "{case:?} tensor {i}");
-        }
-        assert!(p.total_bytes >= p.lower_bound_bytes);
-        let ratio = p.total_bytes as f64 / p.lower_bound_bytes as f64;
         let name = case.file_name().unwrap().to_string_lossy().to_string();
-        println!(
-            "{name:<16} planned {:>9} B  lower bound {:>9} B  ratio {ratio:.4}  peak at {}",
-            p.total_bytes,
-            p.lower_bound_bytes,
-            mg.graph.ops()[p.peak_op]
-        );
-        if name == "pusht-full" {
-            assert!(p.total_bytes <= 1 << 20, "{}", p.total_bytes);
-            assert!(ratio <= 1.10, "{ratio}");
+        let mut steps_bytes = 0;
+        for pauses in [Pauses::Steps, Pauses::Ops] {
+            let mg = model_graph_for(&cfg, pauses);
+            let p = plan_for(&cfg, pauses);
+            assert_eq!(
+                conflict(&mg.graph, &p.placement()),
+                None,
+                "{case:?} {pauses:?}"
+            );
+            let g = &mg.graph;
+            if pauses == Pauses::Ops {
+                // the conflict rule itself: kept UNet tensors vs encoder tensors
+                let kept = (0..g.tensors().len())
+                    .filter(|&t| g.crosses_pause(t))
+                    .count();
+                assert!(kept > 10, "{case:?}: {kept} kept tensors");
+                for a in 0..g.tensors().len() {
+                    for b in 0..g.tensors().len() {
+                        if g.crosses_pause(a)
+                            && g.phase_of(b) == wrist_runtime::planner::Phase::Encoder
+                        {
+                            assert!(g.conflicts(a, b));
+                        }
+                    }
+                }
+                assert!(p.total_bytes > steps_bytes, "{case:?}");
+            } else {
+                steps_bytes = p.total_bytes;
+            }
+            for (i, t) in g.tensors().iter().enumerate() {
+                assert!(p.spans[i].0 + t.size <= p.work_len, "{case:?} tensor {i}");
+            }
+            assert!(p.total_bytes >= p.lower_bound_bytes);
+            let ratio = p.total_bytes as f64 / p.lower_bound_bytes as f64;
+            println!(
+                "{name:<16} {pauses:?}: planned {:>9} B  lower bound {:>9} B  ratio {ratio:.4}  peak at {}",
+                p.total_bytes,
+                p.lower_bound_bytes,
+                g.ops()[p.peak_op]
+            );
+            if name == "pusht-full" && pauses == Pauses::Steps {
+                assert!(p.total_bytes <= 1 << 20, "{}", p.total_bytes);
+                assert!(ratio <= 1.10, "{ratio}");
+            }
+            if pauses == Pauses::Ops {
+                assert!(ratio <= 1.25, "{name} {pauses:?}: {ratio}");
+            }
         }
         n += 1;
     }

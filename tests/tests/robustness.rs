@@ -738,7 +738,9 @@ fn resumable_chunk_api_errors_and_replacement() {
         p.chunk_progress(),
         Some(ChunkProgress {
             steps_done: 0,
-            steps_total: total
+            steps_total: total,
+            ops_done: 0,
+            ops_per_step: p.plan().unet_ops,
         })
     );
     assert_eq!(p.advance_chunk(1).unwrap().steps_done, 1);

@@ -2,14 +2,16 @@
 //! definition — LeRobot's async inference (a chunk begins on the observation window of the call
 //! where the queue falls to the threshold; when ready, the actions for past calls are dropped
 //! and the rest aggregated with the queued ones for the same calls) computed by the policy's own
-//! calls, `steps_per_tick` DDIM steps per call. The model takes every chunk from `predict_chunk`
+//! calls, `work_per_tick` per call (whole DDIM steps, or UNet ops up to a MAC budget, which
+//! pauses inside steps while every call encodes its frame in the same arena). The model takes every chunk from `predict_chunk`
 //! of a second policy on the window and noise of the call the chunk began in, so the test also
 //! shows each chunk-ahead chunk has the bits of an uninterrupted chunk on its inputs.
 
 use std::collections::VecDeque;
 use wrist_convert::AlignedBytes;
 use wrist_runtime::normalize::unnormalize;
-use wrist_runtime::{Aggregate, ChunkAhead, Error, Observation, Policy, Schedule};
+use wrist_runtime::schedule::{advance, Cursor};
+use wrist_runtime::{Aggregate, ChunkAhead, Error, Observation, Policy, Schedule, Work};
 
 fn frame(n: usize, t: usize) -> Vec<u8> {
     (0..n).map(|i| ((i * 7 + t * 29) % 253) as u8).collect()
@@ -27,12 +29,14 @@ fn noise(n: usize, t: usize) -> Vec<f32> {
 /// against the model; returns the calls in which chunks began ahead and how many calls finished
 /// a chunk because the queue ran out.
 fn check(blob: &[u8], ca: ChunkAhead, calls: usize) -> (Vec<usize>, usize) {
-    let need = Policy::arena_bytes(blob).unwrap();
+    let sched = Schedule::ChunkAhead(ca);
+    let need = Policy::arena_bytes_for(blob, &sched).unwrap();
     let mut arena = AlignedBytes::zeroed(need);
-    let mut arena_ref = AlignedBytes::zeroed(need);
+    let mut arena_ref = AlignedBytes::zeroed(Policy::arena_bytes(blob).unwrap());
     let mut p = Policy::new(blob, arena.as_mut_slice()).unwrap();
     let mut reference = Policy::new(blob, arena_ref.as_mut_slice()).unwrap();
-    p.set_schedule(Schedule::ChunkAhead(ca)).unwrap();
+    p.set_schedule(sched).unwrap();
+    let plan = *p.plan();
     let cfg = p.config().clone();
     let (n_obs, n_act, a) = (
         cfg.n_obs_steps as usize,
@@ -66,7 +70,14 @@ fn check(blob: &[u8], ca: ChunkAhead, calls: usize) -> (Vec<usize>, usize) {
     };
     // the model: queued normalised actions (front = this call's), the chunk in progress
     let mut queue: VecDeque<Vec<f32>> = VecDeque::new();
-    let mut job: Option<(usize, usize)> = None; // (call it began in, steps done)
+    let mut job: Option<(usize, Cursor)> = None; // (call it began in, progress)
+                                                 // steps run whole between two positions (what a call reports in step_us)
+    let whole = |a: Cursor, b: Cursor| {
+        (a.step..b.step)
+            .filter(|&s| s > a.step || a.op == 0)
+            .count()
+    };
+    let done_at = Cursor { step: steps, op: 0 };
     let (mut began, mut forced) = (Vec::new(), 0);
     let merge = |queue: &mut VecDeque<Vec<f32>>, t0: usize, now: usize, c: &[f32]| {
         let late = (now - t0).min(n_act);
@@ -97,9 +108,9 @@ fn check(blob: &[u8], ca: ChunkAhead, calls: usize) -> (Vec<usize>, usize) {
         let mut ready = false;
         let mut steps_run = 0;
         if let Some((t0, done)) = job {
-            let d = (done + ca.steps_per_tick).min(steps);
-            steps_run += d - done;
-            if d == steps {
+            let d = advance(ca.work_per_tick, done, &plan, steps);
+            steps_run += whole(done, d);
+            if d.is_done(steps) {
                 let c = chunk_of(t0);
                 merge(&mut queue, t0, t, &c);
                 job = None;
@@ -112,7 +123,7 @@ fn check(blob: &[u8], ca: ChunkAhead, calls: usize) -> (Vec<usize>, usize) {
             if let Some((t0, done)) = job.take() {
                 forced += 1;
                 ready = true;
-                steps_run += steps - done;
+                steps_run += whole(done, done_at);
                 let c = chunk_of(t0);
                 merge(&mut queue, t0, t, &c);
             }
@@ -127,7 +138,7 @@ fn check(blob: &[u8], ca: ChunkAhead, calls: usize) -> (Vec<usize>, usize) {
         }
         let front = queue.pop_front().unwrap();
         if job.is_none() && queue.len() <= ca.threshold {
-            job = Some((t, 0));
+            job = Some((t, Cursor::default()));
             began.push(t);
         }
         let want: Vec<u32> = front
@@ -161,26 +172,31 @@ fn tiny_blob() -> AlignedBytes {
 fn chunk_ahead_follows_lerobot_async_semantics() {
     let b = tiny_blob();
     // 4 DDIM steps, 8 actions per chunk
-    for (threshold, steps_per_tick, aggregate) in [
+    let steps = |n| Work::Steps(n);
+    for (threshold, work_per_tick, aggregate) in [
         // ready before the queue runs out: every call runs at most its steps
-        (4, 1, Aggregate::LatestOnly),
-        (3, 1, Aggregate::LatestOnly),
-        (7, 1, Aggregate::LatestOnly),
-        (4, 1, Aggregate::Blend { old_weight: 0.3 }),
-        (6, 2, Aggregate::Blend { old_weight: 0.7 }),
+        (4, steps(1), Aggregate::LatestOnly),
+        (3, steps(1), Aggregate::LatestOnly),
+        (7, steps(1), Aggregate::LatestOnly),
+        (4, steps(1), Aggregate::Blend { old_weight: 0.3 }),
+        (6, steps(2), Aggregate::Blend { old_weight: 0.7 }),
         // the queue runs out first: that call finishes the chunk
-        (2, 1, Aggregate::LatestOnly),
-        (1, 1, Aggregate::Blend { old_weight: 0.5 }),
+        (2, steps(1), Aggregate::LatestOnly),
+        (1, steps(1), Aggregate::Blend { old_weight: 0.5 }),
     ] {
         let ca = ChunkAhead {
             threshold,
-            steps_per_tick,
+            work_per_tick,
             aggregate,
         };
         let (began, forced) = check(b.as_slice(), ca, 40);
         // the runtime's own statement of the rule agrees with what happened
-        assert_eq!(ca.ready_in_time(4, 8), forced == 0, "{ca:?}");
+        let plan = wrist_runtime::arena::plan(&tiny_config(b.as_slice()));
+        assert_eq!(ca.ready_in_time(&plan, 4, 8), forced == 0, "{ca:?}");
         assert!(began.len() >= 4, "{ca:?}: chunks began in calls {began:?}");
+        let Work::Steps(steps_per_tick) = work_per_tick else {
+            unreachable!()
+        };
         let r = 4usize.div_ceil(steps_per_tick);
         // in time (docs/runtime-api.md) iff r ≤ threshold + 1 and 2r ≤ n_action_steps
         if r <= threshold + 1 && 2 * r <= 8 {
@@ -201,6 +217,102 @@ fn chunk_ahead_follows_lerobot_async_semantics() {
     }
 }
 
+fn tiny_config(blob: &[u8]) -> wrist_runtime::config::ModelConfig {
+    wrist_runtime::blob::Blob::parse(blob).unwrap().header.model
+}
+
+/// A MAC budget per call pauses chunks inside UNet steps, while every call encodes its frame in
+/// the same arena: the actions are still the model's (every chunk bit-identical to an
+/// uninterrupted one), and the number of calls per chunk is the packing rule's.
+#[test]
+fn chunk_ahead_pauses_inside_unet_steps() {
+    let b = tiny_blob();
+    let cfg = tiny_config(b.as_slice());
+    let plan = wrist_runtime::arena::plan_for(&cfg, wrist_runtime::arena::Pauses::Ops);
+    let step: u64 = plan.unet_op_macs[..plan.unet_ops].iter().sum();
+    // a third of a step, a step and a half, one op at a time (4 DDIM steps, 8 actions)
+    for (threshold, macs, aggregate) in [
+        (7, step / 3, Aggregate::Blend { old_weight: 0.3 }),
+        (4, step + step / 2, Aggregate::LatestOnly),
+        (3, 1, Aggregate::LatestOnly),
+    ] {
+        let ca = ChunkAhead {
+            threshold,
+            work_per_tick: Work::Macs(macs),
+            aggregate,
+        };
+        let (began, forced) = check(b.as_slice(), ca, 40);
+        let r = ca.ready_after(&plan, 4);
+        assert!(r > 1);
+        assert_eq!(
+            ca.ready_in_time(&plan, 4, 8),
+            forced == 0,
+            "{ca:?} (r = {r})"
+        );
+        assert!(!began.is_empty(), "{ca:?}");
+    }
+}
+
+/// The arena a pausing schedule needs is checked, and the plan grows only for it.
+#[test]
+fn pausing_inside_steps_needs_its_arena() {
+    let b = tiny_blob();
+    let ca = Schedule::ChunkAhead(ChunkAhead {
+        threshold: 4,
+        work_per_tick: Work::Macs(1000),
+        aggregate: Aggregate::LatestOnly,
+    });
+    let small = Policy::arena_bytes(b.as_slice()).unwrap();
+    let big = Policy::arena_bytes_for(b.as_slice(), &ca).unwrap();
+    assert!(big > small, "{big} vs {small}");
+    assert_eq!(
+        Policy::arena_bytes_for(b.as_slice(), &Schedule::Synchronous).unwrap(),
+        small
+    );
+    let mut arena = AlignedBytes::zeroed(small);
+    let mut p = Policy::new(b.as_slice(), arena.as_mut_slice()).unwrap();
+    assert_eq!(
+        p.set_schedule(ca),
+        Err(Error::ArenaTooSmall {
+            needed: big as u64,
+            got: small as u64
+        })
+    );
+    assert_eq!(p.schedule(), Schedule::Synchronous);
+    assert_eq!(p.plan().total_bytes, small);
+    // manual pauses inside a step need the layout too
+    let fl = p.config().image.frame_bytes();
+    let img = vec![7u8; fl];
+    let st = [1.0f32, 2.0];
+    let w = vec![
+        Observation {
+            image: &img,
+            state: &st
+        };
+        2
+    ];
+    let nz = vec![0.1f32; p.config().chunk_len()];
+    p.begin_chunk(&w, &nz).unwrap();
+    assert!(matches!(
+        p.advance_chunk_by(Work::Macs(1000)),
+        Err(Error::InvalidField { field: "work", .. })
+    ));
+    let mut arena = AlignedBytes::zeroed(big);
+    let mut p = Policy::new(b.as_slice(), arena.as_mut_slice()).unwrap();
+    p.set_schedule(ca).unwrap();
+    assert_eq!(p.plan().total_bytes, big);
+    assert!(matches!(
+        p.set_pauses(wrist_runtime::arena::Pauses::Steps),
+        Err(Error::InvalidField {
+            field: "pauses",
+            ..
+        })
+    ));
+    p.set_schedule(Schedule::Synchronous).unwrap();
+    p.set_pauses(wrist_runtime::arena::Pauses::Steps).unwrap();
+    assert_eq!(p.plan().total_bytes, small);
+}
+
 #[test]
 fn chunk_ahead_settings_are_checked() {
     let b = tiny_blob();
@@ -208,14 +320,18 @@ fn chunk_ahead_settings_are_checked() {
     let mut p = Policy::new(b.as_slice(), arena.as_mut_slice()).unwrap();
     let ok = ChunkAhead {
         threshold: 4,
-        steps_per_tick: 1,
+        work_per_tick: Work::Steps(1),
         aggregate: Aggregate::LatestOnly,
     };
     for bad in [
         ChunkAhead { threshold: 0, ..ok },
         ChunkAhead { threshold: 8, ..ok },
         ChunkAhead {
-            steps_per_tick: 0,
+            work_per_tick: Work::Steps(0),
+            ..ok
+        },
+        ChunkAhead {
+            work_per_tick: Work::Macs(0),
             ..ok
         },
         ChunkAhead {

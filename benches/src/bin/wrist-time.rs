@@ -1,11 +1,16 @@
-//! `wrist-time`: wall-clock latency of one blob on the host, single-threaded, with
-//! `std::time::Instant` — the wrist column of the side-by-side comparison (`benches/compare/`).
+//! `wrist-time`: wall-clock latency of one blob on the host with `std::time::Instant` — the
+//! wrist column of the side-by-side comparison (`benches/compare/`).
 //!
 //! ```text
-//! wrist-time --blob B [--runs 100] [--warmup 5] [--only encoder,unet,chunk,stream]
-//! wrist-time --blob B --once [--seed S]
+//! wrist-time --blob B [--runs 100] [--warmup 5] [--threads 1] [--only encoder,unet,chunk,stream]
+//! wrist-time --blob B --once [--seed S] [--threads 1]
 //! WRIST_KERNEL_PATH=portable|avx2|avx512 wrist-time ...    # force a kernel path (default: the best)
 //! ```
+//!
+//! `--threads N` (default 1: this thread only) calls [`set_threads`] once, before anything is
+//! run; the JSON's `threads` is the count it returned (`threads_requested` what was asked), and
+//! a count the pool cannot give is an error (exit 2). The kernel thread pool splits the padded
+//! convolutions' output panels; results are bit-identical for every count.
 //!
 //! Measurements (each: `warmup` untimed runs, then `runs` timed ones; JSON on stdout with
 //! median / p90 / max / mean in milliseconds and max/median):
@@ -38,7 +43,7 @@ use std::hint::black_box;
 use std::time::Instant;
 use wrist_convert::AlignedBytes;
 use wrist_runtime::blob::{Blob, DType};
-use wrist_runtime::kernels::path;
+use wrist_runtime::kernels::{path, set_threads};
 use wrist_runtime::platform::Clock;
 use wrist_runtime::{Observation, Policy};
 
@@ -48,11 +53,13 @@ struct Args {
     warmup: usize,
     once: bool,
     seed: u64,
+    threads: usize,
     only: Vec<String>,
 }
 
 const USAGE: &str = "usage: wrist-time --blob B [--runs N (100)] [--warmup W (5)] \
-[--only encoder,unet,chunk,stream] | wrist-time --blob B --once [--seed S (1)]";
+[--threads T (1)] [--only encoder,unet,chunk,stream] | wrist-time --blob B --once [--seed S (1)] \
+[--threads T (1)]";
 
 fn parse_args() -> Result<Args, String> {
     let mut a = Args {
@@ -61,6 +68,7 @@ fn parse_args() -> Result<Args, String> {
         warmup: 5,
         once: false,
         seed: 1,
+        threads: 1,
         only: ["encoder", "unet", "chunk", "stream"]
             .map(String::from)
             .to_vec(),
@@ -77,6 +85,11 @@ fn parse_args() -> Result<Args, String> {
                     .map_err(|e| format!("--warmup: {e}"))?
             }
             "--seed" => a.seed = val("--seed")?.parse().map_err(|e| format!("--seed: {e}"))?,
+            "--threads" => {
+                a.threads = val("--threads")?
+                    .parse()
+                    .map_err(|e| format!("--threads: {e}"))?
+            }
             "--only" => {
                 a.only = val("--only")?.split(',').map(String::from).collect();
                 for w in &a.only {
@@ -95,6 +108,9 @@ fn parse_args() -> Result<Args, String> {
     }
     if a.runs == 0 {
         return Err("--runs must be at least 1".into());
+    }
+    if a.threads == 0 {
+        return Err("--threads must be at least 1".into());
     }
     Ok(a)
 }
@@ -263,6 +279,15 @@ fn main() {
         }
     };
     wrist_benches::kernel_path_from_env();
+    // Once, before anything runs: the pool (for more than 1) starts its workers here.
+    let threads = set_threads(a.threads);
+    if threads != a.threads {
+        eprintln!(
+            "--threads {}: the kernel thread pool gives at most {threads}",
+            a.threads
+        );
+        std::process::exit(2);
+    }
     let blob = AlignedBytes::read(std::path::Path::new(&a.blob)).unwrap_or_else(|e| {
         eprintln!("reading {}: {e}", a.blob);
         std::process::exit(1)
@@ -283,7 +308,7 @@ fn main() {
             (h ^ v.to_bits() as u64).wrapping_mul(0x100_0000_01B3)
         });
         println!(
-            "{{\"seed\": {}, \"chunk_sum\": {sum:.9}, \"chunk_fnv\": \"{bits:016x}\", \"chunk_first\": [{:.7}, {:.7}]}}",
+            "{{\"seed\": {}, \"threads\": {threads}, \"chunk_sum\": {sum:.9}, \"chunk_fnv\": \"{bits:016x}\", \"chunk_first\": [{:.7}, {:.7}]}}",
             a.seed, chunk[0], chunk[1]
         );
         return;
@@ -360,9 +385,10 @@ fn main() {
     }
     let dims: Vec<String> = cfg.unet.down_dims.iter().map(|d| d.to_string()).collect();
     println!(
-        "{{\"blob\": {:?}, \"kernel_path\": \"{:?}\", \"blob_bytes\": {}, \"arena_bytes\": {need}, \"down_dims\": [{}], \"ddim_steps\": {}, \"n_obs_steps\": {}, \"weights\": {}, \"warmup\": {}, {}}}",
+        "{{\"blob\": {:?}, \"kernel_path\": \"{:?}\", \"threads\": {threads}, \"threads_requested\": {}, \"blob_bytes\": {}, \"arena_bytes\": {need}, \"down_dims\": [{}], \"ddim_steps\": {}, \"n_obs_steps\": {}, \"weights\": {}, \"warmup\": {}, {}}}",
         a.blob,
         path(),
+        a.threads,
         blob.as_slice().len(),
         dims.join(", "),
         p.header().schedule.steps.len(),
