@@ -280,11 +280,32 @@ pub fn report(blob: &Blob<'_>) -> String {
         g.ops()[p.peak_op],
         fmt_int(4 * g.live_at(p.peak_op) as u64)
     );
+    let po = wrist_runtime::arena::plan_for(m, wrist_runtime::arena::Pauses::Ops);
+    let go = wrist_runtime::arena::model_graph_for(m, wrist_runtime::arena::Pauses::Ops).graph;
     let _ = writeln!(
         s,
-        "  per schedule: synchronous {} bytes, chunk-ahead {} bytes (a chunk in progress across calls keeps only the chunk and cond regions above; the UNet's activations live inside one DDIM step)",
+        "  per schedule: synchronous and chunk-ahead by whole DDIM steps {} bytes (a chunk paused between steps keeps only the chunk and cond regions); chunk-ahead by MACs (paused inside UNet steps) {} bytes, lower bound {} (the UNet tensors kept across a pause, at most {} bytes, beside an encoder run)",
         fmt_int(h.arena_bytes),
-        fmt_int(h.arena_bytes)
+        fmt_int(po.total_bytes as u64),
+        fmt_int(po.lower_bound_bytes as u64),
+        fmt_int(
+            4 * (po.unet_op0..go.ops().len())
+                .map(|i| go.kept_after(i))
+                .max()
+                .unwrap_or(0) as u64
+        )
+    );
+    let _ = writeln!(
+        s,
+        "  UNet ops per step: {} (pause points for chunk-ahead by MACs; the largest {} MACs)",
+        po.unet_ops,
+        fmt_int(
+            po.unet_op_macs[..po.unet_ops]
+                .iter()
+                .copied()
+                .max()
+                .unwrap_or(0)
+        )
     );
     for ph in [Phase::Encoder, Phase::Unet] {
         let (live, op) = (0..g.ops().len())

@@ -7,6 +7,7 @@
 #![deny(unsafe_code)]
 
 pub mod aligned;
+pub mod budget;
 pub mod calibrate;
 pub mod embed;
 pub mod error;

@@ -1,7 +1,7 @@
 //! `wrist`: convert LeRobot diffusion checkpoints to blobs, inspect them, run them.
 //! With no subcommand it runs `demo`: an untrained policy through `select_action` on synthetic frames.
 
-use anyhow::{anyhow, Context, Result};
+use anyhow::{anyhow, bail, Context, Result};
 use clap::{Parser, Subcommand};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -112,6 +112,32 @@ enum Cmd {
         /// signed by one of them and verifies).
         #[arg(long, value_delimiter = ',')]
         trust: Vec<PathBuf>,
+    },
+    /// The budget planner: for a control period, the chunk-ahead work per control step, the
+    /// threshold and the slowest step that fit, from the blob's per-op costs measured on this
+    /// machine (or read from a cost file measured on the target); exits 1 when none fits.
+    Plan {
+        /// The blob.
+        blob: PathBuf,
+        /// Control period in milliseconds.
+        #[arg(long, default_value_t = 100.0)]
+        period_ms: f64,
+        /// Share of the period the policy's computation may fill (the rest: the rest of the
+        /// control loop, and margin beyond the slowest measured times).
+        #[arg(long, default_value_t = 0.8)]
+        budget_share: f64,
+        /// A cost file (`--save-costs` on the target) instead of measuring here.
+        #[arg(long, conflicts_with_all = ["threads", "reps"])]
+        costs: Option<PathBuf>,
+        /// Write the measured costs as JSON.
+        #[arg(long)]
+        save_costs: Option<PathBuf>,
+        /// Kernel threads to measure with.
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Repetitions of each measured piece.
+        #[arg(long)]
+        reps: Option<u32>,
     },
     /// Run the golden closed rollout on io.safetensors inputs and write the outputs.
     Run {
@@ -292,6 +318,47 @@ fn main() -> Result<()> {
                         std::process::exit(1);
                     }
                 }
+            }
+        }
+        Cmd::Plan {
+            blob,
+            period_ms,
+            budget_share,
+            costs,
+            save_costs,
+            threads,
+            reps,
+        } => {
+            if !(period_ms > 0.0 && (0.0..=1.0).contains(&budget_share) && budget_share > 0.0) {
+                bail!("--period-ms must be positive and --budget-share in (0, 1]");
+            }
+            let bytes = load(&blob)?;
+            let file = match costs {
+                Some(p) => serde_json::from_str(
+                    &std::fs::read_to_string(&p)
+                        .with_context(|| format!("reading {}", p.display()))?,
+                )
+                .with_context(|| format!("{}: not a cost file", p.display()))?,
+                None => {
+                    let t = threads.unwrap_or(1);
+                    let got = wrist_runtime::kernels::set_threads(t);
+                    if got != t.max(1) {
+                        bail!("--threads {t}: at most {got} are supported");
+                    }
+                    wrist_convert::budget::measure(&bytes, reps.unwrap_or(5), got)
+                        .map_err(|e| anyhow!("{}: {e}", blob.display()))?
+                }
+            };
+            if let Some(p) = save_costs {
+                std::fs::write(&p, serde_json::to_string_pretty(&file)?)
+                    .with_context(|| format!("writing {}", p.display()))?;
+            }
+            let (text, plan) =
+                wrist_convert::budget::report(&bytes, &file, period_ms, budget_share)
+                    .map_err(|e| anyhow!("{}: {e}", blob.display()))?;
+            print!("{text}");
+            if plan.is_none() {
+                std::process::exit(1);
             }
         }
         Cmd::Run { blob, inputs, out } => {

@@ -57,7 +57,7 @@ fn convert_inspect_run() {
         "{text}"
     );
     assert!(text.contains("arena:"), "{text}");
-    // the arena is the same under both schedules (a chunk in progress needs no more memory)
+    // whole-step schedules share the header's arena; pausing inside UNet steps needs its own
     let planned = text
         .split("arena: ")
         .nth(1)
@@ -65,8 +65,67 @@ fn convert_inspect_run() {
         .expect("arena line");
     assert!(
         text.contains(&format!(
-            "per schedule: synchronous {planned} bytes, chunk-ahead {planned} bytes"
+            "per schedule: synchronous and chunk-ahead by whole DDIM steps {planned} bytes"
         )),
+        "{text}"
+    );
+    let cfg = wrist_runtime::blob::Blob::parse(&std::fs::read(&blob).unwrap())
+        .unwrap()
+        .header
+        .model;
+    let ops = wrist_runtime::arena::plan_for(&cfg, wrist_runtime::arena::Pauses::Ops);
+    let ops_bytes = ops.total_bytes.to_string();
+    let grouped: String = {
+        // 646896 → 646,896
+        let d = ops_bytes.as_bytes();
+        let mut o = String::new();
+        for (i, c) in d.iter().enumerate() {
+            if i > 0 && (d.len() - i).is_multiple_of(3) {
+                o.push(',');
+            }
+            o.push(*c as char);
+        }
+        o
+    };
+    assert!(
+        text.contains(&format!(
+            "chunk-ahead by MACs (paused inside UNet steps) {grouped} bytes"
+        )),
+        "{text}"
+    );
+    // the budget planner: measure here, save the table, plan from the file for two periods
+    let costs = tmp.path().join("costs.json");
+    let o = wrist(&[
+        "plan",
+        blob.to_str().unwrap(),
+        "--reps",
+        "2",
+        "--save-costs",
+        costs.to_str().unwrap(),
+    ]);
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(text.contains("chunk-ahead: UNet ops up to"), "{text}");
+    let file: wrist_convert::budget::CostFile =
+        serde_json::from_str(&std::fs::read_to_string(&costs).unwrap()).unwrap();
+    assert_eq!(file.unet_ops.len(), ops.unet_ops);
+    assert_eq!(file.reps, 2);
+    let o = wrist(&[
+        "plan",
+        blob.to_str().unwrap(),
+        "--costs",
+        costs.to_str().unwrap(),
+        "--period-ms",
+        "0.001",
+    ]);
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(1), "{text}");
+    assert!(
+        text.contains("chunk-ahead: no schedule fits: one encoder run"),
         "{text}"
     );
     let out = tmp.path().join("out.safetensors");

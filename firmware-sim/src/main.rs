@@ -478,12 +478,12 @@ fn auto_budget(p: &mut Policy<'_>, a: &RunArgs) -> Result<Schedule> {
     let t = plan_chunk_ahead(&plan, steps, cfg.n_action_steps as usize, &costs, budget).map_err(
         |e| {
             anyhow::anyhow!(
-                "no chunk-ahead budget fits {budget} µs of compute per control step: {e:?}"
+                "no chunk-ahead budget fits {budget} µs of compute per control step: {e}"
             )
         },
     )?;
     println!(
-        "budget planner: encoder {:.2} ms, UNet step {:.2} ms, call {:.2} ms (slowest of {} reps) → {} per control step, a chunk every {} steps, threshold {} (range {}..={}), predicted slowest control step {:.2} ms of {:.2} ms (synchronous chunk step {:.2} ms)",
+        "budget planner: encoder {:.2} ms, UNet step {:.2} ms, call {:.2} ms (slowest of {} reps) → {} per control step, a chunk takes {} control steps, threshold {} (range {}..={}), predicted slowest control step {:.2} ms of {:.2} ms (synchronous chunk step {:.2} ms)",
         costs.encoder.max_us as f64 / 1e3,
         costs.step_max_us() as f64 / 1e3,
         costs.call_overhead.max_us as f64 / 1e3,

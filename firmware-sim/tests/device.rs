@@ -22,6 +22,14 @@ fn tiny_blob() -> Vec<u8> {
     .blob
 }
 
+/// The allocation counter counts every thread while armed: the tests of this file run one at a
+/// time so that one test's allocations are not counted in another's control loop.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 fn cfg(steps: u32, deadline_us: u64) -> LoopConfig {
     LoopConfig {
         episodes: 1,
@@ -35,6 +43,7 @@ fn cfg(steps: u32, deadline_us: u64) -> LoopConfig {
 
 #[test]
 fn policy_loop_allocates_nothing_and_counts_misses() {
+    let _serial = serial();
     // the counter does count (so the 0 below means something)
     let (_, n) = count_allocations(|| std::hint::black_box(vec![1u8; 100]));
     assert!(n >= 1);
@@ -57,10 +66,53 @@ fn policy_loop_allocates_nothing_and_counts_misses() {
     assert_eq!(s2.deadline_misses, 3 + 2);
     // same seed, same episode
     assert_eq!(s.episodes[0].coverage, s2.episodes[0].coverage);
+    // the arm waiting for the first action: step 0 has no deadline and is reported apart
+    let s3 = device::run(
+        Driver::Policy(&mut p),
+        &LoopConfig {
+            first_action_waits: true,
+            ..cfg(17, 1_000)
+        },
+    )
+    .unwrap();
+    assert_eq!(s3.deadline_misses, 2 + 2);
+    assert_eq!((s3.control_steps, s3.deadline_steps), (17, 16));
+    assert_eq!(s3.latencies.first_action_us.len(), 1);
+    assert_eq!(s3.latencies.control_step_us.len(), 16);
+    assert_eq!(s3.episodes[0].coverage, s2.episodes[0].coverage);
+}
+
+/// Chunk-ahead with a MAC budget in the device loop: the arena the schedule needs, 0 heap
+/// allocations, and chunks finished ahead (one encoder pass every step).
+#[test]
+fn chunk_ahead_by_macs_in_the_loop() {
+    let _serial = serial();
+    use wrist_runtime::{Aggregate, ChunkAhead, Schedule, Work};
+    let blob = AlignedBytes::from_slice(&tiny_blob());
+    let sched = Schedule::ChunkAhead(ChunkAhead {
+        threshold: 6,
+        work_per_tick: Work::Macs(20_000),
+        aggregate: Aggregate::LatestOnly,
+    });
+    let need = Policy::arena_bytes_for(blob.as_slice(), &sched).unwrap();
+    assert!(need > Policy::arena_bytes(blob.as_slice()).unwrap());
+    let mut arena = AlignedBytes::zeroed(need);
+    let mut p = Policy::new(blob.as_slice(), arena.as_mut_slice()).unwrap();
+    p.set_schedule(sched).unwrap();
+    let s = device::run(Driver::Policy(&mut p), &cfg(40, 1_000_000_000)).unwrap();
+    assert_eq!(s.heap_allocations_during_control, 0);
+    assert_eq!(s.latencies.encoder_us.len(), 40);
+    assert!(
+        s.latencies.chunk_us.len() >= 5,
+        "{}",
+        s.latencies.chunk_us.len()
+    );
+    assert_eq!(s.arena_bytes, need);
 }
 
 #[test]
 fn scripted_mover_is_deterministic_and_moves_the_block() {
+    let _serial = serial();
     let c = LoopConfig {
         episodes: 2,
         seed: 3,
@@ -85,6 +137,7 @@ fn scripted_mover_is_deterministic_and_moves_the_block() {
 
 #[test]
 fn percentiles() {
+    let _serial = serial();
     let p = device::pcts(&[5, 1, 3, 2, 4]);
     assert_eq!((p.n, p.p50, p.p99, p.max), (5, 3, 5, 5));
     assert_eq!(device::pcts(&[]).n, 0);

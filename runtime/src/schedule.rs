@@ -291,6 +291,29 @@ pub enum Infeasible {
     Mismatch,
 }
 
+impl core::fmt::Display for Infeasible {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match *self {
+            Infeasible::EncoderAlone { us, budget_us } => write!(
+                f,
+                "one encoder run and the call itself take {us} µs, the whole compute budget per call is {budget_us} µs"
+            ),
+            Infeasible::OpTooLong { op, us, budget_us } => write!(
+                f,
+                "UNet op {op} takes {us} µs with the encoder run beside it, more than the {budget_us} µs per call: no pause point helps (fewer threads busy elsewhere, a faster path or a longer period)"
+            ),
+            Infeasible::TooSlow { ticks, max_ticks } => write!(
+                f,
+                "what fits in a call leaves a chunk needing {ticks} calls, but only n_action_steps / 2 = {max_ticks} keep every chunk ready before the action queue runs out (more threads, fewer DDIM steps, or a longer period)"
+            ),
+            Infeasible::Mismatch => write!(
+                f,
+                "the costs were measured on another model (their op count differs from this plan's), or the policy has fewer than 2 action steps"
+            ),
+        }
+    }
+}
+
 /// The most expensive call (µs of UNet work, by the ops' slowest times) and the number of
 /// calls, when `work` is spent per call on a chunk of `ddim_steps` steps.
 pub fn predict(work: Work, plan: &Plan, ddim_steps: usize, costs: &OpCosts) -> (u64, usize) {
