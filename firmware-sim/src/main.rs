@@ -304,21 +304,16 @@ fn run_loop(driver: Driver<'_, '_>, cfg: &LoopConfig, what: &str) -> Result<devi
     Ok(s?)
 }
 
-fn load_blob(path: &Path) -> Result<(AlignedBytes, AlignedBytes)> {
+/// The blob at `path` and a zeroed arena of the size `schedule` needs.
+fn load_blob(path: &Path, schedule: &Schedule) -> Result<(AlignedBytes, AlignedBytes)> {
     let bytes = AlignedBytes::read(path).with_context(|| format!("reading {}", path.display()))?;
-    let need = Policy::arena_bytes(bytes.as_slice())
+    let need = Policy::arena_bytes_for(bytes.as_slice(), schedule)
         .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     Ok((bytes, AlignedBytes::zeroed(need)))
 }
 
 fn compare_blobs(a: CompareBlobsArgs) -> Result<()> {
     let blob_b = a.blob_b.clone().unwrap_or_else(|| a.blob.clone());
-    let (ba, mut aa) = load_blob(&a.blob)?;
-    let (bb, mut ab) = load_blob(&blob_b)?;
-    let mut pa = Policy::new(ba.as_slice(), aa.as_mut_slice())
-        .map_err(|e| anyhow::anyhow!("{}: {e}", a.blob.display()))?;
-    let mut pb = Policy::new(bb.as_slice(), ab.as_mut_slice())
-        .map_err(|e| anyhow::anyhow!("{}: {e}", blob_b.display()))?;
     let (sa, sb) = (
         a.schedule.schedule(),
         schedule_of(
@@ -329,6 +324,12 @@ fn compare_blobs(a: CompareBlobsArgs) -> Result<()> {
             a.b_aggregate,
         ),
     );
+    let (ba, mut aa) = load_blob(&a.blob, &sa)?;
+    let (bb, mut ab) = load_blob(&blob_b, &sb)?;
+    let mut pa = Policy::new(ba.as_slice(), aa.as_mut_slice())
+        .map_err(|e| anyhow::anyhow!("{}: {e}", a.blob.display()))?;
+    let mut pb = Policy::new(bb.as_slice(), ab.as_mut_slice())
+        .map_err(|e| anyhow::anyhow!("{}: {e}", blob_b.display()))?;
     pa.set_schedule(sa)
         .map_err(|e| anyhow::anyhow!("A's schedule: {e}"))?;
     pb.set_schedule(sb)

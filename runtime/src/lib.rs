@@ -14,7 +14,8 @@
 //! - [`encoder`]: the ResNet18 trunk, SpatialSoftmax and head. [`unet`]: ConditionalUnet1D.
 //! - [`ddim`]: the sampler step. [`normalize`]: LeRobot's (un)normalisation.
 //! - [`queue`]: LeRobot's observation and action queue semantics. [`policy`]: `Policy`, which
-//!   ties them together in a caller-provided arena. [`arena`]: the memory plan, built by the
+//!   ties them together in a caller-provided arena. [`schedule`]: when chunks are computed
+//!   (synchronous, chunk-ahead by DDIM steps or by UNet-op MAC budgets) and the budget planner. [`arena`]: the memory plan, built by the
 //!   liveness-based [`planner`].
 //! - [`rng`]: the documented portable noise generator. [`platform`]: clock/camera/actuator seams.
 #![no_std]

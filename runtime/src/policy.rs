@@ -832,7 +832,8 @@ impl<'a> Policy<'a> {
     }
 
     /// Measures what each piece of a chunk-ahead call costs here, with `clock` and the current
-    /// thread count, `reps` times each (the slowest and fastest kept): one encoder run of
+    /// thread count, `reps` times each after one unrecorded warm-up run (the slowest and
+    /// fastest kept): one encoder run of
     /// `obs.image`, every UNet op of the plan in order (the DDIM update counted in the last op;
     /// the steps taken in turn, from generator noise, conditioned on `obs`), and a call that
     /// only pops a queued action. The planner ([`crate::schedule::plan_chunk_ahead`]) turns
@@ -874,7 +875,8 @@ impl<'a> Policy<'a> {
             reps,
             ..OpCosts::default()
         };
-        for rep in 0..reps {
+        // rep 0 warms caches and the thread pool and is not recorded
+        for rep in 0..=reps {
             let r = regions(self.mem, &self.plan);
             let t0 = clock.now_us();
             self.encoder.forward(
@@ -885,7 +887,9 @@ impl<'a> Policy<'a> {
                 r.work,
                 &mut r.features[..f],
             );
-            costs.encoder.add(elapsed(clock, t0), rep == 0);
+            if rep > 0 {
+                costs.encoder.add(elapsed(clock, t0), rep == 1);
+            }
         }
         {
             let r = regions(self.mem, &self.plan);
@@ -900,7 +904,7 @@ impl<'a> Policy<'a> {
             }
             self.rng.fill_normal(&mut r.chunk[..n]);
         }
-        for rep in 0..reps {
+        for rep in 0..=reps {
             let step = rep as usize % total.max(1);
             let r = regions(self.mem, &self.plan);
             for k in 0..n_ops {
@@ -924,7 +928,9 @@ impl<'a> Policy<'a> {
                         &mut r.chunk[..n],
                     );
                 }
-                costs.unet_op[k].add(elapsed(clock, t0), rep == 0);
+                if rep > 0 {
+                    costs.unet_op[k].add(elapsed(clock, t0), rep == 1);
+                }
             }
         }
         // a call that only pops: the synchronous schedule with a full action queue
