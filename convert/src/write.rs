@@ -453,6 +453,7 @@ pub fn convert_parts_with_progress(
         _ => None,
     };
     let mut calibrated = 0;
+    let mut plain_i8 = 0usize;
 
     let list = tensor_list(m, schedule.steps.len())?;
     // The layers rounded with calibration statistics, for the progress bar.
@@ -527,6 +528,7 @@ pub fn convert_parts_with_progress(
                                 "{name}: no calibration inputs reached this layer, rounded plainly"
                             ));
                         }
+                        plain_i8 += 1;
                         quantize_i8(&data, shape, axis)
                     }
                 };
@@ -551,6 +553,11 @@ pub fn convert_parts_with_progress(
         }
     }
     bar.finish_and_clear();
+    if plain_i8 > 0 && calibration.is_none() {
+        warnings.push(format!(
+            "{plain_i8} weights rounded to i8 plainly (no --calibrate): on the golden cases that costs up to 12.5 px of action error against LeRobot (11.3 px on pusht-small; calibrated i8: within 5 px; docs/quantisation.md); give --calibrate <frames.safetensors> with frames from the deployment camera"
+        ));
+    }
     let unused: Vec<String> = model
         .names()
         .into_iter()

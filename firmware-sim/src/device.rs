@@ -184,7 +184,8 @@ pub fn pcts(v: &[u32]) -> Pcts {
 pub struct Summary {
     /// What drove the block.
     pub driver: String,
-    /// The policy's chunk schedule (`synchronous` or `chunk-ahead`; empty for other drivers).
+    /// The policy's chunk schedule (`synchronous`, `synchronous (re-encoding)` without the
+    /// feature cache, or `chunk-ahead`; empty for other drivers).
     pub schedule: String,
     /// Episodes.
     pub episodes: Vec<Episode>,
@@ -287,6 +288,9 @@ pub fn run_on(
     let mut frames = Vec::new();
     let schedule = match &driver {
         Driver::Policy(p) => match p.schedule() {
+            wrist_runtime::Schedule::Synchronous if !p.feature_cache() => {
+                "synchronous (re-encoding)".to_string()
+            }
             wrist_runtime::Schedule::Synchronous => "synchronous".to_string(),
             wrist_runtime::Schedule::ChunkAhead(_) => "chunk-ahead".to_string(),
         },

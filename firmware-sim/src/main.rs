@@ -65,9 +65,14 @@ enum DriverKind {
 
 #[derive(Clone, Copy, PartialEq, ValueEnum)]
 enum ScheduleKind {
-    /// LeRobot's select_action: the whole chunk in the call whose action queue is empty (the
-    /// frame before it encoded ahead).
+    /// LeRobot's select_action with look-ahead encoding: the whole chunk in the call whose
+    /// action queue is empty, the frame before it encoded ahead (the same actions as
+    /// `lerobot`, at most one encoder pass per call).
+    #[value(alias = "look-ahead")]
     Sync,
+    /// LeRobot's select_action exactly as LeRobot computes it: the chunk call re-encodes every
+    /// queued frame (no feature cache, no look-ahead).
+    Lerobot,
     /// LeRobot's async inference on this CPU: the next chunk begins when --threshold actions
     /// remain and runs --steps-per-tick DDIM steps per control step.
     ChunkAhead,
@@ -115,7 +120,7 @@ fn schedule_of(
     agg: AggregateKind,
 ) -> Schedule {
     match kind {
-        ScheduleKind::Sync => Schedule::Synchronous,
+        ScheduleKind::Sync | ScheduleKind::Lerobot => Schedule::Synchronous,
         ScheduleKind::ChunkAhead => Schedule::ChunkAhead(ChunkAhead {
             threshold,
             work_per_tick: match macs {
@@ -145,9 +150,15 @@ impl ScheduleArgs {
 }
 
 /// A schedule in words.
-fn describe(s: Schedule) -> String {
+fn describe(s: Schedule, kind: ScheduleKind) -> String {
     match s {
-        Schedule::Synchronous => "synchronous (as LeRobot's select_action)".into(),
+        Schedule::Synchronous if kind == ScheduleKind::Lerobot => {
+            "synchronous, every queued frame re-encoded in the chunk step (LeRobot's computation)"
+                .into()
+        }
+        Schedule::Synchronous => {
+            "synchronous with look-ahead encoding (LeRobot's select_action actions)".into()
+        }
         Schedule::ChunkAhead(c) => format!(
             "chunk-ahead (threshold {}, {} per control step, {:?})",
             c.threshold,
@@ -330,11 +341,17 @@ fn compare_blobs(a: CompareBlobsArgs) -> Result<()> {
         .map_err(|e| anyhow::anyhow!("{}: {e}", a.blob.display()))?;
     let mut pb = Policy::new(bb.as_slice(), ab.as_mut_slice())
         .map_err(|e| anyhow::anyhow!("{}: {e}", blob_b.display()))?;
+    pa.set_feature_cache(a.schedule.schedule != ScheduleKind::Lerobot);
+    pb.set_feature_cache(a.b_schedule != ScheduleKind::Lerobot);
     pa.set_schedule(sa)
         .map_err(|e| anyhow::anyhow!("A's schedule: {e}"))?;
     pb.set_schedule(sb)
         .map_err(|e| anyhow::anyhow!("B's schedule: {e}"))?;
-    println!("A schedule: {}; B schedule: {}", describe(sa), describe(sb));
+    println!(
+        "A schedule: {}; B schedule: {}",
+        describe(sa, a.schedule.schedule),
+        describe(sb, a.b_schedule)
+    );
     println!(
         "A = {} ({} bytes), B = {} ({} bytes); {} episodes from seed {}, {} steps max, diverged = block position > {} px apart",
         a.blob.display(),
@@ -569,6 +586,7 @@ fn run(a: RunArgs) -> Result<()> {
             } else {
                 a.schedule.schedule()
             };
+            p.set_feature_cache(a.schedule.schedule != ScheduleKind::Lerobot);
             p.set_schedule(sched)
                 .map_err(|e| anyhow::anyhow!("--schedule: {e}"))?;
             let m = p.config();
@@ -584,7 +602,7 @@ fn run(a: RunArgs) -> Result<()> {
                 steps,
                 m.n_obs_steps,
                 m.n_action_steps,
-                describe(sched),
+                describe(sched, a.schedule.schedule),
                 threads
             );
             if let Schedule::ChunkAhead(c) = sched {

@@ -358,6 +358,11 @@ impl<'a> Policy<'a> {
         self.cache_features = on;
     }
 
+    /// Whether the per-frame feature cache (and with it look-ahead encoding) is on.
+    pub fn feature_cache(&self) -> bool {
+        self.cache_features
+    }
+
     /// Actions still queued.
     pub fn queued_actions(&self) -> usize {
         self.actions.len()
@@ -838,8 +843,8 @@ impl<'a> Policy<'a> {
     /// the steps taken in turn, from generator noise, conditioned on `obs`), and a call that
     /// only pops a queued action. The planner ([`crate::schedule::plan_chunk_ahead`]) turns
     /// the table into a work per tick. Uses the queues and the arena: the policy is
-    /// [`reset`](Policy::reset) afterwards. `InvalidField` for `reps` = 0, the usual input
-    /// errors for `obs`.
+    /// [`reset`](Policy::reset) afterwards (its noise generator is not advanced).
+    /// `InvalidField` for `reps` = 0, the usual input errors for `obs`.
     pub fn measure_costs<C: Clock>(
         &mut self,
         clock: &C,
@@ -902,7 +907,9 @@ impl<'a> Policy<'a> {
                 );
                 r.cond[base + s_dim..base + s_dim + f].copy_from_slice(&r.features[..f]);
             }
-            self.rng.fill_normal(&mut r.chunk[..n]);
+            // the calibration's own noise: the policy's generator is left where it was
+            let mut rng = self.rng.clone();
+            rng.fill_normal(&mut r.chunk[..n]);
         }
         for rep in 0..=reps {
             let step = rep as usize % total.max(1);

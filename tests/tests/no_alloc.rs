@@ -99,6 +99,42 @@ fn select_action_allocates_nothing() {
     }
     ARMED.store(false, Ordering::SeqCst);
     wrist_runtime::kernels::set_threads(1);
+    // chunk-ahead pausing inside UNet steps, piecewise by MACs, and measuring costs
+    use wrist_runtime::{Aggregate, ChunkAhead, Schedule, Work};
+    let sched = Schedule::ChunkAhead(ChunkAhead {
+        threshold: 6,
+        work_per_tick: Work::Macs(20_000),
+        aggregate: Aggregate::Blend { old_weight: 0.3 },
+    });
+    let mut arena2 =
+        AlignedBytes::zeroed(Policy::arena_bytes_for(blob.as_slice(), &sched).unwrap());
+    let mut q = Policy::new(blob.as_slice(), arena2.as_mut_slice()).unwrap();
+    q.set_schedule(sched).unwrap();
+    let mut costs = wrist_runtime::schedule::OpCosts::default();
+    ARMED.store(true, Ordering::SeqCst);
+    let mut ahead = 0;
+    for (s, f) in frames.iter().enumerate() {
+        let state = [s as f32 * 10.0, 200.0];
+        let info = q
+            .select_action(
+                &Observation {
+                    image: f,
+                    state: &state,
+                },
+                None,
+                &mut act,
+            )
+            .unwrap();
+        ahead += info.chunk_computed as usize;
+    }
+    q.set_schedule(Schedule::Synchronous).unwrap();
+    q.begin_chunk(&w, &noise).unwrap();
+    while !q.advance_chunk_by(Work::Macs(5_000)).unwrap().is_ready() {}
+    q.measure_costs(&wrist_runtime::platform::NoClock, &w[0], 2, &mut costs)
+        .unwrap();
+    ARMED.store(false, Ordering::SeqCst);
+    assert!(ahead >= 4, "{ahead} chunks ahead");
+    assert_eq!(costs.unet_ops, q.plan().unet_ops);
     assert_eq!(chunks, 3);
     assert_eq!(
         COUNT.load(Ordering::SeqCst),

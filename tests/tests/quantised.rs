@@ -283,6 +283,15 @@ fn calibration_changes_rounding_only() {
         "calibrated conversion is deterministic"
     );
     assert_eq!(plain.calibrated, 0);
+    // plain i8 says what it costs and names the option that avoids it
+    assert!(
+        plain
+            .warnings
+            .iter()
+            .any(|w| w.contains("rounded to i8 plainly") && w.contains("--calibrate")),
+        "{:?}",
+        plain.warnings
+    );
     assert_eq!(plain.blob.len(), cal.blob.len());
     let (pa, ca) = (
         AlignedBytes::from_slice(&plain.blob),

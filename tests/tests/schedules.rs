@@ -371,3 +371,74 @@ fn chunk_ahead_settings_are_checked() {
     ));
     assert_eq!(p.advance_chunk(1), Err(Error::NoChunkInProgress));
 }
+
+/// `measure_costs` fills one cost per UNet op of the plan, refuses bad inputs with typed errors,
+/// and leaves the policy reset: the next calls give the bits of a fresh policy's.
+#[test]
+fn measuring_costs_leaves_a_reset_policy() {
+    use wrist_runtime::platform::Clock;
+    use wrist_runtime::schedule::OpCosts;
+    struct Ticks(std::cell::Cell<u64>);
+    impl Clock for Ticks {
+        fn now_us(&self) -> u64 {
+            // every reading 3 µs after the last: each measured piece costs 3 µs
+            self.0.set(self.0.get() + 3);
+            self.0.get()
+        }
+    }
+    let b = tiny_blob();
+    let need = Policy::arena_bytes(b.as_slice()).unwrap();
+    let (mut a1, mut a2) = (AlignedBytes::zeroed(need), AlignedBytes::zeroed(need));
+    let mut p = Policy::new(b.as_slice(), a1.as_mut_slice()).unwrap();
+    let mut fresh = Policy::new(b.as_slice(), a2.as_mut_slice()).unwrap();
+    let fl = p.config().image.frame_bytes();
+    let img = frame(fl, 3);
+    let st = state(3);
+    let o = Observation {
+        image: &img,
+        state: &st,
+    };
+    let mut act = [0.0f32; 2];
+    p.select_action(&o, Some(&noise(p.config().chunk_len(), 99)), &mut act)
+        .unwrap();
+    let mut c = OpCosts::default();
+    let clock = Ticks(std::cell::Cell::new(0));
+    assert!(matches!(
+        p.measure_costs(&clock, &o, 0, &mut c),
+        Err(Error::InvalidField { field: "reps", .. })
+    ));
+    let short = &img[..fl - 1];
+    assert!(matches!(
+        p.measure_costs(
+            &clock,
+            &Observation {
+                image: short,
+                state: &st
+            },
+            2,
+            &mut c
+        ),
+        Err(Error::InputSize { what: "image", .. })
+    ));
+    p.measure_costs(&clock, &o, 3, &mut c).unwrap();
+    assert_eq!(c.unet_ops, p.plan().unet_ops);
+    assert_eq!(c.reps, 3);
+    for k in 0..c.unet_ops {
+        assert_eq!((c.unet_op[k].min_us, c.unet_op[k].max_us), (3, 3), "op {k}");
+    }
+    assert_eq!(c.encoder.max_us, 3);
+    assert_eq!(p.queued_actions(), 0);
+    for t in 0..12 {
+        let img = frame(fl, t);
+        let st = state(t);
+        let o = Observation {
+            image: &img,
+            state: &st,
+        };
+        let (mut x, mut y) = ([0.0f32; 2], [0.0f32; 2]);
+        // the generator's noise: measuring did not advance it
+        p.select_action(&o, None, &mut x).unwrap();
+        fresh.select_action(&o, None, &mut y).unwrap();
+        assert_eq!(x.map(f32::to_bits), y.map(f32::to_bits), "call {t}");
+    }
+}
