@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The long fuzz campaign of the robustness issue: each parsing/validation target for 10 million
-# executions, the inference target for 31 minutes. One core; about 50 minutes in all here.
+# executions, the API-sequence and inference targets for 31 minutes each. One core; about 80
+# minutes in all here.
 #   bash fuzz/campaign.sh [runs] [inference_seconds]   (log: fuzz/campaign.log)
 set -uo pipefail
 cd "$(dirname "$0")"
@@ -14,6 +15,9 @@ for t in blob_header config_json safetensors_parse signed_blob; do
   cargo +nightly fuzz run -O "$t" "corpus/$t" -- -runs="$runs" -max_len=16384 -rss_limit_mb=4096 -print_final_stats=1 2>&1 \
     | grep -E "DONE|stat::|panicked|ERROR|deadly|Test unit" | tee -a "$log"
 done
+echo "== policy_schedule: -max_total_time=$secs (no sanitizer: API call sequences on a real policy)" | tee -a "$log"
+cargo +nightly fuzz run -O -s none policy_schedule corpus/policy_schedule -- -max_total_time="$secs" -max_len=4096 -rss_limit_mb=4096 -timeout=600 -print_final_stats=1 2>&1 \
+  | grep -E "DONE|stat::|panicked|ERROR|deadly|Test unit" | tee -a "$log"
 echo "== policy_inference: -max_total_time=$secs (no sanitizer: each run re-checksums a 45 MB blob and runs a chunk)" | tee -a "$log"
 cargo +nightly fuzz run -O -s none policy_inference corpus/policy_inference -- -max_total_time="$secs" -max_len=16384 -rss_limit_mb=8192 -timeout=600 -print_final_stats=1 2>&1 \
   | grep -E "DONE|stat::|panicked|ERROR|deadly|Test unit" | tee -a "$log"

@@ -7,7 +7,7 @@ root=$(cd "$(dirname "$0")/.." && pwd)
 wrist="$root/target/release/wrist"
 [ -x "$wrist" ] || cargo build --release -q -p wrist-convert --manifest-path "$root/Cargo.toml"
 c="$root/fuzz/corpus"
-mkdir -p "$c/blob_header" "$c/policy_inference" "$c/config_json" "$c/safetensors_parse" "$c/signed_blob"
+mkdir -p "$c/blob_header" "$c/policy_inference" "$c/config_json" "$c/safetensors_parse" "$c/signed_blob" "$c/policy_schedule"
 tmp=$(mktemp -d); trap 'rm -rf "$tmp"' EXIT
 header() { # blob → its postcard header + tensor table
   local n; n=$(od -An -tu4 -j12 -N4 "$1" | tr -d ' ')
@@ -30,4 +30,9 @@ done
 for f in "$root"/tests/fixtures/policy/*/pretrained_model/*.safetensors; do
   cp "$f" "$c/safetensors_parse/$(basename "$(dirname "$(dirname "$f")")")_$(basename "$f")"
 done
+# API call sequences (op byte, argument byte, …; see fuzz_targets/policy_schedule.rs): a few
+# select_action calls under chunk-ahead by MACs, and a chunk advanced piecewise with an encoder
+# run and a UNet step between the calls
+printf '\x03\x00\x03\x01\x03\x02\x00\x01\x04\x00\x00\x00\x10\x00\x03\x00\x03\x01\x03\x02\x03\x00\x03\x01' >"$c/policy_schedule/seed_ahead_macs"
+printf '\x04\x00\x05\x01\x00\x00\x20\x00\x07\x01\x05\x01\x00\x00\x20\x00\x06\x00\x05\x04' >"$c/policy_schedule/seed_piecewise"
 echo "corpora: $(ls "$c"/* | wc -l) seed files in $c"
