@@ -308,12 +308,14 @@ impl Simd for Avx2 {
     }
     #[inline(always)]
     fn load_i8(self, v: &[i8; LANES]) -> Self::V {
-        // SAFETY: AVX2 is available; `v` is 16 readable bytes (one unaligned 16-byte load).
+        // SAFETY: AVX2 is available; `v` is 16 readable bytes (two unaligned 8-byte loads, each
+        // folded into the sign extension: no shuffle between them).
         unsafe {
-            let b = _mm_loadu_si128(v.as_ptr() as *const __m128i);
+            let p = v.as_ptr() as *const __m128i;
+            let q = v.as_ptr().add(8) as *const __m128i;
             (
-                _mm256_cvtepi32_ps(_mm256_cvtepi8_epi32(b)),
-                _mm256_cvtepi32_ps(_mm256_cvtepi8_epi32(_mm_srli_si128(b, 8))),
+                _mm256_cvtepi32_ps(_mm256_cvtepi8_epi32(_mm_loadl_epi64(p))),
+                _mm256_cvtepi32_ps(_mm256_cvtepi8_epi32(_mm_loadl_epi64(q))),
             )
         }
     }
