@@ -6,19 +6,10 @@
 use crate::{AlignedBytes, ConvertError as Error};
 use serde::{Deserialize, Serialize};
 use std::fmt::Write;
-use std::time::Instant;
 use wrist_runtime::arena::{plan_for, Pauses};
-use wrist_runtime::platform::Clock;
+use wrist_runtime::platform::StdClock;
 use wrist_runtime::schedule::{plan_chunk_ahead, Cost, OpCosts, TickPlan};
 use wrist_runtime::{Observation, Policy, Work};
-
-struct StdClock(Instant);
-
-impl Clock for StdClock {
-    fn now_us(&self) -> u64 {
-        self.0.elapsed().as_micros() as u64
-    }
-}
 
 /// One measured cost, as stored in a cost file.
 #[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq, Eq)]
@@ -90,14 +81,7 @@ fn cpu_model() -> String {
 /// mid-grey frame and a zero state as the observation (the kernels' time does not depend on
 /// the values).
 pub fn measure(blob: &AlignedBytes, reps: u32, threads: usize) -> Result<CostFile, Error> {
-    let need = Policy::arena_bytes_for(
-        blob.as_slice(),
-        &wrist_runtime::Schedule::ChunkAhead(wrist_runtime::ChunkAhead {
-            threshold: 1,
-            work_per_tick: Work::Macs(1),
-            aggregate: wrist_runtime::Aggregate::LatestOnly,
-        }),
-    )?;
+    let need = Policy::arena_bytes_with(blob.as_slice(), Pauses::Ops)?;
     let mut arena = AlignedBytes::zeroed(need);
     let mut p = Policy::new(blob.as_slice(), arena.as_mut_slice())?;
     p.set_pauses(Pauses::Ops)?;
@@ -109,7 +93,7 @@ pub fn measure(blob: &AlignedBytes, reps: u32, threads: usize) -> Result<CostFil
         state: &state,
     };
     let mut c = OpCosts::default();
-    p.measure_costs(&StdClock(Instant::now()), &obs, reps, &mut c)?;
+    p.measure_costs(&StdClock::default(), &obs, reps, &mut c)?;
     let plan = *p.plan();
     let g = wrist_runtime::arena::model_graph_for(&cfg, Pauses::Ops).graph;
     let unet_ops = (0..plan.unet_ops)

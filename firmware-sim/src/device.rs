@@ -15,7 +15,6 @@ use indicatif::ProgressBar;
 use serde::Serialize;
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::time::Instant;
 use wrist_runtime::platform::Clock;
 use wrist_runtime::{Observation, Policy};
 
@@ -63,18 +62,8 @@ pub fn count_allocations<R>(f: impl FnOnce() -> R) -> (R, u64) {
     (r, allocations_counted() - before)
 }
 
-/// The host clock.
-pub struct StdClock(Instant);
-impl Default for StdClock {
-    fn default() -> Self {
-        StdClock(Instant::now())
-    }
-}
-impl Clock for StdClock {
-    fn now_us(&self) -> u64 {
-        self.0.elapsed().as_micros() as u64
-    }
-}
+/// The host clock (the runtime's, with `std`).
+pub use wrist_runtime::platform::StdClock;
 
 /// Who acts.
 pub enum Driver<'p, 'a> {

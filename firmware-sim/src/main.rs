@@ -90,6 +90,17 @@ enum AggregateKind {
     Conservative,
 }
 
+impl From<AggregateKind> for Aggregate {
+    fn from(k: AggregateKind) -> Aggregate {
+        match k {
+            AggregateKind::LatestOnly => Aggregate::LatestOnly,
+            AggregateKind::WeightedAverage => Aggregate::Blend { old_weight: 0.3 },
+            AggregateKind::Average => Aggregate::Blend { old_weight: 0.5 },
+            AggregateKind::Conservative => Aggregate::Blend { old_weight: 0.7 },
+        }
+    }
+}
+
 /// When the policy computes its chunks.
 #[derive(clap::Args, Clone)]
 struct ScheduleArgs {
@@ -127,12 +138,7 @@ fn schedule_of(
                 Some(m) => Work::Macs(m),
                 None => Work::Steps(steps),
             },
-            aggregate: match agg {
-                AggregateKind::LatestOnly => Aggregate::LatestOnly,
-                AggregateKind::WeightedAverage => Aggregate::Blend { old_weight: 0.3 },
-                AggregateKind::Average => Aggregate::Blend { old_weight: 0.5 },
-                AggregateKind::Conservative => Aggregate::Blend { old_weight: 0.7 },
-            },
+            aggregate: agg.into(),
         }),
     }
 }
@@ -521,12 +527,7 @@ fn auto_budget(p: &mut Policy<'_>, a: &RunArgs) -> Result<Schedule> {
     Ok(Schedule::ChunkAhead(ChunkAhead {
         threshold: t.threshold_max,
         work_per_tick: t.work,
-        aggregate: match a.schedule.aggregate {
-            AggregateKind::LatestOnly => Aggregate::LatestOnly,
-            AggregateKind::WeightedAverage => Aggregate::Blend { old_weight: 0.3 },
-            AggregateKind::Average => Aggregate::Blend { old_weight: 0.5 },
-            AggregateKind::Conservative => Aggregate::Blend { old_weight: 0.7 },
-        },
+        aggregate: a.schedule.aggregate.into(),
     }))
 }
 
@@ -556,16 +557,12 @@ fn run(a: RunArgs) -> Result<()> {
             let bytes =
                 AlignedBytes::read(&path).with_context(|| format!("reading {}", path.display()))?;
             // --auto-budget always plans with UNet-op pauses
-            let arena_schedule = if a.auto_budget {
-                Schedule::ChunkAhead(ChunkAhead {
-                    threshold: 1,
-                    work_per_tick: Work::Macs(1),
-                    aggregate: Aggregate::LatestOnly,
-                })
+            let pauses = if a.auto_budget {
+                wrist_runtime::arena::Pauses::Ops
             } else {
-                a.schedule.schedule()
+                a.schedule.schedule().pauses()
             };
-            let need = Policy::arena_bytes_for(bytes.as_slice(), &arena_schedule)
+            let need = Policy::arena_bytes_with(bytes.as_slice(), pauses)
                 .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
             // The arena is allocated once, before the first control step.
             let mut arena = AlignedBytes::zeroed(need);

@@ -44,12 +44,7 @@ fn with_policy(f: impl FnOnce(&mut Policy<'static>)) {
                 bytes.copy_from_slice(b);
                 bytes
             };
-            let ops = Schedule::ChunkAhead(ChunkAhead {
-                threshold: 1,
-                work_per_tick: Work::Macs(1),
-                aggregate: Aggregate::LatestOnly,
-            });
-            let need = Policy::arena_bytes_for(blob, &ops).expect("real blob");
+            let need = Policy::arena_bytes_with(blob, Pauses::Ops).expect("real blob");
             let words: &'static mut [u64] = vec![0u64; need.div_ceil(8)].leak();
             let arena = &mut wrist_fuzz::as_bytes_mut(words)[..need];
             Policy::new(blob, arena).expect("real blob loads")

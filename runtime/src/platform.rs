@@ -2,8 +2,8 @@
 //! host implementations (std clock, simulated camera and actuator); firmware provides its own.
 #![forbid(unsafe_code)]
 
-/// A monotonic microsecond clock, used only to report latencies (never to decide anything, so
-/// results do not depend on it).
+/// A monotonic microsecond clock, used only to report latencies and to measure costs for the
+/// budget planner (never to decide what a call computes, so results do not depend on it).
 pub trait Clock {
     /// Microseconds since an arbitrary fixed origin.
     fn now_us(&self) -> u64;
@@ -16,6 +16,25 @@ pub struct NoClock;
 impl Clock for NoClock {
     fn now_us(&self) -> u64 {
         0
+    }
+}
+
+/// The host's monotonic clock (`std::time::Instant`), from its creation (`std` only).
+#[cfg(any(test, feature = "std"))]
+#[derive(Clone, Copy, Debug)]
+pub struct StdClock(std::time::Instant);
+
+#[cfg(any(test, feature = "std"))]
+impl Default for StdClock {
+    fn default() -> Self {
+        StdClock(std::time::Instant::now())
+    }
+}
+
+#[cfg(any(test, feature = "std"))]
+impl Clock for StdClock {
+    fn now_us(&self) -> u64 {
+        self.0.elapsed().as_micros() as u64
     }
 }
 

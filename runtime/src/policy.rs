@@ -337,8 +337,13 @@ impl<'a> Policy<'a> {
     /// Arena bytes a blob needs under `schedule` ([`Policy::arena_bytes`] unless it pauses
     /// inside UNet steps).
     pub fn arena_bytes_for(blob: &[u8], schedule: &Schedule) -> Result<usize, Error> {
+        Self::arena_bytes_with(blob, schedule.pauses())
+    }
+
+    /// Arena bytes a blob needs laid out for `pauses` ([`Policy::set_pauses`]).
+    pub fn arena_bytes_with(blob: &[u8], pauses: Pauses) -> Result<usize, Error> {
         let b = Blob::parse(blob)?;
-        Ok(plan_for(&b.header.model, schedule.pauses()).total_bytes)
+        Ok(plan_for(&b.header.model, pauses).total_bytes)
     }
 
     /// The schedule in use.
@@ -627,14 +632,10 @@ impl<'a> Policy<'a> {
     /// the encoder's — so frames may be encoded in between. Times each step run whole in this
     /// call into `info.step_us`. Returns the progress.
     fn run_work<C: Clock>(&mut self, work: Work, clock: &C, info: &mut StepInfo) -> ChunkProgress {
-        let cfg = &self.header.model;
-        let n = cfg.chunk_len();
-        let g = cfg.global_cond_dim();
         let total = self.header.schedule.steps.len();
         let n_ops = self.plan.unet_ops;
         let mut c = self.job.unwrap_or(Cursor { step: total, op: 0 });
         let target = advance(work, c, &self.plan, total);
-        let r = regions(self.mem, &self.plan);
         while c != target {
             let end = if c.step == target.step {
                 target.op
@@ -643,24 +644,8 @@ impl<'a> Policy<'a> {
             };
             let whole = c.op == 0 && end == n_ops;
             let t0 = clock.now_us();
-            self.unet.forward_ops(
-                cfg,
-                &self.plan,
-                c.step,
-                &r.chunk[..n],
-                &r.cond[..g],
-                r.work,
-                &mut r.model_out[..n],
-                c.op..end,
-            );
+            self.run_ops(c.step, c.op..end);
             if end == n_ops {
-                ddim::step(
-                    &self.header.schedule.steps[c.step],
-                    cfg.prediction,
-                    cfg.clip_sample,
-                    &r.model_out[..n],
-                    &mut r.chunk[..n],
-                );
                 if whole {
                     // capacity: steps ≤ MAX_DDIM_STEPS
                     let _ = info.step_us.push(elapsed(clock, t0));
@@ -675,6 +660,34 @@ impl<'a> Policy<'a> {
         }
         self.job = Some(c);
         self.progress(c)
+    }
+
+    /// UNet ops `ops` of DDIM step `step` on the chunk region (into the model-output region),
+    /// and the step's DDIM update of the chunk region when `ops` ends the step.
+    fn run_ops(&mut self, step: usize, ops: core::ops::Range<usize>) {
+        let cfg = &self.header.model;
+        let (n, g) = (cfg.chunk_len(), cfg.global_cond_dim());
+        let ends_step = ops.end == self.plan.unet_ops;
+        let r = regions(self.mem, &self.plan);
+        self.unet.forward_ops(
+            cfg,
+            &self.plan,
+            step,
+            &r.chunk[..n],
+            &r.cond[..g],
+            r.work,
+            &mut r.model_out[..n],
+            ops,
+        );
+        if ends_step {
+            ddim::step(
+                &self.header.schedule.steps[step],
+                cfg.prediction,
+                cfg.clip_sample,
+                &r.model_out[..n],
+                &mut r.chunk[..n],
+            );
+        }
     }
 
     fn progress(&self, c: Cursor) -> ChunkProgress {
@@ -867,12 +880,7 @@ impl<'a> Policy<'a> {
         }
         self.reset();
         let cfg = self.header.model.clone();
-        let (n, g, f, s_dim) = (
-            cfg.chunk_len(),
-            cfg.global_cond_dim(),
-            cfg.feature_dim(),
-            cfg.state_dim as usize,
-        );
+        let (n, f, s_dim) = (cfg.chunk_len(), cfg.feature_dim(), cfg.state_dim as usize);
         let total = self.header.schedule.steps.len();
         let n_ops = self.plan.unet_ops;
         *costs = OpCosts {
@@ -913,28 +921,9 @@ impl<'a> Policy<'a> {
         }
         for rep in 0..=reps {
             let step = rep as usize % total.max(1);
-            let r = regions(self.mem, &self.plan);
             for k in 0..n_ops {
                 let t0 = clock.now_us();
-                self.unet.forward_ops(
-                    &cfg,
-                    &self.plan,
-                    step,
-                    &r.chunk[..n],
-                    &r.cond[..g],
-                    r.work,
-                    &mut r.model_out[..n],
-                    k..k + 1,
-                );
-                if k + 1 == n_ops {
-                    ddim::step(
-                        &self.header.schedule.steps[step],
-                        cfg.prediction,
-                        cfg.clip_sample,
-                        &r.model_out[..n],
-                        &mut r.chunk[..n],
-                    );
-                }
+                self.run_ops(step, k..k + 1);
                 if rep > 0 {
                     costs.unet_op[k].add(elapsed(clock, t0), rep == 1);
                 }

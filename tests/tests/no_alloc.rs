@@ -35,6 +35,28 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static A: Counting = Counting;
 
+/// One `select_action` per frame (the state from the frame's index; `noise` on every third
+/// call when given, else the generator's); the chunks finished.
+fn drive(p: &mut Policy<'_>, frames: &[Vec<u8>], noise: Option<&[f32]>) -> usize {
+    let mut act = [0.0f32; 2];
+    let mut chunks = 0;
+    for (s, f) in frames.iter().enumerate() {
+        let state = [s as f32 * 10.0, 200.0];
+        let info = p
+            .select_action(
+                &Observation {
+                    image: f,
+                    state: &state,
+                },
+                noise.filter(|_| s % 3 == 0),
+                &mut act,
+            )
+            .unwrap();
+        chunks += info.chunk_computed as usize;
+    }
+    chunks
+}
+
 #[test]
 fn select_action_allocates_nothing() {
     let (_tmp, blob) = wrist_tests::tiny_checkpoint().unwrap();
@@ -48,23 +70,8 @@ fn select_action_allocates_nothing() {
         .collect();
     let noise = vec![0.25f32; cfg.chunk_len()];
     let mut chunk = vec![0.0f32; cfg.chunk_len()];
-    let mut act = [0.0f32; 2];
     ARMED.store(true, Ordering::SeqCst);
-    let mut chunks = 0;
-    for (s, f) in frames.iter().enumerate() {
-        let state = [s as f32 * 10.0, 200.0];
-        let info = p
-            .select_action(
-                &Observation {
-                    image: f,
-                    state: &state,
-                },
-                if s % 3 == 0 { Some(&noise) } else { None },
-                &mut act,
-            )
-            .unwrap();
-        chunks += info.chunk_computed as usize;
-    }
+    let chunks = drive(&mut p, &frames, Some(&noise));
     let w = [
         Observation {
             image: &frames[0],
@@ -85,18 +92,7 @@ fn select_action_allocates_nothing() {
     assert_eq!(wrist_runtime::kernels::set_threads(2), 2);
     ARMED.store(true, Ordering::SeqCst);
     p.predict_chunk(&w, &noise, &mut chunk).unwrap();
-    for (s, f) in frames.iter().enumerate() {
-        let state = [s as f32 * 10.0, 200.0];
-        p.select_action(
-            &Observation {
-                image: f,
-                state: &state,
-            },
-            None,
-            &mut act,
-        )
-        .unwrap();
-    }
+    drive(&mut p, &frames, None);
     ARMED.store(false, Ordering::SeqCst);
     wrist_runtime::kernels::set_threads(1);
     // chunk-ahead pausing inside UNet steps, piecewise by MACs, and measuring costs
@@ -112,21 +108,7 @@ fn select_action_allocates_nothing() {
     q.set_schedule(sched).unwrap();
     let mut costs = wrist_runtime::schedule::OpCosts::default();
     ARMED.store(true, Ordering::SeqCst);
-    let mut ahead = 0;
-    for (s, f) in frames.iter().enumerate() {
-        let state = [s as f32 * 10.0, 200.0];
-        let info = q
-            .select_action(
-                &Observation {
-                    image: f,
-                    state: &state,
-                },
-                None,
-                &mut act,
-            )
-            .unwrap();
-        ahead += info.chunk_computed as usize;
-    }
+    let ahead = drive(&mut q, &frames, None);
     q.set_schedule(Schedule::Synchronous).unwrap();
     q.begin_chunk(&w, &noise).unwrap();
     while !q.advance_chunk_by(Work::Macs(5_000)).unwrap().is_ready() {}

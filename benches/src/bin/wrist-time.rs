@@ -44,7 +44,7 @@ use std::time::Instant;
 use wrist_convert::AlignedBytes;
 use wrist_runtime::blob::{Blob, DType};
 use wrist_runtime::kernels::{path, set_threads};
-use wrist_runtime::platform::Clock;
+use wrist_runtime::platform::StdClock;
 use wrist_runtime::{Observation, Policy};
 
 struct Args {
@@ -243,13 +243,6 @@ fn time(warmup: usize, runs: usize, mut f: impl FnMut(usize)) -> Vec<f64> {
         .collect()
 }
 
-struct StdClock(Instant);
-impl Clock for StdClock {
-    fn now_us(&self) -> u64 {
-        self.0.elapsed().as_micros() as u64
-    }
-}
-
 fn weights_label(blob: &[u8]) -> String {
     let b = Blob::parse(blob).expect("blob parses");
     let (mut f32n, mut f16n, mut i8n) = (0u64, 0u64, 0u64);
@@ -360,7 +353,7 @@ fn main() {
         out.push(format!("\"chunk\": {}", stats_json(&stats(ms), a.runs)));
     }
     if want("stream") {
-        let clock = StdClock(Instant::now());
+        let clock = StdClock::default();
         let mut act = vec![0.0f32; cfg.action_dim as usize];
         let (mut enc_us, mut chunk_us, mut n_enc) = (Vec::new(), Vec::new(), Vec::new());
         let ms = time(a.warmup, a.runs, |i| {
