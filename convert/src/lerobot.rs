@@ -367,6 +367,8 @@ pub fn parse_config(text: &str) -> Result<ParsedConfig, ConvertError> {
             },
             num_keypoints: u16_of("spatial_softmax_num_keypoints", kp)?,
             separate_per_camera: sep,
+            // what the checkpoint has; `wrist convert` chooses the stored form
+            winograd_layers: 0,
         },
         unet,
         prediction,

@@ -69,6 +69,12 @@ enum Cmd {
         /// them (GPTQ-style error feedback) instead of plainly; scales and blob size are the same.
         #[arg(long)]
         calibrate: Option<PathBuf>,
+        /// Trunk layers whose 3×3 stride-1 convolutions are stored as Winograd F(4×4, 3×3)
+        /// weights (comma-separated layer numbers 1-4, or `none`; default 1,2): faster on
+        /// every kernel path, 4× the bytes for those convs (+1.8 M elements with the default).
+        /// `none` gives the smallest blob (flash-limited targets).
+        #[arg(long, value_parser = parse_winograd)]
+        winograd: Option<u8>,
         /// Sign the blob with this secret key file (`wrist keygen`): devices that trust the
         /// key's public half load it with `Policy::new_trusted`.
         #[arg(long)]
@@ -196,6 +202,7 @@ fn main() -> Result<()> {
             keep_f16,
             i8_min_elements,
             calibrate,
+            winograd,
             sign,
         } => {
             let t = Instant::now();
@@ -214,6 +221,7 @@ fn main() -> Result<()> {
                     keep_f16: keep_f16.clone(),
                     i8_min_elements,
                     calibrate,
+                    winograd,
                 },
                 wrist_convert::Progress::Terminal,
             )?;
@@ -471,4 +479,19 @@ fn demo(steps: usize, down_dims: &[usize], seed: u64) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// `--winograd 1,2` → 0b0011; `none` → 0.
+fn parse_winograd(s: &str) -> Result<u8, String> {
+    if s == "none" {
+        return Ok(0);
+    }
+    let mut mask = 0u8;
+    for part in s.split(',') {
+        match part.trim().parse::<u8>() {
+            Ok(l @ 1..=4) => mask |= 1 << (l - 1),
+            _ => return Err(format!("`{part}`: expected trunk layer numbers 1-4 (e.g. 1,2) or `none`")),
+        }
+    }
+    Ok(mask)
 }

@@ -17,6 +17,8 @@ use wrist_runtime::blob::{
 };
 use wrist_runtime::config::{BackboneNorm, ModelConfig};
 use wrist_runtime::encoder::grid_coord;
+use wrist_runtime::kernels::winograd::transform_weights;
+use wrist_runtime::layout::WINOGRAD_POINTS;
 use wrist_runtime::policy::{bind_model, encoder_prefix};
 use wrist_runtime::weights::{pack, packed_len, BlobSource, TensorSource, Weights};
 
@@ -234,6 +236,10 @@ pub struct ConvertOptions {
     /// [`crate::quant::quantize_i8_gptq`]); otherwise plainly (round to nearest). No effect on
     /// f32 and f16 weights.
     pub calibrate: Option<crate::calibrate::Frames>,
+    /// Trunk layers whose 3×3 stride-1 convolutions are stored as Winograd F(4×4, 3×3) weights
+    /// (bit l for layer l + 1; see [`wrist_runtime::config::EncoderConfig::winograd_layers`]);
+    /// `None`: [`wrist_runtime::config::DEFAULT_WINOGRAD_LAYERS`].
+    pub winograd: Option<u8>,
 }
 
 impl ConvertOptions {
@@ -245,7 +251,9 @@ impl ConvertOptions {
         if hit(&self.keep_f32) {
             WeightType::F32
         } else if self.weights == WeightType::I8
-            && (hit(&self.keep_f16) || elements < self.i8_min_elements)
+            && (hit(&self.keep_f16)
+                || elements < self.i8_min_elements
+                || name.ends_with(WINOGRAD_SUFFIX))
         {
             WeightType::F16
         } else {
@@ -253,6 +261,11 @@ impl ConvertOptions {
         }
     }
 }
+
+/// Name suffix of a Winograd-transformed conv weight (in place of `.weight`). In an i8 blob
+/// these are stored as f16: the output transform multiplies a per-point rounding error by up
+/// to 64, which i8's 1/254 steps do not survive.
+pub const WINOGRAD_SUFFIX: &str = ".winograd";
 
 /// What `convert` produced and noticed.
 #[derive(Clone, Debug)]
@@ -377,6 +390,17 @@ pub fn convert_parts_with_progress(
     opts: &ConvertOptions,
     progress: Progress,
 ) -> Result<Converted, ConvertError> {
+    let mut config = config;
+    config.model.encoder.winograd_layers = opts
+        .winograd
+        .unwrap_or(wrist_runtime::config::DEFAULT_WINOGRAD_LAYERS);
+    config
+        .model
+        .validate()
+        .map_err(|(field, why)| ConvertError::BadField {
+            field: field.into(),
+            why: why.into(),
+        })?;
     let m = &config.model;
     let ddim_steps = opts
         .ddim_steps
@@ -437,8 +461,11 @@ pub fn convert_parts_with_progress(
     // Data-aware i8 rounding: run the f32 policy over the calibration frames first.
     let calibration = match (&opts.calibrate, opts.weights) {
         (Some(frames), WeightType::I8) => {
+            // direct convolutions: the probe records each conv's inputs as LeRobot's layers
+            // see them
             let f32_opts = ConvertOptions {
                 ddim_steps: Some(ddim_steps),
+                winograd: Some(0),
                 ..Default::default()
             };
             let f = convert_parts(config.clone(), model, stats.clone(), &f32_opts)?;
@@ -473,6 +500,16 @@ pub fn convert_parts_with_progress(
     let mut bias_cache: Option<(String, Vec<f32>)> = None;
     for spec in &list {
         let (name, shape) = (&spec.name, &spec.shape);
+        // A Winograd weight is read (and BatchNorm-folded) as its conv's `.weight`, then
+        // transformed.
+        let wino = name.strip_suffix(WINOGRAD_SUFFIX).map(|conv| {
+            let (cout, cin) = (shape[0] / WINOGRAD_POINTS, shape[1]);
+            (format!("{conv}.weight"), vec![cout, cin, 3, 3])
+        });
+        let (name, shape) = match &wino {
+            Some((n, s)) => (n, s),
+            None => (name, shape),
+        };
         let data = if name == "unet.step_embedding" {
             let e = m.unet.step_embed_dim as usize;
             let k = |s: &str| format!("diffusion.unet.diffusion_step_encoder.{s}");
@@ -507,6 +544,15 @@ pub fn convert_parts_with_progress(
             let t = model.require_shape(&key, shape)?;
             used.insert(key);
             t.data
+        };
+        let (name, shape, data) = match &wino {
+            Some(_) => {
+                let (cout, cin) = (shape[0], shape[1]);
+                let mut u = vec![0.0f32; WINOGRAD_POINTS * cout * cin];
+                assert!(transform_weights(&data, cout, cin, &mut u), "shapes checked above");
+                (&spec.name, &spec.shape, u)
+            }
+            None => (name, shape, data),
         };
         let stored = opts.stored_type(name, data.len());
         match (spec.weight_axis, stored) {

@@ -29,7 +29,7 @@
 #![forbid(unsafe_code)]
 
 use crate::config::{trunk_sides, ModelConfig, LAYER_CHANNELS, MAX_LEVELS, STEM_PAD};
-use crate::layout::{conv1d_scratch, conv2d_scratch_len, padded_len, Conv2dShape};
+use crate::layout::{conv1d_scratch, conv2d_scratch_len, padded_len, winograd_scratch_len, Conv2dShape};
 use crate::planner::{
     self, disjoint_mut, Graph, Kind, OpLabel, Phase, Stage, Tid, MAX_TENSORS, NONE,
 };
@@ -214,11 +214,20 @@ fn encoder_graph(g: &mut Graph, cfg: &ModelConfig) -> EncoderIds {
             let stride = if b == 0 && layer > 0 { 2 } else { 1 };
             enc_op(g, Stage::Layer, la, bb, Kind::Conv1NormRelu);
             g.use_(x);
-            let px = g.def(conv2d_scratch_len(&shape(bin, hi, wi, 3, stride, 1)));
+            let enc = &cfg.encoder;
+            let px = g.def(if enc.winograd(layer, b, 1) {
+                winograd_scratch_len(bin, c, hi, wi)
+            } else {
+                conv2d_scratch_len(&shape(bin, hi, wi, 3, stride, 1))
+            });
             let h = g.def(n);
             enc_op(g, Stage::Layer, la, bb, Kind::Conv2Norm);
             g.use_(h);
-            let ph = g.def(conv2d_scratch_len(&shape(c, ho, wo, 3, 1, 1)));
+            let ph = g.def(if enc.winograd(layer, b, 2) {
+                winograd_scratch_len(c, c, ho, wo)
+            } else {
+                conv2d_scratch_len(&shape(c, ho, wo, 3, 1, 1))
+            });
             let o = g.def(n);
             let (d, pd) = if b == 0 && layer > 0 {
                 enc_op(g, Stage::Layer, la, bb, Kind::DownsampleAddRelu);
@@ -664,6 +673,7 @@ pub(crate) mod tests {
                 norm: BackboneNorm::GroupNorm,
                 num_keypoints: 32,
                 separate_per_camera: false,
+                winograd_layers: crate::config::DEFAULT_WINOGRAD_LAYERS,
             },
             unet: UnetConfig {
                 down_dims: Vec::from_slice(dims).unwrap(),

@@ -135,6 +135,26 @@ pub struct EncoderConfig {
     pub num_keypoints: u16,
     /// Whether the checkpoint had one encoder per camera (key layout `rgb_encoder.<i>.`).
     pub separate_per_camera: bool,
+    /// Trunk layers (bit l for layer l + 1) whose 3×3 stride-1 convolutions are stored as
+    /// Winograd F(4×4, 3×3) weights (`<conv>.winograd`, logical shape (36·cout, cin)) and run
+    /// through [`crate::kernels::conv3x3_winograd`]; the other convolutions keep their
+    /// `<conv>.weight`. `wrist convert` writes [`DEFAULT_WINOGRAD_LAYERS`] unless told otherwise.
+    pub winograd_layers: u8,
+}
+
+/// Layers 1 and 2 (21×21 and 11×11 maps for an 84×84 crop): there F(4×4, 3×3) does 3.1–3.4×
+/// fewer multiplies than the direct convolution. On layer 3's 6×6 and layer 4's 3×3 maps it
+/// saves less (2.25×) while its weights are 4× larger and come from beyond the L2 cache.
+pub const DEFAULT_WINOGRAD_LAYERS: u8 = 0b0011;
+
+impl EncoderConfig {
+    /// Whether the convolution `conv` (1 or 2) of block `block` (0 or 1) of trunk layer
+    /// `layer` (0-based) runs through Winograd: a 3×3 stride-1 conv of a layer in
+    /// [`EncoderConfig::winograd_layers`].
+    pub const fn winograd(&self, layer: usize, block: usize, conv: usize) -> bool {
+        let stride1 = conv == 2 || block > 0 || layer == 0;
+        layer < 4 && stride1 && (self.winograd_layers >> layer) & 1 == 1
+    }
 }
 
 /// The ConditionalUnet1D.
@@ -250,6 +270,9 @@ impl ModelConfig {
         }
         if self.action_dim == 0 || self.action_dim as usize > MAX_VEC_DIM {
             return Err(("action_dim", "must be in 1..=32"));
+        }
+        if self.encoder.winograd_layers >> LAYER_CHANNELS.len() != 0 {
+            return Err(("winograd_layers", "names a trunk layer beyond layer 4"));
         }
         let img = &self.image;
         if img.height == 0

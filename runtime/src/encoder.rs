@@ -9,8 +9,8 @@ use crate::config::{
 };
 use crate::error::Error;
 use crate::kernels::{conv2d, exp_shift_sum, group_norm, linear, max_pool2d_3x3s2p1, relu_inplace};
-use crate::kernels::{conv2d_padded, conv2d_prepadded};
-use crate::layout::{padded_len, Conv2dShape};
+use crate::kernels::{conv2d_padded, conv2d_prepadded, conv3x3_winograd};
+use crate::layout::{padded_len, Conv2dShape, WINOGRAD_POINTS};
 use crate::normalize::normalize;
 use crate::tname;
 use crate::weights::{TensorSource, Weights};
@@ -30,6 +30,8 @@ pub struct ConvNorm<'a> {
     pub b: Option<&'a [f32]>,
     /// GroupNorm (γ, β).
     pub gn: Option<(&'a [f32], &'a [f32])>,
+    /// `w` is the (36·cout, cin) Winograd weight of a 3×3 stride-1 conv.
+    pub winograd: bool,
 }
 
 impl<'a> ConvNorm<'a> {
@@ -44,8 +46,13 @@ impl<'a> ConvNorm<'a> {
         k: usize,
         stride: usize,
         pad: usize,
+        winograd: bool,
     ) -> Result<Self, Error> {
-        let w = src.take_weights(&tname!("{conv}.weight"), &[cout, cin, k, k], 0)?;
+        let w = if winograd {
+            src.take_weights(&tname!("{conv}.winograd"), &[WINOGRAD_POINTS * cout, cin], 0)?
+        } else {
+            src.take_weights(&tname!("{conv}.weight"), &[cout, cin, k, k], 0)?
+        };
         let (b, gn) = match norm {
             BackboneNorm::FoldedBatchNorm => {
                 (Some(src.take(&tname!("{conv}.bias"), &[cout])?), None)
@@ -69,6 +76,7 @@ impl<'a> ConvNorm<'a> {
             w,
             b,
             gn,
+            winograd,
         })
     }
 
@@ -84,7 +92,11 @@ impl<'a> ConvNorm<'a> {
     ) -> (usize, usize) {
         let s = Conv2dShape { h, w, ..self.shape };
         let y = &mut y[..s.out_len()];
-        conv2d_padded(x, s, &self.w, self.b, scratch, y);
+        if self.winograd {
+            conv3x3_winograd(x, (s.cin, h, w), &self.w, s.cout, self.b, scratch, y);
+        } else {
+            conv2d_padded(x, s, &self.w, self.b, scratch, y);
+        }
         self.norm(s, y)
     }
 
@@ -147,6 +159,7 @@ impl<'a> Encoder<'a> {
             7,
             2,
             STEM_PAD,
+            false,
         )?;
         let mut blocks = [None; 8];
         let mut cin = 64;
@@ -166,6 +179,7 @@ impl<'a> Encoder<'a> {
                     3,
                     stride,
                     1,
+                    cfg.encoder.winograd(layer, b, 1),
                 )?;
                 let conv2 = ConvNorm::bind(
                     src,
@@ -177,6 +191,7 @@ impl<'a> Encoder<'a> {
                     3,
                     1,
                     1,
+                    cfg.encoder.winograd(layer, b, 2),
                 )?;
                 let downsample = if first {
                     Some(ConvNorm::bind(
@@ -189,6 +204,7 @@ impl<'a> Encoder<'a> {
                         1,
                         2,
                         0,
+                        false,
                     )?)
                 } else {
                     None

@@ -79,6 +79,29 @@ pub const fn handles(s: &Conv2dShape) -> bool {
         && s.w + 2 * s.pad >= s.k
 }
 
+/// Points of the Winograd F(4×4, 3×3) transform domain (6×6).
+pub const WINOGRAD_POINTS: usize = 36;
+
+/// 4×4 Winograd output tiles along a side of `n` outputs.
+pub const fn winograd_tiles(n: usize) -> usize {
+    n.div_ceil(4)
+}
+
+/// Tile rows `kernels::conv3x3_winograd` transforms and multiplies together for a
+/// (cin, h, w) → (cout, h, w) conv.
+pub const fn winograd_block_rows(cin: usize, cout: usize, h: usize, w: usize) -> usize {
+    let _ = (cin, cout, w);
+    winograd_tiles(h)
+}
+
+/// Elements of the scratch `kernels::conv3x3_winograd` needs for a (cin, h, w) → (cout, h, w)
+/// conv: one block of tile rows' ([`winograd_block_rows`]) transformed input V
+/// (36·cin·tiles, then a zero tail) and its products M (36·tiles·cout).
+pub const fn winograd_scratch_len(cin: usize, cout: usize, h: usize, w: usize) -> usize {
+    let nt = winograd_block_rows(cin, cout, h, w) * winograd_tiles(w);
+    WINOGRAD_POINTS * cin * nt + TAIL + WINOGRAD_POINTS * nt * cout
+}
+
 /// Elements of the scratch `kernels::conv1d` (padding `pad`) or `kernels::conv_transpose1d_k4s2p1`
 /// (`pad` 1) needs for a (cin, t) input: the zero-padded copy of the input and a zero tail.
 pub const fn conv1d_scratch(cin: usize, t: usize, pad: usize) -> usize {

@@ -15,6 +15,7 @@
 
 use super::gemm::{conv_any, Call};
 use super::padded::{conv_padded_any, Ctx, Line, PGeom};
+use super::winograd::{transform_on, Transform};
 use super::simd::{Elem, Simd, Typed3, LANES};
 use crate::weights::Weights;
 use core::arch::aarch64::*;
@@ -47,6 +48,16 @@ impl Neon {
         y: &mut [f32],
     ) {
         conv_padded_any::<Neon>(self, xp, g, w, b, y)
+    }
+
+    /// One Winograd transform (see [`super::winograd`]).
+    pub(crate) fn winograd(
+        self,
+        t: Transform<'_>,
+        dims: (usize, usize, usize, usize),
+        out: &mut [f32],
+    ) {
+        transform_on::<Neon>(self, t, dims, out)
     }
 }
 

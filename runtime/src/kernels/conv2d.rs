@@ -5,6 +5,7 @@ use super::dispatch::{run, run_padded};
 use super::gemm::{Call, Geom, Out};
 use super::padded::{pad_into, PGeom};
 use crate::layout::{conv2d_scratch_len, gathers, handles, padded_len, Conv2dShape, LANES};
+use crate::layout::{winograd_block_rows, winograd_scratch_len, winograd_tiles, TAIL, WINOGRAD_POINTS};
 use crate::weights::Weights;
 
 /// y = conv2d(x, w) + b. `x` is (cin, h, w), `wt` is the packed (cout, cin, k, k) weight in any
@@ -133,5 +134,58 @@ mod tests {
                 });
             }
         }
+    }
+}
+
+/// y = conv2d(x, w) + b for a 3×3 stride-1 pad-1 conv through Winograd F(4×4, 3×3)
+/// ([`super::winograd`]): `x` is (cin, h, w), `u` the packed (36·cout, cin) transformed
+/// weight, `y` is (cout, h, w), `scratch` at least [`winograd_scratch_len`] elements (its
+/// contents on entry do not matter). cout must be a multiple of 16.
+#[allow(clippy::too_many_arguments)]
+pub fn conv3x3_winograd(
+    x: &[f32],
+    (cin, h, w): (usize, usize, usize),
+    u: &Weights<'_>,
+    cout: usize,
+    b: Option<&[f32]>,
+    scratch: &mut [f32],
+    y: &mut [f32],
+) {
+    use super::dispatch::{winograd_products, winograd_transform};
+    use super::winograd::{eligible, scratch_parts, Rows, Transform};
+    assert!(eligible(3, 1, 1, cout), "conv3x3_winograd: cout");
+    assert_eq!(u.len(), WINOGRAD_POINTS * cout * cin, "conv3x3_winograd: weights");
+    let (tw, th) = (winograd_tiles(w), winograd_tiles(h));
+    let block = winograd_block_rows(cin, cout, h, w);
+    let scratch = &mut scratch[..winograd_scratch_len(cin, cout, h, w)];
+    let (x, y) = (&x[..cin * h * w], &mut y[..cout * h * w]);
+    let dims = (cin, cout, h, w);
+    let mut first = 0;
+    while first < th {
+        let rows = Rows {
+            first,
+            n: block.min(th - first),
+        };
+        let nt = rows.n * tw;
+        let (vlen, mlen) = scratch_parts(cin, cout, nt);
+        let (v, m) = scratch.split_at_mut(vlen);
+        v[vlen - TAIL..].fill(0.0);
+        winograd_transform(Transform::Input { x, rows }, dims, &mut v[..vlen - TAIL]);
+        products(v, u, (cin, cout, nt), &mut m[..mlen]);
+        winograd_transform(
+            Transform::Output {
+                m: &m[..mlen],
+                rows,
+                bias: b,
+            },
+            dims,
+            y,
+        );
+        first += rows.n;
+    }
+
+    /// The 36 products, split by points over the threads (`std`) where they are large enough.
+    fn products(v: &[f32], u: &Weights<'_>, d: (usize, usize, usize), m: &mut [f32]) {
+        winograd_products(v, u, d, 0..WINOGRAD_POINTS, m)
     }
 }

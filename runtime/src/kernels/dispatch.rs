@@ -282,6 +282,53 @@ fn run_padded_split(
     true
 }
 
+/// One Winograd transform ([`super::winograd`]) on the current path.
+pub(crate) fn winograd_transform(
+    t: super::winograd::Transform<'_>,
+    dims: (usize, usize, usize, usize),
+    out: &mut [f32],
+) {
+    match path() {
+        #[cfg(all(target_arch = "x86_64", any(test, wrist_avx512)))]
+        Path::Avx512 => {
+            if let Some(k) = x86_avx512::Avx512::new() {
+                return k.winograd(t, dims, out);
+            }
+        }
+        #[cfg(all(target_arch = "x86_64", any(test, wrist_avx2)))]
+        Path::Avx2 => {
+            if let Some(k) = x86_avx2::Avx2::new() {
+                return k.winograd(t, dims, out);
+            }
+        }
+        #[cfg(all(target_arch = "aarch64", target_feature = "neon"))]
+        Path::Neon => {
+            if let Some(k) = aarch64_neon::Neon::new() {
+                return k.winograd(t, dims, out);
+            }
+        }
+        _ => {}
+    }
+    super::winograd::transform_on(Portable, t, dims, out)
+}
+
+/// The 36 products of one Winograd tile row (1×1 convolutions on the padded kernel of the
+/// current path; not reported to the calibration probe, which sees direct convolutions only),
+/// points `xis`, each written to its own block of `m`.
+pub(crate) fn winograd_products(
+    v: &[f32],
+    u: &Weights<'_>,
+    (cin, cout, nt): (usize, usize, usize),
+    xis: core::ops::Range<usize>,
+    m: &mut [f32],
+) {
+    use super::winograd::{point_weights, product_geom};
+    for xi in xis {
+        let g = product_geom(cin, cout, nt, xi);
+        padded_on_path(v, &g, &point_weights(u, cout, cin, xi), None, m);
+    }
+}
+
 /// Mish over a slice, in place.
 pub fn mish_inplace(x: &mut [f32]) {
     match path() {

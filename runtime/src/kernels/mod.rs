@@ -30,6 +30,7 @@ pub mod probe;
 pub mod simd;
 #[cfg(any(test, feature = "std"))]
 pub mod threads;
+pub mod winograd;
 // The x86 paths are compiled where they can be reached: on x86_64 with the `std` feature
 // (runtime detection) or with their target features enabled (see build.rs).
 #[cfg(all(target_arch = "x86_64", any(test, wrist_avx2)))]
@@ -42,7 +43,7 @@ mod aarch64_neon;
 
 pub use act::{mish, relu_inplace};
 pub use conv1d::{conv1d, conv_transpose1d_k4s2p1};
-pub use conv2d::{conv2d, conv2d_padded, conv2d_prepadded};
+pub use conv2d::{conv2d, conv2d_padded, conv2d_prepadded, conv3x3_winograd};
 #[cfg(any(test, feature = "std"))]
 pub use dispatch::set_path;
 pub use dispatch::{exp_shift_sum, group_norm, mish_inplace, path, Path};
@@ -69,6 +70,19 @@ pub(crate) mod testutil {
         w: &[f32],
         shape: &[usize],
         axis: usize,
+        f: impl Fn(&Weights<'_>, &[f32]) -> (Vec<f32>, Vec<f32>),
+    ) {
+        each_variant_within(what, w, shape, axis, 1e-5, f)
+    }
+
+    /// [`each_variant`] with another bound between paths (`cross`, relative to 1 + |portable|;
+    /// 1e-5 there); prints the largest difference seen.
+    pub fn each_variant_within(
+        what: &str,
+        w: &[f32],
+        shape: &[usize],
+        axis: usize,
+        cross: f32,
         f: impl Fn(&Weights<'_>, &[f32]) -> (Vec<f32>, Vec<f32>),
     ) {
         let _g = LOCK.lock().unwrap_or_else(|e| e.into_inner());
@@ -133,15 +147,24 @@ pub(crate) mod testutil {
                         "{what} {tn} {p:?} at {i}: {g} vs reference {r}"
                     );
                 }
+                let worst = got
+                    .iter()
+                    .zip(&want)
+                    .map(|(g, r)| (g - r).abs() / (1.0 + r.abs()))
+                    .fold(0.0f32, f32::max);
                 match &portable {
-                    None => portable = Some(got),
+                    None => {
+                        std::println!("{what} {tn} {p:?}: max |got − reference| / (1 + |reference|) = {worst:.2e}");
+                        portable = Some(got)
+                    }
                     Some(pv) => {
+                        let mut cmax = 0.0f32;
                         for (i, (g, r)) in got.iter().zip(pv).enumerate() {
-                            assert!(
-                                (g - r).abs() <= 1e-5 * (1.0 + r.abs()),
-                                "{what} {tn} {p:?} at {i}: {g} vs portable {r}"
-                            );
+                            let d = (g - r).abs() / (1.0 + r.abs());
+                            cmax = cmax.max(d);
+                            assert!(d <= cross, "{what} {tn} {p:?} at {i}: {g} vs portable {r}");
                         }
+                        std::println!("{what} {tn} {p:?}: vs reference {worst:.2e}, vs portable {cmax:.2e}");
                     }
                 }
             }

@@ -10,6 +10,7 @@
 
 use super::gemm::{conv_any, Call};
 use super::padded::{conv_padded_any, Ctx, Line, PGeom};
+use super::winograd::{transform_on, Transform};
 use super::simd::{Elem, Simd, Typed3, LANES};
 use crate::weights::Weights;
 use core::arch::x86_64::*;
@@ -80,6 +81,17 @@ impl Avx2 {
         unsafe { padded_impl(self, xp, g, w, b, y) }
     }
 
+    /// One Winograd transform (see [`super::winograd`]).
+    pub(crate) fn winograd(
+        self,
+        t: Transform<'_>,
+        dims: (usize, usize, usize, usize),
+        out: &mut [f32],
+    ) {
+        // SAFETY: as in `conv`.
+        unsafe { winograd_impl(self, t, dims, out) }
+    }
+
     /// Mish over a slice, in place.
     pub fn mish(self, x: &mut [f32]) {
         // SAFETY: as in `conv`.
@@ -115,6 +127,16 @@ fn conv_impl(t: Avx2, c: &Call<'_>, y: &mut [f32]) {
 #[target_feature(enable = "avx2,fma,f16c")]
 fn padded_impl(t: Avx2, xp: &[f32], g: &PGeom, w: &Weights<'_>, b: Option<&[f32]>, y: &mut [f32]) {
     conv_padded_any::<Avx2>(t, xp, g, w, b, y)
+}
+
+#[target_feature(enable = "avx2,fma,f16c")]
+fn winograd_impl(
+    t: Avx2,
+    tr: Transform<'_>,
+    dims: (usize, usize, usize, usize),
+    out: &mut [f32],
+) {
+    transform_on::<Avx2>(t, tr, dims, out)
 }
 
 /// A stored weight type, loaded from a raw pointer as the two halves of a 16-lane row.

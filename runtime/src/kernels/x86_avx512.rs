@@ -7,6 +7,7 @@
 
 use super::gemm::{conv_any, Call};
 use super::padded::{conv_padded_any, Ctx, Line, PGeom, Tiles};
+use super::winograd::{transform_on, Transform};
 use super::simd::{Elem, Simd, Typed3, LANES};
 use crate::weights::Weights;
 use core::arch::x86_64::*;
@@ -56,6 +57,17 @@ impl Avx512 {
         unsafe { padded_impl(self, xp, g, w, b, y) }
     }
 
+    /// One Winograd transform (see [`super::winograd`]).
+    pub(crate) fn winograd(
+        self,
+        t: Transform<'_>,
+        dims: (usize, usize, usize, usize),
+        out: &mut [f32],
+    ) {
+        // SAFETY: as in `conv`.
+        unsafe { winograd_impl(self, t, dims, out) }
+    }
+
     /// Mish over a slice, in place.
     pub fn mish(self, x: &mut [f32]) {
         // SAFETY: as in `conv`.
@@ -98,6 +110,16 @@ fn padded_impl(
     y: &mut [f32],
 ) {
     conv_padded_any::<Avx512>(t, xp, g, w, b, y)
+}
+
+#[target_feature(enable = "avx512f")]
+fn winograd_impl(
+    t: Avx512,
+    tr: Transform<'_>,
+    dims: (usize, usize, usize, usize),
+    out: &mut [f32],
+) {
+    transform_on::<Avx512>(t, tr, dims, out)
 }
 
 /// A stored weight type, loaded from a raw pointer.
