@@ -203,6 +203,19 @@ pub fn report(blob: &Blob<'_>) -> String {
         m.feature_dim(),
         m.encoder.separate_per_camera
     );
+    let wl: Vec<usize> = (0..4)
+        .filter(|l| (m.encoder.winograd_layers >> l) & 1 == 1)
+        .map(|l| l + 1)
+        .collect();
+    let _ = writeln!(
+        s,
+        "  trunk 3×3 stride-1 convs as Winograd F(4×4, 3×3): {}",
+        if wl.is_empty() {
+            "none (direct convolution everywhere)".to_string()
+        } else {
+            format!("layers {wl:?}")
+        }
+    );
     let _ =
         writeln!(
         s,

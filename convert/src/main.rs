@@ -490,7 +490,11 @@ fn parse_winograd(s: &str) -> Result<u8, String> {
     for part in s.split(',') {
         match part.trim().parse::<u8>() {
             Ok(l @ 1..=4) => mask |= 1 << (l - 1),
-            _ => return Err(format!("`{part}`: expected trunk layer numbers 1-4 (e.g. 1,2) or `none`")),
+            _ => {
+                return Err(format!(
+                    "`{part}`: expected trunk layer numbers 1-4 (e.g. 1,2) or `none`"
+                ))
+            }
         }
     }
     Ok(mask)

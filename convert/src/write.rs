@@ -248,12 +248,11 @@ impl ConvertOptions {
     /// `elements` is the weight's element count.
     pub fn stored_type(&self, name: &str, elements: usize) -> WeightType {
         let hit = |ps: &[String]| ps.iter().any(|p| name.contains(p.as_str()));
-        if hit(&self.keep_f32) {
+        let winograd = name.ends_with(WINOGRAD_SUFFIX);
+        if hit(&self.keep_f32) || (winograd && self.weights == WeightType::F16) {
             WeightType::F32
         } else if self.weights == WeightType::I8
-            && (hit(&self.keep_f16)
-                || elements < self.i8_min_elements
-                || name.ends_with(WINOGRAD_SUFFIX))
+            && (hit(&self.keep_f16) || elements < self.i8_min_elements || winograd)
         {
             WeightType::F16
         } else {
@@ -262,9 +261,11 @@ impl ConvertOptions {
     }
 }
 
-/// Name suffix of a Winograd-transformed conv weight (in place of `.weight`). In an i8 blob
-/// these are stored as f16: the output transform multiplies a per-point rounding error by up
-/// to 64, which i8's 1/254 steps do not survive.
+/// Name suffix of a Winograd-transformed conv weight (in place of `.weight`). The output
+/// transform multiplies a transformed weight's rounding error by up to 64, so these are stored
+/// one step finer than the blob's type: f16 in an i8 blob (i8's 1/254 steps do not survive it),
+/// f32 in an f16 blob (f16 ones moved the f16 preset's actions on pusht-small from 0.424 px to
+/// 0.502 px of LeRobot's, past its 0.5 px target).
 pub const WINOGRAD_SUFFIX: &str = ".winograd";
 
 /// What `convert` produced and noticed.
@@ -549,7 +550,10 @@ pub fn convert_parts_with_progress(
             Some(_) => {
                 let (cout, cin) = (shape[0], shape[1]);
                 let mut u = vec![0.0f32; WINOGRAD_POINTS * cout * cin];
-                assert!(transform_weights(&data, cout, cin, &mut u), "shapes checked above");
+                assert!(
+                    transform_weights(&data, cout, cin, &mut u),
+                    "shapes checked above"
+                );
                 (&spec.name, &spec.shape, u)
             }
             None => (name, shape, data),

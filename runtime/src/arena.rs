@@ -29,7 +29,10 @@
 #![forbid(unsafe_code)]
 
 use crate::config::{trunk_sides, ModelConfig, LAYER_CHANNELS, MAX_LEVELS, STEM_PAD};
-use crate::layout::{conv1d_scratch, conv2d_scratch_len, padded_len, winograd_scratch_len, Conv2dShape};
+use crate::layout::{
+    conv1d_scratch, conv2d_scratch_len, padded_len, winograd_rows_in, winograd_scratch_len,
+    Conv2dShape,
+};
 use crate::planner::{
     self, disjoint_mut, Graph, Kind, OpLabel, Phase, Stage, Tid, MAX_TENSORS, NONE,
 };
@@ -167,7 +170,21 @@ fn unet_op(g: &mut Graph, stage: Stage, a: u8, b: u8, kind: Kind) {
     });
 }
 
-fn encoder_graph(g: &mut Graph, cfg: &ModelConfig) -> EncoderIds {
+/// Tile rows per block of each Winograd conv (index [`wino_index`]), and for each the op that
+/// runs it, its scratch tensor and its geometry, filled in by [`encoder_graph`].
+#[derive(Clone, Copy)]
+struct WinoConvs {
+    rows: [usize; 16],
+    /// (op, scratch tensor, cin, cout, h, w) of each Winograd conv, `None` for the others.
+    at: [Option<(usize, Tid, [usize; 4])>; 16],
+}
+
+/// Index of conv `conv` (1 or 2) of block `b` of trunk layer `layer` (0-based) in [`WinoConvs`].
+const fn wino_index(layer: usize, b: usize, conv: usize) -> usize {
+    layer * 4 + b * 2 + (conv - 1)
+}
+
+fn encoder_graph(g: &mut Graph, cfg: &ModelConfig, wc: &mut WinoConvs) -> EncoderIds {
     let (eh, ew) = cfg.image.encoder_hw();
     let (sh, sw) = (trunk_sides(eh), trunk_sides(ew));
     enc_op(g, Stage::Input, X, X, Kind::NormaliseCrop);
@@ -215,19 +232,25 @@ fn encoder_graph(g: &mut Graph, cfg: &ModelConfig) -> EncoderIds {
             enc_op(g, Stage::Layer, la, bb, Kind::Conv1NormRelu);
             g.use_(x);
             let enc = &cfg.encoder;
-            let px = g.def(if enc.winograd(layer, b, 1) {
-                winograd_scratch_len(bin, c, hi, wi)
+            let mut wino = |g: &mut Graph, conv: usize, [ci, co, h, w]: [usize; 4]| {
+                let k = wino_index(layer, b, conv);
+                let t = g.def(winograd_scratch_len(ci, co, wc.rows[k], w));
+                wc.at[k] = Some((g.ops().len() - 1, t, [ci, co, h, w]));
+                t
+            };
+            let px = if enc.winograd(layer, b, 1) {
+                wino(g, 1, [bin, c, hi, wi])
             } else {
-                conv2d_scratch_len(&shape(bin, hi, wi, 3, stride, 1))
-            });
+                g.def(conv2d_scratch_len(&shape(bin, hi, wi, 3, stride, 1)))
+            };
             let h = g.def(n);
             enc_op(g, Stage::Layer, la, bb, Kind::Conv2Norm);
             g.use_(h);
-            let ph = g.def(if enc.winograd(layer, b, 2) {
-                winograd_scratch_len(c, c, ho, wo)
+            let ph = if enc.winograd(layer, b, 2) {
+                wino(g, 2, [c, c, ho, wo])
             } else {
-                conv2d_scratch_len(&shape(c, ho, wo, 3, 1, 1))
-            });
+                g.def(conv2d_scratch_len(&shape(c, ho, wo, 3, 1, 1)))
+            };
             let o = g.def(n);
             let (d, pd) = if b == 0 && layer > 0 {
                 enc_op(g, Stage::Layer, la, bb, Kind::DownsampleAddRelu);
@@ -472,16 +495,74 @@ pub fn model_graph(cfg: &ModelConfig) -> ModelGraph {
 
 /// [`model_graph`] for the given pause points (the graph is [pausable](Graph::set_pausable)
 /// for [`Pauses::Ops`]).
+///
+/// A Winograd conv ([`crate::kernels::conv3x3_winograd`]) gets a scratch of at least one row of
+/// tiles; where the work region has room beside the tensors alive at that op (it is sized by the
+/// worst op elsewhere, the stem on an 84×84 crop), its scratch grows to more rows, up to the
+/// whole map, which the kernel then runs as one block (each weight read once per conv instead
+/// of once per row of tiles). The work region never grows for it: the plan with one row per
+/// conv is kept unless the grown one fits in the same extent.
 pub fn model_graph_for(cfg: &ModelConfig, pauses: Pauses) -> ModelGraph {
-    let mut graph = Graph::new();
-    graph.set_pausable(pauses == Pauses::Ops);
-    let encoder = encoder_graph(&mut graph, cfg);
-    let unet = unet_graph(&mut graph, cfg);
-    ModelGraph {
-        graph,
-        encoder,
-        unet,
+    let build = |wc: &mut WinoConvs| {
+        let mut graph = Graph::new();
+        graph.set_pausable(pauses == Pauses::Ops);
+        let encoder = encoder_graph(&mut graph, cfg, wc);
+        let unet = unet_graph(&mut graph, cfg);
+        ModelGraph {
+            graph,
+            encoder,
+            unet,
+        }
+    };
+    let mut wc = WinoConvs {
+        rows: [1; 16],
+        at: [None; 16],
+    };
+    let first = build(&mut wc);
+    if wc.at.iter().all(Option::is_none) {
+        return first;
     }
+    let extent = planner::greedy(&first.graph).extent;
+    let g = &first.graph;
+    let (bound, _) = g.lower_bound();
+    // what a pause between UNet ops may keep beside an encoder op (pausable graphs)
+    let kept = if g.pausable() {
+        (0..g.ops().len())
+            .filter(|&i| g.ops()[i].phase == Phase::Unet)
+            .map(|i| g.kept_after(i))
+            .max()
+            .unwrap_or(0)
+    } else {
+        0
+    };
+    let mut room = [1usize; 16];
+    for (k, at) in wc.at.iter().enumerate() {
+        if let Some((op, t, [ci, co, h, w])) = *at {
+            let own = g.tensors()[t as usize].size;
+            let free = bound.saturating_sub(g.live_at(op) + kept) + own;
+            room[k] = winograd_rows_in(ci, co, h, w, free).max(1);
+        }
+    }
+    // The placer is greedy: grown scratches can fragment the region even where the bound has
+    // room. Grow one conv at a time, the deepest layers first (their weights are the largest,
+    // and a whole-map block reads them once instead of once per row of tiles), keeping each
+    // growth only where the extent stays.
+    let mut best = first;
+    for k in (0..16).rev() {
+        let mut r = room[k];
+        while r > wc.rows[k] {
+            let mut trial = wc;
+            trial.rows[k] = r;
+            let m = build(&mut trial);
+            if planner::greedy(&m.graph).extent <= extent {
+                wc.rows[k] = r;
+                best = m;
+                break;
+            }
+            r -= 1;
+        }
+    }
+    best
 }
 
 /// Offsets (in f32 elements from the start of the f32 region) and sizes of everything.
@@ -761,6 +842,36 @@ pub(crate) mod tests {
             worst.2,
             worst.3
         );
+    }
+
+    #[test]
+    fn winograd_scratch_grows_into_room_and_never_grows_the_arena() {
+        use crate::layout::{winograd_rows_in, winograd_scratch_len};
+        for dims in [&[64u32, 128, 256][..], &[512, 1024, 2048]] {
+            for pauses in [Pauses::Steps, Pauses::Ops] {
+                let mut c = cfg(dims, 96, 96, Some((84, 84)), 16);
+                c.encoder.winograd_layers = 0;
+                let direct = plan_for(&c, pauses).total_bytes;
+                for layers in [0b0001, 0b0011, 0b0111, 0b1111] {
+                    c.encoder.winograd_layers = layers;
+                    let p = plan_for(&c, pauses);
+                    assert_eq!(
+                        p.total_bytes, direct,
+                        "{dims:?} {pauses:?} layers {layers:#06b}"
+                    );
+                    // layer 2 block 1 conv 1 (128 channels, 11×11): room for the whole map
+                    if layers & 0b10 != 0 {
+                        let len = p.span(p.encoder.blocks[3].px).1;
+                        assert!(len > winograd_scratch_len(128, 128, 1, 11));
+                        assert_eq!(
+                            winograd_rows_in(128, 128, 11, 11, len),
+                            3,
+                            "{dims:?} {pauses:?}"
+                        );
+                    }
+                }
+            }
+        }
     }
 
     #[test]

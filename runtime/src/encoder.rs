@@ -49,7 +49,11 @@ impl<'a> ConvNorm<'a> {
         winograd: bool,
     ) -> Result<Self, Error> {
         let w = if winograd {
-            src.take_weights(&tname!("{conv}.winograd"), &[WINOGRAD_POINTS * cout, cin], 0)?
+            src.take_weights(
+                &tname!("{conv}.winograd"),
+                &[WINOGRAD_POINTS * cout, cin],
+                0,
+            )?
         } else {
             src.take_weights(&tname!("{conv}.weight"), &[cout, cin, k, k], 0)?
         };

@@ -87,19 +87,23 @@ pub const fn winograd_tiles(n: usize) -> usize {
     n.div_ceil(4)
 }
 
-/// Tile rows `kernels::conv3x3_winograd` transforms and multiplies together for a
-/// (cin, h, w) → (cout, h, w) conv.
-pub const fn winograd_block_rows(cin: usize, cout: usize, h: usize, w: usize) -> usize {
-    let _ = (cin, cout, w);
-    winograd_tiles(h)
+/// Elements of the scratch `kernels::conv3x3_winograd` needs to run a (cin, h, w) → (cout, h, w)
+/// conv `rows` rows of 4×4 tiles at a time: their transformed input V (36·cin·tiles, then a
+/// zero tail) and products M (36·tiles·cout). One row (`rows` = 1) is the least it runs with;
+/// [`winograd_rows_in`] is how many a scratch holds.
+pub const fn winograd_scratch_len(cin: usize, cout: usize, rows: usize, w: usize) -> usize {
+    let nt = rows * winograd_tiles(w);
+    WINOGRAD_POINTS * cin * nt + TAIL + WINOGRAD_POINTS * nt * cout
 }
 
-/// Elements of the scratch `kernels::conv3x3_winograd` needs for a (cin, h, w) → (cout, h, w)
-/// conv: one block of tile rows' ([`winograd_block_rows`]) transformed input V
-/// (36·cin·tiles, then a zero tail) and its products M (36·tiles·cout).
-pub const fn winograd_scratch_len(cin: usize, cout: usize, h: usize, w: usize) -> usize {
-    let nt = winograd_block_rows(cin, cout, h, w) * winograd_tiles(w);
-    WINOGRAD_POINTS * cin * nt + TAIL + WINOGRAD_POINTS * nt * cout
+/// The rows of tiles (at most the map's, ⌈h/4⌉) a scratch of `len` elements holds for
+/// [`winograd_scratch_len`]; 0 if not even one.
+pub const fn winograd_rows_in(cin: usize, cout: usize, h: usize, w: usize, len: usize) -> usize {
+    let mut r = winograd_tiles(h);
+    while r > 0 && winograd_scratch_len(cin, cout, r, w) > len {
+        r -= 1;
+    }
+    r
 }
 
 /// Elements of the scratch `kernels::conv1d` (padding `pad`) or `kernels::conv_transpose1d_k4s2p1`

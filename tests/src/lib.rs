@@ -184,11 +184,23 @@ pub fn run_golden_with(
     io: &Path,
     cache: bool,
 ) -> Result<(Errors, Bounds, rollout::RolloutOutputs)> {
+    run_golden_winograd(model_dir, io, cache, None)
+}
+
+/// [`run_golden_with`] with the trunk layers converted as Winograd weights chosen
+/// (`wrist convert --winograd`; `None`: the default).
+pub fn run_golden_winograd(
+    model_dir: &Path,
+    io: &Path,
+    cache: bool,
+    winograd: Option<u8>,
+) -> Result<(Errors, Bounds, rollout::RolloutOutputs)> {
     let inputs = rollout::read_inputs(io)?;
     let conv = wrist_convert::convert_dir(
         model_dir,
         &wrist_convert::ConvertOptions {
             ddim_steps: inputs.ddim_steps,
+            winograd,
             ..Default::default()
         },
     )

@@ -2,7 +2,7 @@
 //! case's checkpoint (weights regenerated from the skeleton), run the closed rollout, compare
 //! features, global_cond, chunks and actions with the acceptance bounds.
 
-use wrist_tests::{assert_within, materialize, run_golden, run_golden_with};
+use wrist_tests::{assert_within, materialize, run_golden, run_golden_winograd, run_golden_with};
 
 fn golden(case: &str) {
     let c = materialize(case).expect("fixture rebuilds");
@@ -218,6 +218,28 @@ fn threads_give_the_same_bits_on_a_golden_case() {
             bits(&out.features),
             bits(&one.features),
             "{t} threads: features"
+        );
+    }
+}
+
+/// The golden cases run with the default Winograd layers (1 and 2); here every trunk layer as
+/// Winograd and none at all, on a GroupNorm and a folded-BatchNorm trunk, within the same
+/// bounds.
+#[test]
+fn winograd_everywhere_and_nowhere_meet_the_bounds() {
+    for case in ["pusht-small", "pusht-batchnorm"] {
+        let c = materialize(case).unwrap();
+        let (all, b, a) =
+            run_golden_winograd(&c.model_dir(), &c.io_path(), true, Some(0b1111)).unwrap();
+        assert_within(&format!("{case}, Winograd layers 1-4"), &all, &b);
+        let (none, b, n) =
+            run_golden_winograd(&c.model_dir(), &c.io_path(), true, Some(0)).unwrap();
+        assert_within(&format!("{case}, no Winograd"), &none, &b);
+        // the same policy either way, to the rounding of the transforms
+        let d = wrist_tests::max_abs_diff(&a.features, &n.features);
+        assert!(
+            d <= 1e-4,
+            "{case}: features differ by {d:.3e} between Winograd and direct"
         );
     }
 }

@@ -69,6 +69,7 @@ fn measure() {
                     keep_f16: k16,
                     i8_min_elements: min,
                     calibrate: calibrate.clone(),
+                    winograd: None,
                 },
             )
             .unwrap()

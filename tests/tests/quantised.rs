@@ -15,11 +15,16 @@ use wrist_runtime::{Observation, Policy};
 use wrist_tests::materialize;
 
 fn conv(dir: &std::path::Path, w: WeightType) -> Vec<u8> {
+    conv_winograd(dir, w, None)
+}
+
+fn conv_winograd(dir: &std::path::Path, w: WeightType, winograd: Option<u8>) -> Vec<u8> {
     convert_dir(
         dir,
         &ConvertOptions {
             ddim_steps: Some(10),
             weights: w,
+            winograd,
             ..Default::default()
         },
     )
@@ -73,47 +78,55 @@ fn rel_err(a: &[f32], b: &[f32]) -> f64 {
 #[test]
 fn quantised_kernels_equal_dequantised_f32_and_sizes() {
     let c = materialize("pusht-small").unwrap();
-    let f32b = conv(&c.model_dir(), WeightType::F32);
-    for (w, max_ratio) in [(WeightType::F16, 0.51), (WeightType::I8, 0.26)] {
-        let q = conv(&c.model_dir(), w);
-        let ratio = q.len() as f64 / f32b.len() as f64;
-        assert!(ratio <= max_ratio, "{w:?}: {ratio}");
-        let a = AlignedBytes::from_slice(&q);
-        let parsed = Blob::parse(a.as_slice()).unwrap();
-        assert_eq!(weight_type(&parsed), w);
-        // layout: every i8 weight is followed by its f32 scales; biases stay f32
-        let entries: Vec<_> = parsed.tensors().map(|e| e.unwrap()).collect();
-        for (i, e) in entries.iter().enumerate() {
-            if e.dtype == DType::I8 {
-                assert_eq!(entries[i + 1].name, format!("{}.scale", e.name));
-                assert_eq!(entries[i + 1].dtype, DType::F32);
+    // Without Winograd weights (`--winograd none`) every layer weight has the blob's type and
+    // the sizes are the quantisation's; with the default ones (layers 1 and 2: f32 in an f16
+    // blob, f16 in an i8 blob, 4× the elements of the direct weights) only the kernels'
+    // equivalence is checked.
+    for winograd in [Some(0), None] {
+        let f32b = conv_winograd(&c.model_dir(), WeightType::F32, winograd);
+        for (w, max_ratio) in [(WeightType::F16, 0.51), (WeightType::I8, 0.26)] {
+            let q = conv_winograd(&c.model_dir(), w, winograd);
+            let a = AlignedBytes::from_slice(&q);
+            let parsed = Blob::parse(a.as_slice()).unwrap();
+            if winograd == Some(0) {
+                let ratio = q.len() as f64 / f32b.len() as f64;
+                assert!(ratio <= max_ratio, "{w:?}: {ratio}");
+                assert_eq!(weight_type(&parsed), w);
             }
-            if e.name.ends_with(".bias") || e.name == "unet.step_embedding" {
-                assert_eq!(e.dtype, DType::F32, "{}", e.name);
+            // layout: every i8 weight is followed by its f32 scales; biases stay f32
+            let entries: Vec<_> = parsed.tensors().map(|e| e.unwrap()).collect();
+            for (i, e) in entries.iter().enumerate() {
+                if e.dtype == DType::I8 {
+                    assert_eq!(entries[i + 1].name, format!("{}.scale", e.name));
+                    assert_eq!(entries[i + 1].dtype, DType::F32);
+                }
+                if e.name.ends_with(".bias") || e.name == "unet.step_embedding" {
+                    assert_eq!(e.dtype, DType::F32, "{}", e.name);
+                }
             }
+            let (fq, eq, cq) = outputs(&q);
+            let (fd, ed, cd) = outputs(&dequantize_blob(&q).unwrap());
+            // Same values, different summation order (scale applied after the dot product): the
+            // differences are rounding-level in one call; the chunk (10 chained calls) stays close.
+            assert!(
+                rel_err(&fq, &fd) < 1e-5,
+                "{w:?} features {}",
+                rel_err(&fq, &fd)
+            );
+            assert!(
+                rel_err(&eq, &ed) < 1e-5,
+                "{w:?} unet step {}",
+                rel_err(&eq, &ed)
+            );
+            assert!(
+                rel_err(&cq, &cd) < 1e-3,
+                "{w:?} chunk {}",
+                rel_err(&cq, &cd)
+            );
+            // and the quantised path differs from f32 by far more than that: the weights really are quantised
+            let (ff, _, _) = outputs(&f32b);
+            assert!(rel_err(&fq, &ff) > 1e-5, "{w:?}");
         }
-        let (fq, eq, cq) = outputs(&q);
-        let (fd, ed, cd) = outputs(&dequantize_blob(&q).unwrap());
-        // Same values, different summation order (scale applied after the dot product): the
-        // differences are rounding-level in one call; the chunk (10 chained calls) stays close.
-        assert!(
-            rel_err(&fq, &fd) < 1e-5,
-            "{w:?} features {}",
-            rel_err(&fq, &fd)
-        );
-        assert!(
-            rel_err(&eq, &ed) < 1e-5,
-            "{w:?} unet step {}",
-            rel_err(&eq, &ed)
-        );
-        assert!(
-            rel_err(&cq, &cd) < 1e-3,
-            "{w:?} chunk {}",
-            rel_err(&cq, &cd)
-        );
-        // and the quantised path differs from f32 by far more than that: the weights really are quantised
-        let (ff, _, _) = outputs(&f32b);
-        assert!(rel_err(&fq, &ff) > 1e-5, "{w:?}");
     }
 }
 
@@ -129,6 +142,8 @@ fn stage_overrides_choose_each_weights_type() {
             keep_f16: vec!["cond_encoder".into(), "unet.final_conv.".into()],
             i8_min_elements: 100_000,
             calibrate: None,
+            // the default: trunk layers 1 and 2 as Winograd weights, f16 in an i8 blob
+            winograd: None,
         },
     )
     .unwrap()
@@ -141,7 +156,7 @@ fn stage_overrides_choose_each_weights_type() {
         .filter(|s| s.weight_axis.is_some())
         .map(|s| s.name)
         .collect();
-    let mut seen = 0;
+    let (mut seen, mut winograd) = (0, 0);
     for e in b.tensors().map(|e| e.unwrap()) {
         if layer_weights.contains(&e.name.to_string()) {
             let kept = e.name.starts_with("unet.final_conv.")
@@ -150,7 +165,11 @@ fn stage_overrides_choose_each_weights_type() {
                 .iter()
                 .map(|&d| d as u64)
                 .product();
-            let half = !kept && (e.name.contains("cond_encoder") || elements < 100_000);
+            let half = !kept
+                && (e.name.contains("cond_encoder")
+                    || elements < 100_000
+                    || e.name.ends_with(".winograd"));
+            winograd += e.name.ends_with(".winograd") as usize;
             let want = if kept {
                 DType::F32
             } else if half {
@@ -163,6 +182,8 @@ fn stage_overrides_choose_each_weights_type() {
         }
     }
     assert_eq!(seen, layer_weights.len());
+    // layer 1's four convs and layer 2's three stride-1 ones
+    assert_eq!(winograd, 7);
 }
 
 /// Max abs action error (px) against LeRobot's reference of the golden rollout of `case`,

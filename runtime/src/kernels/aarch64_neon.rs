@@ -15,8 +15,8 @@
 
 use super::gemm::{conv_any, Call};
 use super::padded::{conv_padded_any, Ctx, Line, PGeom};
-use super::winograd::{transform_on, Transform};
 use super::simd::{Elem, Simd, Typed3, LANES};
+use super::winograd::{transform_on, Transform};
 use crate::weights::Weights;
 use core::arch::aarch64::*;
 use core::arch::asm;

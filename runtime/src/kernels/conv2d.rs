@@ -5,7 +5,7 @@ use super::dispatch::{run, run_padded};
 use super::gemm::{Call, Geom, Out};
 use super::padded::{pad_into, PGeom};
 use crate::layout::{conv2d_scratch_len, gathers, handles, padded_len, Conv2dShape, LANES};
-use crate::layout::{winograd_block_rows, winograd_scratch_len, winograd_tiles, TAIL, WINOGRAD_POINTS};
+use crate::layout::{winograd_rows_in, winograd_tiles, TAIL, WINOGRAD_POINTS};
 use crate::weights::Weights;
 
 /// y = conv2d(x, w) + b. `x` is (cin, h, w), `wt` is the packed (cout, cin, k, k) weight in any
@@ -139,8 +139,9 @@ mod tests {
 
 /// y = conv2d(x, w) + b for a 3×3 stride-1 pad-1 conv through Winograd F(4×4, 3×3)
 /// ([`super::winograd`]): `x` is (cin, h, w), `u` the packed (36·cout, cin) transformed
-/// weight, `y` is (cout, h, w), `scratch` at least [`winograd_scratch_len`] elements (its
-/// contents on entry do not matter). cout must be a multiple of 16.
+/// weight, `y` is (cout, h, w), `scratch` at least [`crate::layout::winograd_scratch_len`] elements for one row
+/// of tiles (its contents on entry do not matter): it runs as many rows of tiles at a time as
+/// the scratch holds (the result does not depend on how many). cout must be a multiple of 16.
 #[allow(clippy::too_many_arguments)]
 pub fn conv3x3_winograd(
     x: &[f32],
@@ -154,10 +155,14 @@ pub fn conv3x3_winograd(
     use super::dispatch::{winograd_products, winograd_transform};
     use super::winograd::{eligible, scratch_parts, Rows, Transform};
     assert!(eligible(3, 1, 1, cout), "conv3x3_winograd: cout");
-    assert_eq!(u.len(), WINOGRAD_POINTS * cout * cin, "conv3x3_winograd: weights");
+    assert_eq!(
+        u.len(),
+        WINOGRAD_POINTS * cout * cin,
+        "conv3x3_winograd: weights"
+    );
     let (tw, th) = (winograd_tiles(w), winograd_tiles(h));
-    let block = winograd_block_rows(cin, cout, h, w);
-    let scratch = &mut scratch[..winograd_scratch_len(cin, cout, h, w)];
+    let block = winograd_rows_in(cin, cout, h, w, scratch.len());
+    assert!(block > 0, "conv3x3_winograd: scratch");
     let (x, y) = (&x[..cin * h * w], &mut y[..cout * h * w]);
     let dims = (cin, cout, h, w);
     let mut first = 0;

@@ -164,7 +164,9 @@ pub(crate) mod testutil {
                             cmax = cmax.max(d);
                             assert!(d <= cross, "{what} {tn} {p:?} at {i}: {g} vs portable {r}");
                         }
-                        std::println!("{what} {tn} {p:?}: vs reference {worst:.2e}, vs portable {cmax:.2e}");
+                        std::println!(
+                            "{what} {tn} {p:?}: vs reference {worst:.2e}, vs portable {cmax:.2e}"
+                        );
                     }
                 }
             }

@@ -458,8 +458,14 @@ impl<S: Simd> Ctx<'_, S> {
                     Some(sc) => s.fma(a, sc, bias),
                     None => s.add(a, bias),
                 };
-                s.store(v, &mut tmp);
                 let q = out.off + pk * LANES * out.cstride + (oy * g.wo + ox) * out.step;
+                if out.cstride == 1 && valid == LANES {
+                    // channels contiguous (the Winograd products): one vector store
+                    let dst: &mut [f32; LANES] = (&mut y[q..q + LANES]).try_into().expect("16");
+                    s.store(v, dst);
+                    continue;
+                }
+                s.store(v, &mut tmp);
                 for (l, v) in tmp[..valid].iter().enumerate() {
                     y[q + l * out.cstride] = *v;
                 }

@@ -1,6 +1,7 @@
-//! Winograd F(4×4, 3×3) for the trunk's 3×3 stride-1 convolutions (pad 1): 2.25× fewer
-//! multiplies per output than the direct convolution on full tiles (36 products per 4×4 output
-//! tile and channel pair instead of 144), at the cost of two cheap transforms.
+//! Winograd F(4×4, 3×3) for the trunk's 3×3 stride-1 convolutions (pad 1): 4× fewer
+//! multiplies than the direct convolution on full tiles (36 products per 4×4 output tile and
+//! channel pair instead of 144; 3.1× on a 21×21 map, 3.4× on 11×11, 2.25× on 6×6 and 3×3, where
+//! partial tiles compute outputs that are dropped), at the cost of two cheap transforms.
 //!
 //! Lavin & Gray's construction on the points 0, ±1, ±2, ∞: for a 6×6 input tile d and a 3×3
 //! kernel g, the 4×4 output tile is Aᵀ[(G g Gᵀ) ⊙ (Bᵀ d B)]A. Summed over input channels the
@@ -10,20 +11,23 @@
 //! f64 arithmetic, stored as the tensor `<conv>.winograd` of logical shape (36·cout, cin),
 //! packed in panels like every layer weight); here the runtime
 //!
-//! 1. transforms the input one row of tiles at a time (16 channels per vector) into V,
-//!    laid out `[ξ][ci][t]`,
+//! 1. transforms the input of a block of tile rows (16 channels per vector) into V, laid out
+//!    `[ξ][ci][t]`,
 //! 2. runs the 36 products as 1×1 convolutions on the padded kernel of the current path
-//!    ([`super::padded`]), writing M as `[ξ][t][co]` (output channels contiguous), and
+//!    ([`super::padded`]), writing M as `[ξ][t][co]` (output channels contiguous, one vector
+//!    store per tile and panel), and
 //! 3. transforms M back (16 channels per vector), adds the bias and writes the (cout, h, w)
 //!    output.
 //!
-//! Working one row of tiles at a time keeps the scratch ([`crate::layout::winograd_scratch_len`])
-//! below the direct kernel's padded copy on the trunk's 21×21 maps, so the memory plan does not
-//! grow. Like every kernel here, the work is a function of the shapes only. The transforms use
-//! only additions and multiplications by small integers (exact in f32 up to rounding of the
-//! sums); the rounding of U and of the sums is the only difference from the direct
-//! convolution, within the golden bounds (tested against an f64 reference below and on every
-//! golden case).
+//! A block is as many rows of tiles as the scratch holds ([`crate::layout::winograd_rows_in`]),
+//! at least one; the memory plan gives a Winograd conv the room the arena has beside the
+//! tensors alive at that op ([`crate::arena::model_graph_for`]), so the arena never grows for
+//! it, and on the trunk's maps that is the whole map (every weight read once per conv). The
+//! result does not depend on the block (each output is the same sums in the same order). Like
+//! every kernel here, the work is a function of the shapes only. The transforms use only
+//! additions and multiplications by small integers (exact in f32 up to rounding of the sums);
+//! the rounding of U and of the sums is the only difference from the direct convolution,
+//! within the golden bounds (tested against an f64 reference below and on every golden case).
 #![forbid(unsafe_code)]
 
 use super::gemm::Out;
@@ -210,8 +214,11 @@ fn input_transform<S: Simd>(s: S, x: &[f32], sh: Shape, rows: Rows, v: &mut [f32
                 for (j, vv) in row.iter().enumerate() {
                     s.store(*vv, &mut tmp);
                     let xi = 6 * i + j;
-                    for (l, e) in tmp[..nc].iter().enumerate() {
-                        v[((xi * cin) + c0 + l) * nt + tile] = *e;
+                    // lane l to V row xi·cin + c0 + l (stride nt); `step_by` keeps the bounds
+                    // checks out of the loop
+                    let at = (xi * cin + c0) * nt + tile;
+                    for (o, e) in v[at..].iter_mut().step_by(nt).zip(&tmp[..nc]) {
+                        *o = *e;
                     }
                 }
             }
@@ -272,8 +279,8 @@ fn output_transform<S: Simd>(
                     }
                     s.store(s.add(*o, b), &mut tmp);
                     let at = c0 * hw + oy * w + ox;
-                    for (c, e) in tmp.iter().enumerate() {
-                        y[at + c * hw] = *e;
+                    for (o, e) in y[at..].iter_mut().step_by(hw).zip(&tmp) {
+                        *o = *e;
                     }
                 }
             }
@@ -341,7 +348,12 @@ pub(crate) fn product_geom(cin: usize, cout: usize, nt: usize, xi: usize) -> PGe
 }
 
 /// Point `xi`'s weights (panels `xi·cout/16 ..`) of a packed `(36·cout, cin)` Winograd weight.
-pub(crate) fn point_weights<'a>(u: &Weights<'a>, cout: usize, cin: usize, xi: usize) -> Weights<'a> {
+pub(crate) fn point_weights<'a>(
+    u: &Weights<'a>,
+    cout: usize,
+    cin: usize,
+    xi: usize,
+) -> Weights<'a> {
     let (a, b) = (xi * cout * cin, (xi + 1) * cout * cin);
     match *u {
         Weights::F32(w) => Weights::F32(&w[a..b]),
@@ -383,7 +395,15 @@ mod tests {
     ];
 
     /// Winograd in f64 with the matrices written out, from the logical (36·cout, cin) `u`.
-    fn reference(x: &[f32], cin: usize, h: usize, w: usize, u: &[f64], cout: usize, b: &[f32]) -> Vec<f64> {
+    fn reference(
+        x: &[f32],
+        cin: usize,
+        h: usize,
+        w: usize,
+        u: &[f64],
+        cout: usize,
+        b: &[f32],
+    ) -> Vec<f64> {
         let mut y = std::vec![0.0f64; cout * h * w];
         for ty in 0..h.div_ceil(4) {
             for tx in 0..w.div_ceil(4) {
@@ -412,7 +432,11 @@ mod tests {
                 }
                 for co in 0..cout {
                     let m: Vec<f64> = (0..36)
-                        .map(|xi| (0..cin).map(|ci| u[(xi * cout + co) * cin + ci] * v[xi * cin + ci]).sum())
+                        .map(|xi| {
+                            (0..cin)
+                                .map(|ci| u[(xi * cout + co) * cin + ci] * v[xi * cin + ci])
+                                .sum()
+                        })
                         .collect();
                     for k in 0..4 {
                         for l in 0..4 {
@@ -457,7 +481,15 @@ mod tests {
                     }
                 }
             }
-            let s = Conv2dShape { cin, h, w, cout, k: 3, stride: 1, pad: 1 };
+            let s = Conv2dShape {
+                cin,
+                h,
+                w,
+                cout,
+                k: 3,
+                stride: 1,
+                pad: 1,
+            };
             let want = naive_conv2d(&x, s, &wt, Some(&b));
             let got = reference(&x, cin, h, w, &u, cout, &b);
             for (i, (g, r)) in got.iter().zip(&want).enumerate() {
@@ -478,7 +510,15 @@ mod tests {
             (16, 21, 21, 64),
             (32, 11, 11, 32),
         ] {
-            let s = Conv2dShape { cin, h, w, cout, k: 3, stride: 1, pad: 1 };
+            let s = Conv2dShape {
+                cin,
+                h,
+                w,
+                cout,
+                k: 3,
+                stride: 1,
+                pad: 1,
+            };
             let x = test_input(cin * h * w);
             let wt = test_weights(cout * cin * 9);
             let b: Vec<f32> = (0..cout).map(|i| i as f32 * 0.1 - 0.2).collect();
@@ -490,15 +530,34 @@ mod tests {
             // unfused (portable) multiply-adds round those sums differently. Measured on these
             // shapes: at most 1.22e-5 between paths, 1.07e-5 from the f64 reference.
             each_variant_within(&what, &u, &[36 * cout, cin], 0, 5e-5, |uv, ul| {
-                let mut scratch = std::vec![f32::NAN; winograd_scratch_len(cin, cout, h, w)];
-                let mut y = std::vec![f32::NAN; cout * h * w];
-                conv3x3_winograd(&x, (cin, h, w), uv, cout, Some(&b), &mut scratch, &mut y);
+                // the whole map as one block of tile rows, and one row at a time (plus a few
+                // spare elements, too few for a second row): the same result, bit for bit
+                let run = |len: usize| {
+                    let mut scratch = std::vec![f32::NAN; len];
+                    let mut y = std::vec![f32::NAN; cout * h * w];
+                    conv3x3_winograd(&x, (cin, h, w), uv, cout, Some(&b), &mut scratch, &mut y);
+                    y
+                };
+                let y = run(winograd_scratch_len(cin, cout, h.div_ceil(4), w));
+                let one_row = run(winograd_scratch_len(cin, cout, 1, w) + 7);
+                assert!(
+                    y.iter()
+                        .zip(&one_row)
+                        .all(|(a, b)| a.to_bits() == b.to_bits()),
+                    "{what}: rows"
+                );
                 let ul: Vec<f64> = ul.iter().map(|&v| v as f64).collect();
-                let want: Vec<f32> = reference(&x, cin, h, w, &ul, cout, &b).iter().map(|&v| v as f32).collect();
+                let want: Vec<f32> = reference(&x, cin, h, w, &ul, cout, &b)
+                    .iter()
+                    .map(|&v| v as f32)
+                    .collect();
                 if matches!(uv, Weights::F32(_)) {
                     // f32 U: the direct convolution too, at the kernels' usual bound
                     for (i, (g, r)) in y.iter().zip(&direct).enumerate() {
-                        assert!((g - r).abs() <= 1e-4 * (1.0 + r.abs()), "{what} at {i}: {g} vs direct {r}");
+                        assert!(
+                            (g - r).abs() <= 1e-4 * (1.0 + r.abs()),
+                            "{what} at {i}: {g} vs direct {r}"
+                        );
                     }
                 }
                 (y, want)

@@ -10,8 +10,8 @@
 
 use super::gemm::{conv_any, Call};
 use super::padded::{conv_padded_any, Ctx, Line, PGeom};
-use super::winograd::{transform_on, Transform};
 use super::simd::{Elem, Simd, Typed3, LANES};
+use super::winograd::{transform_on, Transform};
 use crate::weights::Weights;
 use core::arch::x86_64::*;
 
@@ -130,12 +130,7 @@ fn padded_impl(t: Avx2, xp: &[f32], g: &PGeom, w: &Weights<'_>, b: Option<&[f32]
 }
 
 #[target_feature(enable = "avx2,fma,f16c")]
-fn winograd_impl(
-    t: Avx2,
-    tr: Transform<'_>,
-    dims: (usize, usize, usize, usize),
-    out: &mut [f32],
-) {
+fn winograd_impl(t: Avx2, tr: Transform<'_>, dims: (usize, usize, usize, usize), out: &mut [f32]) {
     transform_on::<Avx2>(t, tr, dims, out)
 }
 

@@ -7,8 +7,8 @@
 
 use super::gemm::{conv_any, Call};
 use super::padded::{conv_padded_any, Ctx, Line, PGeom, Tiles};
-use super::winograd::{transform_on, Transform};
 use super::simd::{Elem, Simd, Typed3, LANES};
+use super::winograd::{transform_on, Transform};
 use crate::weights::Weights;
 use core::arch::x86_64::*;
 

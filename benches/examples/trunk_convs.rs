@@ -1,0 +1,88 @@
+//! The trunk's 3×3 stride-1 convolutions (84×84 crop: 64 ch 21×21, 128 ch 11×11, 256 ch 6×6,
+//! 512 ch 3×3) run direct (`conv2d_padded`) and as Winograd F(4×4, 3×3)
+//! (`conv3x3_winograd`, the whole map as one block), f32 and f16 weights, on the kernel path
+//! this CPU takes (`WRIST_KERNEL_PATH` forces one). Prints the fastest of `RUNS` (default 200)
+//! calls of each, in µs: the minimum is the least disturbed figure on a shared machine.
+//!
+//! ```sh
+//! cargo run --release -p wrist-benches --example trunk_convs
+//! ```
+use std::time::Instant;
+use wrist_runtime::kernels::{conv2d_padded, conv3x3_winograd, path};
+use wrist_runtime::layout::{conv2d_scratch_len, winograd_scratch_len, Conv2dShape};
+use wrist_runtime::weights::Weights;
+
+fn fastest(runs: usize, mut f: impl FnMut()) -> f64 {
+    for _ in 0..5 {
+        f();
+    }
+    (0..runs)
+        .map(|_| {
+            let t = Instant::now();
+            f();
+            t.elapsed().as_secs_f64() * 1e6
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
+fn main() {
+    let runs: usize = std::env::var("RUNS")
+        .ok()
+        .and_then(|r| r.parse().ok())
+        .unwrap_or(200);
+    println!("kernel path {:?}, fastest of {runs} calls, µs", path());
+    println!(
+        "| channels, map | weights | direct | Winograd | direct ÷ Winograd | direct GFLOP/s |"
+    );
+    println!("|---|---|---|---|---|---|");
+    for (c, hw) in [(64usize, 21usize), (128, 11), (256, 6), (512, 3)] {
+        let s = Conv2dShape {
+            cin: c,
+            h: hw,
+            w: hw,
+            cout: c,
+            k: 3,
+            stride: 1,
+            pad: 1,
+        };
+        let x: Vec<f32> = (0..c * hw * hw)
+            .map(|i| ((i * 7919) % 1000) as f32 / 1000.0 - 0.5)
+            .collect();
+        // the values do not change the time; the lengths are the packed weights'
+        let w: Vec<f32> = (0..c * c * 9)
+            .map(|i| ((i * 104729) % 1000) as f32 / 1e5)
+            .collect();
+        let u: Vec<f32> = (0..36 * c * c)
+            .map(|i| ((i * 104729) % 1000) as f32 / 1e5)
+            .collect();
+        let (w16, u16): (Vec<u16>, Vec<u16>) = (
+            w.iter()
+                .map(|&v| half::f16::from_f32(v).to_bits())
+                .collect(),
+            u.iter()
+                .map(|&v| half::f16::from_f32(v).to_bits())
+                .collect(),
+        );
+        let b = vec![0.1f32; c];
+        let mut y = vec![0.0f32; c * hw * hw];
+        let mut sd = vec![0.0f32; conv2d_scratch_len(&s)];
+        let mut sw = vec![0.0f32; winograd_scratch_len(c, c, hw.div_ceil(4), hw)];
+        for (name, wd, wu) in [
+            ("f32", Weights::F32(&w), Weights::F32(&u)),
+            ("f16", Weights::F16(&w16), Weights::F16(&u16)),
+        ] {
+            let td = fastest(runs, || {
+                conv2d_padded(&x, s, &wd, Some(&b), &mut sd, &mut y)
+            });
+            let tw = fastest(runs, || {
+                conv3x3_winograd(&x, (c, hw, hw), &wu, c, Some(&b), &mut sw, &mut y)
+            });
+            let flops = 2.0 * (c * c * 9 * hw * hw) as f64;
+            println!(
+                "| {c}, {hw}×{hw} | {name} | {td:.0} | {tw:.0} | {:.2}× | {:.0} |",
+                td / tw,
+                flops / td / 1e3
+            );
+        }
+    }
+}
