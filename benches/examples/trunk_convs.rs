@@ -26,6 +26,7 @@ fn fastest(runs: usize, mut f: impl FnMut()) -> f64 {
 }
 
 fn main() {
+    wrist_benches::kernel_path_from_env();
     let runs: usize = std::env::var("RUNS")
         .ok()
         .and_then(|r| r.parse().ok())
