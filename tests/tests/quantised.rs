@@ -14,10 +14,6 @@ use wrist_runtime::blob::{Blob, DType};
 use wrist_runtime::{Observation, Policy};
 use wrist_tests::materialize;
 
-fn conv(dir: &std::path::Path, w: WeightType) -> Vec<u8> {
-    conv_winograd(dir, w, None)
-}
-
 fn conv_winograd(dir: &std::path::Path, w: WeightType, winograd: Option<u8>) -> Vec<u8> {
     convert_dir(
         dir,

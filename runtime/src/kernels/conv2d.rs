@@ -99,44 +99,6 @@ pub fn conv2d_prepadded(
     run_padded(&xp[..padded_len(s.cin, s.h, s.w, s.pad)], &g, wt, b, y)
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::kernels::testutil::{each_variant, naive_conv2d, test_input, test_weights};
-
-    #[test]
-    fn every_path_and_type_matches_naive_for_trunk_shapes() {
-        // odd sizes, cout not a multiple of 16, every kernel/stride of the trunk
-        for (cin, h, w, cout) in [
-            (3, 9, 11, 3),
-            (5, 13, 7, 21),
-            (2, 20, 23, 16),
-            (4, 3, 3, 33),
-        ] {
-            for (k, stride, pad) in [(7, 2, 3), (3, 1, 1), (3, 2, 1), (1, 2, 0), (1, 1, 0)] {
-                let s = Conv2dShape {
-                    cin,
-                    h,
-                    w,
-                    cout,
-                    k,
-                    stride,
-                    pad,
-                };
-                let x = test_input(cin * h * w);
-                let wt = test_weights(cout * cin * k * k);
-                let b: std::vec::Vec<f32> = (0..cout).map(|i| i as f32 * 0.1 - 0.2).collect();
-                let what = std::format!("conv2d {s:?}");
-                each_variant(&what, &wt, &[cout, cin, k, k], 0, |wv, wl| {
-                    let mut y = std::vec![0.0f32; s.out_len()];
-                    conv2d(&x, s, wv, Some(&b), &mut y);
-                    (y, naive_conv2d(&x, s, wl, Some(&b)))
-                });
-            }
-        }
-    }
-}
-
 /// y = conv2d(x, w) + b for a 3×3 stride-1 pad-1 conv through Winograd F(4×4, 3×3)
 /// ([`super::winograd`]): `x` is (cin, h, w), `u` the packed (36·cout, cin) transformed
 /// weight, `y` is (cout, h, w), `scratch` at least [`crate::layout::winograd_scratch_len`] elements for one row
@@ -192,5 +154,43 @@ pub fn conv3x3_winograd(
     /// The 36 products, split by points over the threads (`std`) where they are large enough.
     fn products(v: &[f32], u: &Weights<'_>, d: (usize, usize, usize), m: &mut [f32]) {
         winograd_products(v, u, d, 0..WINOGRAD_POINTS, m)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kernels::testutil::{each_variant, naive_conv2d, test_input, test_weights};
+
+    #[test]
+    fn every_path_and_type_matches_naive_for_trunk_shapes() {
+        // odd sizes, cout not a multiple of 16, every kernel/stride of the trunk
+        for (cin, h, w, cout) in [
+            (3, 9, 11, 3),
+            (5, 13, 7, 21),
+            (2, 20, 23, 16),
+            (4, 3, 3, 33),
+        ] {
+            for (k, stride, pad) in [(7, 2, 3), (3, 1, 1), (3, 2, 1), (1, 2, 0), (1, 1, 0)] {
+                let s = Conv2dShape {
+                    cin,
+                    h,
+                    w,
+                    cout,
+                    k,
+                    stride,
+                    pad,
+                };
+                let x = test_input(cin * h * w);
+                let wt = test_weights(cout * cin * k * k);
+                let b: std::vec::Vec<f32> = (0..cout).map(|i| i as f32 * 0.1 - 0.2).collect();
+                let what = std::format!("conv2d {s:?}");
+                each_variant(&what, &wt, &[cout, cin, k, k], 0, |wv, wl| {
+                    let mut y = std::vec![0.0f32; s.out_len()];
+                    conv2d(&x, s, wv, Some(&b), &mut y);
+                    (y, naive_conv2d(&x, s, wl, Some(&b)))
+                });
+            }
+        }
     }
 }

@@ -83,6 +83,29 @@ impl Elem for i8 {
     }
 }
 
+/// An f16 (its bits) as f32, exactly, without branches, so that a loop over lanes vectorises
+/// (`half`'s software conversion branches per value; the portable f16 kernels ran 5× slower
+/// than f32 with it). The exponent and mantissa bits shifted into an f32's place are the value
+/// times 2⁻¹¹² (for subnormals too: the f32 is then subnormal), so one multiplication by 2¹¹²
+/// (a power of two: exact) gives the value; infinities and NaNs (exponent all ones) get the f32
+/// exponent all ones, keeping the mantissa (NaNs quiet). Equal to `half`'s conversion on every
+/// bit pattern (tested).
+#[inline(always)]
+pub fn f16_to_f32(h: u16) -> f32 {
+    let h = h as u32;
+    let em = h & 0x7fff;
+    let v = f32::from_bits(em << 13) * f32::from_bits(0x7780_0000); // 2^112
+                                                                    // NaNs come out quiet, as F16C's, NEON's and `half`'s conversions make them
+    let special = if em > 0x7c00 {
+        0x7fc0_0000
+    } else if em == 0x7c00 {
+        0x7f80_0000
+    } else {
+        0
+    };
+    f32::from_bits(v.to_bits() | special | ((h & 0x8000) << 16))
+}
+
 /// The portable vector: 16 f32 in an array (the compiler vectorises the lane loops).
 #[derive(Clone, Copy, Debug)]
 pub struct Portable;
@@ -111,7 +134,7 @@ impl Simd for Portable {
     }
     #[inline(always)]
     fn load_f16(self, v: &[u16; LANES]) -> Self::V {
-        core::array::from_fn(|l| half::f16::from_bits(v[l]).to_f32())
+        core::array::from_fn(|l| f16_to_f32(v[l]))
     }
     #[inline(always)]
     fn load_i8(self, v: &[i8; LANES]) -> Self::V {
@@ -138,6 +161,18 @@ pub fn stage(dst: &mut [f32], src: &[f32]) {
     for k in 0..8 {
         if i + k < n {
             dst[i + k] = src[i + k];
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn f16_conversion_is_halfs_on_every_bit_pattern() {
+        for h in 0..=u16::MAX {
+            let want = half::f16::from_bits(h).to_f32();
+            let got = super::f16_to_f32(h);
+            assert_eq!(got.to_bits(), want.to_bits(), "{h:#06x}: {got} vs {want}");
         }
     }
 }

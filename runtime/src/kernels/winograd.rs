@@ -204,8 +204,8 @@ fn input_transform<S: Simd>(s: S, x: &[f32], sh: Shape, rows: Rows, v: &mut [f32
             let mut t = [[s.zero(); 6]; 6];
             for c in 0..6 {
                 let col = bt(s, core::array::from_fn(|r| s.load(&d[6 * r + c])));
-                for i in 0..6 {
-                    t[i][c] = col[i];
+                for (ti, v) in t.iter_mut().zip(col) {
+                    ti[c] = v;
                 }
             }
             let mut tmp = [0.0f32; LANES];
@@ -262,8 +262,8 @@ fn output_transform<S: Simd>(
             let mut q = [[s.zero(); 6]; 4];
             for j in 0..6 {
                 let col = at(s, core::array::from_fn(|i| ld(6 * i + j)));
-                for k in 0..4 {
-                    q[k][j] = col[k];
+                for (qk, c) in q.iter_mut().zip(col) {
+                    qk[j] = c;
                 }
             }
             for (k, qk) in q.iter().enumerate() {
@@ -395,6 +395,7 @@ mod tests {
     ];
 
     /// Winograd in f64 with the matrices written out, from the logical (36·cout, cin) `u`.
+    #[allow(clippy::needless_range_loop)] // the matrix products, index by index
     fn reference(
         x: &[f32],
         cin: usize,
