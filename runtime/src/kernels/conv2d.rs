@@ -81,7 +81,7 @@ pub fn conv2d_padded(
 }
 
 /// [`conv2d_padded`] on an input that is already padded: `xp` holds (cin, h + 2·pad,
-/// w + 2·pad) with a zero border and at least [`TAIL`](crate::layout::TAIL) zeros after it (the encoder writes the
+/// w + 2·pad) with a zero border and at least [`TAIL`] zeros after it (the encoder writes the
 /// stem's input this way).
 pub fn conv2d_prepadded(
     xp: &[f32],

@@ -6,7 +6,7 @@
 //! Lavin & Gray's construction on the points 0, ±1, ±2, ∞: for a 6×6 input tile d and a 3×3
 //! kernel g, the 4×4 output tile is Aᵀ[(G g Gᵀ) ⊙ (Bᵀ d B)]A. Summed over input channels the
 //! element-wise product becomes 36 independent matrix products
-//! M_ξ[co][t] = Σ_ci U_ξ[co][ci] · V_ξ[ci][t], one per point ξ = 6i + j of the 6×6 transform
+//! `M_ξ[co][t] = Σ_ci U_ξ[co][ci] · V_ξ[ci][t]`, one per point ξ = 6i + j of the 6×6 transform
 //! domain, t a tile. The kernel transforms U = G g Gᵀ once, at conversion (`wrist convert`,
 //! f64 arithmetic, stored as the tensor `<conv>.winograd` of logical shape (36·cout, cin),
 //! packed in panels like every layer weight); here the runtime
