@@ -383,6 +383,29 @@ def wrist_time(bin_: Path, blob: Path, runs: int, warmup: int, threads: int) -> 
     return d
 
 
+ENC_ROUNDS = 5
+
+
+def interleaved_encoder(op: OrtPolicy, batch, wtime: Path, blob: Path, runs: int, warmup: int,
+                        threads: int) -> dict:
+    """The one-image encoder of ORT and of wrist's f32 blob in alternating rounds (ORT, then
+    ``wrist-time --only encoder``, ENC_ROUNDS times), so that a slow stretch of a shared machine
+    falls on both: the per-round ratios and their median."""
+    imgs = batch["observation.images"][0, :, 0].numpy()
+    x1 = np.ascontiguousarray(imgs[:1])
+    per = max(5, runs // 2)
+    rounds = []
+    for _ in range(ENC_ROUNDS):
+        o = timeit(lambda: op.enc(x1), per, warmup)["median_ms"]
+        p = run([wtime, "--blob", blob, "--runs", per, "--warmup", warmup, "--threads", threads,
+                 "--only", "encoder"], stdout=subprocess.PIPE, text=True)
+        w = json.loads(p.stdout)["encoder_1_image"]["median_ms"]
+        rounds.append({"ort_ms": o, "wrist_f32_ms": w, "ratio": o / w})
+    rs = sorted(x["ratio"] for x in rounds)
+    return {"threads": threads, "runs_per_round": per, "rounds": rounds, "ratio_median": float(np.median(rs)),
+            "ratio_min": rs[0], "ratio_max": rs[-1]}
+
+
 def parse_threads(s: str) -> list[int]:
     """'1,2' -> [1, 2]: distinct counts >= 1, ascending (the first is a config's top-level rows)."""
     try:
@@ -469,6 +492,9 @@ def main(argv=None):
             sets[n]["pytorch"] = time_pytorch(policy, batch, noise, runs, args.warmup, n)
             log(f"timing ONNX Runtime, {n} thread(s)")
             sets[n]["ort"] = time_ort(op, batch, gc, noise, runs, args.warmup, n)
+            if n == counts[0] and "f32" in blobs:
+                log(f"encoder, ONNX Runtime and wrist f32 in {ENC_ROUNDS} alternating rounds")
+                r["encoder_interleaved"] = interleaved_encoder(op, batch, wtime, blobs["f32"], runs, args.warmup, n)
             del op
         del policy
         for w, b in blobs.items():
@@ -564,6 +590,11 @@ def targets(results) -> list:
                     med(w["f32"], "stream_chunk"), 2.5)
                 add("encoder, one 84x84 image >= ORT (ORT / wrist f32)", cfg, n, med(ort, "encoder_1_image"),
                     med(w["f32"], "encoder_1_image"), 1.0)
+                ei = c[cfg].get("encoder_interleaved")
+                if ei is not None and n == ei["threads"]:
+                    out.append({"target": f"encoder, one image, {ENC_ROUNDS} alternating rounds >= ORT "
+                                          "(median of the rounds' ORT / wrist f32)", "config": cfg, "threads": n,
+                                "ratio": ei["ratio_median"], "need": 1.0, "pass": ei["ratio_median"] >= 1.0})
                 mm = w["f32"]["chunk"]["max_over_median"]
                 out.append({"target": "max/median wall time of a chunk <= 1.2 (wrist f32)", "config": cfg,
                             "threads": n, "ratio": mm, "need": 1.2, "pass": mm <= 1.2, "lower_is_better": True})
@@ -595,6 +626,12 @@ def print_table(results):
         cmp_ = "<=" if t.get("lower_is_better") else ">="
         print(f"  [{'PASS' if t['pass'] else 'FAIL'}] {t['config']:>5}, {t.get('threads', 1)} thread(s): {t['target']}: "
               f"{r} (need {cmp_} {t['need']})")
+    for name, r in results["configs"].items():
+        ei = r.get("encoder_interleaved")
+        if ei:
+            rr = ", ".join(f"{x['ort_ms']:.2f}/{x['wrist_f32_ms']:.2f}" for x in ei["rounds"])
+            print(f"  {name}: encoder rounds (ORT ms / wrist f32 ms, {ei['runs_per_round']} runs each): {rr}; "
+                  f"ratio median {ei['ratio_median']:.3f} [{ei['ratio_min']:.3f}, {ei['ratio_max']:.3f}]")
     if len(counts) > 1:
         print(f"\nthread scaling (chunk median at {counts[0]} thread(s) / at n):")
         by = {}  # (config, runtime, weights) -> {threads: chunk median}
