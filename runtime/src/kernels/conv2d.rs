@@ -153,7 +153,7 @@ pub fn conv3x3_winograd(
 
     /// The 36 products, split by points over the threads (`std`) where they are large enough.
     fn products(v: &[f32], u: &Weights<'_>, d: (usize, usize, usize), m: &mut [f32]) {
-        winograd_products(v, u, d, 0..WINOGRAD_POINTS, m)
+        winograd_products(v, u, d, m)
     }
 }
 

@@ -312,10 +312,55 @@ pub(crate) fn winograd_transform(
     super::winograd::transform_on(Portable, t, dims, out)
 }
 
-/// The 36 products of one Winograd tile row (1×1 convolutions on the padded kernel of the
-/// current path; not reported to the calibration probe, which sees direct convolutions only),
-/// points `xis`, each written to its own block of `m`.
+/// The 36 products of one block of Winograd tiles (1×1 convolutions on the padded kernel of
+/// the current path; not reported to the calibration probe, which sees direct convolutions
+/// only), each point's written to its own block of `m`; with the `std` executor active and
+/// enough work, the points are split into contiguous ranges over its threads (each point's
+/// products are the same on any thread: bit-identical to one thread).
 pub(crate) fn winograd_products(
+    v: &[f32],
+    u: &Weights<'_>,
+    d: (usize, usize, usize),
+    m: &mut [f32],
+) {
+    use crate::layout::WINOGRAD_POINTS;
+    #[cfg(any(test, feature = "std"))]
+    if let Some((pool, n)) = super::threads::active() {
+        let (cin, cout, nt) = d;
+        #[allow(clippy::absurd_extreme_comparisons)] // MIN_SPLIT_MACS is 0 in the unit tests
+        let big = WINOGRAD_POINTS * cin * cout * nt >= MIN_SPLIT_MACS;
+        let n = n.min(super::threads::MAX_THREADS).min(WINOGRAD_POINTS);
+        if n >= 2 && big {
+            use std::sync::Mutex;
+            let block = nt * cout;
+            let first: [usize; super::threads::MAX_THREADS + 1] =
+                core::array::from_fn(|k| WINOGRAD_POINTS * k.min(n) / n);
+            let mut parts: [Mutex<Option<&mut [f32]>>; super::threads::MAX_THREADS] =
+                Default::default();
+            let mut rest = &mut m[..WINOGRAD_POINTS * block];
+            for (k, part) in parts.iter_mut().enumerate().take(n) {
+                let (mine, tail) = rest.split_at_mut((first[k + 1] - first[k]) * block);
+                *part.get_mut().unwrap_or_else(|e| e.into_inner()) = Some(mine);
+                rest = tail;
+            }
+            let task = |k: usize| {
+                if k >= n {
+                    return;
+                }
+                if let Some(mk) = parts[k].lock().unwrap_or_else(|e| e.into_inner()).take() {
+                    products_on_path(v, u, d, first[k]..first[k + 1], mk);
+                }
+            };
+            pool.run(&task);
+            return;
+        }
+    }
+    products_on_path(v, u, d, 0..WINOGRAD_POINTS, m)
+}
+
+/// Points `xis` of [`winograd_products`] on this thread, into `m` (which starts at point
+/// `xis.start`'s block).
+fn products_on_path(
     v: &[f32],
     u: &Weights<'_>,
     (cin, cout, nt): (usize, usize, usize),
@@ -323,8 +368,10 @@ pub(crate) fn winograd_products(
     m: &mut [f32],
 ) {
     use super::winograd::{point_weights, product_geom};
+    let skip = xis.start * nt * cout;
     for xi in xis {
-        let g = product_geom(cin, cout, nt, xi);
+        let mut g = product_geom(cin, cout, nt, xi);
+        g.out.off -= skip;
         padded_on_path(v, &g, &point_weights(u, cout, cin, xi), None, m);
     }
 }

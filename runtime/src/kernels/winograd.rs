@@ -565,4 +565,42 @@ mod tests {
             });
         }
     }
+
+    #[test]
+    fn threads_give_the_same_bits() {
+        use crate::kernels::threads::set_threads;
+        // the points split over 2 and 3 threads (uneven: 36 = 12 · 3 = 18 · 2, and a 5×7 map
+        // of one row of tiles)
+        for (cin, h, w, cout) in [(5, 7, 5, 16), (16, 11, 11, 48)] {
+            let x = test_input(cin * h * w);
+            let wt = test_weights(cout * cin * 9);
+            let b: Vec<f32> = (0..cout).map(|i| i as f32 * 0.1 - 0.2).collect();
+            let u = transformed(&wt, cout, cin);
+            let what = std::format!("winograd threads {cin} {h}x{w} {cout}");
+            each_variant_within(&what, &u, &[36 * cout, cin], 0, 5e-5, |uv, ul| {
+                let run = |t: usize| {
+                    assert_eq!(set_threads(t), t);
+                    let mut scratch =
+                        std::vec![f32::NAN; winograd_scratch_len(cin, cout, h.div_ceil(4), w)];
+                    let mut y = std::vec![f32::NAN; cout * h * w];
+                    conv3x3_winograd(&x, (cin, h, w), uv, cout, Some(&b), &mut scratch, &mut y);
+                    y
+                };
+                let one = run(1);
+                for t in [3, 2] {
+                    let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                    assert_eq!(bits(&run(t)), bits(&one), "{what}: {t} threads");
+                }
+                set_threads(1);
+                let ul: Vec<f64> = ul.iter().map(|&v| v as f64).collect();
+                (
+                    one,
+                    reference(&x, cin, h, w, &ul, cout, &b)
+                        .iter()
+                        .map(|&v| v as f32)
+                        .collect(),
+                )
+            });
+        }
+    }
 }
