@@ -3,6 +3,7 @@
 //! in-model normalisation buffers of ≤0.3 checkpoints.
 
 use crate::error::ConvertError;
+use crate::schedule::BetaSchedule;
 use serde_json::Value;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -18,8 +19,10 @@ pub struct SchedulerConfig {
     pub kind: String,
     /// num_train_timesteps.
     pub num_train_timesteps: usize,
-    /// beta_schedule (only squaredcos_cap_v2 is accepted).
+    /// beta_schedule as written (linear, scaled_linear or squaredcos_cap_v2).
     pub beta_schedule: String,
+    /// The betas it names, with beta_start / beta_end.
+    pub betas: BetaSchedule,
     /// num_inference_steps (None → num_train_timesteps in LeRobot).
     pub num_inference_steps: Option<usize>,
 }
@@ -316,13 +319,18 @@ pub fn parse_config(text: &str) -> Result<ParsedConfig, ConvertError> {
         return Err(unsupported("noise_scheduler_type", &kind, "DDPM or DDIM"));
     }
     let beta_schedule = get_str(&v, "beta_schedule")?.to_string();
-    if beta_schedule != "squaredcos_cap_v2" {
-        return Err(unsupported(
-            "beta_schedule",
-            &beta_schedule,
-            "only squaredcos_cap_v2 is implemented",
-        ));
-    }
+    let betas = if beta_schedule == "squaredcos_cap_v2" {
+        BetaSchedule::SquaredcosCapV2
+    } else {
+        let (start, end) = (get_f64(&v, "beta_start")?, get_f64(&v, "beta_end")?);
+        BetaSchedule::from_config(&beta_schedule, start, end).map_err(|(f, why)| {
+            if f == "beta_schedule" {
+                unsupported(f, &beta_schedule, &why)
+            } else {
+                bad(f, why)
+            }
+        })?
+    };
     let num_train_timesteps = get_usize(&v, "num_train_timesteps")?;
     let num_inference_steps = match field(&v, "num_inference_steps")? {
         Value::Null => None,
@@ -335,7 +343,14 @@ pub fn parse_config(text: &str) -> Result<ParsedConfig, ConvertError> {
     let prediction = match get_str(&v, "prediction_type")? {
         "epsilon" => PredictionType::Epsilon,
         "sample" => PredictionType::Sample,
-        other => return Err(unsupported("prediction_type", other, "epsilon or sample")),
+        "v_prediction" => PredictionType::VPrediction,
+        other => {
+            return Err(unsupported(
+                "prediction_type",
+                other,
+                "epsilon, sample or v_prediction",
+            ))
+        }
     };
     let clip_sample = if get_bool(&v, "clip_sample")? {
         Some(get_f64(&v, "clip_sample_range")? as f32)
@@ -381,6 +396,7 @@ pub fn parse_config(text: &str) -> Result<ParsedConfig, ConvertError> {
             kind,
             num_train_timesteps,
             beta_schedule,
+            betas,
             num_inference_steps,
         },
         features: Features {

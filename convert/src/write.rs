@@ -406,11 +406,17 @@ pub fn convert_parts_with_progress(
     let ddim_steps = opts
         .ddim_steps
         .unwrap_or_else(|| config.scheduler.default_ddim_steps());
-    let schedule: DdimSchedule = ddim_schedule(config.scheduler.num_train_timesteps, ddim_steps)
-        .map_err(|why| ConvertError::BadField {
-            field: "ddim steps".into(),
-            why,
-        })?;
+    let schedule: DdimSchedule = ddim_schedule(
+        &config
+            .scheduler
+            .betas
+            .betas(config.scheduler.num_train_timesteps),
+        ddim_steps,
+    )
+    .map_err(|why| ConvertError::BadField {
+        field: "ddim steps".into(),
+        why,
+    })?;
     let mut warnings = config.warnings.clone();
     warnings.extend(stats.warnings.iter().cloned());
 

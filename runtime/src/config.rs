@@ -42,6 +42,9 @@ pub enum PredictionType {
     Epsilon,
     /// The clean sample x₀.
     Sample,
+    /// The velocity v = √ᾱ·ε − √(1−ᾱ)·x₀ (diffusers' `v_prediction`). Added last, so the
+    /// encoded indices of the others are unchanged.
+    VPrediction,
 }
 
 /// A feature's normalisation (LeRobot 0.4+ `NormalizerProcessorStep` formulas).
