@@ -251,38 +251,78 @@ pub fn parse_config(text: &str) -> Result<ParsedConfig, ConvertError> {
             "only resnet18 is implemented",
         ));
     }
-    if let Some(r) = v.get("resize_shape") {
-        if !r.is_null() {
-            return Err(unsupported(
-                "resize_shape",
-                r,
-                "image resizing inside the encoder is not implemented (null only)",
-            ));
+    // resize_shape / crop_ratio / crop_shape as LeRobot's DiffusionConfig.__post_init__ derives
+    // them on load: with a resize, the crop is int(resize · crop_ratio) where crop_ratio < 1 and
+    // none where it is 1 (crop_shape as saved is then ignored); without one, crop_shape as is.
+    let resize = match v.get("resize_shape") {
+        None | Some(Value::Null) => None,
+        Some(r) => {
+            let r = usize_list(r, "resize_shape")?;
+            if r.len() != 2 || r.contains(&0) {
+                return Err(bad(
+                    "resize_shape",
+                    "expected [height, width] of positive sides or null",
+                ));
+            }
+            Some((u16_of("resize_shape", r[0])?, u16_of("resize_shape", r[1])?))
         }
-    }
-    if let Some(cr) = v.get("crop_ratio") {
-        let cr = cr
+    };
+    let crop_ratio = match v.get("crop_ratio") {
+        None => 1.0,
+        Some(cr) => cr
             .as_f64()
-            .ok_or_else(|| bad("crop_ratio", "expected a number"))?;
-        if cr != 1.0 {
-            return Err(unsupported("crop_ratio", cr, "only 1.0 is implemented"));
-        }
+            .ok_or_else(|| bad("crop_ratio", "expected a number"))?,
+    };
+    if !(crop_ratio > 0.0 && crop_ratio <= 1.0) {
+        return Err(bad("crop_ratio", format!("{crop_ratio} must be in (0, 1]")));
     }
-    let crop = match field(&v, "crop_shape")? {
+    let saved_crop = match field(&v, "crop_shape")? {
         Value::Null => None,
         c => {
             let c = usize_list(c, "crop_shape")?;
             if c.len() != 2 {
                 return Err(bad("crop_shape", "expected [height, width] or null"));
             }
-            if c[0] > ishape[1] || c[1] > ishape[2] {
-                return Err(bad(
-                    "crop_shape",
-                    format!("{c:?} does not fit in the image {ishape:?}"),
+            Some((c[0], c[1]))
+        }
+    };
+    let crop = match resize {
+        Some((rh, rw)) => {
+            let derived = (crop_ratio < 1.0).then(|| {
+                (
+                    (rh as f64 * crop_ratio) as usize,
+                    (rw as f64 * crop_ratio) as usize,
+                )
+            });
+            if derived != saved_crop {
+                warnings.push(format!(
+                    "crop_shape {saved_crop:?} differs from what LeRobot derives from resize_shape \
+                     {resize:?} and crop_ratio {crop_ratio} ({derived:?}); using LeRobot's"
                 ));
             }
-            Some((u16_of("crop_shape", c[0])?, u16_of("crop_shape", c[1])?))
+            derived
         }
+        None => {
+            if let Some(c) = saved_crop {
+                if c.0 > ishape[1] || c.1 > ishape[2] {
+                    return Err(bad(
+                        "crop_shape",
+                        format!("{c:?} does not fit in the image {ishape:?}"),
+                    ));
+                }
+            }
+            saved_crop
+        }
+    };
+    let crop = match crop {
+        Some((h, w)) if h == 0 || w == 0 => {
+            return Err(bad(
+                "crop_ratio",
+                format!("{crop_ratio} gives an empty crop of {resize:?}"),
+            ))
+        }
+        Some((h, w)) => Some((u16_of("crop_shape", h)?, u16_of("crop_shape", w)?)),
+        None => None,
     };
     let use_gn = get_bool(&v, "use_group_norm")?;
     let sep = get_bool(&v, "use_separate_rgb_encoder_per_camera")?;
@@ -357,6 +397,14 @@ pub fn parse_config(text: &str) -> Result<ParsedConfig, ConvertError> {
     } else {
         None
     };
+    if prediction == PredictionType::VPrediction {
+        warnings.push(
+            "prediction_type v_prediction: LeRobot's DiffusionConfig (0.6.1, 0.7.1) refuses it when \
+             loading this config, so LeRobot cannot run this checkpoint as saved; wrist samples it \
+             as diffusers' DDIMScheduler does"
+                .into(),
+        );
+    }
     if v.get("use_amp").and_then(Value::as_bool) == Some(true) {
         warnings.push(
             "use_amp is true: LeRobot would evaluate under autocast; wrist runs float32".into(),
@@ -372,6 +420,7 @@ pub fn parse_config(text: &str) -> Result<ParsedConfig, ConvertError> {
         image: ImageConfig {
             height: u16_of("image height", ishape[1])?,
             width: u16_of("image width", ishape[2])?,
+            resize,
             crop,
         },
         encoder: EncoderConfig {

@@ -58,7 +58,10 @@ pub struct EncBlockIds {
 /// The encoder's tensors.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct EncoderIds {
-    /// Normalised, cropped CHW input.
+    /// With a resize: the normalised frame resized along its width, over the crop's columns
+    /// (3 × frame height × crop width, CHW); [`NONE`] without one.
+    pub resized: Tid,
+    /// Normalised, (resized,) cropped CHW input.
     pub img: Tid,
     /// Stem conv → norm → ReLU output.
     pub stem: Tid,
@@ -188,6 +191,11 @@ fn encoder_graph(g: &mut Graph, cfg: &ModelConfig, wc: &mut WinoConvs) -> Encode
     let (eh, ew) = cfg.image.encoder_hw();
     let (sh, sw) = (trunk_sides(eh), trunk_sides(ew));
     enc_op(g, Stage::Input, X, X, Kind::NormaliseCrop);
+    // with a resize: the width pass's output over the crop's columns, all frame rows
+    let resized = match cfg.image.resize {
+        Some(_) => g.def(3 * cfg.image.height as usize * ew),
+        None => NONE,
+    };
     // written with the stem's zero border (the stem conv reads it in place)
     let img = g.def(padded_len(3, eh, ew, STEM_PAD));
     enc_op(g, Stage::Stem, X, X, Kind::ConvNormRelu);
@@ -286,6 +294,7 @@ fn encoder_graph(g: &mut Graph, cfg: &ModelConfig, wc: &mut WinoConvs) -> Encode
     enc_op(g, Stage::Head, X, X, Kind::LinearRelu);
     g.use_(kps);
     EncoderIds {
+        resized,
         img,
         stem,
         pool,
@@ -748,6 +757,7 @@ pub(crate) mod tests {
             image: ImageConfig {
                 height: h,
                 width: w,
+                resize: None,
                 crop,
             },
             encoder: EncoderConfig {

@@ -32,7 +32,8 @@ pub const MAGIC: [u8; 8] = *b"WRISTPOL";
 /// The format version this runtime reads and `wrist convert` writes.
 /// Version 2: layer weights packed in panels of 16 output channels ([`Layout::Panels`]).
 /// Version 3: an optional Ed25519 signature section after the CRC ([`crate::signature`]).
-pub const FORMAT_VERSION: u32 = 4;
+/// Version 5: `ImageConfig::resize`, linear / scaled_linear schedules, `v_prediction`.
+pub const FORMAT_VERSION: u32 = 5;
 /// Bytes before the header.
 pub const PREAMBLE_LEN: usize = 32;
 /// Alignment of the weight section and of every tensor in it.

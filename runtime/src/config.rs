@@ -83,7 +83,13 @@ impl Norm {
     }
 }
 
-/// Image input and its crop.
+/// Largest downscale factor of a resize (frame side ÷ resized side): it bounds the taps of the
+/// antialiased filter ([`MAX_RESIZE_TAPS`]).
+pub const MAX_RESIZE_FACTOR: usize = 16;
+/// Most taps of one output pixel of the resize filter: 2·⌈factor⌉ + 2.
+pub const MAX_RESIZE_TAPS: usize = 2 * MAX_RESIZE_FACTOR + 2;
+
+/// Image input, its resize and its crop.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct ImageConfig {
@@ -91,25 +97,36 @@ pub struct ImageConfig {
     pub height: u16,
     /// Frame width in pixels.
     pub width: u16,
-    /// Centre crop (height, width) applied at eval, or none.
+    /// Resize (height, width) before the crop (LeRobot `resize_shape`: torchvision `Resize`,
+    /// bilinear with antialiasing), or none.
+    pub resize: Option<(u16, u16)>,
+    /// Centre crop (height, width) applied at eval (of the resized frame), or none.
     pub crop: Option<(u16, u16)>,
 }
 
 impl ImageConfig {
-    /// The (height, width) the encoder sees.
-    pub fn encoder_hw(&self) -> (usize, usize) {
-        match self.crop {
+    /// The (height, width) of the frame after the resize (the frame's own without one).
+    pub fn resized_hw(&self) -> (usize, usize) {
+        match self.resize {
             Some((h, w)) => (h as usize, w as usize),
             None => (self.height as usize, self.width as usize),
         }
     }
-    /// Top-left corner of torchvision's `CenterCrop`: `int(round((H - h) / 2))`, with Python's
-    /// round-half-to-even.
+    /// The (height, width) the encoder sees.
+    pub fn encoder_hw(&self) -> (usize, usize) {
+        match self.crop {
+            Some((h, w)) => (h as usize, w as usize),
+            None => self.resized_hw(),
+        }
+    }
+    /// Top-left corner of torchvision's `CenterCrop` in the resized frame:
+    /// `int(round((H - h) / 2))`, with Python's round-half-to-even.
     pub fn crop_origin(&self) -> (usize, usize) {
         let (h, w) = self.encoder_hw();
+        let (rh, rw) = self.resized_hw();
         (
-            round_half_even_half(self.height as usize - h),
-            round_half_even_half(self.width as usize - w),
+            round_half_even_half(rh.saturating_sub(h)),
+            round_half_even_half(rw.saturating_sub(w)),
         )
     }
     /// Bytes of one u8 HWC frame.
@@ -285,9 +302,26 @@ impl ModelConfig {
         {
             return Err(("image", "sides must be in 1..=1024"));
         }
+        if let Some((rh, rw)) = img.resize {
+            let fits = |r: u16, side: u16| {
+                r > 0
+                    && r as usize <= MAX_IMAGE_SIDE
+                    && (side as usize) <= MAX_RESIZE_FACTOR * r as usize
+            };
+            if !fits(rh, img.height) || !fits(rw, img.width) {
+                return Err((
+                    "resize_shape",
+                    "sides must be in 1..=1024 and at least 1/16 of the frame's",
+                ));
+            }
+        }
         if let Some((ch, cw)) = img.crop {
-            if ch == 0 || cw == 0 || ch > img.height || cw > img.width {
-                return Err(("crop_shape", "must be positive and fit within the image"));
+            let (rh, rw) = img.resized_hw();
+            if ch == 0 || cw == 0 || ch as usize > rh || cw as usize > rw {
+                return Err((
+                    "crop_shape",
+                    "must be positive and fit within the (resized) image",
+                ));
             }
         }
         let (eh, ew) = img.encoder_hw();

@@ -1,17 +1,19 @@
-//! The vision encoder: normalise + centre crop → ResNet18 trunk (GroupNorm, or BatchNorm folded
+//! The vision encoder: normalise (+ resize, [`crate::resize`]) + centre crop → ResNet18 trunk (GroupNorm, or BatchNorm folded
 //! at conversion) → SpatialSoftmax (1×1 conv to K maps, softmax over positions, expected (x, y)
 //! against the numpy-linspace position grid, interleaved) → Linear(2K, 2K) → ReLU.
 #![forbid(unsafe_code)]
 
 use crate::arena::Plan;
 use crate::config::{
-    backbone_groups, BackboneNorm, ModelConfig, Norm, IMAGE_CHANNELS, LAYER_CHANNELS, STEM_PAD,
+    backbone_groups, BackboneNorm, ModelConfig, Norm, IMAGE_CHANNELS, LAYER_CHANNELS,
+    MAX_RESIZE_TAPS, STEM_PAD,
 };
 use crate::error::Error;
 use crate::kernels::{conv2d, exp_shift_sum, group_norm, linear, max_pool2d_3x3s2p1, relu_inplace};
 use crate::kernels::{conv2d_padded, conv2d_prepadded, conv3x3_winograd};
 use crate::layout::{padded_len, Conv2dShape, WINOGRAD_POINTS};
 use crate::normalize::normalize;
+use crate::resize::{apply, taps};
 use crate::tname;
 use crate::weights::{TensorSource, Weights};
 
@@ -238,6 +240,74 @@ impl<'a> Encoder<'a> {
         })
     }
 
+    /// u8 HWC → f32/255 → normalise → resize to `(rh, rw)` ([`crate::resize`]: width pass, then
+    /// height pass, each skipped where the side is unchanged) → centre crop, written CHW into
+    /// `img` with the stem's zero border. Only the crop's columns and rows are computed.
+    fn resize_crop(
+        &self,
+        cfg: &ModelConfig,
+        norm: &Norm,
+        plan: &Plan,
+        frame: &[u8],
+        work: &mut [f32],
+        (rh, rw): (usize, usize),
+    ) {
+        let ids = &plan.encoder;
+        let (eh, ew) = cfg.image.encoder_hw();
+        let (top, left) = cfg.image.crop_origin();
+        let (fh, fw) = (cfg.image.height as usize, cfg.image.width as usize);
+        let (ph, pw) = (eh + 2 * STEM_PAD, ew + 2 * STEM_PAD);
+        let img_len = padded_len(IMAGE_CHANNELS, eh, ew, STEM_PAD);
+        let [t, img] = plan.bufs(work, [ids.resized, ids.img]);
+        let t = &mut t[..IMAGE_CHANNELS * fh * ew];
+        let img = &mut img[..img_len];
+        let px = |y: usize, x: usize, ch: usize| {
+            normalize(
+                norm,
+                ch,
+                frame[(y * fw + x) * IMAGE_CHANNELS + ch] as f32 / 255.0,
+            )
+        };
+        let mut w = [0.0f32; MAX_RESIZE_TAPS];
+        // width pass: t[ch][y][ox] for the crop's columns left..left + ew
+        for ox in 0..ew {
+            let (lo, n) = if rw == fw {
+                (left + ox, 1)
+            } else {
+                taps(fw, rw, left + ox, &mut w)
+            };
+            for y in 0..fh {
+                for ch in 0..IMAGE_CHANNELS {
+                    t[(ch * fh + y) * ew + ox] = if rw == fw {
+                        px(y, lo, ch)
+                    } else {
+                        apply(&w[..n], |j| px(y, lo + j, ch))
+                    };
+                }
+            }
+        }
+        // height pass into the padded input, rows top..top + eh
+        img.fill(0.0);
+        for oy in 0..eh {
+            let (lo, n) = if rh == fh {
+                (top + oy, 1)
+            } else {
+                taps(fh, rh, top + oy, &mut w)
+            };
+            for ch in 0..IMAGE_CHANNELS {
+                let d0 = (ch * ph + oy + STEM_PAD) * pw + STEM_PAD;
+                let src = &t[ch * fh * ew..(ch + 1) * fh * ew];
+                for (ox, d) in img[d0..d0 + ew].iter_mut().enumerate() {
+                    *d = if rh == fh {
+                        src[lo * ew + ox]
+                    } else {
+                        apply(&w[..n], |j| src[(lo + j) * ew + ox])
+                    };
+                }
+            }
+        }
+    }
+
     /// Encodes one u8 HWC frame into `out` (2K features). `work` is the plan's work region;
     /// every buffer comes from `plan` ([`crate::arena::EncoderIds`]).
     pub fn forward(
@@ -259,7 +329,9 @@ impl<'a> Encoder<'a> {
         // of STEM_PAD on each side and the padded kernel's zero tail.
         let (ph, pw) = (eh + 2 * STEM_PAD, ew + 2 * STEM_PAD);
         let img_len = padded_len(IMAGE_CHANNELS, eh, ew, STEM_PAD);
-        {
+        if let Some((rh, rw)) = cfg.image.resize {
+            self.resize_crop(cfg, norm, plan, frame, work, (rh as usize, rw as usize));
+        } else {
             let [img] = plan.bufs(work, [ids.img]);
             let img = &mut img[..img_len];
             img.fill(0.0);

@@ -43,6 +43,7 @@ pub mod planner;
 pub mod platform;
 pub mod policy;
 pub mod queue;
+pub mod resize;
 pub mod rng;
 pub mod schedule;
 pub mod signature;

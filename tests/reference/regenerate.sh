@@ -24,7 +24,7 @@ work=${WORK:-/tmp/golden-work}
 mkdir -p "$work"
 work=$(cd "$work" && pwd)   # absolute, so meta.json records it as <path>
 
-ORDER=(pusht-small pusht-variant pusht-batchnorm obs3-h32-k3 nonsquare-crop no-crop two-level noclip-ddim5 pusht-full)
+ORDER=(pusht-small pusht-variant pusht-batchnorm obs3-h32-k3 nonsquare-crop no-crop two-level noclip-ddim5 linear-vpred scaled-linear-sample resize-crop camera-480x640 pusht-full)
 
 # the arguments of `make_policy_golden.py generate` for case $1, output folder $2 (sets array G)
 case_args() {
@@ -55,6 +55,22 @@ case_args() {
     noclip-ddim5) G=(--case noclip-ddim5 --out "$o" --seed 15 --steps 16 --ddim-steps 5
       --overrides '{"down_dims":[64,128,256],"clip_sample":false,"noise_scheduler_type":"DDIM","num_inference_steps":5}'
       --description 'Push-T config with down_dims (64,128,256), clip_sample false; DDIM 5 steps saved in config.json and sampled.'
+      --pusht-python "$p") ;;
+    linear-vpred) G=(--case linear-vpred --out "$o" --seed 18 --steps 16 --ddim-steps 10
+      --overrides '{"down_dims":[64,128,256],"beta_schedule":"linear"}' --unchecked-set 'prediction_type="v_prediction"'
+      --description 'Push-T config with down_dims (64,128,256), linear betas (beta_start 1e-4, beta_end 0.02), v_prediction (set after LeRobot validation, which refuses it; diffusers runs it); DDPM in config.json, sampled with DDIM 10 steps.'
+      --pusht-python "$p") ;;
+    scaled-linear-sample) G=(--case scaled-linear-sample --out "$o" --seed 19 --steps 16 --ddim-steps 10
+      --overrides '{"down_dims":[64,128,256],"beta_schedule":"scaled_linear","beta_start":0.00085,"beta_end":0.012,"prediction_type":"sample","noise_scheduler_type":"DDIM","num_inference_steps":10}'
+      --description 'Push-T config with down_dims (64,128,256), scaled_linear betas (beta_start 0.00085, beta_end 0.012), prediction_type sample; DDIM 10 steps saved in config.json and sampled.'
+      --pusht-python "$p") ;;
+    resize-crop) G=(--case resize-crop --out "$o" --seed 20 --steps 16 --ddim-steps 10
+      --overrides '{"down_dims":[64,128,256],"image_shape":[3,120,160],"resize_shape":[96,128],"crop_ratio":0.875}'
+      --description 'Push-T config with down_dims (64,128,256), image 3x120x160 resized to 96x128 (torchvision Resize: bilinear, antialias), crop_ratio 0.875 (LeRobot derives crop_shape 84x112); DDPM in config.json, sampled with DDIM 10 steps.'
+      --pusht-python "$p") ;;
+    camera-480x640) G=(--case camera-480x640 --out "$o" --seed 21 --steps 2 --ddim-steps 10
+      --overrides '{"down_dims":[64,128,256],"image_shape":[3,480,640],"resize_shape":[240,320],"crop_ratio":0.9}'
+      --description 'Push-T config with down_dims (64,128,256) at a camera resolution: image 3x480x640 resized to 240x320, crop_ratio 0.9 (crop 216x288, feature map 7x9); 2 steps, 1 chunk (frames are 0.9 MB each); DDPM in config.json, sampled with DDIM 10 steps.'
       --pusht-python "$p") ;;
     pusht-full) G=(--case pusht-full --out "$o" --seed 16 --steps 9 --ddim-steps 10 --overrides '{}'
       --description 'The full Push-T checkpoint configuration (PUSHT_BASE: down_dims 512,1024,2048; model.safetensors ~1.05 GB, ships as a skeleton); DDPM in config.json, sampled with DDIM 10 steps; 9 steps, 2 chunks.'

@@ -369,7 +369,7 @@ pub fn fix_crc(blob: &mut [u8]) {
 }
 
 /// The golden cases small enough for the default test run (every case but `pusht-full`).
-pub const SMALL_GOLDEN_CASES: [&str; 8] = [
+pub const SMALL_GOLDEN_CASES: [&str; 12] = [
     "pusht-small",
     "pusht-variant",
     "pusht-batchnorm",
@@ -378,6 +378,10 @@ pub const SMALL_GOLDEN_CASES: [&str; 8] = [
     "no-crop",
     "two-level",
     "noclip-ddim5",
+    "linear-vpred",
+    "scaled-linear-sample",
+    "resize-crop",
+    "camera-480x640",
 ];
 
 /// `tests/fixtures/calib/pusht-traj64.safetensors`: 64 gym-pusht observations of the reference

@@ -90,10 +90,9 @@ fn with(field: &str, value: serde_json::Value) -> String {
 fn unsupported_settings_are_refused_by_name() {
     use serde_json::json;
     let cases = [
-        ("resize_shape", json!([64, 64])),
-        ("crop_ratio", json!(0.9)),
-        ("beta_schedule", json!("linear")),
-        ("prediction_type", json!("v_prediction")),
+        ("beta_schedule", json!("sigmoid")),
+        ("beta_schedule", json!("cosine")),
+        ("prediction_type", json!("x0")),
         ("vision_backbone", json!("resnet34")),
         ("type", json!("act")),
     ];
@@ -103,6 +102,68 @@ fn unsupported_settings_are_refused_by_name() {
             other => panic!("{f} = {v}: {other:?}"),
         }
     }
+    // resize_shape / crop_ratio as LeRobot derives them: with a resize, the crop is
+    // int(resize · crop_ratio) (none at 1.0); without one, crop_ratio plays no part
+    let mut v: serde_json::Value = serde_json::from_str(&config_text()).unwrap();
+    v["resize_shape"] = json!([80, 90]);
+    v["crop_ratio"] = json!(0.9);
+    let c = parse_config(&v.to_string()).unwrap();
+    assert_eq!(
+        (c.model.image.resize, c.model.image.crop),
+        (Some((80, 90)), Some((72, 81)))
+    );
+    assert!(
+        c.warnings.iter().any(|w| w.contains("crop_shape")),
+        "{:?}",
+        c.warnings
+    );
+    v["crop_ratio"] = json!(1.0);
+    let c = parse_config(&v.to_string()).unwrap();
+    assert_eq!(
+        (c.model.image.resize, c.model.image.crop),
+        (Some((80, 90)), None)
+    );
+    let c = parse_config(&with("crop_ratio", json!(0.5))).unwrap();
+    assert_eq!(
+        (c.model.image.resize, c.model.image.crop),
+        (None, Some((84, 84)))
+    );
+    for (f, val) in [
+        ("crop_ratio", json!(1.5)),
+        ("crop_ratio", json!(0.0)),
+        ("resize_shape", json!([0, 64])),
+        ("resize_shape", json!([64])),
+    ] {
+        assert!(
+            matches!(parse_config(&with(f, val.clone())), Err(ConvertError::BadField { field, .. }) if field == f),
+            "{f} = {val}"
+        );
+    }
+    // more than a 16× downscale: refused by name
+    let e = parse_config(&with("resize_shape", json!([5, 96]))).unwrap_err();
+    assert!(e.to_string().contains("resize_shape"), "{e}");
+    // linear betas need beta_start / beta_end in (0, 1)
+    assert!(matches!(
+        parse_config(&with("beta_schedule", json!("linear"))),
+        Ok(c) if c.scheduler.betas == wrist_convert::schedule::BetaSchedule::Linear { start: 1e-4, end: 0.02 }
+    ));
+    let mut v: serde_json::Value =
+        serde_json::from_str(&with("beta_schedule", json!("linear"))).unwrap();
+    v["beta_start"] = json!(0.0);
+    assert!(
+        matches!(parse_config(&v.to_string()), Err(ConvertError::BadField { field, .. }) if field == "beta_start")
+    );
+    // v_prediction runs, with a warning that LeRobot's own config validation refuses it
+    let c = parse_config(&with("prediction_type", json!("v_prediction"))).unwrap();
+    assert_eq!(
+        c.model.prediction,
+        wrist_runtime::config::PredictionType::VPrediction
+    );
+    assert!(
+        c.warnings.iter().any(|w| w.contains("v_prediction")),
+        "{:?}",
+        c.warnings
+    );
     // two cameras
     let mut v: serde_json::Value = serde_json::from_str(&config_text()).unwrap();
     v["input_features"]["observation.images.wrist"] =

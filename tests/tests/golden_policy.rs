@@ -42,6 +42,22 @@ fn two_level() {
 fn noclip_ddim5() {
     golden("noclip-ddim5");
 }
+#[test]
+fn linear_vpred() {
+    golden("linear-vpred");
+}
+#[test]
+fn scaled_linear_sample() {
+    golden("scaled-linear-sample");
+}
+#[test]
+fn resize_crop() {
+    golden("resize-crop");
+}
+#[test]
+fn camera_480x640() {
+    golden("camera-480x640");
+}
 
 /// The full Push-T size (down_dims 512, 1024, 2048; 262.7 M parameters, a 1.05 GB checkpoint
 /// generated at test time). Slow: `cargo test --release -p wrist-tests --test golden_policy -- --ignored`.
