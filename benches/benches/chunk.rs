@@ -61,10 +61,12 @@ fn bench_blob(c: &mut Criterion, name: &str, dims: &[usize], blob: &AlignedBytes
         Observation {
             image: &f0,
             state: &[100.0, 200.0],
+            env_state: &[],
         },
         Observation {
             image: &f1,
             state: &[110.0, 210.0],
+            env_state: &[],
         },
     ];
     let mut g = c.benchmark_group(name);

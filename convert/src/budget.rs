@@ -78,7 +78,7 @@ fn cpu_model() -> String {
 }
 
 /// Measures `blob`'s costs here (`reps` each, with the current kernel thread count): a
-/// mid-grey frame and a zero state as the observation (the kernels' time does not depend on
+/// mid-grey frame and a zero state (and environment state) as the observation (the kernels' time does not depend on
 /// the values).
 pub fn measure(blob: &AlignedBytes, reps: u32, threads: usize) -> Result<CostFile, Error> {
     let need = Policy::arena_bytes_with(blob.as_slice(), Pauses::Ops)?;
@@ -88,9 +88,11 @@ pub fn measure(blob: &AlignedBytes, reps: u32, threads: usize) -> Result<CostFil
     let cfg = p.config().clone();
     let img = vec![128u8; cfg.image.frame_bytes()];
     let state = vec![0.0f32; cfg.state_dim as usize];
+    let env_state = vec![0.0f32; cfg.env_state_dim as usize];
     let obs = Observation {
         image: &img,
         state: &state,
+        env_state: &env_state,
     };
     let mut c = OpCosts::default();
     p.measure_costs(&StdClock::default(), &obs, reps, &mut c)?;

@@ -225,6 +225,12 @@ pub fn collect_with_progress(
             cfg.state_dim
         );
     }
+    if cfg.env_state_dim > 0 {
+        bail!(
+            "calibration frames carry no environment state, the policy expects {} values per step",
+            cfg.env_state_dim
+        );
+    }
     let images = if frames.hw == (h, w) {
         frames.images.clone()
     } else {
@@ -239,6 +245,8 @@ pub fn collect_with_progress(
         image_hw: (h, w),
         states: frames.states.clone(),
         state_dim: frames.state_dim,
+        env_states: Vec::new(),
+        env_state_dim: 0,
         noise,
         chunks: steps,
         steps,

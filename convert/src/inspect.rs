@@ -188,8 +188,17 @@ pub fn report(blob: &Blob<'_>) -> String {
     );
     let _ = writeln!(
         s,
-        "config: n_obs_steps {} horizon {} n_action_steps {} state_dim {} action_dim {}",
-        m.n_obs_steps, m.horizon, m.n_action_steps, m.state_dim, m.action_dim
+        "config: n_obs_steps {} horizon {} n_action_steps {} state_dim {} action_dim {}{}",
+        m.n_obs_steps,
+        m.horizon,
+        m.n_action_steps,
+        m.state_dim,
+        m.action_dim,
+        if m.env_state_dim > 0 {
+            format!(" env_state_dim {}", m.env_state_dim)
+        } else {
+            String::new()
+        }
     );
     let _ = writeln!(
         s,

@@ -49,7 +49,10 @@ pub struct Features {
     pub state_key: String,
     /// The action key (`action`).
     pub action_key: String,
-    /// normalization_mapping: VISUAL/STATE/ACTION → mode.
+    /// The environment-state key (`observation.environment_state`), when the config has an ENV
+    /// feature.
+    pub env_state_key: Option<String>,
+    /// normalization_mapping: VISUAL/STATE/ENV/ACTION → mode.
     pub norm_mode: BTreeMap<String, String>,
 }
 
@@ -141,6 +144,7 @@ pub fn parse_config(text: &str) -> Result<ParsedConfig, ConvertError> {
         .ok_or_else(|| bad("input_features", "expected an object"))?;
     let mut images = Vec::new();
     let mut state = None;
+    let mut env = None;
     for (k, f) in inputs {
         let t = get_str(f, "type").map_err(|_| {
             bad(
@@ -162,11 +166,14 @@ pub fn parse_config(text: &str) -> Result<ParsedConfig, ConvertError> {
                 state = Some((k.clone(), shape))
             }
             "ENV" => {
-                return Err(unsupported(
-                    &format!("input_features.{k}"),
-                    "ENV",
-                    "environment-state inputs are not supported yet (images + robot state only)",
-                ))
+                if env.is_some() {
+                    return Err(unsupported(
+                        "input_features",
+                        k,
+                        "more than one ENV feature",
+                    ));
+                }
+                env = Some((k.clone(), shape))
             }
             other => {
                 return Err(unsupported(
@@ -205,6 +212,19 @@ pub fn parse_config(text: &str) -> Result<ParsedConfig, ConvertError> {
             "expected [state_dim]",
         ));
     }
+    let env_dim = match &env {
+        None => 0,
+        Some((k, shape)) => match shape[..] {
+            [d] if (1..=wrist_runtime::config::MAX_VEC_DIM).contains(&d) => d,
+            _ => {
+                return Err(unsupported(
+                    &format!("input_features.{k}.shape"),
+                    format!("{shape:?}"),
+                    "the environment state must be [env_dim] with env_dim in 1..=32",
+                ))
+            }
+        },
+    };
     let outputs = field(&v, "output_features")?
         .as_object()
         .ok_or_else(|| bad("output_features", "expected an object"))?;
@@ -388,6 +408,7 @@ pub fn parse_config(text: &str) -> Result<ParsedConfig, ConvertError> {
         unet,
         prediction,
         clip_sample,
+        env_state_dim: u16_of("env_state_dim", env_dim)?,
     };
     model.validate().map_err(|(f, why)| bad(f, why))?;
     Ok(ParsedConfig {
@@ -403,6 +424,7 @@ pub fn parse_config(text: &str) -> Result<ParsedConfig, ConvertError> {
             image_key,
             state_key,
             action_key,
+            env_state_key: env.map(|(k, _)| k),
             norm_mode,
         },
         warnings,
@@ -536,6 +558,8 @@ pub struct Stats {
     pub state: Norm,
     /// Action.
     pub action: Norm,
+    /// Environment state (identity when the model has none).
+    pub env_state: Norm,
     /// Where they came from.
     pub source: StatsSource,
     /// Remarks (a feature without statistics passes through unchanged, as in LeRobot).
@@ -683,7 +707,7 @@ pub fn read_stats(dir: &Path, cfg: &ParsedConfig, model: &Tensors) -> Result<Sta
                 .map(str::to_string)
                 .unwrap_or_else(|| mode_of(t))
         };
-        for t in ["VISUAL", "STATE", "ACTION"] {
+        for t in ["VISUAL", "STATE", "ENV", "ACTION"] {
             if pmode(t) != mode_of(t) {
                 warnings.push(format!("normaliser norm_map says {t} → {} but config.json says {}; using the processor's", pmode(t), mode_of(t)));
             }
@@ -706,6 +730,17 @@ pub fn read_stats(dir: &Path, cfg: &ParsedConfig, model: &Tensors) -> Result<Sta
             &lookup(&pre_t, &f.state_key),
             &mut warnings,
         )?;
+        let env_state = match &f.env_state_key {
+            Some(k) => make_norm(
+                &pmode("ENV"),
+                k,
+                m.env_state_dim as usize,
+                eps,
+                &lookup(&pre_t, k),
+                &mut warnings,
+            )?,
+            None => Norm::Identity,
+        };
         let action = if post.exists() {
             let post_v = read_json(&post)?;
             let (sf, pconf) =
@@ -740,6 +775,7 @@ pub fn read_stats(dir: &Path, cfg: &ParsedConfig, model: &Tensors) -> Result<Sta
             image,
             state,
             action,
+            env_state,
             source: StatsSource::Processors,
             warnings,
         });
@@ -774,6 +810,17 @@ pub fn read_stats(dir: &Path, cfg: &ParsedConfig, model: &Tensors) -> Result<Sta
         &buf("normalize_inputs", &f.state_key),
         &mut warnings,
     )?;
+    let env_state = match &f.env_state_key {
+        Some(k) => make_norm(
+            &mode_of("ENV"),
+            k,
+            m.env_state_dim as usize,
+            eps,
+            &buf("normalize_inputs", k),
+            &mut warnings,
+        )?,
+        None => Norm::Identity,
+    };
     let action = make_norm(
         &mode_of("ACTION"),
         &f.action_key,
@@ -786,6 +833,7 @@ pub fn read_stats(dir: &Path, cfg: &ParsedConfig, model: &Tensors) -> Result<Sta
         image,
         state,
         action,
+        env_state,
         source: StatsSource::InModel,
         warnings,
     })

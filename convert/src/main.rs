@@ -461,6 +461,7 @@ fn demo(steps: usize, down_dims: &[usize], seed: u64) -> Result<()> {
             &Observation {
                 image: &frame,
                 state: &state,
+                env_state: &[],
             },
             None,
             &mut act,

@@ -1,5 +1,6 @@
 //! The closed rollout of `shared/golden/README.md`, as `wrist run` performs it: `reset()`, then
-//! `select_action` on frame s and state s for s = 0..S−1, passing `noise[k]` whenever a chunk is
+//! `select_action` on frame s and state s (and environment state s, `obs.env_state`, when the
+//! inputs have one) for s = 0..S−1, passing `noise[k]` whenever a chunk is
 //! due (the k-th chunk). Outputs: `action` [S, A] (unnormalised), `chunk` [K, horizon, A]
 //! (normalised), `features` [K, n_obs_steps, F], `global_cond` [K, G].
 
@@ -20,6 +21,10 @@ pub struct RolloutInputs {
     pub states: Vec<f32>,
     /// state_dim.
     pub state_dim: usize,
+    /// Environment states, S × env_state_dim (empty without `obs.env_state`).
+    pub env_states: Vec<f32>,
+    /// env_state_dim (0 without `obs.env_state`).
+    pub env_state_dim: usize,
     /// Initial noise, K × horizon × A.
     pub noise: Vec<f32>,
     /// K.
@@ -54,7 +59,8 @@ fn f32s(bytes: &[u8]) -> Vec<f32> {
         .collect()
 }
 
-/// Reads `obs.image`, `obs.state`, `noise` and the metadata from an io.safetensors file.
+/// Reads `obs.image`, `obs.state`, `noise`, `obs.env_state` when present, and the metadata from
+/// an io.safetensors file.
 pub fn read_inputs(path: &Path) -> Result<RolloutInputs> {
     let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
     let (_, meta) =
@@ -80,6 +86,15 @@ pub fn read_inputs(path: &Path) -> Result<RolloutInputs> {
     if ish[3] != 3 || ssh[0] != ish[0] {
         bail!("obs.image must be [S, H, W, 3] and obs.state [S, state_dim] with the same S");
     }
+    let (env_states, env_state_dim) = if st.tensor("obs.env_state").is_ok() {
+        let (esh, e) = get("obs.env_state", Dtype::F32, 2)?;
+        if esh[0] != ish[0] {
+            bail!("obs.env_state must be [S, env_state_dim] with the frames' S");
+        }
+        (f32s(&e), esh[1])
+    } else {
+        (Vec::new(), 0)
+    };
     let md: HashMap<String, String> = meta
         .metadata()
         .clone()
@@ -98,6 +113,8 @@ pub fn read_inputs(path: &Path) -> Result<RolloutInputs> {
         image_hw: (ish[1], ish[2]),
         states: f32s(&states),
         state_dim: ssh[1],
+        env_states,
+        env_state_dim,
         noise: f32s(&noise),
         chunks: nsh[0],
         steps: ish[0],
@@ -137,6 +154,13 @@ pub fn run_observed(
             cfg.state_dim
         );
     }
+    if io.env_state_dim != cfg.env_state_dim as usize {
+        bail!(
+            "obs.env_state has {} values per step, the policy expects {}",
+            io.env_state_dim,
+            cfg.env_state_dim
+        );
+    }
     let chunk_len = cfg.chunk_len();
     if io.noise.len() != io.chunks * chunk_len {
         bail!("noise must be [K, {}, {}]", cfg.horizon, cfg.action_dim);
@@ -163,6 +187,7 @@ pub fn run_observed(
         let obs = Observation {
             image: &io.images[s * frame..(s + 1) * frame],
             state: &io.states[s * io.state_dim..(s + 1) * io.state_dim],
+            env_state: &io.env_states[s * io.env_state_dim..(s + 1) * io.env_state_dim],
         };
         let info = policy
             .select_action(&obs, noise, &mut act)

@@ -633,6 +633,7 @@ pub fn convert_parts_with_progress(
             image: stats.image.clone(),
             state: stats.state.clone(),
             action: stats.action.clone(),
+            env_state: stats.env_state.clone(),
         },
         schedule,
         arena_bytes: plan(m).total_bytes as u64,

@@ -327,6 +327,7 @@ pub fn run_on(
                             &Observation {
                                 image: &obs[..],
                                 state: &state,
+                                env_state: &[],
                             },
                             None,
                             &mut act,

@@ -491,6 +491,7 @@ fn auto_budget(p: &mut Policy<'_>, a: &RunArgs) -> Result<Schedule> {
     let o = wrist_runtime::Observation {
         image: &obs,
         state: &state,
+        env_state: &[],
     };
     let mut costs = OpCosts::default();
     p.measure_costs(&device::StdClock::default(), &o, a.reps, &mut costs)

@@ -193,6 +193,7 @@ pub fn episode_samples(
                 &Observation {
                     image: &obs,
                     state: &state,
+                    env_state: &[],
                 },
                 None,
                 &mut act,

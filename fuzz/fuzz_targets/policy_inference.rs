@@ -45,6 +45,7 @@ fuzz_target!(|data: &[u8]| {
                 &Observation {
                     image: &frame,
                     state: &state,
+                    env_state: &[],
                 },
                 None,
                 &mut act,

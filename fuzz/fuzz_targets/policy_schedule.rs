@@ -94,6 +94,7 @@ fuzz_target!(|data: &[u8]| {
             let obs = Observation {
                 image: frame,
                 state: &state,
+                env_state: &[],
             };
             let r: Result<(), Error> = match op % 11 {
                 0 => {

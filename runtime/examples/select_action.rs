@@ -88,6 +88,7 @@ fn run(blob: &[u8], arena: &mut [u8], verbose: bool) -> Result<Vec<f32>, Box<dyn
         let obs = Observation {
             image: &frame,
             state: &state,
+            env_state: &[],
         };
 
         if tick == 3 {
@@ -96,6 +97,7 @@ fn run(blob: &[u8], arena: &mut [u8], verbose: bool) -> Result<Vec<f32>, Box<dyn
             let bad = Observation {
                 image: &frame[..frame.len() - 3],
                 state: &state,
+                env_state: &[],
             };
             let e = policy
                 .select_action(&bad, None, &mut action)

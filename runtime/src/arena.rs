@@ -4,7 +4,8 @@
 //! ```text
 //! [ frames: n_obs × H×W×3 u8 ][pad to 16]
 //! [ f32 region:
-//!     states    n_obs × state_dim      normalised state queue
+//!     states    n_obs × (state_dim + env_state_dim)  normalised state queue (each slot: state,
+//!               then environment state)
 //!     features  n_obs × feature_dim    encoder output cache, one per queue slot
 //!     cond      global_cond_dim        global conditioning of the last chunk
 //!     chunk     horizon × action_dim   normalised sample being denoised / last chunk
@@ -672,7 +673,7 @@ pub fn plan_for(cfg: &ModelConfig, pauses: Pauses) -> Plan {
         persistent += n;
         o
     };
-    let states = take(n_obs * cfg.state_dim as usize);
+    let states = take(n_obs * cfg.low_dim());
     let features = take(n_obs * cfg.feature_dim());
     let cond = take(cfg.global_cond_dim());
     let chunk = take(chunk_len);
@@ -765,6 +766,7 @@ pub(crate) mod tests {
             },
             prediction: PredictionType::Epsilon,
             clip_sample: Some(1.0),
+            env_state_dim: 0,
         }
     }
 

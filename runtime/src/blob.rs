@@ -32,7 +32,9 @@ pub const MAGIC: [u8; 8] = *b"WRISTPOL";
 /// The format version this runtime reads and `wrist convert` writes.
 /// Version 2: layer weights packed in panels of 16 output channels ([`Layout::Panels`]).
 /// Version 3: an optional Ed25519 signature section after the CRC ([`crate::signature`]).
-pub const FORMAT_VERSION: u32 = 4;
+/// Version 4: `encoder.winograd_layers`.
+/// Version 5: environment state (`ModelConfig::env_state_dim`, `NormStats::env_state`).
+pub const FORMAT_VERSION: u32 = 5;
 /// Bytes before the header.
 pub const PREAMBLE_LEN: usize = 32;
 /// Alignment of the weight section and of every tensor in it.
@@ -128,6 +130,8 @@ pub struct NormStats {
     pub state: Norm,
     /// Action (applied inversely to the model's output).
     pub action: Norm,
+    /// Environment state (identity when the model has none).
+    pub env_state: Norm,
 }
 
 /// The postcard header.
@@ -547,6 +551,11 @@ pub fn validate_header(h: &Header) -> Result<(), Error> {
     check_norm(&h.norm.image, "norm.image", crate::config::IMAGE_CHANNELS)?;
     check_norm(&h.norm.state, "norm.state", m.state_dim as usize)?;
     check_norm(&h.norm.action, "norm.action", m.action_dim as usize)?;
+    check_norm(
+        &h.norm.env_state,
+        "norm.env_state",
+        m.env_state_dim as usize,
+    )?;
     let s = &h.schedule;
     if s.steps.is_empty() {
         return Err(bad("schedule.steps", "empty"));

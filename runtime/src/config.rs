@@ -198,6 +198,9 @@ pub struct ModelConfig {
     pub prediction: PredictionType,
     /// `clip_sample_range` when clip_sample is on.
     pub clip_sample: Option<f32>,
+    /// Environment state dimension (`observation.environment_state`, an ENV feature), 0 when
+    /// the checkpoint has none. Added last (blob format 5).
+    pub env_state_dim: u16,
 }
 
 /// GroupNorm groups the trunk uses for `c` channels (BatchNorm(C) → GroupNorm(C/16, C)).
@@ -231,11 +234,17 @@ impl ModelConfig {
     pub fn feature_dim(&self) -> usize {
         2 * self.encoder.num_keypoints as usize
     }
-    /// Size of one obs step's conditioning: state + features.
+    /// Size of one obs step's conditioning: state + features + environment state (LeRobot's
+    /// order within a step).
     pub fn obs_cond_dim(&self) -> usize {
-        self.state_dim as usize + self.feature_dim()
+        self.state_dim as usize + self.feature_dim() + self.env_state_dim as usize
     }
-    /// global_cond size: n_obs · (state + features).
+    /// Normalised low-dimensional values kept per observation slot: state, then environment
+    /// state.
+    pub fn low_dim(&self) -> usize {
+        self.state_dim as usize + self.env_state_dim as usize
+    }
+    /// global_cond size: n_obs · (state + features + environment state).
     pub fn global_cond_dim(&self) -> usize {
         self.n_obs_steps as usize * self.obs_cond_dim()
     }
@@ -273,6 +282,9 @@ impl ModelConfig {
         }
         if self.action_dim == 0 || self.action_dim as usize > MAX_VEC_DIM {
             return Err(("action_dim", "must be in 1..=32"));
+        }
+        if self.env_state_dim as usize > MAX_VEC_DIM {
+            return Err(("env_state_dim", "must be in 0..=32"));
         }
         if self.encoder.winograd_layers >> LAYER_CHANNELS.len() != 0 {
             return Err(("winograd_layers", "names a trunk layer beyond layer 4"));

@@ -1,9 +1,10 @@
 //! `Policy`: LeRobot's `select_action` on the no_std runtime, in a caller-provided arena.
 //!
-//! Per call: validate the inputs (nothing changes on error) → normalise the state → push frame
-//! and state into the observation queue (filled with copies after `reset`) → if the action
-//! queue is empty: encode the frames of the queue not yet encoded, build global_cond
-//! `[state₀, feat₀, state₁, feat₁, …]` (oldest first), run the fixed DDIM loop from the given or
+//! Per call: validate the inputs (nothing changes on error) → normalise the state (and the
+//! environment state) → push frame and states into the observation queue (filled with copies
+//! after `reset`) → if the action queue is empty: encode the frames of the queue not yet
+//! encoded, build global_cond `[state₀, feat₀, env₀, state₁, feat₁, env₁, …]` (oldest first;
+//! `env` only when the model has an environment state), run the fixed DDIM loop from the given or
 //! generated noise, queue actions `n_obs_steps−1 .. n_obs_steps−1+n_action_steps` of the chunk →
 //! pop the front action and unnormalise it.
 //!
@@ -15,7 +16,7 @@
 #![forbid(unsafe_code)]
 
 use crate::arena::{plan, plan_for, Pauses, Plan};
-use crate::blob::{Blob, Header};
+use crate::blob::{Blob, Header, NormStats};
 use crate::config::{ModelConfig, MAX_DDIM_STEPS, MAX_OBS_STEPS};
 use crate::ddim;
 use crate::encoder::Encoder;
@@ -29,13 +30,17 @@ pub use crate::schedule::{Aggregate, ChunkAhead, Schedule};
 use crate::unet::Unet;
 use crate::weights::{f32_view_mut, BlobSource, TensorSource};
 
-/// One observation: a u8 HWC RGB frame of the configured size and the raw robot state.
+/// One observation: a u8 HWC RGB frame of the configured size, the raw robot state and the
+/// raw environment state.
 #[derive(Clone, Copy, Debug)]
 pub struct Observation<'b> {
     /// H·W·3 bytes, row-major HWC, as gym-pusht's `pixels`.
     pub image: &'b [u8],
     /// `state_dim` raw (unnormalised) values.
     pub state: &'b [f32],
+    /// `env_state_dim` raw values (LeRobot's `observation.environment_state`, e.g. gym-pusht's
+    /// 16 block keypoints); empty for a model without one.
+    pub env_state: &'b [f32],
 }
 
 /// What one `select_action` call did, and how long its parts took (by the clock passed to
@@ -172,6 +177,36 @@ fn check_len(what: &'static str, expected: usize, got: usize) -> Result<(), Erro
         });
     }
     Ok(())
+}
+
+/// Checks an observation's frame, state and environment state against the config.
+fn check_obs(cfg: &ModelConfig, frame_len: usize, o: &Observation<'_>) -> Result<(), Error> {
+    check_len("image", frame_len, o.image.len())?;
+    check_len("state", cfg.state_dim as usize, o.state.len())?;
+    check_finite("state", o.state)?;
+    check_len(
+        "environment state",
+        cfg.env_state_dim as usize,
+        o.env_state.len(),
+    )?;
+    check_finite("environment state", o.env_state)
+}
+
+/// Normalises an observation's state and environment state into `state` and `env`.
+fn normalize_low_dim(norm: &NormStats, o: &Observation<'_>, state: &mut [f32], env: &mut [f32]) {
+    normalize_vec(&norm.state, o.state, state);
+    normalize_vec(&norm.env_state, o.env_state, env);
+}
+
+/// One observation step of global_cond split into its (state, features, environment state)
+/// parts; `c` has `cfg.obs_cond_dim()` values.
+fn cond_parts<'c>(
+    cfg: &ModelConfig,
+    c: &'c mut [f32],
+) -> (&'c mut [f32], &'c mut [f32], &'c mut [f32]) {
+    let (state, rest) = c.split_at_mut(cfg.state_dim as usize);
+    let (features, env) = rest.split_at_mut(cfg.feature_dim());
+    (state, features, env)
 }
 
 impl<'a> Policy<'a> {
@@ -395,15 +430,13 @@ impl<'a> Policy<'a> {
         clock: &C,
     ) -> Result<StepInfo, Error> {
         let cfg = &self.header.model;
-        let (s_dim, a_dim) = (cfg.state_dim as usize, cfg.action_dim as usize);
+        let (low, a_dim) = (cfg.low_dim(), cfg.action_dim as usize);
         let (chunk_len, n_obs, n_act) = (
             cfg.chunk_len(),
             cfg.n_obs_steps as usize,
             cfg.n_action_steps as usize,
         );
-        check_len("image", self.plan.frame_len, obs.image.len())?;
-        check_len("state", s_dim, obs.state.len())?;
-        check_finite("state", obs.state)?;
+        check_obs(cfg, self.plan.frame_len, obs)?;
         check_len("action output", a_dim, action.len())?;
         if let Some(n) = noise {
             check_len("noise", chunk_len, n.len())?;
@@ -420,11 +453,9 @@ impl<'a> Policy<'a> {
             let p = (push.first + j) % cap;
             let fl = self.plan.frame_len;
             self.frames[p * fl..(p + 1) * fl].copy_from_slice(obs.image);
-            normalize_vec(
-                &self.header.norm.state,
-                obs.state,
-                &mut r.states[p * s_dim..(p + 1) * s_dim],
-            );
+            let (state, env) =
+                r.states[p * low..(p + 1) * low].split_at_mut(cfg.state_dim as usize);
+            normalize_low_dim(&self.header.norm, obs, state, env);
         }
 
         let mut info = StepInfo::default();
@@ -597,15 +628,19 @@ impl<'a> Policy<'a> {
         self.obs.set_encoded(p);
     }
 
+    /// global_cond from the queue: per step (oldest first) state, features, environment state.
     fn fill_cond_from_queue(&mut self) {
         let cfg = &self.header.model;
-        let (s, f) = (cfg.state_dim as usize, cfg.feature_dim());
+        let (s, f, low) = (cfg.state_dim as usize, cfg.feature_dim(), cfg.low_dim());
+        let step = cfg.obs_cond_dim();
         let r = regions(self.mem, &self.plan);
         for i in 0..self.obs.capacity() {
             let p = self.obs.slot(i);
-            let base = i * (s + f);
-            r.cond[base..base + s].copy_from_slice(&r.states[p * s..(p + 1) * s]);
-            r.cond[base + s..base + s + f].copy_from_slice(&r.features[p * f..(p + 1) * f]);
+            let (state, env) = r.states[p * low..(p + 1) * low].split_at(s);
+            let (cs, cf, ce) = cond_parts(cfg, &mut r.cond[i * step..(i + 1) * step]);
+            cs.copy_from_slice(state);
+            cf.copy_from_slice(&r.features[p * f..(p + 1) * f]);
+            ce.copy_from_slice(env);
         }
     }
 
@@ -716,30 +751,24 @@ impl<'a> Policy<'a> {
             });
         }
         let cfg = &self.header.model;
-        let (s, f) = (cfg.state_dim as usize, cfg.feature_dim());
         check_len("observation window", cfg.n_obs_steps as usize, window.len())?;
         for o in window {
-            check_len("image", self.plan.frame_len, o.image.len())?;
-            check_len("state", s, o.state.len())?;
-            check_finite("state", o.state)?;
+            check_obs(cfg, self.plan.frame_len, o)?;
         }
         check_len("noise", cfg.chunk_len(), noise.len())?;
         check_finite("noise", noise)?;
+        let step = cfg.obs_cond_dim();
         let r = regions(self.mem, &self.plan);
         for (i, o) in window.iter().enumerate() {
-            let base = i * (s + f);
-            normalize_vec(
-                &self.header.norm.state,
-                o.state,
-                &mut r.cond[base..base + s],
-            );
+            let (cs, cf, ce) = cond_parts(cfg, &mut r.cond[i * step..(i + 1) * step]);
+            normalize_low_dim(&self.header.norm, o, cs, ce);
             self.encoder.forward(
                 cfg,
                 &self.header.norm.image,
                 &self.plan,
                 o.image,
                 r.work,
-                &mut r.cond[base + s..base + s + f],
+                cf,
             );
         }
         r.noise[..noise.len()].copy_from_slice(noise);
@@ -819,7 +848,7 @@ impl<'a> Policy<'a> {
     pub fn last_features(&self, s: usize) -> &[f32] {
         let cfg = &self.header.model;
         let (sd, f) = (cfg.state_dim as usize, cfg.feature_dim());
-        let base = self.plan.cond + s * (sd + f) + sd;
+        let base = self.plan.cond + s * cfg.obs_cond_dim() + sd;
         &self.mem[base..base + f]
     }
 
@@ -865,13 +894,7 @@ impl<'a> Policy<'a> {
         reps: u32,
         costs: &mut OpCosts,
     ) -> Result<(), Error> {
-        check_len("image", self.plan.frame_len, obs.image.len())?;
-        check_len(
-            "state",
-            self.header.model.state_dim as usize,
-            obs.state.len(),
-        )?;
-        check_finite("state", obs.state)?;
+        check_obs(&self.header.model, self.plan.frame_len, obs)?;
         if reps == 0 {
             return Err(Error::InvalidField {
                 field: "reps",
@@ -880,7 +903,8 @@ impl<'a> Policy<'a> {
         }
         self.reset();
         let cfg = self.header.model.clone();
-        let (n, f, s_dim) = (cfg.chunk_len(), cfg.feature_dim(), cfg.state_dim as usize);
+        let (n, f) = (cfg.chunk_len(), cfg.feature_dim());
+        let step = cfg.obs_cond_dim();
         let total = self.header.schedule.steps.len();
         let n_ops = self.plan.unet_ops;
         *costs = OpCosts {
@@ -907,13 +931,9 @@ impl<'a> Policy<'a> {
         {
             let r = regions(self.mem, &self.plan);
             for i in 0..cfg.n_obs_steps as usize {
-                let base = i * (s_dim + f);
-                normalize_vec(
-                    &self.header.norm.state,
-                    obs.state,
-                    &mut r.cond[base..base + s_dim],
-                );
-                r.cond[base + s_dim..base + s_dim + f].copy_from_slice(&r.features[..f]);
+                let (cs, cf, ce) = cond_parts(&cfg, &mut r.cond[i * step..(i + 1) * step]);
+                normalize_low_dim(&self.header.norm, obs, cs, ce);
+                cf.copy_from_slice(&r.features[..f]);
             }
             // the calibration's own noise: the policy's generator is left where it was
             let mut rng = self.rng.clone();

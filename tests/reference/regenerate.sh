@@ -24,7 +24,7 @@ work=${WORK:-/tmp/golden-work}
 mkdir -p "$work"
 work=$(cd "$work" && pwd)   # absolute, so meta.json records it as <path>
 
-ORDER=(pusht-small pusht-variant pusht-batchnorm obs3-h32-k3 nonsquare-crop no-crop two-level noclip-ddim5 pusht-full)
+ORDER=(pusht-small pusht-variant pusht-batchnorm obs3-h32-k3 nonsquare-crop no-crop two-level noclip-ddim5 pusht-full env-state)
 
 # the arguments of `make_policy_golden.py generate` for case $1, output folder $2 (sets array G)
 case_args() {
@@ -58,6 +58,10 @@ case_args() {
       --pusht-python "$p") ;;
     pusht-full) G=(--case pusht-full --out "$o" --seed 16 --steps 9 --ddim-steps 10 --overrides '{}'
       --description 'The full Push-T checkpoint configuration (PUSHT_BASE: down_dims 512,1024,2048; model.safetensors ~1.05 GB, ships as a skeleton); DDPM in config.json, sampled with DDIM 10 steps; 9 steps, 2 chunks.'
+      --pusht-python "$p") ;;
+    env-state) G=(--case env-state --out "$o" --seed 17 --steps 16 --ddim-steps 10 --env-state
+      --overrides '{"down_dims":[64,128,256]}'
+      --description 'Push-T config with down_dims (64,128,256), camera + observation.environment_state (the 16 gym-pusht block keypoints, MIN_MAX): global_cond per step [state, features, env_state]; DDPM in config.json, sampled with DDIM 10 steps.'
       --pusht-python "$p") ;;
     *) echo "unknown case $c (known: ${ORDER[*]})" >&2; exit 2 ;;
   esac

@@ -291,6 +291,7 @@ pub fn firmware_actions(blob: &[u8]) -> Vec<String> {
             &Observation {
                 image: &frame,
                 state: &state,
+                env_state: &[],
             },
             Some(&noise),
             &mut act,

@@ -43,6 +43,13 @@ fn noclip_ddim5() {
     golden("noclip-ddim5");
 }
 
+/// Camera + `observation.environment_state` (the 16 gym-pusht block keypoints, MIN_MAX):
+/// global_cond per step is [state, features, environment state], as LeRobot builds it.
+#[test]
+fn env_state() {
+    golden("env-state");
+}
+
 /// The full Push-T size (down_dims 512, 1024, 2048; 262.7 M parameters, a 1.05 GB checkpoint
 /// generated at test time). Slow: `cargo test --release -p wrist-tests --test golden_policy -- --ignored`.
 #[test]
@@ -108,6 +115,7 @@ fn resumable_chunk_equals_uninterrupted_chunk() {
             .map(|_| Observation {
                 image: &inputs.images[..fl],
                 state: &inputs.states[..sd],
+                env_state: &[],
             })
             .collect();
         let noise = &inputs.noise[..n];

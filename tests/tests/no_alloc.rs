@@ -47,6 +47,7 @@ fn drive(p: &mut Policy<'_>, frames: &[Vec<u8>], noise: Option<&[f32]>) -> usize
                 &Observation {
                     image: f,
                     state: &state,
+                    env_state: &[],
                 },
                 noise.filter(|_| s % 3 == 0),
                 &mut act,
@@ -76,10 +77,12 @@ fn select_action_allocates_nothing() {
         Observation {
             image: &frames[0],
             state: &[1.0, 2.0],
+            env_state: &[],
         },
         Observation {
             image: &frames[1],
             state: &[3.0, 4.0],
+            env_state: &[],
         },
     ];
     p.predict_chunk(&w, &noise, &mut chunk).unwrap();

@@ -47,10 +47,12 @@ fn outputs(blob: &[u8]) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
         Observation {
             image: &frame,
             state: &[100.0, 200.0],
+            env_state: &[],
         },
         Observation {
             image: &frame,
             state: &[110.0, 190.0],
+            env_state: &[],
         },
     ];
     p.predict_chunk(&w, &noise, &mut chunk).unwrap();

@@ -342,6 +342,7 @@ fn bad_inputs_are_typed_errors_and_lose_nothing() {
     let good = Observation {
         image: &img,
         state: &[200.0, 300.0],
+        env_state: &[],
     };
     let short = &img[..img.len() - 3];
     let cases: Vec<(Observation<'_>, Option<Vec<f32>>, Error)> = vec![
@@ -437,6 +438,7 @@ fn bad_inputs_are_typed_errors_and_lose_nothing() {
             &Observation {
                 image: &im,
                 state: &[100.0 + s as f32, 250.0],
+                env_state: &[],
             },
             Some(&noise),
             &mut act,
@@ -453,6 +455,7 @@ fn bad_inputs_are_typed_errors_and_lose_nothing() {
             &Observation {
                 image: &im,
                 state: &[100.0 + s as f32, 250.0],
+                env_state: &[],
             },
             Some(&noise),
             &mut act,
@@ -469,6 +472,7 @@ fn bad_inputs_are_typed_errors_and_lose_nothing() {
         &Observation {
             image: &img,
             state: &[5000.0, -300.0],
+            env_state: &[],
         },
         None,
         &mut act,
@@ -496,6 +500,7 @@ fn deterministic_across_runs_and_instances() {
                     &Observation {
                         image: &im,
                         state: &[50.0 * s as f32, 10.0 * rep as f32],
+                        env_state: &[],
                     },
                     None,
                     &mut act,
@@ -527,6 +532,7 @@ fn predict_chunk_equals_select_action_chunk() {
         &Observation {
             image: &f0,
             state: &[120.0, 140.0],
+            env_state: &[],
         },
         Some(&noise),
         &mut act,
@@ -537,10 +543,12 @@ fn predict_chunk_equals_select_action_chunk() {
         Observation {
             image: &f0,
             state: &[120.0, 140.0],
+            env_state: &[],
         },
         Observation {
             image: &f0,
             state: &[120.0, 140.0],
+            env_state: &[],
         },
     ];
     let mut chunk = vec![0.0; cfg.chunk_len()];
@@ -571,6 +579,7 @@ fn select_action_before_reset_equals_after_reset() {
                 &Observation {
                     image: &im,
                     state: &[60.0, 70.0 + s as f32],
+                    env_state: &[],
                 },
                 Some(&noise),
                 &mut act,
@@ -599,6 +608,7 @@ fn wrong_channel_count_is_a_size_error() {
             &Observation {
                 image: &im,
                 state: &[0.0, 0.0],
+                env_state: &[],
             },
             None,
             &mut act,
@@ -662,6 +672,7 @@ fn look_ahead_encoding_leaves_chunk_calls_one_encoder_pass_and_changes_no_bit() 
                     &Observation {
                         image: &im,
                         state: &[20.0 * s as f32, 300.0 - s as f32],
+                        env_state: &[],
                     },
                     None,
                     &mut act,
@@ -713,6 +724,7 @@ fn resumable_chunk_api_errors_and_replacement() {
     let o = Observation {
         image: &f0,
         state: &[200.0, 210.0],
+        env_state: &[],
     };
     let w = vec![o; cfg.n_obs_steps as usize];
     // nothing in progress

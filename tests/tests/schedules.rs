@@ -57,6 +57,7 @@ fn check(blob: &[u8], ca: ChunkAhead, calls: usize) -> (Vec<usize>, usize) {
                 Observation {
                     image: &frames[s],
                     state: &states[s],
+                    env_state: &[],
                 }
             })
             .collect();
@@ -99,6 +100,7 @@ fn check(blob: &[u8], ca: ChunkAhead, calls: usize) -> (Vec<usize>, usize) {
                 &Observation {
                     image: &frames[t],
                     state: &states[t],
+                    env_state: &[],
                 },
                 Some(&noises[t]),
                 &mut act,
@@ -287,7 +289,8 @@ fn pausing_inside_steps_needs_its_arena() {
     let w = vec![
         Observation {
             image: &img,
-            state: &st
+            state: &st,
+            env_state: &[]
         };
         2
     ];
@@ -362,6 +365,7 @@ fn chunk_ahead_settings_are_checked() {
     let o = Observation {
         image: &f,
         state: &[1.0, 2.0],
+        env_state: &[],
     };
     let w = vec![o; cfg.n_obs_steps as usize];
     let n = vec![0.0f32; cfg.chunk_len()];
@@ -397,6 +401,7 @@ fn measuring_costs_leaves_a_reset_policy() {
     let o = Observation {
         image: &img,
         state: &st,
+        env_state: &[],
     };
     let mut act = [0.0f32; 2];
     p.select_action(&o, Some(&noise(p.config().chunk_len(), 99)), &mut act)
@@ -413,7 +418,8 @@ fn measuring_costs_leaves_a_reset_policy() {
             &clock,
             &Observation {
                 image: short,
-                state: &st
+                state: &st,
+                env_state: &[]
             },
             2,
             &mut c
@@ -434,6 +440,7 @@ fn measuring_costs_leaves_a_reset_policy() {
         let o = Observation {
             image: &img,
             state: &st,
+            env_state: &[],
         };
         let (mut x, mut y) = ([0.0f32; 2], [0.0f32; 2]);
         // the generator's noise: measuring did not advance it

@@ -86,6 +86,7 @@ fn signed_blob_loads_and_runs_like_the_unsigned_one() {
                 &Observation {
                     image: &frame,
                     state: &state,
+                    env_state: &[],
                 },
                 None,
                 &mut act,

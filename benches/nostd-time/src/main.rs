@@ -69,7 +69,11 @@ fn main() {
     let window: Vec<Observation<'_>> = frames
         .iter()
         .zip(&states)
-        .map(|(f, s)| Observation { image: f, state: s })
+        .map(|(f, s)| Observation {
+            image: f,
+            state: s,
+            env_state: &[],
+        })
         .collect();
     let noise: Vec<f32> = (0..cfg.chunk_len())
         .map(|i| ((i * 7 % 13) as f32 - 6.0) / 4.0)

@@ -174,7 +174,11 @@ fn window<'i>(inp: &'i Inputs) -> Vec<Observation<'i>> {
     inp.frames
         .iter()
         .zip(&inp.states)
-        .map(|(f, s)| Observation { image: f, state: s })
+        .map(|(f, s)| Observation {
+            image: f,
+            state: s,
+            env_state: &[],
+        })
         .collect()
 }
 

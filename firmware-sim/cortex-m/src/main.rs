@@ -151,6 +151,7 @@ fn run() -> Result<(), wrist_runtime::Error> {
             &Observation {
                 image: &frame[..fl],
                 state: &state[..sd],
+                env_state: &[],
             },
             Some(&noise[..nl]),
             &mut act[..ad],

@@ -177,6 +177,7 @@ extern "C" fn run() {
             &Observation {
                 image: &frame[..fl],
                 state: &state[..sd],
+                env_state: &[],
             },
             Some(&noise[..nl]),
             &mut act[..ad],

@@ -66,6 +66,7 @@ fn measure(name: &str, blob: &[u8], path: Path, out: &mut impl Write) -> Result<
         .map(|_| Observation {
             image: &frame,
             state: &state,
+            env_state: &[],
         })
         .collect();
     let e = |e: wrist_runtime::Error| e.to_string();
