@@ -92,8 +92,8 @@ fn unsupported_settings_are_refused_by_name() {
     let cases = [
         ("resize_shape", json!([64, 64])),
         ("crop_ratio", json!(0.9)),
-        ("beta_schedule", json!("linear")),
-        ("prediction_type", json!("v_prediction")),
+        ("beta_schedule", json!("sigmoid")),
+        ("prediction_type", json!("x0")),
         ("vision_backbone", json!("resnet34")),
         ("type", json!("act")),
     ];
@@ -113,13 +113,26 @@ fn unsupported_settings_are_refused_by_name() {
         "{e}"
     );
     assert!(e.to_string().contains("camera"), "{e}");
-    // environment state
+    // environment state: [env_dim] with env_dim in 1..=32 is read; other shapes are refused
     let mut v: serde_json::Value = serde_json::from_str(&config_text()).unwrap();
     v["input_features"]["observation.environment_state"] = json!({"type": "ENV", "shape": [16]});
-    assert!(matches!(
-        parse_config(&v.to_string()),
-        Err(ConvertError::Unsupported { .. })
-    ));
+    let c = parse_config(&v.to_string()).unwrap();
+    assert_eq!(c.model.env_state_dim, 16);
+    assert_eq!(c.model.global_cond_dim(), 2 * (2 + 64 + 16));
+    assert_eq!(
+        c.features.env_state_key.as_deref(),
+        Some("observation.environment_state")
+    );
+    for shape in [json!([4, 4]), json!([0]), json!([33])] {
+        v["input_features"]["observation.environment_state"]["shape"] = shape.clone();
+        match parse_config(&v.to_string()) {
+            Err(ConvertError::Unsupported { setting, .. }) => assert_eq!(
+                setting,
+                "input_features.observation.environment_state.shape"
+            ),
+            other => panic!("ENV shape {shape}: {other:?}"),
+        }
+    }
     // missing field: never a default
     let mut v: serde_json::Value = serde_json::from_str(&config_text()).unwrap();
     v.as_object_mut().unwrap().remove("horizon");

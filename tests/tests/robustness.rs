@@ -772,3 +772,126 @@ fn resumable_chunk_api_errors_and_replacement() {
     assert_eq!(p.last_chunk(), &sync[..]);
     assert!(!Error::NoChunkInProgress.to_string().is_empty());
 }
+
+/// The env-state golden case's blob (camera + 16-value environment state), DDIM 2 steps.
+fn env_state_blob() -> Vec<u8> {
+    let c = wrist_tests::materialize("env-state").expect("fixture rebuilds");
+    wrist_convert::convert_dir(
+        &c.model_dir(),
+        &wrist_convert::ConvertOptions {
+            ddim_steps: Some(2),
+            ..Default::default()
+        },
+    )
+    .expect("converts")
+    .blob
+}
+
+/// A model with an environment state refuses observations without one, of the wrong length or
+/// with a non-finite value (select_action and begin_chunk alike), and keeps working after; a
+/// model without one refuses an environment state. A header whose env-state statistics do not
+/// match its dimension is refused at load.
+#[test]
+fn environment_state_inputs_are_checked() {
+    let bytes = env_state_blob();
+    let a = AlignedBytes::from_slice(&bytes);
+    let mut arena = AlignedBytes::zeroed(Policy::arena_bytes(a.as_slice()).unwrap());
+    let mut p = Policy::new(a.as_slice(), arena.as_mut_slice()).unwrap();
+    let cfg = p.config().clone();
+    assert_eq!(cfg.env_state_dim, 16);
+    assert_eq!(cfg.global_cond_dim(), 2 * (2 + 64 + 16));
+    let img = frame(&cfg, 90);
+    let env: Vec<f32> = (0..16).map(|j| 100.0 + 10.0 * j as f32).collect();
+    let mut nan = env.clone();
+    nan[3] = f32::NAN;
+    let good = Observation {
+        image: &img,
+        state: &[200.0, 300.0],
+        env_state: &env,
+    };
+    let size = |got| Error::InputSize {
+        what: "environment state",
+        expected: 16,
+        got,
+    };
+    let cases = [
+        (&[][..], size(0)),
+        (&env[..15], size(15)),
+        (
+            &nan[..],
+            Error::NonFiniteInput {
+                what: "environment state",
+                index: 3,
+            },
+        ),
+    ];
+    let mut act = [0.0f32; 2];
+    let noise = vec![0.0f32; cfg.chunk_len()];
+    for (e, want) in &cases {
+        let o = Observation {
+            env_state: e,
+            ..good
+        };
+        assert_eq!(p.select_action(&o, None, &mut act), Err(*want));
+        assert_eq!(p.begin_chunk(&[good, o], &noise), Err(*want));
+        assert_eq!(p.queued_actions(), 0, "nothing was queued");
+    }
+    p.select_action(&good, Some(&noise), &mut act).unwrap();
+    assert!(act.iter().all(|x| x.is_finite()));
+    // the env part of global_cond is the normalised env state (MIN_MAX), after the features
+    let gc = p.last_global_cond();
+    let norm = &p.header().norm.env_state;
+    for s in 0..2 {
+        for j in 0..16 {
+            let want = wrist_runtime::normalize::normalize(norm, j, env[j]);
+            assert_eq!(gc[s * 82 + 66 + j].to_bits(), want.to_bits());
+        }
+    }
+
+    // a model without an environment state
+    let b = b_aligned();
+    let mut arena = AlignedBytes::zeroed(Policy::arena_bytes(b.as_slice()).unwrap());
+    let mut q = Policy::new(b.as_slice(), arena.as_mut_slice()).unwrap();
+    let img = frame(q.config(), 90);
+    let o = Observation {
+        image: &img,
+        state: &[1.0, 2.0],
+        env_state: &env,
+    };
+    assert_eq!(
+        q.select_action(&o, None, &mut act),
+        Err(Error::InputSize {
+            what: "environment state",
+            expected: 0,
+            got: 16
+        })
+    );
+
+    // statistics of the wrong length; a dimension past the limit
+    let r = load(&rebuild_blob(&bytes, |h, _| {
+        if let wrist_runtime::config::Norm::MinMax { min, .. } = &mut h.norm.env_state {
+            min.pop();
+        }
+    }));
+    assert!(
+        matches!(
+            r,
+            Err(Error::InvalidField {
+                field: "norm.env_state",
+                ..
+            })
+        ),
+        "{r:?}"
+    );
+    let r = load(&rebuild_blob(&bytes, |h, _| h.model.env_state_dim = 33));
+    assert!(
+        matches!(
+            r,
+            Err(Error::InvalidField {
+                field: "env_state_dim",
+                ..
+            })
+        ),
+        "{r:?}"
+    );
+}
