@@ -184,6 +184,13 @@ pub fn parse_config(text: &str) -> Result<ParsedConfig, ConvertError> {
             }
         }
     }
+    if images.is_empty() && env.is_some() {
+        return Err(unsupported(
+            "input_features",
+            "no VISUAL feature",
+            "an environment state without a camera is not supported yet (one camera is required)",
+        ));
+    }
     if images.len() != 1 {
         return Err(unsupported(
             "input_features",

@@ -133,6 +133,14 @@ fn unsupported_settings_are_refused_by_name() {
             other => panic!("ENV shape {shape}: {other:?}"),
         }
     }
+    // an environment state without a camera (the env-state-only fixture, which LeRobot runs)
+    let p = wrist_tests::policy_fixtures().join("env-state-only/pretrained_model/config.json");
+    let e = parse_config(&std::fs::read_to_string(p).unwrap()).unwrap_err();
+    assert!(
+        matches!(&e, ConvertError::Unsupported { setting, .. } if setting == "input_features"),
+        "{e}"
+    );
+    assert!(e.to_string().contains("camera"), "{e}");
     // missing field: never a default
     let mut v: serde_json::Value = serde_json::from_str(&config_text()).unwrap();
     v.as_object_mut().unwrap().remove("horizon");

@@ -22,8 +22,14 @@ fn golden_configs_plan_without_overlap() {
         let Ok(text) = std::fs::read_to_string(&cfg_path) else {
             continue;
         };
-        let cfg = wrist_convert::lerobot::parse_config(&text).unwrap().model;
         let name = case.file_name().unwrap().to_string_lossy().to_string();
+        let parsed = wrist_convert::lerobot::parse_config(&text);
+        if name == "env-state-only" {
+            // a LeRobot reference without a camera: refused by the converter for now
+            assert!(parsed.is_err(), "{name}");
+            continue;
+        }
+        let cfg = parsed.unwrap().model;
         let mut steps_bytes = 0;
         for pauses in [Pauses::Steps, Pauses::Ops] {
             let mg = model_graph_for(&cfg, pauses);
@@ -74,7 +80,7 @@ fn golden_configs_plan_without_overlap() {
         }
         n += 1;
     }
-    assert!(n >= 9, "found {n} golden configs");
+    assert!(n >= 10, "found {n} golden configs");
 }
 
 /// The same plan with every tensor at its own offset (no reuse at all).
