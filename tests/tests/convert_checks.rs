@@ -174,13 +174,34 @@ fn unsupported_settings_are_refused_by_name() {
         "{e}"
     );
     assert!(e.to_string().contains("camera"), "{e}");
-    // environment state
+    // environment state: [env_dim] with env_dim in 1..=32 is read; other shapes are refused
     let mut v: serde_json::Value = serde_json::from_str(&config_text()).unwrap();
     v["input_features"]["observation.environment_state"] = json!({"type": "ENV", "shape": [16]});
-    assert!(matches!(
-        parse_config(&v.to_string()),
-        Err(ConvertError::Unsupported { .. })
-    ));
+    let c = parse_config(&v.to_string()).unwrap();
+    assert_eq!(c.model.env_state_dim, 16);
+    assert_eq!(c.model.global_cond_dim(), 2 * (2 + 64 + 16));
+    assert_eq!(
+        c.features.env_state_key.as_deref(),
+        Some("observation.environment_state")
+    );
+    for shape in [json!([4, 4]), json!([0]), json!([33])] {
+        v["input_features"]["observation.environment_state"]["shape"] = shape.clone();
+        match parse_config(&v.to_string()) {
+            Err(ConvertError::Unsupported { setting, .. }) => assert_eq!(
+                setting,
+                "input_features.observation.environment_state.shape"
+            ),
+            other => panic!("ENV shape {shape}: {other:?}"),
+        }
+    }
+    // an environment state without a camera (the env-state-only fixture, which LeRobot runs)
+    let p = wrist_tests::policy_fixtures().join("env-state-only/pretrained_model/config.json");
+    let e = parse_config(&std::fs::read_to_string(p).unwrap()).unwrap_err();
+    assert!(
+        matches!(&e, ConvertError::Unsupported { setting, .. } if setting == "input_features"),
+        "{e}"
+    );
+    assert!(e.to_string().contains("camera"), "{e}");
     // missing field: never a default
     let mut v: serde_json::Value = serde_json::from_str(&config_text()).unwrap();
     v.as_object_mut().unwrap().remove("horizon");
