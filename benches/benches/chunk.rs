@@ -59,12 +59,12 @@ fn bench_blob(c: &mut Criterion, name: &str, dims: &[usize], blob: &AlignedBytes
     let mut chunk = vec![0.0f32; cfg.chunk_len()];
     let window = [
         Observation {
-            image: &f0,
+            images: &[&f0],
             state: &[100.0, 200.0],
             env_state: &[],
         },
         Observation {
-            image: &f1,
+            images: &[&f1],
             state: &[110.0, 210.0],
             env_state: &[],
         },

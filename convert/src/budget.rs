@@ -90,7 +90,7 @@ pub fn measure(blob: &AlignedBytes, reps: u32, threads: usize) -> Result<CostFil
     let state = vec![0.0f32; cfg.state_dim as usize];
     let env_state = vec![0.0f32; cfg.env_state_dim as usize];
     let obs = Observation {
-        image: &img,
+        images: &[&img],
         state: &state,
         env_state: &env_state,
     };

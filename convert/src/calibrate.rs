@@ -240,8 +240,20 @@ pub fn collect_with_progress(
     let chunk_len = cfg.chunk_len();
     let mut noise = vec![0.0f32; steps * chunk_len];
     NoiseRng::new(NOISE_SEED).fill_normal(&mut noise);
+    // a model with several cameras sees each calibration frame on every camera
+    let nc = cfg.n_cameras as usize;
+    let images = if nc > 1 {
+        let fl = h * w * 3;
+        images
+            .chunks_exact(fl)
+            .flat_map(|f| std::iter::repeat_n(f, nc).flatten().copied())
+            .collect()
+    } else {
+        images
+    };
     let io = RolloutInputs {
         images,
+        cameras: nc,
         image_hw: (h, w),
         states: frames.states.clone(),
         state_dim: frames.state_dim,

@@ -249,8 +249,20 @@ pub fn report(blob: &Blob<'_>) -> String {
     );
     let _ = writeln!(
         s,
-        "  normalisation: image {:?}\n                 state {:?}\n                 action {:?}",
-        h.norm.image, h.norm.state, h.norm.action
+        "  cameras (frame order): {}",
+        h.cameras
+            .iter()
+            .map(|k| k.as_str())
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    for (k, n) in h.cameras.iter().zip(&h.norm.images) {
+        let _ = writeln!(s, "  normalisation: {k} {n:?}");
+    }
+    let _ = writeln!(
+        s,
+        "                 state {:?}\n                 action {:?}",
+        h.norm.state, h.norm.action
     );
     let mut by_stage: BTreeMap<String, (usize, u64, u64)> = BTreeMap::new();
     let mut total = (0usize, 0u64, 0u64);

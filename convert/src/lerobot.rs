@@ -43,8 +43,10 @@ impl SchedulerConfig {
 /// Feature keys and normalisation modes found in config.json.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Features {
-    /// The camera key (e.g. `observation.image`).
-    pub image_key: String,
+    /// The camera keys (e.g. `observation.image`, or `observation.images.top`,
+    /// `observation.images.wrist`), in LeRobot's order: the order of `input_features` in
+    /// config.json, which is the order LeRobot stacks the frames in.
+    pub image_keys: Vec<String>,
     /// The state key (`observation.state`).
     pub state_key: String,
     /// The action key (`action`).
@@ -145,6 +147,10 @@ pub fn parse_config(text: &str) -> Result<ParsedConfig, ConvertError> {
     let mut images = Vec::new();
     let mut state = None;
     let mut env = None;
+    // serde_json's map is sorted by key; the camera order is the file's key order
+    let order = input_feature_order(text)?;
+    let mut inputs: Vec<(&String, &Value)> = inputs.iter().collect();
+    inputs.sort_by_key(|(k, _)| order.iter().position(|o| o == *k));
     for (k, f) in inputs {
         let t = get_str(f, "type").map_err(|_| {
             bad(
@@ -191,21 +197,42 @@ pub fn parse_config(text: &str) -> Result<ParsedConfig, ConvertError> {
             "an environment state without a camera is not supported yet (one camera is required)",
         ));
     }
-    if images.len() != 1 {
+    if images.is_empty() {
+        return Err(unsupported(
+            "input_features",
+            "no VISUAL feature",
+            "a camera input is required",
+        ));
+    }
+    if images.len() > wrist_runtime::config::MAX_CAMERAS {
         return Err(unsupported(
             "input_features",
             format!("{} VISUAL features", images.len()),
-            "exactly one camera is supported for now",
+            "at most 4 cameras are supported",
         ));
     }
-    let (image_key, ishape) = images.remove(0);
-    if ishape.len() != 3 || ishape[0] != IMAGE_CHANNELS {
-        return Err(unsupported(
-            &format!("input_features.{image_key}.shape"),
-            format!("{ishape:?}"),
-            "images must be [3, H, W]",
-        ));
+    let ishape = images[0].1.clone();
+    for (k, shape) in &images {
+        if shape.len() != 3 || shape[0] != IMAGE_CHANNELS {
+            return Err(unsupported(
+                &format!("input_features.{k}.shape"),
+                format!("{shape:?}"),
+                "images must be [3, H, W]",
+            ));
+        }
+        // LeRobot's validate_features refuses cameras of different shapes too
+        if *shape != ishape {
+            return Err(bad(
+                &format!("input_features.{k}.shape"),
+                format!(
+                    "{shape:?} differs from {}'s {ishape:?}: LeRobot needs one shape for every camera",
+                    images[0].0
+                ),
+            ));
+        }
     }
+    let n_cameras = images.len();
+    let image_keys: Vec<String> = images.into_iter().map(|(k, _)| k).collect();
     let (state_key, sshape) = state.ok_or_else(|| {
         unsupported(
             "input_features",
@@ -465,6 +492,7 @@ pub fn parse_config(text: &str) -> Result<ParsedConfig, ConvertError> {
         prediction,
         clip_sample,
         env_state_dim: u16_of("env_state_dim", env_dim)?,
+        n_cameras: n_cameras as u8,
     };
     model.validate().map_err(|(f, why)| bad(f, why))?;
     Ok(ParsedConfig {
@@ -477,7 +505,7 @@ pub fn parse_config(text: &str) -> Result<ParsedConfig, ConvertError> {
             num_inference_steps,
         },
         features: Features {
-            image_key,
+            image_keys,
             state_key,
             action_key,
             env_state_key: env.map(|(k, _)| k),
@@ -485,6 +513,40 @@ pub fn parse_config(text: &str) -> Result<ParsedConfig, ConvertError> {
         },
         warnings,
     })
+}
+
+/// The keys of config.json's `input_features` in the file's order (serde_json's `Value` map
+/// sorts them; LeRobot keeps the file's order, and stacks the cameras in it).
+fn input_feature_order(text: &str) -> Result<Vec<String>, ConvertError> {
+    use serde::de::{Deserializer, IgnoredAny, MapAccess, Visitor};
+    struct Keys(Vec<String>);
+    impl<'de> serde::Deserialize<'de> for Keys {
+        fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+            struct V;
+            impl<'de> Visitor<'de> for V {
+                type Value = Keys;
+                fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                    f.write_str("an object")
+                }
+                fn visit_map<A: MapAccess<'de>>(self, mut m: A) -> Result<Keys, A::Error> {
+                    let mut keys = Vec::new();
+                    while let Some(k) = m.next_key::<String>()? {
+                        m.next_value::<IgnoredAny>()?;
+                        keys.push(k);
+                    }
+                    Ok(Keys(keys))
+                }
+            }
+            d.deserialize_map(V)
+        }
+    }
+    #[derive(serde::Deserialize)]
+    struct Top {
+        input_features: Keys,
+    }
+    serde_json::from_str::<Top>(text)
+        .map(|t| t.input_features.0)
+        .map_err(|e| bad("input_features", format!("cannot read its key order: {e}")))
 }
 
 /// A safetensors file, read into memory.
@@ -608,8 +670,8 @@ pub enum StatsSource {
 /// Normalisation of the three features.
 #[derive(Clone, Debug)]
 pub struct Stats {
-    /// Image, state, action.
-    pub image: Norm,
+    /// Each camera's image statistics, in camera order.
+    pub images: Vec<Norm>,
     /// Robot state.
     pub state: Norm,
     /// Action.
@@ -770,14 +832,20 @@ pub fn read_stats(dir: &Path, cfg: &ParsedConfig, model: &Tensors) -> Result<Sta
         }
         let pre_t = Tensors::open(&dir.join(&state_file))?;
         let lookup = |t, key: &str| stats_lookup(t, key.to_string());
-        let image = make_norm(
-            &pmode("VISUAL"),
-            &f.image_key,
-            IMAGE_CHANNELS,
-            eps,
-            &lookup(&pre_t, &f.image_key),
-            &mut warnings,
-        )?;
+        let images = f
+            .image_keys
+            .iter()
+            .map(|k| {
+                make_norm(
+                    &pmode("VISUAL"),
+                    k,
+                    IMAGE_CHANNELS,
+                    eps,
+                    &lookup(&pre_t, k),
+                    &mut warnings,
+                )
+            })
+            .collect::<Result<Vec<_>, _>>()?;
         let state = make_norm(
             &pmode("STATE"),
             &f.state_key,
@@ -828,7 +896,7 @@ pub fn read_stats(dir: &Path, cfg: &ParsedConfig, model: &Tensors) -> Result<Sta
             ));
         };
         return Ok(Stats {
-            image,
+            images,
             state,
             action,
             env_state,
@@ -850,14 +918,20 @@ pub fn read_stats(dir: &Path, cfg: &ParsedConfig, model: &Tensors) -> Result<Sta
         ));
     }
     let eps = 1e-8;
-    let image = make_norm(
-        &mode_of("VISUAL"),
-        &f.image_key,
-        IMAGE_CHANNELS,
-        eps,
-        &buf("normalize_inputs", &f.image_key),
-        &mut warnings,
-    )?;
+    let images = f
+        .image_keys
+        .iter()
+        .map(|k| {
+            make_norm(
+                &mode_of("VISUAL"),
+                k,
+                IMAGE_CHANNELS,
+                eps,
+                &buf("normalize_inputs", k),
+                &mut warnings,
+            )
+        })
+        .collect::<Result<Vec<_>, _>>()?;
     let state = make_norm(
         &mode_of("STATE"),
         &f.state_key,
@@ -886,7 +960,7 @@ pub fn read_stats(dir: &Path, cfg: &ParsedConfig, model: &Tensors) -> Result<Sta
         &mut warnings,
     )?;
     Ok(Stats {
-        image,
+        images,
         state,
         action,
         env_state,

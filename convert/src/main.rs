@@ -459,7 +459,7 @@ fn demo(steps: usize, down_dims: &[usize], seed: u64) -> Result<()> {
         let t = Instant::now();
         let info = p.select_action(
             &Observation {
-                image: &frame,
+                images: &[&frame],
                 state: &state,
                 env_state: &[],
             },

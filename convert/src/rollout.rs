@@ -13,8 +13,10 @@ use wrist_runtime::{Observation, Policy};
 /// Inputs of a rollout.
 #[derive(Clone, Debug)]
 pub struct RolloutInputs {
-    /// Frames, S × H × W × 3 u8.
+    /// Frames, S × cameras × H × W × 3 u8 (each step's cameras in the model's order).
     pub images: Vec<u8>,
+    /// Cameras per step (`obs.image` is [S, H, W, 3] for one, [S, N, H, W, 3] for N).
+    pub cameras: usize,
     /// (H, W).
     pub image_hw: (usize, usize),
     /// States, S × state_dim.
@@ -80,11 +82,18 @@ pub fn read_inputs(path: &Path) -> Result<RolloutInputs> {
         }
         Ok((t.shape().to_vec(), t.data().to_vec()))
     };
-    let (ish, images) = get("obs.image", Dtype::U8, 4)?;
+    let rank = st.tensor("obs.image").map(|t| t.shape().len()).unwrap_or(4);
+    let (ish, images) = get("obs.image", Dtype::U8, if rank == 5 { 5 } else { 4 })?;
+    // one camera: [S, H, W, 3]; several: [S, N, H, W, 3]
+    let (cameras, ish) = if ish.len() == 5 {
+        (ish[1], vec![ish[0], ish[2], ish[3], ish[4]])
+    } else {
+        (1, ish)
+    };
     let (ssh, states) = get("obs.state", Dtype::F32, 2)?;
     let (nsh, noise) = get("noise", Dtype::F32, 3)?;
-    if ish[3] != 3 || ssh[0] != ish[0] {
-        bail!("obs.image must be [S, H, W, 3] and obs.state [S, state_dim] with the same S");
+    if ish[3] != 3 || ssh[0] != ish[0] || cameras == 0 {
+        bail!("obs.image must be [S, H, W, 3] (or [S, cameras, H, W, 3]) and obs.state [S, state_dim] with the same S");
     }
     let (env_states, env_state_dim) = if st.tensor("obs.env_state").is_ok() {
         let (esh, e) = get("obs.env_state", Dtype::F32, 2)?;
@@ -110,6 +119,7 @@ pub fn read_inputs(path: &Path) -> Result<RolloutInputs> {
     };
     Ok(RolloutInputs {
         images,
+        cameras,
         image_hw: (ish[1], ish[2]),
         states: f32s(&states),
         state_dim: ssh[1],
@@ -145,6 +155,14 @@ pub fn run_observed(
         bail!(
             "obs.image frames are {:?}, the policy expects {h}x{w}",
             io.image_hw
+        );
+    }
+    if io.cameras != cfg.n_cameras as usize {
+        bail!(
+            "obs.image holds {} camera(s) per step, the policy has {} ({})",
+            io.cameras,
+            cfg.n_cameras,
+            policy.camera_keys().collect::<Vec<_>>().join(", ")
         );
     }
     if io.state_dim != cfg.state_dim as usize {
@@ -184,8 +202,12 @@ pub fn run_observed(
         } else {
             None
         };
+        let nc = io.cameras;
+        let frames: Vec<&[u8]> = (0..nc)
+            .map(|c| &io.images[(s * nc + c) * frame..(s * nc + c + 1) * frame])
+            .collect();
         let obs = Observation {
-            image: &io.images[s * frame..(s + 1) * frame],
+            images: &frames,
             state: &io.states[s * io.state_dim..(s + 1) * io.state_dim],
             env_state: &io.env_states[s * io.env_state_dim..(s + 1) * io.env_state_dim],
         };
@@ -218,7 +240,7 @@ pub fn write_outputs(
         cfg.action_dim as usize,
         cfg.horizon as usize,
         cfg.n_obs_steps as usize,
-        cfg.feature_dim(),
+        cfg.image_feature_dim(),
         cfg.global_cond_dim(),
     );
     let k = o.chunks;

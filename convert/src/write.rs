@@ -73,6 +73,42 @@ pub fn tensor_list(cfg: &ModelConfig, n_steps: usize) -> Result<Vec<TensorSpec>,
     Ok(c.list)
 }
 
+/// The SpatialSoftmax of encoder `prefix`: the position grid LeRobot saved must be the one the
+/// image config implies, and a learnt temperature must be 1.
+fn check_pool(model: &Tensors, prefix: &str, m: &ModelConfig) -> Result<(), ConvertError> {
+    // The position grid LeRobot saved must be the one the image config implies.
+    let (fh, fw) = m.feature_map_hw();
+    let grid_key = format!("diffusion.{prefix}.pool.pos_grid");
+    if let Some(g) = model.get(&grid_key)? {
+        if g.shape != [fh * fw, 2] {
+            return Err(ConvertError::Shape {
+                key: grid_key,
+                expected: vec![fh * fw, 2],
+                found: g.shape,
+            });
+        }
+        for p in 0..fh * fw {
+            let want = [grid_coord(fw, p % fw), grid_coord(fh, p / fw)];
+            if (g.data[2 * p] - want[0]).abs() > 1e-6 || (g.data[2 * p + 1] - want[1]).abs() > 1e-6
+            {
+                return Err(ConvertError::BadField {
+                    field: grid_key,
+                    why: "values differ from linspace(-1, 1) grid".into(),
+                });
+            }
+        }
+    } else if let Some(t) = model.get(&format!("diffusion.{prefix}.pool.temperature"))? {
+        if t.data.iter().any(|&x| x != 1.0) {
+            return Err(ConvertError::Unsupported {
+                setting: format!("diffusion.{prefix}.pool.temperature"),
+                value: format!("{:?}", t.data),
+                why: "only temperature 1.0 is supported".into(),
+            });
+        }
+    }
+    Ok(())
+}
+
 /// Stored values of a tensor.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Stored {
@@ -420,37 +456,11 @@ pub fn convert_parts_with_progress(
     let mut warnings = config.warnings.clone();
     warnings.extend(stats.warnings.iter().cloned());
 
-    let prefix = encoder_prefix(m);
-    // The position grid LeRobot saved must be the one the image config implies.
-    let (fh, fw) = m.feature_map_hw();
-    let grid_key = format!("diffusion.{prefix}.pool.pos_grid");
-    if let Some(g) = model.get(&grid_key)? {
-        if g.shape != [fh * fw, 2] {
-            return Err(ConvertError::Shape {
-                key: grid_key,
-                expected: vec![fh * fw, 2],
-                found: g.shape,
-            });
-        }
-        for p in 0..fh * fw {
-            let want = [grid_coord(fw, p % fw), grid_coord(fh, p / fw)];
-            if (g.data[2 * p] - want[0]).abs() > 1e-6 || (g.data[2 * p + 1] - want[1]).abs() > 1e-6
-            {
-                return Err(ConvertError::BadField {
-                    field: grid_key,
-                    why: "values differ from linspace(-1, 1) grid".into(),
-                });
-            }
-        }
-    } else if let Some(t) = model.get(&format!("diffusion.{prefix}.pool.temperature"))? {
-        if t.data.iter().any(|&x| x != 1.0) {
-            return Err(ConvertError::Unsupported {
-                setting: format!("diffusion.{prefix}.pool.temperature"),
-                value: format!("{:?}", t.data),
-                why: "only temperature 1.0 is supported".into(),
-            });
-        }
+    for cam in 0..wrist_runtime::policy::encoder_count(m) {
+        let prefix = encoder_prefix(m, cam);
+        check_pool(model, &prefix, m)?;
     }
+    let prefix = encoder_prefix(m, 0);
     if !model.contains(&format!("diffusion.{prefix}.backbone.0.weight")) {
         let other = if m.encoder.separate_per_camera {
             "rgb_encoder.backbone.0.weight"
@@ -627,10 +637,31 @@ pub fn convert_parts_with_progress(
         ));
     }
 
+    let mut cameras = heapless::Vec::new();
+    for k in &config.features.image_keys {
+        let key =
+            heapless::String::try_from(k.as_str()).map_err(|_| ConvertError::Unsupported {
+                setting: "input_features".into(),
+                value: k.clone(),
+                why: format!(
+                    "camera keys longer than {} bytes do not fit in a blob",
+                    wrist_runtime::blob::CAMERA_KEY_LEN
+                ),
+            })?;
+        // at most MAX_CAMERAS keys: parse_config checked
+        let _ = cameras.push(key);
+    }
     let header = Header {
         model: m.clone(),
+        cameras,
         norm: NormStats {
-            image: stats.image.clone(),
+            images: heapless::Vec::from_slice(&stats.images).map_err(|_| {
+                ConvertError::Unsupported {
+                    setting: "input_features".into(),
+                    value: format!("{} cameras", stats.images.len()),
+                    why: "at most 4 cameras are supported".into(),
+                }
+            })?,
             state: stats.state.clone(),
             action: stats.action.clone(),
             env_state: stats.env_state.clone(),

@@ -325,7 +325,7 @@ pub fn run_on(
                     let (r, n) = count_allocations(|| {
                         p.select_action_timed(
                             &Observation {
-                                image: &obs[..],
+                                images: &[&obs[..]],
                                 state: &state,
                                 env_state: &[],
                             },

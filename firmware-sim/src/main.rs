@@ -489,7 +489,7 @@ fn auto_budget(p: &mut Policy<'_>, a: &RunArgs) -> Result<Schedule> {
     let agent = env.pixels_agent_pos(&mut frame, &mut obs);
     let state = [agent[0] as f32, agent[1] as f32];
     let o = wrist_runtime::Observation {
-        image: &obs,
+        images: &[&obs],
         state: &state,
         env_state: &[],
     };

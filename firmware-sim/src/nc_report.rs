@@ -191,7 +191,7 @@ pub fn episode_samples(
             let state = [agent[0] as f32, agent[1] as f32];
             p.select_action(
                 &Observation {
-                    image: &obs,
+                    images: &[&obs],
                     state: &state,
                     env_state: &[],
                 },

@@ -43,7 +43,7 @@ fuzz_target!(|data: &[u8]| {
             let mut act = vec![0.0f32; cfg.action_dim as usize];
             let r = p.select_action(
                 &Observation {
-                    image: &frame,
+                    images: &[&frame],
                     state: &state,
                     env_state: &[],
                 },

@@ -92,7 +92,7 @@ fuzz_target!(|data: &[u8]| {
                 .collect();
             let noise: Vec<f32> = (0..n).map(|k| ((k as f32) * 0.37 + arg as f32).sin()).collect();
             let obs = Observation {
-                image: frame,
+                images: &[frame],
                 state: &state,
                 env_state: &[],
             };

@@ -86,7 +86,7 @@ fn run(blob: &[u8], arena: &mut [u8], verbose: bool) -> Result<Vec<f32>, Box<dyn
             *s = 100.0 + 20.0 * tick as f32 + k as f32;
         }
         let obs = Observation {
-            image: &frame,
+            images: &[&frame],
             state: &state,
             env_state: &[],
         };
@@ -95,7 +95,7 @@ fn run(blob: &[u8], arena: &mut [u8], verbose: bool) -> Result<Vec<f32>, Box<dyn
             // A frame of the wrong size is refused with a typed error and changes nothing.
             let queued = policy.queued_actions();
             let bad = Observation {
-                image: &frame[..frame.len() - 3],
+                images: &[&frame[..frame.len() - 3]],
                 state: &state,
                 env_state: &[],
             };

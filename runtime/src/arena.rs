@@ -2,11 +2,11 @@
 //! model config; the converter runs the same function and stores the total in the header.
 //!
 //! ```text
-//! [ frames: n_obs × H×W×3 u8 ][pad to 16]
+//! [ frames: n_obs × n_cameras × H×W×3 u8 ][pad to 16]
 //! [ f32 region:
 //!     states    n_obs × (state_dim + env_state_dim)  normalised state queue (each slot: state,
 //!               then environment state)
-//!     features  n_obs × feature_dim    encoder output cache, one per queue slot
+//!     features  n_obs × n_cameras·2K  encoder output cache, one per queue slot (cameras in order)
 //!     cond      global_cond_dim        global conditioning of the last chunk
 //!     chunk     horizon × action_dim   normalised sample being denoised / last chunk
 //!     model_out horizon × action_dim   UNet output of the current step
@@ -578,9 +578,10 @@ pub fn model_graph_for(cfg: &ModelConfig, pauses: Pauses) -> ModelGraph {
 /// Offsets (in f32 elements from the start of the f32 region) and sizes of everything.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Plan {
-    /// Bytes of the u8 frame queue (before the f32 region, padded to 16).
+    /// Bytes of the u8 frame queue, n_obs × n_cameras frames (before the f32 region, padded to
+    /// 16).
     pub frame_bytes: usize,
-    /// Bytes of one frame.
+    /// Bytes of one camera's frame.
     pub frame_len: usize,
     /// State queue.
     pub states: usize,
@@ -672,7 +673,8 @@ pub fn plan(cfg: &ModelConfig) -> Plan {
 pub fn plan_for(cfg: &ModelConfig, pauses: Pauses) -> Plan {
     let n_obs = cfg.n_obs_steps as usize;
     let frame_len = cfg.image.frame_bytes();
-    let frame_bytes = round_up(n_obs * frame_len, 16);
+    let n_cams = cfg.n_cameras as usize;
+    let frame_bytes = round_up(n_obs * n_cams * frame_len, 16);
     let chunk_len = cfg.chunk_len();
     let mut off = 0usize;
     let mut persistent = 0usize;
@@ -683,7 +685,7 @@ pub fn plan_for(cfg: &ModelConfig, pauses: Pauses) -> Plan {
         o
     };
     let states = take(n_obs * cfg.low_dim());
-    let features = take(n_obs * cfg.feature_dim());
+    let features = take(n_obs * cfg.image_feature_dim());
     let cond = take(cfg.global_cond_dim());
     let chunk = take(chunk_len);
     let model_out = take(chunk_len);
@@ -725,7 +727,7 @@ pub fn plan_for(cfg: &ModelConfig, pauses: Pauses) -> Plan {
         unet: mg.unet,
         spans,
         total_bytes: frame_bytes + 4 * f32_len,
-        lower_bound_bytes: n_obs * frame_len + 4 * (persistent + lb),
+        lower_bound_bytes: n_obs * n_cams * frame_len + 4 * (persistent + lb),
         lower_bound_op,
         peak_op: planner::peak_op(&mg.graph, &placed),
         pauses,
@@ -777,6 +779,7 @@ pub(crate) mod tests {
             prediction: PredictionType::Epsilon,
             clip_sample: Some(1.0),
             env_state_dim: 0,
+            n_cameras: 1,
         }
     }
 

@@ -20,7 +20,7 @@
 //! loaded at an address aligned to [`BLOB_ALIGN`] bytes (e.g. [`AlignedBlob`] for `include_bytes!`).
 #![forbid(unsafe_code)]
 
-use crate::config::{ModelConfig, Norm, MAX_DDIM_STEPS};
+use crate::config::{ModelConfig, Norm, MAX_CAMERAS, MAX_DDIM_STEPS};
 use crate::crc::crc32;
 use crate::error::{Error, Shape};
 use crate::signature::{self, PublicKey, SignatureSection};
@@ -122,11 +122,11 @@ pub struct DdimSchedule {
     pub steps: Vec<DdimStep, MAX_DDIM_STEPS>,
 }
 
-/// Normalisation statistics for the three features.
+/// Normalisation statistics of the inputs and the action.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct NormStats {
-    /// Image, per channel (3 values) or identity.
-    pub image: Norm,
+    /// Each camera's image statistics, in camera order: per channel (3 values) or identity.
+    pub images: Vec<Norm, MAX_CAMERAS>,
     /// Robot state.
     pub state: Norm,
     /// Action (applied inversely to the model's output).
@@ -135,6 +135,9 @@ pub struct NormStats {
     pub env_state: Norm,
 }
 
+/// Longest camera key a blob can name.
+pub const CAMERA_KEY_LEN: usize = 64;
+
 /// The postcard header.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Header {
@@ -142,6 +145,9 @@ pub struct Header {
     pub model: ModelConfig,
     /// Normalisation statistics.
     pub norm: NormStats,
+    /// The cameras' feature keys (`observation.images.<name>`), in the model's camera order:
+    /// observations carry their frames in this order.
+    pub cameras: Vec<heapless::String<CAMERA_KEY_LEN>, MAX_CAMERAS>,
     /// DDIM schedule.
     pub schedule: DdimSchedule,
     /// Arena bytes `Policy::new` needs (the memory plan of [`crate::arena`]).
@@ -549,7 +555,20 @@ pub fn validate_header(h: &Header) -> Result<(), Error> {
         .validate()
         .map_err(|(field, reason)| bad(field, reason))?;
     let m = &h.model;
-    check_norm(&h.norm.image, "norm.image", crate::config::IMAGE_CHANNELS)?;
+    if h.cameras.len() != m.n_cameras as usize {
+        return Err(bad("cameras", "one key per camera"));
+    }
+    for (i, k) in h.cameras.iter().enumerate() {
+        if k.is_empty() || h.cameras[..i].contains(k) {
+            return Err(bad("cameras", "keys must be non-empty and distinct"));
+        }
+    }
+    if h.norm.images.len() != m.n_cameras as usize {
+        return Err(bad("norm.images", "one image statistics entry per camera"));
+    }
+    for n in &h.norm.images {
+        check_norm(n, "norm.images", crate::config::IMAGE_CHANNELS)?;
+    }
     check_norm(&h.norm.state, "norm.state", m.state_dim as usize)?;
     check_norm(&h.norm.action, "norm.action", m.action_dim as usize)?;
     check_norm(

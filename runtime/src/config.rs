@@ -21,6 +21,8 @@ pub const MAX_IMAGE_SIDE: usize = 1024;
 pub const MAX_UNET_CHANNELS: usize = 8192;
 /// Largest horizon.
 pub const MAX_HORIZON: usize = 1024;
+/// Most cameras (`observation.images.<name>` inputs).
+pub const MAX_CAMERAS: usize = 4;
 /// Largest SpatialSoftmax keypoint count.
 pub const MAX_KEYPOINTS: usize = 512;
 
@@ -205,7 +207,7 @@ pub struct ModelConfig {
     pub state_dim: u16,
     /// Action dimension.
     pub action_dim: u16,
-    /// Camera frame.
+    /// Camera frame (every camera's: LeRobot requires one shape for all).
     pub image: ImageConfig,
     /// Vision encoder.
     pub encoder: EncoderConfig,
@@ -218,6 +220,11 @@ pub struct ModelConfig {
     /// Environment state dimension (`observation.environment_state`, an ENV feature), 0 when
     /// the checkpoint has none. Added last (blob format 5).
     pub env_state_dim: u16,
+    /// Cameras, 1..=[`MAX_CAMERAS`], in LeRobot's order (the config's `input_features` order);
+    /// each observation carries one frame per camera in this order. With
+    /// `encoder.separate_per_camera` each has its own encoder weights, otherwise one encoder
+    /// runs on every camera's frame.
+    pub n_cameras: u8,
 }
 
 /// GroupNorm groups the trunk uses for `c` channels (BatchNorm(C) → GroupNorm(C/16, C)).
@@ -251,10 +258,14 @@ impl ModelConfig {
     pub fn feature_dim(&self) -> usize {
         2 * self.encoder.num_keypoints as usize
     }
-    /// Size of one obs step's conditioning: state + features + environment state (LeRobot's
-    /// order within a step).
+    /// Image features of one observation step: every camera's, in camera order.
+    pub fn image_feature_dim(&self) -> usize {
+        self.n_cameras as usize * self.feature_dim()
+    }
+    /// Size of one obs step's conditioning: state + image features (camera by camera) +
+    /// environment state (LeRobot's order within a step).
     pub fn obs_cond_dim(&self) -> usize {
-        self.state_dim as usize + self.feature_dim() + self.env_state_dim as usize
+        self.state_dim as usize + self.image_feature_dim() + self.env_state_dim as usize
     }
     /// Normalised low-dimensional values kept per observation slot: state, then environment
     /// state.
@@ -299,6 +310,9 @@ impl ModelConfig {
         }
         if self.action_dim == 0 || self.action_dim as usize > MAX_VEC_DIM {
             return Err(("action_dim", "must be in 1..=32"));
+        }
+        if self.n_cameras == 0 || self.n_cameras as usize > MAX_CAMERAS {
+            return Err(("n_cameras", "must be in 1..=4"));
         }
         if self.env_state_dim as usize > MAX_VEC_DIM {
             return Err(("env_state_dim", "must be in 0..=32"));

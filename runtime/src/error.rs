@@ -99,6 +99,8 @@ pub enum Error {
         /// Elements given.
         got: u32,
     },
+    /// A camera key the model does not have ([`crate::Policy::camera_index`]).
+    UnknownCamera,
     /// An input holds NaN or ±inf.
     NonFiniteInput {
         /// Which input.
@@ -186,6 +188,10 @@ impl fmt::Display for Error {
             Error::NonFiniteInput { what, index } => {
                 write!(f, "{what}: element {index} is NaN or infinite")
             }
+            Error::UnknownCamera => write!(
+                f,
+                "no camera of the model has this key (Policy::camera_keys lists them)"
+            ),
             Error::NoChunkInProgress => write!(
                 f,
                 "no chunk in progress: call begin_chunk first (a synchronous select_action chunk replaces one in progress)"
@@ -270,6 +276,7 @@ impl defmt::Format for Error {
                 defmt::write!(f, "NonFiniteInput({=str}, {=u32})", what, index)
             }
             Error::NoChunkInProgress => defmt::write!(f, "NoChunkInProgress"),
+            Error::UnknownCamera => defmt::write!(f, "UnknownCamera"),
             Error::Unsigned => defmt::write!(f, "Unsigned"),
             Error::UntrustedSigner { key_id } => {
                 defmt::write!(f, "UntrustedSigner({=u64:x})", key_id)

@@ -1,10 +1,11 @@
 //! `Policy`: LeRobot's `select_action` on the no_std runtime, in a caller-provided arena.
 //!
 //! Per call: validate the inputs (nothing changes on error) → normalise the state (and the
-//! environment state) → push frame and states into the observation queue (filled with copies
-//! after `reset`) → if the action queue is empty: encode the frames of the queue not yet
-//! encoded, build global_cond `[state₀, feat₀, env₀, state₁, feat₁, env₁, …]` (oldest first;
-//! `env` only when the model has an environment state), run the fixed DDIM loop from the given or
+//! environment state) → push the frames (one per camera) and states into the observation queue
+//! (filled with copies after `reset`) → if the action queue is empty: encode the frames of the
+//! queue not yet encoded, build global_cond `[state₀, feat₀, env₀, state₁, feat₁, env₁, …]`
+//! (oldest first; `feat` is every camera's features in camera order, `env` only when the model
+//! has an environment state), run the fixed DDIM loop from the given or
 //! generated noise, queue actions `n_obs_steps−1 .. n_obs_steps−1+n_action_steps` of the chunk →
 //! pop the front action and unnormalise it.
 //!
@@ -17,7 +18,7 @@
 
 use crate::arena::{plan, plan_for, Pauses, Plan};
 use crate::blob::{Blob, Header, NormStats};
-use crate::config::{ModelConfig, MAX_DDIM_STEPS, MAX_OBS_STEPS};
+use crate::config::{ModelConfig, MAX_CAMERAS, MAX_DDIM_STEPS, MAX_OBS_STEPS};
 use crate::ddim;
 use crate::encoder::Encoder;
 use crate::error::Error;
@@ -27,15 +28,17 @@ use crate::queue::{ActionQueue, ObsQueue};
 use crate::rng::NoiseRng;
 use crate::schedule::{advance, Cursor, OpCosts, Work};
 pub use crate::schedule::{Aggregate, ChunkAhead, Schedule};
+use crate::tname;
 use crate::unet::Unet;
-use crate::weights::{f32_view_mut, BlobSource, TensorSource};
+use crate::weights::{f32_view_mut, BlobSource, Name, TensorSource};
 
-/// One observation: a u8 HWC RGB frame of the configured size, the raw robot state and the
-/// raw environment state.
+/// One observation: one u8 HWC RGB frame of the configured size per camera, the raw robot
+/// state and the raw environment state.
 #[derive(Clone, Copy, Debug)]
 pub struct Observation<'b> {
-    /// H·W·3 bytes, row-major HWC, as gym-pusht's `pixels`.
-    pub image: &'b [u8],
+    /// One frame per camera, in the model's camera order (`wrist inspect` lists it): H·W·3
+    /// bytes each, row-major HWC, as gym-pusht's `pixels`.
+    pub images: &'b [&'b [u8]],
     /// `state_dim` raw (unnormalised) values.
     pub state: &'b [f32],
     /// `env_state_dim` raw values (LeRobot's `observation.environment_state`, e.g. gym-pusht's
@@ -49,9 +52,9 @@ pub struct Observation<'b> {
 pub struct StepInfo {
     /// Whether a new chunk was finished in this call (and its actions queued).
     pub chunk_computed: bool,
-    /// Frames run through the encoder in this call.
+    /// Camera frames run through the encoder in this call.
     pub frames_encoded: u32,
-    /// Microseconds of each encoder run of this call.
+    /// Microseconds of each observation's encoder runs (all its cameras) in this call.
     pub encode_us: heapless::Vec<u32, MAX_OBS_STEPS>,
     /// Microseconds of each denoising step (UNet call + DDIM update) of this call.
     pub step_us: heapless::Vec<u32, MAX_DDIM_STEPS>,
@@ -85,30 +88,73 @@ impl ChunkProgress {
     }
 }
 
-/// The encoder prefix for the checkpoint's key layout.
-pub fn encoder_prefix(cfg: &ModelConfig) -> &'static str {
+/// The key prefix of camera `cam`'s encoder: `rgb_encoder.<cam>` with one encoder per camera,
+/// `rgb_encoder` for the shared one.
+pub fn encoder_prefix(cfg: &ModelConfig, cam: usize) -> Name {
     if cfg.encoder.separate_per_camera {
-        "rgb_encoder.0"
+        tname!("rgb_encoder.{cam}")
     } else {
-        "rgb_encoder"
+        tname!("rgb_encoder")
     }
 }
 
-/// Binds every tensor of the model, in the blob's canonical order (encoder, then UNet).
+/// The bound encoders: one per camera with separate encoders, else the one shared.
+pub type Encoders<'a> = heapless::Vec<Encoder<'a>, MAX_CAMERAS>;
+
+/// Encoders the config has: `n_cameras` with separate encoders, else 1.
+pub fn encoder_count(cfg: &ModelConfig) -> usize {
+    if cfg.encoder.separate_per_camera {
+        cfg.n_cameras as usize
+    } else {
+        1
+    }
+}
+
+/// Binds every tensor of the model, in the blob's canonical order (the encoders in camera
+/// order, then the UNet).
 pub fn bind_model<'a, S: TensorSource<'a>>(
     src: &mut S,
     cfg: &ModelConfig,
     n_steps: usize,
-) -> Result<(Encoder<'a>, Unet<'a>), Error> {
-    let enc = Encoder::bind(src, cfg, encoder_prefix(cfg))?;
+) -> Result<(Encoders<'a>, Unet<'a>), Error> {
+    let mut encs = Encoders::new();
+    for cam in 0..encoder_count(cfg) {
+        let e = Encoder::bind(src, cfg, &encoder_prefix(cfg, cam))?;
+        encs.push(e).map_err(|_| Error::InvalidField {
+            field: "n_cameras",
+            reason: "must be in 1..=4",
+        })?;
+    }
     let unet = Unet::bind(src, cfg, n_steps)?;
-    Ok((enc, unet))
+    Ok((encs, unet))
+}
+
+/// Runs camera `cam`'s encoder (the shared one without separate encoders) on `frame` into
+/// `out` (2K features). `encs` and `norm.images` are the validated header's, so `cam` is in
+/// range for both.
+#[allow(clippy::too_many_arguments)]
+fn encode_camera(
+    encs: &[Encoder<'_>],
+    cfg: &ModelConfig,
+    norm: &NormStats,
+    plan: &Plan,
+    cam: usize,
+    frame: &[u8],
+    work: &mut [f32],
+    out: &mut [f32],
+) {
+    let e = if cfg.encoder.separate_per_camera {
+        &encs[cam]
+    } else {
+        &encs[0]
+    };
+    e.forward(cfg, &norm.images[cam], plan, frame, work, out);
 }
 
 /// A loaded policy: weights borrowed from the blob, every activation in the arena.
 pub struct Policy<'a> {
     header: Header,
-    encoder: Encoder<'a>,
+    encoders: Encoders<'a>,
     unet: Unet<'a>,
     plan: Plan,
     frames: &'a mut [u8],
@@ -179,9 +225,12 @@ fn check_len(what: &'static str, expected: usize, got: usize) -> Result<(), Erro
     Ok(())
 }
 
-/// Checks an observation's frame, state and environment state against the config.
+/// Checks an observation's frames, state and environment state against the config.
 fn check_obs(cfg: &ModelConfig, frame_len: usize, o: &Observation<'_>) -> Result<(), Error> {
-    check_len("image", frame_len, o.image.len())?;
+    check_len("camera frames", cfg.n_cameras as usize, o.images.len())?;
+    for im in o.images {
+        check_len("image", frame_len, im.len())?;
+    }
     check_len("state", cfg.state_dim as usize, o.state.len())?;
     check_finite("state", o.state)?;
     check_len(
@@ -205,7 +254,7 @@ fn cond_parts<'c>(
     c: &'c mut [f32],
 ) -> (&'c mut [f32], &'c mut [f32], &'c mut [f32]) {
     let (state, rest) = c.split_at_mut(cfg.state_dim as usize);
-    let (features, env) = rest.split_at_mut(cfg.feature_dim());
+    let (features, env) = rest.split_at_mut(cfg.image_feature_dim());
     (state, features, env)
 }
 
@@ -231,7 +280,7 @@ impl<'a> Policy<'a> {
             });
         }
         let mut src = BlobSource::new(&parsed);
-        let (encoder, unet) = bind_model(&mut src, cfg, parsed.header.schedule.steps.len())?;
+        let (encoders, unet) = bind_model(&mut src, cfg, parsed.header.schedule.steps.len())?;
         src.finish()?;
         // The policy keeps the whole arena: a schedule that pauses inside UNet steps may need
         // more of it than the header's plan ([`Policy::set_schedule`]).
@@ -245,7 +294,7 @@ impl<'a> Policy<'a> {
         let actions = ActionQueue::new(cfg.n_action_steps as usize);
         Ok(Policy {
             header: parsed.header,
-            encoder,
+            encoders,
             unet,
             plan: p,
             frames,
@@ -278,6 +327,21 @@ impl<'a> Policy<'a> {
     /// plan of the config and is at most [`crate::blob::MAX_ARENA_BYTES`]).
     pub fn arena_bytes(blob: &[u8]) -> Result<usize, Error> {
         Ok(Blob::parse(blob)?.header.arena_bytes as usize)
+    }
+
+    /// The cameras' feature keys, in the order [`Observation::images`] takes their frames.
+    pub fn camera_keys(&self) -> impl Iterator<Item = &str> {
+        self.header.cameras.iter().map(|k| k.as_str())
+    }
+
+    /// The position of camera `key` (e.g. `observation.images.wrist`) in the frame order of
+    /// [`Observation::images`]; `UnknownCamera` for a key the model does not have.
+    pub fn camera_index(&self, key: &str) -> Result<usize, Error> {
+        self.header
+            .cameras
+            .iter()
+            .position(|k| k.as_str() == key)
+            .ok_or(Error::UnknownCamera)
     }
 
     /// The blob header.
@@ -449,10 +513,13 @@ impl<'a> Policy<'a> {
         let push = self.obs.push(id);
         let r = regions(self.mem, &self.plan);
         let cap = self.obs.capacity();
+        let (fl, nc) = (self.plan.frame_len, cfg.n_cameras as usize);
         for j in 0..push.count {
             let p = (push.first + j) % cap;
-            let fl = self.plan.frame_len;
-            self.frames[p * fl..(p + 1) * fl].copy_from_slice(obs.image);
+            for (c, im) in obs.images.iter().enumerate() {
+                let at = (p * nc + c) * fl;
+                self.frames[at..at + fl].copy_from_slice(im);
+            }
             let (state, env) =
                 r.states[p * low..(p + 1) * low].split_at_mut(cfg.state_dim as usize);
             normalize_low_dim(&self.header.norm, obs, state, env);
@@ -592,7 +659,8 @@ impl<'a> Policy<'a> {
     /// Encodes the frame at window position `i` (0 = oldest) unless its features are cached.
     fn encode_slot<C: Clock>(&mut self, i: usize, clock: &C, info: &mut StepInfo) {
         let cfg = &self.header.model;
-        let f = cfg.feature_dim();
+        let (f, nc) = (cfg.feature_dim(), cfg.n_cameras as usize);
+        let big_f = cfg.image_feature_dim();
         let fl = self.plan.frame_len;
         let n_obs = self.obs.capacity();
         let p = self.obs.slot(i);
@@ -609,18 +677,26 @@ impl<'a> Policy<'a> {
                 && self.obs.is_encoded(q)
         });
         match twin {
-            Some(q) => r.features.copy_within(q * f..(q + 1) * f, p * f),
+            Some(q) => r
+                .features
+                .copy_within(q * big_f..(q + 1) * big_f, p * big_f),
             None => {
                 let t0 = clock.now_us();
-                self.encoder.forward(
-                    cfg,
-                    &self.header.norm.image,
-                    &self.plan,
-                    &self.frames[p * fl..(p + 1) * fl],
-                    r.work,
-                    &mut r.features[p * f..(p + 1) * f],
-                );
-                info.frames_encoded += 1;
+                for c in 0..nc {
+                    let at = (p * nc + c) * fl;
+                    let o = p * big_f + c * f;
+                    encode_camera(
+                        &self.encoders,
+                        cfg,
+                        &self.header.norm,
+                        &self.plan,
+                        c,
+                        &self.frames[at..at + fl],
+                        r.work,
+                        &mut r.features[o..o + f],
+                    );
+                }
+                info.frames_encoded += nc as u32;
                 // capacity n_obs_steps ≤ MAX_OBS_STEPS
                 let _ = info.encode_us.push(elapsed(clock, t0));
             }
@@ -631,7 +707,11 @@ impl<'a> Policy<'a> {
     /// global_cond from the queue: per step (oldest first) state, features, environment state.
     fn fill_cond_from_queue(&mut self) {
         let cfg = &self.header.model;
-        let (s, f, low) = (cfg.state_dim as usize, cfg.feature_dim(), cfg.low_dim());
+        let (s, f, low) = (
+            cfg.state_dim as usize,
+            cfg.image_feature_dim(),
+            cfg.low_dim(),
+        );
         let step = cfg.obs_cond_dim();
         let r = regions(self.mem, &self.plan);
         for i in 0..self.obs.capacity() {
@@ -762,14 +842,19 @@ impl<'a> Policy<'a> {
         for (i, o) in window.iter().enumerate() {
             let (cs, cf, ce) = cond_parts(cfg, &mut r.cond[i * step..(i + 1) * step]);
             normalize_low_dim(&self.header.norm, o, cs, ce);
-            self.encoder.forward(
-                cfg,
-                &self.header.norm.image,
-                &self.plan,
-                o.image,
-                r.work,
-                cf,
-            );
+            let f = cfg.feature_dim();
+            for (c, im) in o.images.iter().enumerate() {
+                encode_camera(
+                    &self.encoders,
+                    cfg,
+                    &self.header.norm,
+                    &self.plan,
+                    c,
+                    im,
+                    r.work,
+                    &mut cf[c * f..(c + 1) * f],
+                );
+            }
         }
         r.noise[..noise.len()].copy_from_slice(noise);
         self.start_job();
@@ -844,10 +929,11 @@ impl<'a> Policy<'a> {
     pub fn last_chunk(&self) -> &[f32] {
         &self.mem[self.plan.chunk..self.plan.chunk + self.header.model.chunk_len()]
     }
-    /// Encoder features of observation step `s` (0 = oldest) of the last chunk.
+    /// Encoder features of observation step `s` (0 = oldest) of the last chunk: every
+    /// camera's, in camera order.
     pub fn last_features(&self, s: usize) -> &[f32] {
         let cfg = &self.header.model;
-        let (sd, f) = (cfg.state_dim as usize, cfg.feature_dim());
+        let (sd, f) = (cfg.state_dim as usize, cfg.image_feature_dim());
         let base = self.plan.cond + s * cfg.obs_cond_dim() + sd;
         &self.mem[base..base + f]
     }
@@ -903,7 +989,8 @@ impl<'a> Policy<'a> {
         }
         self.reset();
         let cfg = self.header.model.clone();
-        let (n, f) = (cfg.chunk_len(), cfg.feature_dim());
+        let (n, f) = (cfg.chunk_len(), cfg.image_feature_dim());
+        let f1 = cfg.feature_dim();
         let step = cfg.obs_cond_dim();
         let total = self.header.schedule.steps.len();
         let n_ops = self.plan.unet_ops;
@@ -916,14 +1003,18 @@ impl<'a> Policy<'a> {
         for rep in 0..=reps {
             let r = regions(self.mem, &self.plan);
             let t0 = clock.now_us();
-            self.encoder.forward(
-                &cfg,
-                &self.header.norm.image,
-                &self.plan,
-                obs.image,
-                r.work,
-                &mut r.features[..f],
-            );
+            for (c, im) in obs.images.iter().enumerate() {
+                encode_camera(
+                    &self.encoders,
+                    &cfg,
+                    &self.header.norm,
+                    &self.plan,
+                    c,
+                    im,
+                    r.work,
+                    &mut r.features[c * f1..(c + 1) * f1],
+                );
+            }
             if rep > 0 {
                 costs.encoder.add(elapsed(clock, t0), rep == 1);
             }
@@ -969,15 +1060,41 @@ impl<'a> Policy<'a> {
         Ok(())
     }
 
-    /// Encodes one frame (u8 HWC) into `out` (feature_dim values), outside the queues; for
-    /// diagnostics such as NC metrics on encoder features.
+    /// Encodes one frame (u8 HWC) of the first camera into `out` (feature_dim values), outside
+    /// the queues; for diagnostics such as NC metrics on encoder features.
     pub fn encode_frame(&mut self, image: &[u8], out: &mut [f32]) -> Result<(), Error> {
+        self.encode_camera_frame(0, image, out)
+    }
+
+    /// [`encode_frame`](Policy::encode_frame) for camera `camera` (its encoder and image
+    /// statistics); `InputSize` for a camera the model does not have.
+    pub fn encode_camera_frame(
+        &mut self,
+        camera: usize,
+        image: &[u8],
+        out: &mut [f32],
+    ) -> Result<(), Error> {
         let cfg = &self.header.model;
+        if camera >= cfg.n_cameras as usize {
+            return Err(Error::InputSize {
+                what: "camera index (must be below the camera count)",
+                expected: cfg.n_cameras as u32,
+                got: camera.min(u32::MAX as usize) as u32,
+            });
+        }
         check_len("image", self.plan.frame_len, image.len())?;
         check_len("feature output", cfg.feature_dim(), out.len())?;
         let r = regions(self.mem, &self.plan);
-        self.encoder
-            .forward(cfg, &self.header.norm.image, &self.plan, image, r.work, out);
+        encode_camera(
+            &self.encoders,
+            cfg,
+            &self.header.norm,
+            &self.plan,
+            camera,
+            image,
+            r.work,
+            out,
+        );
         Ok(())
     }
 }

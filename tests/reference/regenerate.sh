@@ -24,7 +24,7 @@ work=${WORK:-/tmp/golden-work}
 mkdir -p "$work"
 work=$(cd "$work" && pwd)   # absolute, so meta.json records it as <path>
 
-ORDER=(pusht-small pusht-variant pusht-batchnorm obs3-h32-k3 nonsquare-crop no-crop two-level noclip-ddim5 linear-vpred scaled-linear-sample resize-crop camera-480x640 env-state env-state-only pusht-full)
+ORDER=(pusht-small pusht-variant pusht-batchnorm obs3-h32-k3 nonsquare-crop no-crop two-level noclip-ddim5 linear-vpred scaled-linear-sample resize-crop camera-480x640 env-state env-state-only two-cameras two-cameras-separate pusht-full)
 
 # the arguments of `make_policy_golden.py generate` for case $1, output folder $2 (sets array G)
 case_args() {
@@ -71,6 +71,14 @@ case_args() {
     camera-480x640) G=(--case camera-480x640 --out "$o" --seed 21 --steps 2 --ddim-steps 10
       --overrides '{"down_dims":[64,128,256],"image_shape":[3,480,640],"resize_shape":[240,320],"crop_ratio":0.9}'
       --description 'Push-T config with down_dims (64,128,256) at a camera resolution: image 3x480x640 resized to 240x320, crop_ratio 0.9 (crop 216x288, feature map 7x9); 2 steps, 1 chunk (frames are 0.9 MB each); DDPM in config.json, sampled with DDIM 10 steps.'
+      --pusht-python "$p") ;;
+    two-cameras) G=(--case two-cameras --out "$o" --seed 23 --steps 16 --ddim-steps 10 --cameras scene,gripper
+      --overrides '{"down_dims":[64,128,256]}'
+      --description 'Push-T config with down_dims (64,128,256) and two cameras, observation.images.scene (the frame) and observation.images.gripper (a pusher-centred view), in that order (not alphabetical), one shared encoder; DDPM in config.json, sampled with DDIM 10 steps.'
+      --pusht-python "$p") ;;
+    two-cameras-separate) G=(--case two-cameras-separate --out "$o" --seed 24 --steps 16 --ddim-steps 10 --cameras scene,gripper
+      --overrides '{"down_dims":[64,128,256],"use_separate_rgb_encoder_per_camera":true,"use_group_norm":false}'
+      --description 'Push-T config with down_dims (64,128,256), two cameras (scene, gripper: a pusher-centred view), one encoder per camera (rgb_encoder.0 / rgb_encoder.1), BatchNorm backbones; DDPM in config.json, sampled with DDIM 10 steps.'
       --pusht-python "$p") ;;
     pusht-full) G=(--case pusht-full --out "$o" --seed 16 --steps 9 --ddim-steps 10 --overrides '{}'
       --description 'The full Push-T checkpoint configuration (PUSHT_BASE: down_dims 512,1024,2048; model.safetensors ~1.05 GB, ships as a skeleton); DDPM in config.json, sampled with DDIM 10 steps; 9 steps, 2 chunks.'

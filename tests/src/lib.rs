@@ -289,7 +289,7 @@ pub fn firmware_actions(blob: &[u8]) -> Vec<String> {
             .collect();
         p.select_action(
             &Observation {
-                image: &frame,
+                images: &[&frame],
                 state: &state,
                 env_state: &[],
             },

@@ -58,6 +58,14 @@ fn resize_crop() {
 fn camera_480x640() {
     golden("camera-480x640");
 }
+#[test]
+fn two_cameras() {
+    golden("two-cameras");
+}
+#[test]
+fn two_cameras_separate() {
+    golden("two-cameras-separate");
+}
 
 /// Camera + `observation.environment_state` (the 16 gym-pusht block keypoints, MIN_MAX):
 /// global_cond per step is [state, features, environment state], as LeRobot builds it.
@@ -127,9 +135,10 @@ fn resumable_chunk_equals_uninterrupted_chunk() {
         let (fl, sd, n) = (cfg.image.frame_bytes(), inputs.state_dim, cfg.chunk_len());
         let n_obs = cfg.n_obs_steps as usize;
         // the first chunk's window: after a reset, n_obs copies of observation 0
+        let first = [&inputs.images[..fl]];
         let window: Vec<Observation<'_>> = (0..n_obs)
             .map(|_| Observation {
-                image: &inputs.images[..fl],
+                images: &first,
                 state: &inputs.states[..sd],
                 env_state: &[],
             })

@@ -130,9 +130,9 @@ fn planned_buffers_give_the_unshared_results() {
             // garbage in the work region: nothing may read a buffer before writing it
             let mut work = vec![f32::NAN; pl.work_len];
             let mut feat = vec![0.0f32; f];
-            enc.forward(
+            enc[0].forward(
                 &cfg,
-                &blob.header.norm.image,
+                &blob.header.norm.images[0],
                 pl,
                 &frame,
                 &mut work,

@@ -45,7 +45,7 @@ fn drive(p: &mut Policy<'_>, frames: &[Vec<u8>], noise: Option<&[f32]>) -> usize
         let info = p
             .select_action(
                 &Observation {
-                    image: f,
+                    images: &[f],
                     state: &state,
                     env_state: &[],
                 },
@@ -75,12 +75,12 @@ fn select_action_allocates_nothing() {
     let chunks = drive(&mut p, &frames, Some(&noise));
     let w = [
         Observation {
-            image: &frames[0],
+            images: &[&frames[0]],
             state: &[1.0, 2.0],
             env_state: &[],
         },
         Observation {
-            image: &frames[1],
+            images: &[&frames[1]],
             state: &[3.0, 4.0],
             env_state: &[],
         },

@@ -45,12 +45,12 @@ fn outputs(blob: &[u8]) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
     let mut chunk = vec![0.0; cfg.chunk_len()];
     let w = [
         Observation {
-            image: &frame,
+            images: &[&frame],
             state: &[100.0, 200.0],
             env_state: &[],
         },
         Observation {
-            image: &frame,
+            images: &[&frame],
             state: &[110.0, 190.0],
             env_state: &[],
         },

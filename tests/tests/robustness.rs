@@ -340,15 +340,41 @@ fn bad_inputs_are_typed_errors_and_lose_nothing() {
     let img = frame(&cfg, 100);
     let mut act = [0.0f32; 2];
     let good = Observation {
-        image: &img,
+        images: &[&img],
         state: &[200.0, 300.0],
         env_state: &[],
     };
     let short = &img[..img.len() - 3];
+    let short_set = [short];
+    let two = [img.as_slice(), img.as_slice()];
     let cases: Vec<(Observation<'_>, Option<Vec<f32>>, Error)> = vec![
         (
             Observation {
-                image: short,
+                images: &[],
+                ..good
+            },
+            None,
+            Error::InputSize {
+                what: "camera frames",
+                expected: 1,
+                got: 0,
+            },
+        ),
+        (
+            Observation {
+                images: &two,
+                ..good
+            },
+            None,
+            Error::InputSize {
+                what: "camera frames",
+                expected: 1,
+                got: 2,
+            },
+        ),
+        (
+            Observation {
+                images: &short_set,
                 ..good
             },
             None,
@@ -436,7 +462,7 @@ fn bad_inputs_are_typed_errors_and_lose_nothing() {
         let im = frame(&cfg, 60 + 10 * s as u8);
         p.select_action(
             &Observation {
-                image: &im,
+                images: &[&im],
                 state: &[100.0 + s as f32, 250.0],
                 env_state: &[],
             },
@@ -453,7 +479,7 @@ fn bad_inputs_are_typed_errors_and_lose_nothing() {
         let im = frame(&cfg, 60 + 10 * s as u8);
         q.select_action(
             &Observation {
-                image: &im,
+                images: &[&im],
                 state: &[100.0 + s as f32, 250.0],
                 env_state: &[],
             },
@@ -470,7 +496,7 @@ fn bad_inputs_are_typed_errors_and_lose_nothing() {
     // Out-of-range states are allowed (normalised values outside [-1, 1]).
     p.select_action(
         &Observation {
-            image: &img,
+            images: &[&img],
             state: &[5000.0, -300.0],
             env_state: &[],
         },
@@ -498,7 +524,7 @@ fn deterministic_across_runs_and_instances() {
                 let im = frame(&cfg, 30 + 20 * s as u8);
                 p.select_action(
                     &Observation {
-                        image: &im,
+                        images: &[&im],
                         state: &[50.0 * s as f32, 10.0 * rep as f32],
                         env_state: &[],
                     },
@@ -530,7 +556,7 @@ fn predict_chunk_equals_select_action_chunk() {
     let mut act = [0.0f32; 2];
     p.select_action(
         &Observation {
-            image: &f0,
+            images: &[&f0],
             state: &[120.0, 140.0],
             env_state: &[],
         },
@@ -541,12 +567,12 @@ fn predict_chunk_equals_select_action_chunk() {
     let from_queue = p.last_chunk().to_vec();
     let w = [
         Observation {
-            image: &f0,
+            images: &[&f0],
             state: &[120.0, 140.0],
             env_state: &[],
         },
         Observation {
-            image: &f0,
+            images: &[&f0],
             state: &[120.0, 140.0],
             env_state: &[],
         },
@@ -577,7 +603,7 @@ fn select_action_before_reset_equals_after_reset() {
             let im = frame(&cfg, 40 + 5 * s as u8);
             p.select_action(
                 &Observation {
-                    image: &im,
+                    images: &[&im],
                     state: &[60.0, 70.0 + s as f32],
                     env_state: &[],
                 },
@@ -606,7 +632,7 @@ fn wrong_channel_count_is_a_size_error() {
         let im = vec![0u8; hw * ch];
         let r = p.select_action(
             &Observation {
-                image: &im,
+                images: &[&im],
                 state: &[0.0, 0.0],
                 env_state: &[],
             },
@@ -670,7 +696,7 @@ fn look_ahead_encoding_leaves_chunk_calls_one_encoder_pass_and_changes_no_bit() 
             let info = p
                 .select_action(
                     &Observation {
-                        image: &im,
+                        images: &[&im],
                         state: &[20.0 * s as f32, 300.0 - s as f32],
                         env_state: &[],
                     },
@@ -722,7 +748,7 @@ fn resumable_chunk_api_errors_and_replacement() {
         .collect();
     let f0 = frame(&cfg, 77);
     let o = Observation {
-        image: &f0,
+        images: &[&f0],
         state: &[200.0, 210.0],
         env_state: &[],
     };
@@ -805,7 +831,7 @@ fn environment_state_inputs_are_checked() {
     let mut nan = env.clone();
     nan[3] = f32::NAN;
     let good = Observation {
-        image: &img,
+        images: &[&img],
         state: &[200.0, 300.0],
         env_state: &env,
     };
@@ -854,7 +880,7 @@ fn environment_state_inputs_are_checked() {
     let mut q = Policy::new(b.as_slice(), arena.as_mut_slice()).unwrap();
     let img = frame(q.config(), 90);
     let o = Observation {
-        image: &img,
+        images: &[&img],
         state: &[1.0, 2.0],
         env_state: &env,
     };

@@ -47,6 +47,7 @@ fn check(blob: &[u8], ca: ChunkAhead, calls: usize) -> (Vec<usize>, usize) {
     let norm = p.header().norm.action.clone();
     let fl = cfg.image.frame_bytes();
     let frames: Vec<Vec<u8>> = (0..calls).map(|t| frame(fl, t)).collect();
+    let sets: Vec<[&[u8]; 1]> = frames.iter().map(|f| [f.as_slice()]).collect();
     let states: Vec<[f32; 2]> = (0..calls).map(state).collect();
     let noises: Vec<Vec<f32>> = (0..calls).map(|t| noise(cfg.chunk_len(), t)).collect();
     // the chunk LeRobot computes on the window of call t (after a reset: copies of frame 0)
@@ -55,7 +56,7 @@ fn check(blob: &[u8], ca: ChunkAhead, calls: usize) -> (Vec<usize>, usize) {
             .map(|j| {
                 let s = (t + j + 1).saturating_sub(n_obs);
                 Observation {
-                    image: &frames[s],
+                    images: &sets[s],
                     state: &states[s],
                     env_state: &[],
                 }
@@ -98,7 +99,7 @@ fn check(blob: &[u8], ca: ChunkAhead, calls: usize) -> (Vec<usize>, usize) {
         let info = p
             .select_action(
                 &Observation {
-                    image: &frames[t],
+                    images: &[&frames[t]],
                     state: &states[t],
                     env_state: &[],
                 },
@@ -285,10 +286,11 @@ fn pausing_inside_steps_needs_its_arena() {
     // manual pauses inside a step need the layout too
     let fl = p.config().image.frame_bytes();
     let img = vec![7u8; fl];
+    let imgs = [img.as_slice()];
     let st = [1.0f32, 2.0];
     let w = vec![
         Observation {
-            image: &img,
+            images: &imgs,
             state: &st,
             env_state: &[]
         };
@@ -363,7 +365,7 @@ fn chunk_ahead_settings_are_checked() {
     let cfg = p.config().clone();
     let f = vec![0u8; cfg.image.frame_bytes()];
     let o = Observation {
-        image: &f,
+        images: &[&f],
         state: &[1.0, 2.0],
         env_state: &[],
     };
@@ -399,7 +401,7 @@ fn measuring_costs_leaves_a_reset_policy() {
     let img = frame(fl, 3);
     let st = state(3);
     let o = Observation {
-        image: &img,
+        images: &[&img],
         state: &st,
         env_state: &[],
     };
@@ -417,7 +419,7 @@ fn measuring_costs_leaves_a_reset_policy() {
         p.measure_costs(
             &clock,
             &Observation {
-                image: short,
+                images: &[short],
                 state: &st,
                 env_state: &[]
             },
@@ -438,7 +440,7 @@ fn measuring_costs_leaves_a_reset_policy() {
         let img = frame(fl, t);
         let st = state(t);
         let o = Observation {
-            image: &img,
+            images: &[&img],
             state: &st,
             env_state: &[],
         };

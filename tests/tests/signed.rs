@@ -84,7 +84,7 @@ fn signed_blob_loads_and_runs_like_the_unsigned_one() {
         for _ in 0..cfg.n_action_steps + 1 {
             p.select_action(
                 &Observation {
-                    image: &frame,
+                    images: &[&frame],
                     state: &state,
                     env_state: &[],
                 },

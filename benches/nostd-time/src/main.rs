@@ -66,11 +66,12 @@ fn main() {
     let states: Vec<[f32; 2]> = (0..n_obs)
         .map(|i| [100.0 + 50.0 * i as f32, 300.0])
         .collect();
-    let window: Vec<Observation<'_>> = frames
+    let frame_sets: Vec<[&[u8]; 1]> = frames.iter().map(|f| [f.as_slice()]).collect();
+    let window: Vec<Observation<'_>> = frame_sets
         .iter()
         .zip(&states)
         .map(|(f, s)| Observation {
-            image: f,
+            images: f,
             state: s,
             env_state: &[],
         })

@@ -142,7 +142,8 @@ impl SplitMix {
 
 /// Inputs of one chunk: `n_obs_steps` frames, states and the initial noise.
 struct Inputs {
-    frames: Vec<Vec<u8>>,
+    /// Per observation step, one frame per camera.
+    frames: Vec<Vec<Vec<u8>>>,
     states: Vec<[f32; 2]>,
     noise: Vec<f32>,
 }
@@ -153,8 +154,12 @@ fn make_inputs(p: &Policy<'_>, seed: u64) -> Inputs {
     let n_obs = cfg.n_obs_steps as usize;
     let frames = (0..n_obs)
         .map(|_| {
-            (0..cfg.image.frame_bytes())
-                .map(|_| (r.next() >> 56) as u8)
+            (0..cfg.n_cameras)
+                .map(|_| {
+                    (0..cfg.image.frame_bytes())
+                        .map(|_| (r.next() >> 56) as u8)
+                        .collect()
+                })
                 .collect()
         })
         .collect();
@@ -170,12 +175,19 @@ fn make_inputs(p: &Policy<'_>, seed: u64) -> Inputs {
     }
 }
 
-fn window<'i>(inp: &'i Inputs) -> Vec<Observation<'i>> {
+/// Per observation step, its camera frames as slices.
+fn frame_sets(inp: &Inputs) -> Vec<Vec<&[u8]>> {
     inp.frames
         .iter()
+        .map(|cams| cams.iter().map(Vec::as_slice).collect())
+        .collect()
+}
+
+fn window<'i>(sets: &'i [Vec<&'i [u8]>], inp: &'i Inputs) -> Vec<Observation<'i>> {
+    sets.iter()
         .zip(&inp.states)
         .map(|(f, s)| Observation {
-            image: f,
+            images: f,
             state: s,
             env_state: &[],
         })
@@ -298,7 +310,8 @@ fn main() {
 
     if a.once {
         let inp = make_inputs(&p, a.seed);
-        let w = window(&inp);
+        let sets = frame_sets(&inp);
+        let w = window(&sets, &inp);
         wrist_time_measured_chunk(&mut p, &w, &inp.noise, &mut chunk);
         let sum: f64 = chunk.iter().map(|&v| v as f64).sum();
         let bits = chunk.iter().fold(0u64, |h, v| {
@@ -313,7 +326,12 @@ fn main() {
 
     // Inputs for the timed runs: a few seeds cycled, so no run sees the previous run's frame.
     let inputs: Vec<Inputs> = (0..4).map(|s| make_inputs(&p, 1000 + s)).collect();
-    let windows: Vec<Vec<Observation<'_>>> = inputs.iter().map(window).collect();
+    let sets: Vec<Vec<Vec<&[u8]>>> = inputs.iter().map(frame_sets).collect();
+    let windows: Vec<Vec<Observation<'_>>> = inputs
+        .iter()
+        .zip(&sets)
+        .map(|(i, s)| window(s, i))
+        .collect();
     let mut out = Vec::new();
     let want = |w: &str| a.only.iter().any(|x| x == w);
     // global_cond for unet_step comes from the last chunk
@@ -322,7 +340,7 @@ fn main() {
     if want("encoder") {
         let mut feat = vec![0.0f32; cfg.feature_dim()];
         let ms = time(a.warmup, a.runs, |i| {
-            p.encode_frame(black_box(&inputs[i % 4].frames[0]), &mut feat)
+            p.encode_frame(black_box(&inputs[i % 4].frames[0][0]), &mut feat)
                 .expect("encode_frame")
         });
         out.push(format!(
@@ -330,9 +348,11 @@ fn main() {
             stats_json(&stats(ms), a.runs)
         ));
         let ms = time(a.warmup, a.runs, |i| {
-            for f in &inputs[i % 4].frames {
-                p.encode_frame(black_box(f), &mut feat)
-                    .expect("encode_frame")
+            for cams in &inputs[i % 4].frames {
+                for (c, f) in cams.iter().enumerate() {
+                    p.encode_camera_frame(c, black_box(f), &mut feat)
+                        .expect("encode_frame")
+                }
             }
         });
         out.push(format!(

@@ -149,7 +149,7 @@ fn run() -> Result<(), wrist_runtime::Error> {
         }
         p.select_action(
             &Observation {
-                image: &frame[..fl],
+                images: &[&frame[..fl]],
                 state: &state[..sd],
                 env_state: &[],
             },

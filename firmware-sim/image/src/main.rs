@@ -175,7 +175,7 @@ extern "C" fn run() {
         }
         let r = p.select_action(
             &Observation {
-                image: &frame[..fl],
+                images: &[&frame[..fl]],
                 state: &state[..sd],
                 env_state: &[],
             },

@@ -64,7 +64,7 @@ fn measure(name: &str, blob: &[u8], path: Path, out: &mut impl Write) -> Result<
     let mut step_out = vec![0.0f32; cfg.chunk_len()];
     let window: Vec<Observation<'_>> = (0..cfg.n_obs_steps)
         .map(|_| Observation {
-            image: &frame,
+            images: &[&frame],
             state: &state,
             env_state: &[],
         })
