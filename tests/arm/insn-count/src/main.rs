@@ -62,9 +62,10 @@ fn measure(name: &str, blob: &[u8], path: Path, out: &mut impl Write) -> Result<
     let mut feat = vec![0.0f32; cfg.feature_dim()];
     let mut chunk = vec![0.0f32; cfg.chunk_len()];
     let mut step_out = vec![0.0f32; cfg.chunk_len()];
+    let frames = [frame.as_slice()];
     let window: Vec<Observation<'_>> = (0..cfg.n_obs_steps)
         .map(|_| Observation {
-            images: &[&frame],
+            images: &frames,
             state: &state,
             env_state: &[],
         })

@@ -1,0 +1,171 @@
+//! Several cameras: the frame order is the config's `input_features` order (not the keys'
+//! alphabetical order), each observation carries one frame per camera with its size checked,
+//! camera keys resolve to positions, and the converter refuses what LeRobot refuses.
+
+use wrist_convert::lerobot::parse_config;
+use wrist_convert::{convert_dir, AlignedBytes, ConvertError, ConvertOptions};
+use wrist_runtime::{Error, Observation, Policy};
+use wrist_tests::materialize;
+
+fn blob(case: &str) -> AlignedBytes {
+    let c = materialize(case).expect("fixture rebuilds");
+    let conv = convert_dir(
+        &c.model_dir(),
+        &ConvertOptions {
+            ddim_steps: Some(10),
+            ..Default::default()
+        },
+    )
+    .expect("converts");
+    AlignedBytes::from_slice(&conv.blob)
+}
+
+#[test]
+fn camera_keys_follow_the_config_order_and_resolve_to_positions() {
+    for case in ["two-cameras", "two-cameras-separate"] {
+        let b = blob(case);
+        let mut arena = AlignedBytes::zeroed(Policy::arena_bytes(b.as_slice()).unwrap());
+        let mut p = Policy::new(b.as_slice(), arena.as_mut_slice()).unwrap();
+        let keys: Vec<String> = p.camera_keys().map(str::to_string).collect();
+        // config.json names scene before gripper; sorting would put gripper first
+        assert_eq!(
+            keys,
+            ["observation.images.scene", "observation.images.gripper"],
+            "{case}"
+        );
+        assert_eq!(p.camera_index("observation.images.gripper"), Ok(1));
+        assert_eq!(
+            p.camera_index("observation.images.wrist"),
+            Err(Error::UnknownCamera)
+        );
+        let cfg = p.config().clone();
+        assert_eq!(cfg.n_cameras, 2);
+        let fl = cfg.image.frame_bytes();
+        let (a, c) = (vec![40u8; fl], vec![200u8; fl]);
+        let mut act = [0.0f32; 2];
+        let state = [250.0f32, 250.0];
+        // one frame for a two-camera model, three frames, a short second frame: typed errors,
+        // and nothing queued
+        for (images, want) in [
+            (
+                vec![a.as_slice()],
+                Error::InputSize {
+                    what: "camera frames",
+                    expected: 2,
+                    got: 1,
+                },
+            ),
+            (
+                vec![a.as_slice(), c.as_slice(), a.as_slice()],
+                Error::InputSize {
+                    what: "camera frames",
+                    expected: 2,
+                    got: 3,
+                },
+            ),
+            (
+                vec![a.as_slice(), &c[..fl - 1]],
+                Error::InputSize {
+                    what: "image",
+                    expected: fl as u32,
+                    got: fl as u32 - 1,
+                },
+            ),
+        ] {
+            let o = Observation {
+                images: &images,
+                state: &state,
+                env_state: &[],
+            };
+            assert_eq!(p.select_action(&o, None, &mut act), Err(want), "{case}");
+            assert_eq!(p.queued_actions(), 0);
+        }
+        // each camera's frame goes to its own slot of the features: swapping the frames swaps
+        // the feature blocks with a shared encoder and identical statistics, and changes them
+        // otherwise (here the statistics differ per camera, so only a change is checked)
+        let f = cfg.feature_dim();
+        let mut fa = vec![0.0f32; f];
+        let mut fb = vec![0.0f32; f];
+        p.encode_camera_frame(0, &a, &mut fa).unwrap();
+        p.encode_camera_frame(1, &a, &mut fb).unwrap();
+        assert_ne!(fa, fb, "{case}: camera 1 uses its own statistics / encoder");
+        assert!(matches!(
+            p.encode_camera_frame(2, &a, &mut fa),
+            Err(Error::InputSize { .. })
+        ));
+        let obs = Observation {
+            images: &[&a, &c],
+            state: &state,
+            env_state: &[],
+        };
+        p.select_action(&obs, None, &mut act).unwrap();
+        let mut fc = vec![0.0f32; f];
+        p.encode_camera_frame(1, &c, &mut fc).unwrap();
+        let step = p.last_features(0).to_vec();
+        assert_eq!(step.len(), 2 * f);
+        assert_eq!(&step[..f], fa.as_slice(), "{case}: camera 0's block");
+        assert_eq!(&step[f..], fc.as_slice(), "{case}: camera 1's block");
+    }
+}
+
+fn config_of(case: &str) -> serde_json::Value {
+    let c = materialize(case).unwrap();
+    let t = std::fs::read_to_string(c.model_dir().join("config.json")).unwrap();
+    serde_json::from_str(&t).unwrap()
+}
+
+#[test]
+fn camera_shapes_and_counts_are_checked_by_name() {
+    use serde_json::json;
+    // cameras of different shapes: LeRobot's validate_features refuses them too
+    let mut v = config_of("two-cameras");
+    v["input_features"]["observation.images.gripper"]["shape"] = json!([3, 64, 64]);
+    match parse_config(&v.to_string()) {
+        // (serde_json's Value sorts the keys: gripper comes first here, so scene is named)
+        Err(ConvertError::BadField { field, why }) => {
+            assert!(field.contains("observation.images."), "{field}");
+            assert!(why.contains("one shape"), "{why}");
+        }
+        other => panic!("{other:?}"),
+    }
+    // five cameras: more than a blob holds
+    let mut v = config_of("two-cameras");
+    for k in ["a", "b", "c"] {
+        v["input_features"][format!("observation.images.{k}")] =
+            json!({"type": "VISUAL", "shape": [3, 96, 96]});
+    }
+    assert!(matches!(
+        parse_config(&v.to_string()),
+        Err(ConvertError::Unsupported { setting, .. }) if setting == "input_features"
+    ));
+    // the order comes from the file, whatever the keys sort to
+    let c = materialize("two-cameras").unwrap();
+    let text = std::fs::read_to_string(c.model_dir().join("config.json")).unwrap();
+    let c = parse_config(&text).unwrap();
+    assert_eq!(
+        c.features.image_keys,
+        ["observation.images.scene", "observation.images.gripper"]
+    );
+    assert_eq!(c.model.n_cameras, 2);
+}
+
+/// A config that says one shared encoder for a checkpoint with one encoder per camera is
+/// refused, naming the setting.
+#[test]
+fn per_camera_encoder_layout_is_checked() {
+    let c = materialize("two-cameras-separate").unwrap();
+    let dir = c.model_dir();
+    // config says shared, the checkpoint has rgb_encoder.0 / rgb_encoder.1
+    let cfg = dir.join("config.json");
+    let orig = std::fs::read_to_string(&cfg).unwrap();
+    let mut v: serde_json::Value = serde_json::from_str(&orig).unwrap();
+    v["use_separate_rgb_encoder_per_camera"] = serde_json::json!(false);
+    std::fs::write(&cfg, v.to_string()).unwrap();
+    let e = convert_dir(&dir, &ConvertOptions::default()).unwrap_err();
+    std::fs::write(&cfg, orig).unwrap();
+    assert!(
+        e.to_string()
+            .contains("use_separate_rgb_encoder_per_camera"),
+        "{e}"
+    );
+}
