@@ -77,6 +77,19 @@ pub enum ConvertError {
         /// First bad element.
         index: usize,
     },
+    /// A feature's normalisation mode needs a statistic its statistics file lacks (LeRobot
+    /// refuses such a checkpoint too).
+    #[error("normalisation statistics: `{key}` uses {mode}, which needs `{key}.{stat}`; the statistics have {have:?}")]
+    MissingStat {
+        /// The feature (`observation.state`, …).
+        key: String,
+        /// Its normalisation mode.
+        mode: String,
+        /// The statistic it lacks (`q01`, `std`, …).
+        stat: String,
+        /// The statistics the feature does have.
+        have: Vec<String>,
+    },
     /// Normalisation statistics are missing or malformed.
     #[error("normalisation statistics: {0}")]
     Stats(String),

@@ -259,11 +259,14 @@ pub fn parse_config(text: &str) -> Result<ParsedConfig, ConvertError> {
         let m = m
             .as_str()
             .ok_or_else(|| bad("normalization_mapping", "modes must be strings"))?;
-        if !matches!(m, "MEAN_STD" | "MIN_MAX" | "IDENTITY") {
+        if !matches!(
+            m,
+            "MEAN_STD" | "MIN_MAX" | "QUANTILES" | "QUANTILE10" | "IDENTITY"
+        ) {
             return Err(unsupported(
                 &format!("normalization_mapping.{k}"),
                 m,
-                "supported: MEAN_STD, MIN_MAX, IDENTITY",
+                &format!("supported: {SUPPORTED_MODES}"),
             ));
         }
         norm_mode.insert(k.clone(), m.to_string());
@@ -315,12 +318,10 @@ pub fn parse_config(text: &str) -> Result<ParsedConfig, ConvertError> {
     };
     let crop = match resize {
         Some((rh, rw)) => {
-            let derived = (crop_ratio < 1.0).then(|| {
-                (
-                    (rh as f64 * crop_ratio) as usize,
-                    (rw as f64 * crop_ratio) as usize,
-                )
-            });
+            let derived = (crop_ratio < 1.0).then_some((
+                (rh as f64 * crop_ratio) as usize,
+                (rw as f64 * crop_ratio) as usize,
+            ));
             if derived != saved_crop {
                 warnings.push(format!(
                     "crop_shape {saved_crop:?} differs from what LeRobot derives from resize_shape \
@@ -654,20 +655,32 @@ fn make_norm(
             None => Ok(None),
         }
     };
-    // Both statistics present → the mode; neither → identity (LeRobot passes a feature without
-    // statistics through); one of the two → an error.
+    // Both statistics present → the mode. A feature without any statistics passes through
+    // (LeRobot skips a key absent from its stats); one with statistics that lack the mode's
+    // raises in LeRobot, and is a typed error here.
     let mut pair = |a: &str, b: &str| -> Result<Option<StatPair>, ConvertError> {
         match (need(a)?, need(b)?) {
             (Some(x), Some(y)) => Ok(Some((x, y))),
-            (None, None) => {
-                warnings.push(format!(
-                    "no statistics for `{key}`: it passes through unnormalised (as LeRobot does)"
-                ));
-                Ok(None)
+            (x, _) => {
+                let mut have = Vec::new();
+                for s in KNOWN_STATS {
+                    if get(s)?.is_some() {
+                        have.push(s.to_string());
+                    }
+                }
+                if have.is_empty() {
+                    warnings.push(format!(
+                        "no statistics for `{key}`: it passes through unnormalised (as LeRobot does)"
+                    ));
+                    return Ok(None);
+                }
+                Err(ConvertError::MissingStat {
+                    key: key.to_string(),
+                    mode: mode.to_string(),
+                    stat: if x.is_none() { a } else { b }.to_string(),
+                    have,
+                })
             }
-            _ => Err(ConvertError::Stats(format!(
-                "`{key}` uses {mode} but lacks {a} or {b}"
-            ))),
         }
     };
     Ok(match mode {
@@ -688,15 +701,33 @@ fn make_norm(
             },
             None => Norm::Identity,
         },
-        other => {
-            return Err(unsupported(
-                "normalization mode",
-                other,
-                "MEAN_STD, MIN_MAX or IDENTITY",
-            ))
-        }
+        "QUANTILES" => match pair("q01", "q99")? {
+            Some((a, b)) => Norm::Quantiles {
+                q01: hv(&a)?,
+                q99: hv(&b)?,
+                eps,
+            },
+            None => Norm::Identity,
+        },
+        "QUANTILE10" => match pair("q10", "q90")? {
+            Some((a, b)) => Norm::Quantile10 {
+                q10: hv(&a)?,
+                q90: hv(&b)?,
+                eps,
+            },
+            None => Norm::Identity,
+        },
+        other => return Err(unsupported("normalization mode", other, SUPPORTED_MODES)),
     })
 }
+
+/// The normalisation modes of LeRobot's `NormalizationMode` (0.6.1 and 0.7.1), all supported.
+const SUPPORTED_MODES: &str = "MEAN_STD, MIN_MAX, QUANTILES, QUANTILE10 or IDENTITY";
+
+/// The statistics LeRobot writes per feature (probed to tell "no statistics" from "not these").
+const KNOWN_STATS: [&str; 10] = [
+    "min", "max", "mean", "std", "count", "q01", "q10", "q50", "q90", "q99",
+];
 
 /// Looks up `<key>.<stat>` in a safetensors file.
 fn stats_lookup(

@@ -540,6 +540,27 @@ fn check_norm(n: &Norm, field: &'static str, len: usize) -> Result<(), Error> {
             }
             Ok(())
         }
+        Norm::Quantiles {
+            q01: lo,
+            q99: hi,
+            eps,
+        }
+        | Norm::Quantile10 {
+            q10: lo,
+            q90: hi,
+            eps,
+        } => {
+            if lo.len() != len || hi.len() != len {
+                return Err(bad(field, "statistics have the wrong length"));
+            }
+            if !finite(lo) || !finite(hi) || !eps.is_finite() {
+                return Err(Error::NonFiniteWeight { what: field });
+            }
+            if *eps == 0.0 && lo.iter().zip(hi.iter()).any(|(a, b)| a == b) {
+                return Err(bad(field, "upper quantile == lower quantile with eps 0"));
+            }
+            Ok(())
+        }
     }
 }
 

@@ -70,6 +70,25 @@ pub enum Norm {
         /// eps (LeRobot: 1e-8).
         eps: f32,
     },
+    /// LeRobot QUANTILES: x' = 2(x − q01)/d − 1, d = q99 − q01 (or eps where d == 0). Added
+    /// after the others, so their encoded indices are unchanged.
+    Quantiles {
+        /// Per-element 1st percentile.
+        q01: Vec<f32, MAX_VEC_DIM>,
+        /// Per-element 99th percentile.
+        q99: Vec<f32, MAX_VEC_DIM>,
+        /// eps (LeRobot: 1e-8).
+        eps: f32,
+    },
+    /// LeRobot QUANTILE10: x' = 2(x − q10)/d − 1, d = q90 − q10 (or eps where d == 0).
+    Quantile10 {
+        /// Per-element 10th percentile.
+        q10: Vec<f32, MAX_VEC_DIM>,
+        /// Per-element 90th percentile.
+        q90: Vec<f32, MAX_VEC_DIM>,
+        /// eps (LeRobot: 1e-8).
+        eps: f32,
+    },
 }
 
 impl Norm {
@@ -79,6 +98,8 @@ impl Norm {
             Norm::Identity => None,
             Norm::MeanStd { mean, .. } => Some(mean.len()),
             Norm::MinMax { min, .. } => Some(min.len()),
+            Norm::Quantiles { q01, .. } => Some(q01.len()),
+            Norm::Quantile10 { q10, .. } => Some(q10.len()),
         }
     }
 }

@@ -24,7 +24,7 @@ work=${WORK:-/tmp/golden-work}
 mkdir -p "$work"
 work=$(cd "$work" && pwd)   # absolute, so meta.json records it as <path>
 
-ORDER=(pusht-small pusht-variant pusht-batchnorm obs3-h32-k3 nonsquare-crop no-crop two-level noclip-ddim5 linear-vpred scaled-linear-sample resize-crop camera-480x640 env-state env-state-only pusht-full)
+ORDER=(pusht-small pusht-variant pusht-batchnorm obs3-h32-k3 nonsquare-crop no-crop two-level noclip-ddim5 linear-vpred scaled-linear-sample resize-crop camera-480x640 env-state env-state-only quantiles pusht-full)
 
 # the arguments of `make_policy_golden.py generate` for case $1, output folder $2 (sets array G)
 case_args() {
@@ -82,6 +82,10 @@ case_args() {
     env-state-only) G=(--case env-state-only --out "$o" --seed 20 --steps 16 --ddim-steps 10 --env-state --no-camera
       --overrides '{"down_dims":[64,128,256]}'
       --description 'Push-T config with down_dims (64,128,256), no camera: observation.state + observation.environment_state (the 16 gym-pusht block keypoints, MIN_MAX) only, global_cond per step [state, env_state]; DDPM in config.json, sampled with DDIM 10 steps.'
+      --pusht-python "$p") ;;
+    quantiles) G=(--case quantiles --out "$o" --seed 22 --steps 16 --ddim-steps 10
+      --overrides '{"down_dims":[64,128,256],"normalization_mapping":{"VISUAL":"MEAN_STD","STATE":"QUANTILES","ACTION":"QUANTILES"}}'
+      --description 'Push-T config with down_dims (64,128,256), QUANTILES normalisation of state and action (q01/q99 of the QUANTILE_STATS table), image MEAN_STD; DDPM in config.json, sampled with DDIM 10 steps.'
       --pusht-python "$p") ;;
     *) echo "unknown case $c (known: ${ORDER[*]})" >&2; exit 2 ;;
   esac

@@ -350,3 +350,88 @@ fn mac_counts_match_spec() {
         }
     }
 }
+
+/// Quantile normalisation (LeRobot's QUANTILES / QUANTILE10): converted from the processor
+/// files' q01/q99 (q10/q90); a quantile mode whose statistics lack them is a typed error naming
+/// the feature and the statistic (LeRobot raises too), and the blob round-trips the mode.
+#[test]
+fn quantile_modes_read_their_statistics() {
+    use wrist_runtime::config::Norm;
+    for (mode, lo, hi) in [("QUANTILES", "q01", "q99"), ("QUANTILE10", "q10", "q90")] {
+        let c = materialize("pusht-small").unwrap();
+        let dir = c.model_dir();
+        // config.json and both processors: STATE and ACTION use the mode
+        let cfg_p = dir.join("config.json");
+        let mut v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&cfg_p).unwrap()).unwrap();
+        v["normalization_mapping"]["STATE"] = mode.into();
+        v["normalization_mapping"]["ACTION"] = mode.into();
+        std::fs::write(&cfg_p, v.to_string()).unwrap();
+        for f in ["policy_preprocessor.json", "policy_postprocessor.json"] {
+            let p = dir.join(f);
+            let mut v: serde_json::Value =
+                serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
+            for step in v["steps"].as_array_mut().unwrap() {
+                if let Some(nm) = step["config"].get_mut("norm_map") {
+                    nm["STATE"] = mode.into();
+                    nm["ACTION"] = mode.into();
+                }
+            }
+            std::fs::write(&p, v.to_string()).unwrap();
+        }
+        let opts = ConvertOptions {
+            ddim_steps: Some(10),
+            ..Default::default()
+        };
+        // the generator's statistics have min/max/mean/std only
+        match convert_dir(&dir, &opts) {
+            Err(ConvertError::MissingStat {
+                key,
+                mode: m,
+                stat,
+                have,
+            }) => {
+                assert_eq!(
+                    (key.as_str(), m.as_str(), stat.as_str()),
+                    ("observation.state", mode, lo)
+                );
+                assert_eq!(have, ["min", "max"]);
+            }
+            other => panic!("{mode}: {:?}", other.map(|_| ())),
+        }
+        // add the quantiles: state [lo, hi] = [20, 500], [40, 505]; action [15, 510], [30, 508]
+        let f32s = |x: &[f32]| -> (safetensors::Dtype, Vec<usize>, Vec<u8>) {
+            let b = x.iter().flat_map(|v| v.to_le_bytes()).collect();
+            (safetensors::Dtype::F32, vec![x.len()], b)
+        };
+        for f in [
+            "policy_preprocessor_step_3_normalizer_processor.safetensors",
+            "policy_postprocessor_step_0_unnormalizer_processor.safetensors",
+        ] {
+            let mut m = read_all(&dir.join(f));
+            m.insert(format!("observation.state.{lo}"), f32s(&[20.0, 40.0]));
+            m.insert(format!("observation.state.{hi}"), f32s(&[500.0, 505.0]));
+            m.insert(format!("action.{lo}"), f32s(&[15.0, 30.0]));
+            m.insert(format!("action.{hi}"), f32s(&[510.0, 508.0]));
+            write_all(&dir.join(f), &m);
+        }
+        let conv = convert_dir(&dir, &opts).unwrap();
+        let a = wrist_convert::aligned::AlignedBytes::from_slice(&conv.blob);
+        let h = wrist_runtime::blob::Blob::parse(a.as_slice())
+            .unwrap()
+            .header;
+        let (lo_s, hi_s, lo_a) = match (&h.norm.state, &h.norm.action, mode) {
+            (Norm::Quantiles { q01, q99, .. }, Norm::Quantiles { q01: a, .. }, "QUANTILES") => {
+                (q01.clone(), q99.clone(), a.clone())
+            }
+            (Norm::Quantile10 { q10, q90, .. }, Norm::Quantile10 { q10: a, .. }, "QUANTILE10") => {
+                (q10.clone(), q90.clone(), a.clone())
+            }
+            other => panic!("{mode}: {other:?}"),
+        };
+        assert_eq!(
+            (&lo_s[..], &hi_s[..], &lo_a[..]),
+            (&[20.0, 40.0][..], &[500.0, 505.0][..], &[15.0, 30.0][..])
+        );
+    }
+}

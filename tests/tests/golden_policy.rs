@@ -66,6 +66,12 @@ fn env_state() {
     golden("env-state");
 }
 
+/// QUANTILES normalisation of state and action (q01/q99), image MEAN_STD.
+#[test]
+fn quantiles() {
+    golden("quantiles");
+}
+
 /// The full Push-T size (down_dims 512, 1024, 2048; 262.7 M parameters, a 1.05 GB checkpoint
 /// generated at test time). Slow: `cargo test --release -p wrist-tests --test golden_policy -- --ignored`.
 #[test]
