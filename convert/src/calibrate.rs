@@ -100,6 +100,37 @@ pub fn read_frames(path: &Path) -> Result<Frames> {
     })
 }
 
+/// Every how many dataset frames `--calibrate <dataset folder>` takes one (frames 0, 4, 8, … in
+/// dataset order: at 10 fps one frame every 0.4 s, across episodes).
+pub const DATASET_EVERY: usize = 4;
+/// At most this many frames are taken from a dataset (what `tests/fixtures/calib` holds).
+pub const DATASET_LIMIT: usize = 64;
+
+/// Reads calibration frames from a LeRobot v3.0 dataset folder ([`crate::dataset`]): every
+/// `every`-th frame, at most `limit`, of its camera (`observation.image`, or its one
+/// `observation.images.*`) and `observation.state`. Errors are [`crate::dataset::DatasetError`]s.
+pub fn read_dataset(root: &Path, every: usize, limit: usize) -> Result<Frames> {
+    let ds = crate::dataset::Dataset::open(root)?;
+    let cam = ds.camera_key()?;
+    let s = ds.sample(&cam, every, limit)?;
+    Ok(Frames {
+        images: s.images,
+        hw: s.hw,
+        states: s.states,
+        state_dim: s.state_dim,
+    })
+}
+
+/// `--calibrate <path>`: a dataset folder ([`read_dataset`] with [`DATASET_EVERY`] and
+/// [`DATASET_LIMIT`]) or a safetensors file ([`read_frames`]).
+pub fn read_calibration(path: &Path) -> Result<Frames> {
+    if path.is_dir() {
+        read_dataset(path, DATASET_EVERY, DATASET_LIMIT)
+    } else {
+        read_frames(path)
+    }
+}
+
 /// Bilinear resize of HWC u8 frames (pixel centres aligned, edges clamped).
 pub fn resize(images: &[u8], from: (usize, usize), to: (usize, usize)) -> Vec<u8> {
     let (h, w) = from;

@@ -9,6 +9,7 @@
 pub mod aligned;
 pub mod budget;
 pub mod calibrate;
+pub mod dataset;
 pub mod embed;
 pub mod error;
 pub mod hessian;

@@ -63,9 +63,10 @@ enum Cmd {
         /// With `--weights i8`: store weights with fewer elements than this as f16 (0: all i8).
         #[arg(long, default_value_t = 0)]
         i8_min_elements: usize,
-        /// With `--weights i8`: calibration frames (a safetensors file with `obs.image` U8
-        /// [S, H, W, 3] and `obs.state` F32 [S, d], e.g. frames of other episodes than the ones
-        /// you test on). The i8 weights are then rounded with the inputs each layer sees on
+        /// With `--weights i8`: calibration frames, e.g. frames of other episodes than the ones
+        /// you test on: a LeRobot v3.0 dataset folder (every 4th frame, at most 64, of its
+        /// camera and `observation.state`), or a safetensors file with `obs.image` U8
+        /// [S, H, W, 3] and `obs.state` F32 [S, d]. The i8 weights are then rounded with the inputs each layer sees on
         /// them (GPTQ-style error feedback) instead of plainly; scales and blob size are the same.
         #[arg(long)]
         calibrate: Option<PathBuf>,
@@ -210,7 +211,7 @@ fn main() -> Result<()> {
                 .map(|p| wrist_convert::sign::SigningKey::read(&p))
                 .transpose()?;
             let calibrate = calibrate
-                .map(|p| wrist_convert::calibrate::read_frames(&p))
+                .map(|p| wrist_convert::calibrate::read_calibration(&p))
                 .transpose()?;
             let c = wrist_convert::write::convert_dir_with_progress(
                 &dir,

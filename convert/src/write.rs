@@ -611,7 +611,7 @@ pub fn convert_parts_with_progress(
     bar.finish_and_clear();
     if plain_i8 > 0 && calibration.is_none() {
         warnings.push(format!(
-            "{plain_i8} weights rounded to i8 plainly (no --calibrate): on the golden cases that costs up to 12.5 px of action error against LeRobot (11.3 px on pusht-small; calibrated i8: within 5 px; docs/quantisation.md); give --calibrate <frames.safetensors> with frames from the deployment camera"
+            "{plain_i8} weights rounded to i8 plainly (no --calibrate): on the golden cases that costs up to 12.5 px of action error against LeRobot (11.3 px on pusht-small; calibrated i8: within 5 px; docs/quantisation.md); give --calibrate <LeRobot dataset folder or frames.safetensors> with frames from the deployment camera"
         ));
     }
     let unused: Vec<String> = model

@@ -109,25 +109,11 @@ pub fn encode_png(rgb: &[u8]) -> Result<Vec<u8>> {
 }
 
 /// Decodes a PNG written by [`encode_png`] (or PIL) into 96×96 RGB.
+/// ([`wrist_convert::dataset::decode_png`], the reader `wrist convert --calibrate` uses).
 pub fn decode_png(bytes: &[u8]) -> Result<Vec<u8>> {
-    let mut d = png::Decoder::new(bytes);
-    d.set_transformations(png::Transformations::EXPAND);
-    let mut r = d.read_info()?;
-    let mut buf = vec![0; r.output_buffer_size()];
-    let info = r.next_frame(&mut buf)?;
-    ensure!(
-        info.width as usize == OBS
-            && info.height as usize == OBS
-            && info.color_type == png::ColorType::Rgb
-            && info.bit_depth == png::BitDepth::Eight,
-        "not a 96×96 RGB8 PNG: {}×{} {:?} {:?}",
-        info.width,
-        info.height,
-        info.color_type,
-        info.bit_depth
-    );
-    buf.truncate(info.buffer_size());
-    Ok(buf)
+    let (h, w, rgb) = wrist_convert::dataset::decode_png(bytes).map_err(anyhow::Error::msg)?;
+    ensure!(h == OBS && w == OBS, "not a 96×96 PNG: {h}×{w}");
+    Ok(rgb)
 }
 
 // ---------------------------------------------------------------- parquet schema helpers

@@ -1,0 +1,349 @@
+//! Reading LeRobot v3.0 datasets (the format `firmware-sim record` writes and lerobot 0.6.1
+//! loads): `meta/info.json` and the frame rows of `data/chunk-CCC/file-FFF.parquet`.
+//!
+//! Only what calibration needs is read: one camera column (an `image` feature: the Hugging Face
+//! `Image` struct `{bytes, path}` with PNG bytes) and `observation.state` (a list of float32).
+//! Video features (frames in MP4 files) are refused by name; there is no video decoder here.
+//! Data files are read in path order (chunk, then file), rows in file order, which is the
+//! dataset's `index` order for datasets LeRobot or `firmware-sim record` wrote.
+
+use parquet::file::reader::{FileReader, SerializedFileReader};
+use parquet::record::{Field, ListAccessor, Row, RowAccessor};
+use serde_json::Value;
+use std::fs::File;
+use std::path::{Path, PathBuf};
+use thiserror::Error;
+
+/// The single-camera key of LeRobot's Push-T datasets.
+pub const IMAGE_KEY: &str = "observation.image";
+/// The prefix of LeRobot's multi-camera keys (`observation.images.<name>`).
+pub const IMAGES_PREFIX: &str = "observation.images.";
+/// The robot state key.
+pub const STATE_KEY: &str = "observation.state";
+
+/// Why a dataset could not be read.
+#[derive(Debug, Error)]
+pub enum DatasetError {
+    /// The folder is not a LeRobot v3.0 dataset.
+    #[error("{path} is not a LeRobot v3.0 dataset: {why}")]
+    NotADataset {
+        /// The folder.
+        path: String,
+        /// What is missing or different.
+        why: String,
+    },
+    /// A feature the reader needs is not in `meta/info.json`.
+    #[error("dataset {path}: no feature {wanted} (its features: {have:?})")]
+    MissingFeature {
+        /// The dataset folder.
+        path: String,
+        /// What was looked for.
+        wanted: String,
+        /// The features it has.
+        have: Vec<String>,
+    },
+    /// A feature is stored in a way this reader does not decode.
+    #[error("dataset {path}: feature `{key}`: {why}")]
+    Unsupported {
+        /// The dataset folder.
+        path: String,
+        /// The feature.
+        key: String,
+        /// What is not supported.
+        why: String,
+    },
+    /// A file could not be read or decoded.
+    #[error("{path}: {why}")]
+    Read {
+        /// The file.
+        path: String,
+        /// The reader's message.
+        why: String,
+    },
+}
+
+fn read_err(path: &Path, why: impl ToString) -> DatasetError {
+    DatasetError::Read {
+        path: path.display().to_string(),
+        why: why.to_string(),
+    }
+}
+
+/// Decodes an 8-bit RGB PNG (palette images are expanded): returns (height, width, HWC RGB).
+pub fn decode_png(bytes: &[u8]) -> Result<(usize, usize, Vec<u8>), String> {
+    let mut d = png::Decoder::new(bytes);
+    d.set_transformations(png::Transformations::EXPAND);
+    let mut r = d.read_info().map_err(|e| e.to_string())?;
+    let mut buf = vec![0; r.output_buffer_size()];
+    let info = r.next_frame(&mut buf).map_err(|e| e.to_string())?;
+    if info.color_type != png::ColorType::Rgb || info.bit_depth != png::BitDepth::Eight {
+        return Err(format!(
+            "not an RGB8 PNG: {:?} {:?}",
+            info.color_type, info.bit_depth
+        ));
+    }
+    buf.truncate(info.buffer_size());
+    Ok((info.height as usize, info.width as usize, buf))
+}
+
+/// A v3.0 dataset's metadata and data files.
+#[derive(Clone, Debug)]
+pub struct Dataset {
+    /// The dataset folder.
+    pub root: PathBuf,
+    /// `meta/info.json` → `features`.
+    pub features: serde_json::Map<String, Value>,
+    /// `meta/info.json` → `total_frames`.
+    pub total_frames: usize,
+    /// The data files, in path order.
+    pub data_files: Vec<PathBuf>,
+}
+
+impl Dataset {
+    /// Opens `root`: reads `meta/info.json` (codebase_version "v3.0") and lists
+    /// `data/chunk-*/file-*.parquet`.
+    pub fn open(root: &Path) -> Result<Self, DatasetError> {
+        let not = |why: String| DatasetError::NotADataset {
+            path: root.display().to_string(),
+            why,
+        };
+        let info_p = root.join("meta/info.json");
+        let text = std::fs::read_to_string(&info_p)
+            .map_err(|e| not(format!("cannot read meta/info.json ({e})")))?;
+        let info: Value = serde_json::from_str(&text).map_err(|e| read_err(&info_p, e))?;
+        let version = info.get("codebase_version").and_then(Value::as_str);
+        if version != Some("v3.0") {
+            return Err(not(format!(
+                "meta/info.json has codebase_version {version:?}, expected \"v3.0\""
+            )));
+        }
+        let features = info
+            .get("features")
+            .and_then(Value::as_object)
+            .cloned()
+            .ok_or_else(|| not("meta/info.json has no `features` object".into()))?;
+        let total_frames = info
+            .get("total_frames")
+            .and_then(Value::as_u64)
+            .unwrap_or(0) as usize;
+        let mut data_files = Vec::new();
+        let data = root.join("data");
+        let mut chunks: Vec<PathBuf> = std::fs::read_dir(&data)
+            .map_err(|e| not(format!("cannot list data/ ({e})")))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| {
+                p.is_dir()
+                    && p.file_name()
+                        .is_some_and(|n| n.to_string_lossy().starts_with("chunk-"))
+            })
+            .collect();
+        chunks.sort();
+        for c in chunks {
+            let mut files: Vec<PathBuf> = std::fs::read_dir(&c)
+                .map_err(|e| read_err(&c, e))?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| {
+                    p.extension().is_some_and(|x| x == "parquet")
+                        && p.file_name()
+                            .is_some_and(|n| n.to_string_lossy().starts_with("file-"))
+                })
+                .collect();
+            files.sort();
+            data_files.extend(files);
+        }
+        if data_files.is_empty() {
+            return Err(not(
+                "no data/chunk-*/file-*.parquet files (no frames)".into()
+            ));
+        }
+        Ok(Dataset {
+            root: root.to_path_buf(),
+            features,
+            total_frames,
+            data_files,
+        })
+    }
+
+    fn missing(&self, wanted: &str) -> DatasetError {
+        DatasetError::MissingFeature {
+            path: self.root.display().to_string(),
+            wanted: wanted.to_string(),
+            have: self.features.keys().cloned().collect(),
+        }
+    }
+
+    fn unsupported(&self, key: &str, why: String) -> DatasetError {
+        DatasetError::Unsupported {
+            path: self.root.display().to_string(),
+            key: key.to_string(),
+            why,
+        }
+    }
+
+    /// The camera key: `observation.image` if the dataset has it, else its one
+    /// `observation.images.*` feature. Several cameras are refused (the runtime takes one).
+    pub fn camera_key(&self) -> Result<String, DatasetError> {
+        if self.features.contains_key(IMAGE_KEY) {
+            return Ok(IMAGE_KEY.to_string());
+        }
+        let cams: Vec<&String> = self
+            .features
+            .keys()
+            .filter(|k| k.starts_with(IMAGES_PREFIX))
+            .collect();
+        match cams.as_slice() {
+            [] => Err(self.missing(&format!("`{IMAGE_KEY}` or `{IMAGES_PREFIX}*`"))),
+            [k] => Ok((*k).clone()),
+            _ => Err(self.unsupported(
+                &cams
+                    .iter()
+                    .map(|s| s.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", "),
+                "several cameras; the policy takes one".into(),
+            )),
+        }
+    }
+
+    /// Reads every `every`-th frame (frames 0, every, 2·every, … in dataset order), at most
+    /// `limit` of them: the camera frame of `camera` (PNG-decoded to HWC RGB) and
+    /// `observation.state`.
+    pub fn sample(
+        &self,
+        camera: &str,
+        every: usize,
+        limit: usize,
+    ) -> Result<SampledFrames, DatasetError> {
+        let feat = self
+            .features
+            .get(camera)
+            .ok_or_else(|| self.missing(&format!("`{camera}`")))?;
+        match feat.get("dtype").and_then(Value::as_str) {
+            Some("image") => {}
+            Some("video") => {
+                return Err(self.unsupported(
+                    camera,
+                    "stored as video (MP4); only image datasets (PNG frames in the parquet files) are read"
+                        .into(),
+                ))
+            }
+            other => {
+                return Err(self.unsupported(camera, format!("dtype {other:?}, expected \"image\"")))
+            }
+        }
+        let sfeat = self
+            .features
+            .get(STATE_KEY)
+            .ok_or_else(|| self.missing(&format!("`{STATE_KEY}`")))?;
+        if sfeat.get("dtype").and_then(Value::as_str) != Some("float32") {
+            return Err(self.unsupported(STATE_KEY, "expected dtype float32".into()));
+        }
+        let every = every.max(1);
+        let mut out = SampledFrames::default();
+        let mut g = 0usize; // global frame number
+        for path in &self.data_files {
+            if out.len() >= limit {
+                break;
+            }
+            let f = File::open(path).map_err(|e| read_err(path, e))?;
+            let r = SerializedFileReader::new(f).map_err(|e| read_err(path, e))?;
+            let fields = r.metadata().file_metadata().schema_descr().root_schema();
+            let names: Vec<String> = fields
+                .get_fields()
+                .iter()
+                .map(|f| f.name().to_string())
+                .collect();
+            let col = |k: &str| {
+                names
+                    .iter()
+                    .position(|n| n == k)
+                    .ok_or_else(|| read_err(path, format!("no column `{k}` (columns {names:?})")))
+            };
+            let (ci, si) = (col(camera)?, col(STATE_KEY)?);
+            for row in r.get_row_iter(None).map_err(|e| read_err(path, e))? {
+                if out.len() >= limit {
+                    break;
+                }
+                let take = g.is_multiple_of(every);
+                g += 1;
+                if !take {
+                    continue;
+                }
+                let row = row.map_err(|e| read_err(path, e))?;
+                let (h, w, rgb) = image_of(&row, ci).map_err(|e| read_err(path, e))?;
+                let state = state_of(&row, si).map_err(|e| read_err(path, e))?;
+                if out.is_empty() {
+                    out.hw = (h, w);
+                    out.state_dim = state.len();
+                } else if (h, w) != out.hw || state.len() != out.state_dim {
+                    return Err(read_err(
+                        path,
+                        format!(
+                            "frame {} is {h}×{w} with a {}-value state, earlier ones {}×{} with {}",
+                            g - 1,
+                            state.len(),
+                            out.hw.0,
+                            out.hw.1,
+                            out.state_dim
+                        ),
+                    ));
+                }
+                out.images.extend_from_slice(&rgb);
+                out.states.extend_from_slice(&state);
+                out.frame_numbers.push(g - 1);
+            }
+        }
+        if out.is_empty() {
+            return Err(DatasetError::NotADataset {
+                path: self.root.display().to_string(),
+                why: "its data files hold no frames".into(),
+            });
+        }
+        Ok(out)
+    }
+}
+
+/// Frames read from a dataset.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct SampledFrames {
+    /// S × H × W × 3 RGB.
+    pub images: Vec<u8>,
+    /// (H, W).
+    pub hw: (usize, usize),
+    /// S × state_dim.
+    pub states: Vec<f32>,
+    /// state_dim.
+    pub state_dim: usize,
+    /// The dataset frame number (0-based, dataset order) of each frame.
+    pub frame_numbers: Vec<usize>,
+}
+
+impl SampledFrames {
+    /// Number of frames.
+    pub fn len(&self) -> usize {
+        self.frame_numbers.len()
+    }
+    /// Whether there are none.
+    pub fn is_empty(&self) -> bool {
+        self.frame_numbers.is_empty()
+    }
+}
+
+fn image_of(row: &Row, ci: usize) -> Result<(usize, usize, Vec<u8>), String> {
+    let img = row.get_group(ci).map_err(|e| e.to_string())?;
+    let bytes = img
+        .get_column_iter()
+        .find(|(n, _)| n.as_str() == "bytes")
+        .map(|(_, f)| f);
+    match bytes {
+        Some(Field::Bytes(b)) => decode_png(b.data()),
+        _ => Err("image without embedded PNG bytes (`bytes` is null or missing)".into()),
+    }
+}
+
+fn state_of(row: &Row, si: usize) -> Result<Vec<f32>, String> {
+    let l = row.get_list(si).map_err(|e| e.to_string())?;
+    (0..l.len())
+        .map(|j| l.get_float(j).map_err(|e| e.to_string()))
+        .collect()
+}
