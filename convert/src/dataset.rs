@@ -347,3 +347,54 @@ fn state_of(row: &Row, si: usize) -> Result<Vec<f32>, String> {
         .map(|j| l.get_float(j).map_err(|e| e.to_string()))
         .collect()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A folder with `info.json` features `keys` (image dtype) and one (empty) data file.
+    fn fake(keys: &[&str]) -> tempfile::TempDir {
+        let d = tempfile::tempdir().unwrap();
+        std::fs::create_dir_all(d.path().join("meta")).unwrap();
+        std::fs::create_dir_all(d.path().join("data/chunk-000")).unwrap();
+        std::fs::write(d.path().join("data/chunk-000/file-000.parquet"), b"").unwrap();
+        let mut f = serde_json::Map::new();
+        for k in keys {
+            f.insert((*k).into(), serde_json::json!({"dtype": "image"}));
+        }
+        f.insert(
+            STATE_KEY.into(),
+            serde_json::json!({"dtype": "float32", "shape": [2]}),
+        );
+        let info = serde_json::json!({"codebase_version": "v3.0", "features": f});
+        std::fs::write(d.path().join("meta/info.json"), info.to_string()).unwrap();
+        d
+    }
+
+    #[test]
+    fn camera_key_rules() {
+        let cam = |keys: &[&str]| Dataset::open(fake(keys).path()).unwrap().camera_key();
+        assert_eq!(cam(&[IMAGE_KEY]).unwrap(), IMAGE_KEY);
+        assert_eq!(
+            cam(&["observation.images.wrist"]).unwrap(),
+            "observation.images.wrist"
+        );
+        // observation.image wins over observation.images.*
+        assert_eq!(
+            cam(&["observation.images.top", IMAGE_KEY]).unwrap(),
+            IMAGE_KEY
+        );
+        assert!(matches!(
+            cam(&["observation.images.top", "observation.images.wrist"]),
+            Err(DatasetError::Unsupported { .. })
+        ));
+        assert!(matches!(cam(&[]), Err(DatasetError::MissingFeature { .. })));
+        // no data files
+        let d = fake(&[IMAGE_KEY]);
+        std::fs::remove_file(d.path().join("data/chunk-000/file-000.parquet")).unwrap();
+        assert!(matches!(
+            Dataset::open(d.path()),
+            Err(DatasetError::NotADataset { .. })
+        ));
+    }
+}
