@@ -118,8 +118,10 @@ mod tests {
         assert_eq!(normalize(&z, 0, 3.0), -1.0);
     }
 
-    // Printed by tests/reference/quantile_norm_reference.py (lerobot 0.6.1, torch 2.11.0+cu130, numpy 2.2.6):
-    // LeRobot's NormalizerProcessorStep / UnnormalizerProcessorStep in float32, eps 1e-8.
+    // Printed by tests/reference/quantile_norm_reference.py (lerobot 0.6.1, torch 2.11.0+cu130,
+    // numpy 2.2.6): LeRobot's NormalizerProcessorStep / UnnormalizerProcessorStep in float32,
+    // eps 1e-8. With `--normalize-processor` pointing at lerobot 0.7.1's normalize_processor.py
+    // it prints the same numbers.
     const QUANTILES_STATE: [f32; 12] = [
         -1.0,
         -0.14285713,

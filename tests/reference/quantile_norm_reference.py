@@ -2,13 +2,23 @@
 
 Runs LeRobot's own NormalizerProcessorStep (state, environment state, image) and
 UnnormalizerProcessorStep (action) on a few fixed vectors and statistics, in float32, and prints
-the results as Rust f32 literals (the shortest decimal that reads back as the same float32). The numbers are pasted into
-runtime/src/normalize.rs (`lerobot_quantile_reference`).
+the results as Rust f32 literals (the shortest decimal that reads back as the same float32).
+The numbers are pasted into runtime/src/normalize.rs (`lerobot_quantile_reference`).
 
-    $LEROBOT_PYTHON tests/reference/quantile_norm_reference.py   (lerobot 0.6.1; 0.7.1 has the same formulas)
+    $LEROBOT_PYTHON tests/reference/quantile_norm_reference.py   (lerobot 0.6.1)
 
 Statistics include a dimension whose two quantiles are equal (LeRobot then divides by eps).
+
+    $LEROBOT_PYTHON tests/reference/quantile_norm_reference.py --normalize-processor \
+        <lerobot 0.7.1>/lerobot/processor/normalize_processor.py
+
+runs another release's normalize_processor.py (loaded in place of the installed one, on the
+installed release's pipeline and types) on the same inputs; 0.7.1's prints the same numbers.
 """
+
+import argparse
+import importlib.util
+import sys
 
 import numpy as np
 import torch
@@ -16,10 +26,26 @@ import torch
 import lerobot
 from lerobot.configs.types import FeatureType, NormalizationMode, PolicyFeature
 from lerobot.processor.converters import create_transition
-from lerobot.processor.normalize_processor import (
-    NormalizerProcessorStep,
-    UnnormalizerProcessorStep,
-)
+from lerobot.processor.pipeline import ProcessorStepRegistry
+
+ap = argparse.ArgumentParser()
+ap.add_argument("--normalize-processor", help="another release's normalize_processor.py")
+args = ap.parse_args()
+if args.normalize_processor:
+    import lerobot.processor.normalize_processor  # noqa: F401  (registers the installed steps)
+
+    for name in ("normalizer_processor", "unnormalizer_processor"):
+        ProcessorStepRegistry._registry.pop(name, None)
+    spec = importlib.util.spec_from_file_location(
+        "lerobot.processor._normalize_processor_alt", args.normalize_processor
+    )
+    npmod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = npmod  # dataclasses look the module up
+    spec.loader.exec_module(npmod)
+else:
+    import lerobot.processor.normalize_processor as npmod
+NormalizerProcessorStep = npmod.NormalizerProcessorStep
+UnnormalizerProcessorStep = npmod.UnnormalizerProcessorStep
 from lerobot.lerobot_types import TransitionKey
 
 F32 = np.float32
@@ -88,7 +114,8 @@ def run(mode: NormalizationMode, lo: str, hi: str):
     print(f"{name}_ACTION = [{lit(act)}]")
 
 
-print(f"// lerobot {lerobot.__version__}, torch {torch.__version__}, numpy {np.__version__}")
+src = args.normalize_processor or "installed normalize_processor.py"
+print(f"// lerobot {lerobot.__version__} ({src}), torch {torch.__version__}, numpy {np.__version__}")
 print(f"// eps {NormalizerProcessorStep(features={}, norm_map={}).eps}")
 run(NormalizationMode.QUANTILES, "q01", "q99")
 run(NormalizationMode.QUANTILE10, "q10", "q90")
