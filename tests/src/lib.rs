@@ -370,7 +370,7 @@ pub fn fix_crc(blob: &mut [u8]) {
 }
 
 /// The golden cases small enough for the default test run (every case but `pusht-full`).
-pub const SMALL_GOLDEN_CASES: [&str; 14] = [
+pub const SMALL_GOLDEN_CASES: [&str; 15] = [
     "pusht-small",
     "pusht-variant",
     "pusht-batchnorm",
@@ -385,6 +385,7 @@ pub const SMALL_GOLDEN_CASES: [&str; 14] = [
     "camera-480x640",
     "two-cameras",
     "two-cameras-separate",
+    "quantiles",
 ];
 
 /// `tests/fixtures/calib/pusht-traj64.safetensors`: 64 gym-pusht observations of the reference
