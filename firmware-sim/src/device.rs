@@ -243,6 +243,8 @@ pub struct Rig {
     env: PushT,
     frame: Frame512,
     obs: Box<Obs96>,
+    /// The pusher-centred second view, for a policy with two cameras.
+    near: Box<Obs96>,
 }
 
 impl Rig {
@@ -252,6 +254,7 @@ impl Rig {
             env: PushT::new(),
             frame: Frame512::new(),
             obs: Box::new([0; 96 * 96 * 3]),
+            near: Box::new([0; 96 * 96 * 3]),
         }
     }
 }
@@ -270,8 +273,14 @@ pub fn run_on(
     progress: &ProgressBar,
 ) -> Result<Summary, wrist_runtime::Error> {
     let clock = StdClock::default();
-    let Rig { env, frame, obs } = rig;
+    let Rig {
+        env,
+        frame,
+        obs,
+        near,
+    } = rig;
     let obs: &mut Obs96 = obs;
+    let near: &mut Obs96 = near;
     let mut lat = Latencies::default();
     let mut episodes = Vec::new();
     let mut frames = Vec::new();
@@ -317,15 +326,26 @@ pub fn run_on(
             let waits = k == 0 && cfg.first_action_waits;
             let t = clock.now_us();
             let agent = env.pixels_agent_pos(frame, obs);
+            let cameras = match &driver {
+                Driver::Policy(p) => p.config().n_cameras,
+                _ => 1,
+            };
+            if cameras > 1 {
+                env.pusher_view(frame, near);
+            }
             lat.render_us.push((clock.now_us() - t) as u32);
             let target = match &mut driver {
                 Driver::Policy(p) => {
                     let state = [agent[0] as f32, agent[1] as f32];
+                    // camera 0: the scene; camera 1: the pusher-centred view (the golden
+                    // generator's two-camera layout); a third or fourth camera sees the
+                    // pusher view too
+                    let views: [&[u8]; 4] = [&obs[..], &near[..], &near[..], &near[..]];
                     let t0 = clock.now_us();
                     let (r, n) = count_allocations(|| {
                         p.select_action_timed(
                             &Observation {
-                                images: &[&obs[..]],
+                                images: &views[..cameras as usize],
                                 state: &state,
                                 env_state: &[],
                             },

@@ -208,6 +208,12 @@ impl PushT {
         render::resize_96(frame, out);
     }
 
+    /// The pusher-centred second view ([`render::pusher_view_96`]) of the frame last rendered
+    /// into `frame` (call [`PushT::pixels`] first).
+    pub fn pusher_view(&self, frame: &Frame512, out: &mut Obs96) {
+        render::pusher_view_96(frame, self.space.agent.position(), out);
+    }
+
     /// `obs_type="pixels_agent_pos"`: pixels and agent position.
     pub fn pixels_agent_pos(&mut self, frame: &mut Frame512, out: &mut Obs96) -> [f64; 2] {
         self.pixels(frame, out);

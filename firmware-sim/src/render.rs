@@ -652,3 +652,31 @@ pub fn resize_96(f: &Frame512, out: &mut Obs96) {
         }
     }
 }
+
+/// Half side of the pusher-centred window: 192×192 canvas pixels, 2× down to 96×96.
+pub const PUSHER_HALF: i32 = 96;
+
+/// The pusher-centred view (a wrist-camera analogue): the 192×192 window of the canvas centred
+/// on the agent, `round(agent)` with Python's half-to-even, the canvas extended by replicating
+/// its border where the window leaves it (`cv2.copyMakeBorder(…, BORDER_REPLICATE)`), shrunk
+/// to 96×96 by OpenCV's INTER_AREA at the exact factor 2: `(a + b + c + d + 2) >> 2` of each
+/// 2×2 block. It is what the golden generator's `--cameras` renders for its second camera.
+pub fn pusher_view_96(f: &Frame512, agent: V2, out: &mut Obs96) {
+    let (cx, cy) = (py_round(agent.x), py_round(agent.y));
+    let px = |x: i32, y: i32, ch: usize| -> u32 {
+        let (x, y) = (x.clamp(0, W - 1), y.clamp(0, W - 1));
+        f.px[((y * W + x) * 3) as usize + ch] as u32
+    };
+    for oy in 0..OBS as i32 {
+        for ox in 0..OBS as i32 {
+            let (x0, y0) = (cx - PUSHER_HALF + 2 * ox, cy - PUSHER_HALF + 2 * oy);
+            for ch in 0..3 {
+                let s = px(x0, y0, ch)
+                    + px(x0 + 1, y0, ch)
+                    + px(x0, y0 + 1, ch)
+                    + px(x0 + 1, y0 + 1, ch);
+                out[((oy as usize * OBS) + ox as usize) * 3 + ch] = ((s + 2) >> 2) as u8;
+            }
+        }
+    }
+}

@@ -169,3 +169,28 @@ fn per_camera_encoder_layout_is_checked() {
         "{e}"
     );
 }
+
+/// The device loop runs a two-camera policy: the simulator renders the scene and the
+/// pusher-centred view each step and passes them in the policy's camera order.
+#[test]
+fn device_loop_feeds_both_views() {
+    use firmware_sim::device::{self, Driver, LoopConfig};
+    let b = blob("two-cameras");
+    let mut arena = AlignedBytes::zeroed(Policy::arena_bytes(b.as_slice()).unwrap());
+    let mut p = Policy::new(b.as_slice(), arena.as_mut_slice()).unwrap();
+    let s = device::run(
+        Driver::Policy(&mut p),
+        &LoopConfig {
+            episodes: 1,
+            seed: 3,
+            deadline_us: 1_000_000_000,
+            max_steps: 9,
+            record_first_episode: false,
+            first_action_waits: false,
+        },
+    )
+    .expect("the loop runs");
+    // chunks at steps 0 and 8 (8 actions per chunk)
+    assert_eq!(s.latencies.chunk_us.len(), 2);
+    assert_eq!(s.control_steps, 9);
+}

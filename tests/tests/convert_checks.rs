@@ -168,12 +168,20 @@ fn unsupported_settings_are_refused_by_name() {
     let mut v: serde_json::Value = serde_json::from_str(&config_text()).unwrap();
     v["input_features"]["observation.images.wrist"] =
         json!({"type": "VISUAL", "shape": [3, 96, 96]});
+    let c = parse_config(&v.to_string()).unwrap();
+    assert_eq!(c.model.n_cameras, 2);
+    assert_eq!(c.model.global_cond_dim(), 2 * (2 + 2 * 64));
+    // no camera at all
+    let mut v: serde_json::Value = serde_json::from_str(&config_text()).unwrap();
+    v["input_features"]
+        .as_object_mut()
+        .unwrap()
+        .remove("observation.image");
     let e = parse_config(&v.to_string()).unwrap_err();
     assert!(
         matches!(&e, ConvertError::Unsupported { setting, .. } if setting == "input_features"),
         "{e}"
     );
-    assert!(e.to_string().contains("camera"), "{e}");
     // environment state: [env_dim] with env_dim in 1..=32 is read; other shapes are refused
     let mut v: serde_json::Value = serde_json::from_str(&config_text()).unwrap();
     v["input_features"]["observation.environment_state"] = json!({"type": "ENV", "shape": [16]});
