@@ -41,9 +41,11 @@ fn pusher_view_matches_gym_pusht_frames() {
                 diff, 0,
                 "{case} step {s}: pusher view differs in {diff} bytes"
             );
-            if s + 1 < s_n {
-                let a = &actions[s];
-                env.step([a[0].as_f64().unwrap(), a[1].as_f64().unwrap()]);
+            match actions.get(s) {
+                Some(a) if s + 1 < s_n => {
+                    env.step([a[0].as_f64().unwrap(), a[1].as_f64().unwrap()]);
+                }
+                _ => {}
             }
         }
     }
