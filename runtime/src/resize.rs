@@ -43,7 +43,7 @@ pub fn taps(n_in: usize, n_out: usize, i: usize, w: &mut [f32; MAX_RESIZE_TAPS])
     (lo, count)
 }
 
-/// Σ_j src(lo + j)·w[j], in order, the first term a plain product.
+/// Σ_j src(j)·w_j over the taps `w`, in order, the first term a plain product.
 #[inline]
 pub fn apply(w: &[f32], mut src: impl FnMut(usize) -> f32) -> f32 {
     let mut acc = 0.0f32;
