@@ -202,9 +202,13 @@ pub fn report(blob: &Blob<'_>) -> String {
     );
     let _ = writeln!(
         s,
-        "  image {}x{} crop {:?} → feature map {:?}; backbone {:?}; keypoints {} (features {}); separate encoder per camera: {}",
+        "  image {}x{}{} crop {:?} → feature map {:?}; backbone {:?}; keypoints {} (features {} per camera); separate encoder per camera: {}",
         m.image.height,
         m.image.width,
+        match m.image.resize {
+            Some((h, w)) => format!(" resized to {h}x{w}"),
+            None => String::new(),
+        },
         m.image.crop,
         m.feature_map_hw(),
         m.encoder.norm,
