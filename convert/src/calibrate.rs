@@ -37,11 +37,19 @@ use wrist_runtime::Policy;
 /// Seed of the calibration rollout's initial noise.
 pub const NOISE_SEED: u64 = 0xCA11_B0A7;
 
-/// Calibration frames: S camera frames (H × W × 3 u8) and S raw states.
+/// Calibration frames: S observations of N camera frames each (H × W × 3 u8) and S raw states.
+///
+/// A policy with several cameras takes frames with one camera on every camera, or frames with
+/// as many cameras as it has: matched by key where `keys` names them (a dataset's
+/// `observation.images.<name>`), else in order.
 #[derive(Clone, Debug)]
 pub struct Frames {
-    /// S × H × W × 3.
+    /// S × N × H × W × 3.
     pub images: Vec<u8>,
+    /// N, frames per observation (cameras).
+    pub views: usize,
+    /// The N camera keys, or empty where the source does not name them.
+    pub keys: Vec<String>,
     /// (H, W).
     pub hw: (usize, usize),
     /// S × state_dim.
@@ -61,8 +69,9 @@ impl Frames {
     }
 }
 
-/// Reads `obs.image` [S, H, W, 3] u8 and `obs.state` [S, d] f32 from a safetensors file (a
-/// golden `io.safetensors` qualifies; other tensors are ignored).
+/// Reads `obs.image` [S, H, W, 3] (or [S, N, H, W, 3], N cameras in the policy's order) u8 and
+/// `obs.state` [S, d] f32 from a safetensors file (a golden `io.safetensors` qualifies; other
+/// tensors are ignored).
 pub fn read_frames(path: &Path) -> Result<Frames> {
     let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
     let st = SafeTensors::deserialize(&bytes).map_err(|e| anyhow!("{}: {e}", path.display()))?;
@@ -73,16 +82,23 @@ pub fn read_frames(path: &Path) -> Result<Frames> {
         .tensor("obs.state")
         .map_err(|_| anyhow!("{}: missing tensor `obs.state`", path.display()))?;
     let (ish, ssh) = (img.shape(), state.shape());
+    // [S, H, W, 3] is one camera: [S, 1, H, W, 3]
+    let ish: Vec<usize> = if ish.len() == 4 {
+        [&ish[..1], &[1], &ish[1..]].concat()
+    } else {
+        ish.to_vec()
+    };
     if img.dtype() != Dtype::U8
-        || ish.len() != 4
-        || ish[3] != 3
+        || ish.len() != 5
+        || ish[4] != 3
+        || ish[1] == 0
         || state.dtype() != Dtype::F32
         || ssh.len() != 2
         || ssh[0] != ish[0]
         || ish[0] == 0
     {
         bail!(
-            "{}: calibration needs obs.image U8 [S, H, W, 3] and obs.state F32 [S, d] with the same S > 0 (found {:?} {ish:?}, {:?} {ssh:?})",
+            "{}: calibration needs obs.image U8 [S, H, W, 3] or [S, N, H, W, 3] and obs.state F32 [S, d] with the same S > 0 (found {:?} {ish:?}, {:?} {ssh:?})",
             path.display(),
             img.dtype(),
             state.dtype()
@@ -90,7 +106,9 @@ pub fn read_frames(path: &Path) -> Result<Frames> {
     }
     Ok(Frames {
         images: img.data().to_vec(),
-        hw: (ish[1], ish[2]),
+        views: ish[1],
+        keys: Vec::new(),
+        hw: (ish[2], ish[3]),
         states: state
             .data()
             .chunks_exact(4)
@@ -107,14 +125,17 @@ pub const DATASET_EVERY: usize = 4;
 pub const DATASET_LIMIT: usize = 64;
 
 /// Reads calibration frames from a LeRobot v3.0 dataset folder ([`crate::dataset`]): every
-/// `every`-th frame, at most `limit`, of its camera (`observation.image`, or its one
-/// `observation.images.*`) and `observation.state`. Errors are [`crate::dataset::DatasetError`]s.
+/// `every`-th frame, at most `limit`, of its cameras (`observation.image`, or every
+/// `observation.images.*`, keys kept to match the policy's) and `observation.state`. Errors are
+/// [`crate::dataset::DatasetError`]s.
 pub fn read_dataset(root: &Path, every: usize, limit: usize) -> Result<Frames> {
     let ds = crate::dataset::Dataset::open(root)?;
-    let cam = ds.camera_key()?;
-    let s = ds.sample(&cam, every, limit)?;
+    let cams = ds.camera_keys()?;
+    let s = ds.sample(&cams, every, limit)?;
     Ok(Frames {
         images: s.images,
+        views: s.cameras.len(),
+        keys: s.cameras,
         hw: s.hw,
         states: s.states,
         state_dim: s.state_dim,
@@ -129,6 +150,46 @@ pub fn read_calibration(path: &Path) -> Result<Frames> {
     } else {
         read_frames(path)
     }
+}
+
+/// For each of the policy's cameras (keys `policy_keys`), the index of the calibration view it
+/// sees: view 0 for every camera where the frames have one camera; the view with the camera's
+/// key where the frames name as many cameras as the policy has, else the view in that position.
+pub fn camera_order<S: AsRef<str>>(frames: &Frames, policy_keys: &[S]) -> Result<Vec<usize>> {
+    let nc = policy_keys.len();
+    if frames.views == 1 {
+        return Ok(vec![0; nc]);
+    }
+    if frames.views != nc {
+        bail!(
+            "calibration frames have {} cameras per observation, the policy has {nc} ({})",
+            frames.views,
+            policy_keys
+                .iter()
+                .map(|k| k.as_ref())
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
+    if frames.keys.is_empty() {
+        return Ok((0..nc).collect());
+    }
+    policy_keys
+        .iter()
+        .map(|k| {
+            frames
+                .keys
+                .iter()
+                .position(|f| f == k.as_ref())
+                .ok_or_else(|| {
+                    anyhow!(
+                        "the calibration frames have no camera `{}` (they have {})",
+                        k.as_ref(),
+                        frames.keys.join(", ")
+                    )
+                })
+        })
+        .collect()
 }
 
 /// Bilinear resize of HWC u8 frames (pixel centres aligned, edges clamped).
@@ -262,6 +323,8 @@ pub fn collect_with_progress(
             cfg.env_state_dim
         );
     }
+    let nc = cfg.n_cameras as usize;
+    let order = camera_order(frames, &parsed.header.cameras)?;
     let images = if frames.hw == (h, w) {
         frames.images.clone()
     } else {
@@ -271,17 +334,13 @@ pub fn collect_with_progress(
     let chunk_len = cfg.chunk_len();
     let mut noise = vec![0.0f32; steps * chunk_len];
     NoiseRng::new(NOISE_SEED).fill_normal(&mut noise);
-    // a model with several cameras sees each calibration frame on every camera
-    let nc = cfg.n_cameras as usize;
-    let images = if nc > 1 {
-        let fl = h * w * 3;
-        images
-            .chunks_exact(fl)
-            .flat_map(|f| std::iter::repeat_n(f, nc).flatten().copied())
-            .collect()
-    } else {
-        images
-    };
+    // each step's frames in the policy's camera order (one camera: seen by every camera)
+    let fl = h * w * 3;
+    let images: Vec<u8> = images
+        .chunks_exact(fl * frames.views)
+        .flat_map(|step| order.iter().flat_map(move |&v| &step[v * fl..(v + 1) * fl]))
+        .copied()
+        .collect();
     let io = RolloutInputs {
         images,
         cameras: nc,

@@ -1,8 +1,9 @@
 //! Reading LeRobot v3.0 datasets (the format `firmware-sim record` writes and lerobot 0.6.1
 //! loads): `meta/info.json` and the frame rows of `data/chunk-CCC/file-FFF.parquet`.
 //!
-//! Only what calibration needs is read: one camera column (an `image` feature: the Hugging Face
-//! `Image` struct `{bytes, path}` with PNG bytes) and `observation.state` (a list of float32).
+//! Only what calibration needs is read: the camera columns (`image` features: the Hugging Face
+//! `Image` struct `{bytes, path}` with PNG bytes; `observation.image`, or every
+//! `observation.images.<name>`) and `observation.state` (a list of float32).
 //! Video features (frames in MP4 files) are refused by name; there is no video decoder here.
 //! Data files are read in path order (chunk, then file), rows in file order, which is the
 //! dataset's `index` order for datasets LeRobot or `firmware-sim record` wrote.
@@ -180,55 +181,57 @@ impl Dataset {
         }
     }
 
-    /// The camera key: `observation.image` if the dataset has it, else its one
-    /// `observation.images.*` feature. Several cameras are refused (the runtime takes one).
-    pub fn camera_key(&self) -> Result<String, DatasetError> {
+    /// The camera keys: `observation.image` if the dataset has it, else its
+    /// `observation.images.*` features, sorted by key (calibration matches them to the
+    /// policy's cameras by key).
+    pub fn camera_keys(&self) -> Result<Vec<String>, DatasetError> {
         if self.features.contains_key(IMAGE_KEY) {
-            return Ok(IMAGE_KEY.to_string());
+            return Ok(vec![IMAGE_KEY.to_string()]);
         }
-        let cams: Vec<&String> = self
+        let mut cams: Vec<String> = self
             .features
             .keys()
             .filter(|k| k.starts_with(IMAGES_PREFIX))
+            .cloned()
             .collect();
-        match cams.as_slice() {
-            [] => Err(self.missing(&format!("`{IMAGE_KEY}` or `{IMAGES_PREFIX}*`"))),
-            [k] => Ok((*k).clone()),
-            _ => Err(self.unsupported(
-                &cams
-                    .iter()
-                    .map(|s| s.as_str())
-                    .collect::<Vec<_>>()
-                    .join(", "),
-                "several cameras; the policy takes one".into(),
-            )),
+        cams.sort();
+        if cams.is_empty() {
+            return Err(self.missing(&format!("`{IMAGE_KEY}` or `{IMAGES_PREFIX}*`")));
         }
+        Ok(cams)
     }
 
     /// Reads every `every`-th frame (frames 0, every, 2·every, … in dataset order), at most
-    /// `limit` of them: the camera frame of `camera` (PNG-decoded to HWC RGB) and
-    /// `observation.state`.
+    /// `limit` of them: the frame of each camera in `cameras` (PNG-decoded to HWC RGB; every
+    /// camera's frames must have one size) and `observation.state`.
     pub fn sample(
         &self,
-        camera: &str,
+        cameras: &[String],
         every: usize,
         limit: usize,
     ) -> Result<SampledFrames, DatasetError> {
-        let feat = self
-            .features
-            .get(camera)
-            .ok_or_else(|| self.missing(&format!("`{camera}`")))?;
-        match feat.get("dtype").and_then(Value::as_str) {
-            Some("image") => {}
-            Some("video") => {
-                return Err(self.unsupported(
-                    camera,
-                    "stored as video (MP4); only image datasets (PNG frames in the parquet files) are read"
-                        .into(),
-                ))
-            }
-            other => {
-                return Err(self.unsupported(camera, format!("dtype {other:?}, expected \"image\"")))
+        if cameras.is_empty() {
+            return Err(self.missing(&format!("`{IMAGE_KEY}` or `{IMAGES_PREFIX}*`")));
+        }
+        for camera in cameras {
+            let feat = self
+                .features
+                .get(camera)
+                .ok_or_else(|| self.missing(&format!("`{camera}`")))?;
+            match feat.get("dtype").and_then(Value::as_str) {
+                Some("image") => {}
+                Some("video") => {
+                    return Err(self.unsupported(
+                        camera,
+                        "stored as video (MP4); only image datasets (PNG frames in the parquet files) are read"
+                            .into(),
+                    ))
+                }
+                other => {
+                    return Err(
+                        self.unsupported(camera, format!("dtype {other:?}, expected \"image\""))
+                    )
+                }
             }
         }
         let sfeat = self
@@ -239,7 +242,10 @@ impl Dataset {
             return Err(self.unsupported(STATE_KEY, "expected dtype float32".into()));
         }
         let every = every.max(1);
-        let mut out = SampledFrames::default();
+        let mut out = SampledFrames {
+            cameras: cameras.to_vec(),
+            ..Default::default()
+        };
         let mut g = 0usize; // global frame number
         for path in &self.data_files {
             if out.len() >= limit {
@@ -259,7 +265,11 @@ impl Dataset {
                     .position(|n| n == k)
                     .ok_or_else(|| read_err(path, format!("no column `{k}` (columns {names:?})")))
             };
-            let (ci, si) = (col(camera)?, col(STATE_KEY)?);
+            let cis = cameras
+                .iter()
+                .map(|c| col(c))
+                .collect::<Result<Vec<_>, _>>()?;
+            let si = col(STATE_KEY)?;
             for row in r.get_row_iter(None).map_err(|e| read_err(path, e))? {
                 if out.len() >= limit {
                     break;
@@ -270,25 +280,28 @@ impl Dataset {
                     continue;
                 }
                 let row = row.map_err(|e| read_err(path, e))?;
-                let (h, w, rgb) = image_of(&row, ci).map_err(|e| read_err(path, e))?;
                 let state = state_of(&row, si).map_err(|e| read_err(path, e))?;
-                if out.is_empty() {
-                    out.hw = (h, w);
-                    out.state_dim = state.len();
-                } else if (h, w) != out.hw || state.len() != out.state_dim {
-                    return Err(read_err(
-                        path,
-                        format!(
-                            "frame {} is {h}×{w} with a {}-value state, earlier ones {}×{} with {}",
-                            g - 1,
-                            state.len(),
-                            out.hw.0,
-                            out.hw.1,
-                            out.state_dim
-                        ),
-                    ));
+                for (c, &ci) in cis.iter().enumerate() {
+                    let (h, w, rgb) = image_of(&row, ci).map_err(|e| read_err(path, e))?;
+                    if out.is_empty() && c == 0 {
+                        out.hw = (h, w);
+                        out.state_dim = state.len();
+                    } else if (h, w) != out.hw || state.len() != out.state_dim {
+                        return Err(read_err(
+                            path,
+                            format!(
+                                "frame {} of `{}` is {h}×{w} with a {}-value state, earlier ones {}×{} with {}",
+                                g - 1,
+                                cameras[c],
+                                state.len(),
+                                out.hw.0,
+                                out.hw.1,
+                                out.state_dim
+                            ),
+                        ));
+                    }
+                    out.images.extend_from_slice(&rgb);
                 }
-                out.images.extend_from_slice(&rgb);
                 out.states.extend_from_slice(&state);
                 out.frame_numbers.push(g - 1);
             }
@@ -306,7 +319,9 @@ impl Dataset {
 /// Frames read from a dataset.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct SampledFrames {
-    /// S × H × W × 3 RGB.
+    /// The camera keys, in the order of `images`.
+    pub cameras: Vec<String>,
+    /// S × N × H × W × 3 RGB (N = `cameras.len()`).
     pub images: Vec<u8>,
     /// (H, W).
     pub hw: (usize, usize),
@@ -373,21 +388,22 @@ mod tests {
 
     #[test]
     fn camera_key_rules() {
-        let cam = |keys: &[&str]| Dataset::open(fake(keys).path()).unwrap().camera_key();
-        assert_eq!(cam(&[IMAGE_KEY]).unwrap(), IMAGE_KEY);
+        let cam = |keys: &[&str]| Dataset::open(fake(keys).path()).unwrap().camera_keys();
+        assert_eq!(cam(&[IMAGE_KEY]).unwrap(), [IMAGE_KEY]);
         assert_eq!(
             cam(&["observation.images.wrist"]).unwrap(),
-            "observation.images.wrist"
+            ["observation.images.wrist"]
         );
         // observation.image wins over observation.images.*
         assert_eq!(
             cam(&["observation.images.top", IMAGE_KEY]).unwrap(),
-            IMAGE_KEY
+            [IMAGE_KEY]
         );
-        assert!(matches!(
-            cam(&["observation.images.top", "observation.images.wrist"]),
-            Err(DatasetError::Unsupported { .. })
-        ));
+        // several cameras, sorted by key
+        assert_eq!(
+            cam(&["observation.images.wrist", "observation.images.top"]).unwrap(),
+            ["observation.images.top", "observation.images.wrist"]
+        );
         assert!(matches!(cam(&[]), Err(DatasetError::MissingFeature { .. })));
         // no data files
         let d = fake(&[IMAGE_KEY]);

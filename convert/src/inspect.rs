@@ -385,11 +385,15 @@ pub fn report(blob: &Blob<'_>) -> String {
         let _ = writeln!(s, "  {k:<24} {:>16}{note}", fmt_int(*v));
     }
     let n = h.schedule.steps.len();
+    // every camera's frame of every observation step is encoded once per chunk
+    let images = m.n_obs_steps as usize * m.n_cameras as usize;
     let _ = writeln!(
         s,
-        "MACs per chunk run by wrist ({} images + {n} steps): {}",
+        "MACs per chunk run by wrist ({images} images = {} obs steps × {} camera{}, + {n} DDIM steps): {}",
         m.n_obs_steps,
-        fmt_int(mc.chunk_total(n, m.n_obs_steps as usize))
+        m.n_cameras,
+        if m.n_cameras == 1 { "" } else { "s" },
+        fmt_int(mc.chunk_total(n, images))
     );
     s
 }

@@ -11,7 +11,9 @@
 //!
 //! Frame columns (the layout of LeRobot's `pusht` image dataset): `observation.image` (the 96×96
 //! observation, PNG-encoded, as the Hugging Face `Image` struct `{bytes, path}`: lossless, no
-//! video), `observation.state` (agent position, float32 ×2), `action` (absolute pusher target,
+//! video) — or, with [`Cameras::SceneAndWrist`] (`record --wrist-camera`), LeRobot's
+//! multi-camera keys `observation.images.scene` (the same frame) and `observation.images.wrist`
+//! (the pusher-centred view, a wrist-camera analogue), in that order — `observation.state` (agent position, float32 ×2), `action` (absolute pusher target,
 //! float32 ×2), `next.reward`, `next.done`, `next.success`, `timestamp` (frame_index / fps),
 //! `frame_index`, `episode_index`, `index`, `task_index`. Frame t is the observation before action
 //! t; `next.*` describe the step that action t took. The parquet files carry the `huggingface`
@@ -47,11 +49,34 @@ pub const CHUNKS_SIZE: usize = 1000;
 /// LeRobot's `DEFAULT_DATA_FILE_SIZE_IN_MB`: a data file is closed once it passes this size.
 pub const DATA_FILE_SIZE_IN_MB: usize = 100;
 
+/// The cameras a dataset records.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Cameras {
+    /// One camera, `observation.image` (LeRobot's `pusht` layout).
+    #[default]
+    Scene,
+    /// Two cameras: `observation.images.scene` (the scene frame) and `observation.images.wrist`
+    /// (the pusher-centred view, [`crate::render::pusher_view_96`]).
+    SceneAndWrist,
+}
+
+impl Cameras {
+    /// The image feature keys, in column order.
+    pub fn keys(self) -> &'static [&'static str] {
+        match self {
+            Cameras::Scene => &["observation.image"],
+            Cameras::SceneAndWrist => &["observation.images.scene", "observation.images.wrist"],
+        }
+    }
+}
+
 /// One recorded frame.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Frame {
     /// 96×96×3 RGB, row-major HWC (the simulator's `pixels`).
     pub image: Vec<u8>,
+    /// The pusher-centred view (96×96×3) for [`Cameras::SceneAndWrist`]; empty otherwise.
+    pub wrist: Vec<u8>,
     /// Agent position.
     pub state: [f32; 2],
     /// Absolute pusher target.
@@ -75,16 +100,30 @@ pub struct RecordedEpisode {
 
 /// Replays `actions` from `reset(seed)`, rendering the observation before every action.
 pub fn replay(seed: u64, actions: &[[f64; 2]]) -> RecordedEpisode {
+    replay_cameras(seed, actions, Cameras::Scene)
+}
+
+/// [`replay`], rendering the views `cameras` names.
+pub fn replay_cameras(seed: u64, actions: &[[f64; 2]], cameras: Cameras) -> RecordedEpisode {
     let mut env = PushT::new();
     env.reset(Some(seed));
     let mut frame = Frame512::new();
     let mut obs: Obs96 = [0; OBS * OBS * 3];
+    let mut near: Obs96 = [0; OBS * OBS * 3];
     let mut frames = Vec::with_capacity(actions.len());
     for (t, a) in actions.iter().enumerate() {
         let agent = env.pixels_agent_pos(&mut frame, &mut obs);
+        let wrist = match cameras {
+            Cameras::Scene => Vec::new(),
+            Cameras::SceneAndWrist => {
+                env.pusher_view(&frame, &mut near);
+                near.to_vec()
+            }
+        };
         let info = env.step(*a);
         frames.push(Frame {
             image: obs.to_vec(),
+            wrist,
             state: [agent[0] as f32, agent[1] as f32],
             action: [a[0] as f32, a[1] as f32],
             reward: info.reward as f32,
@@ -233,11 +272,22 @@ fn write_row_group<W: std::io::Write + Send>(
     Ok(())
 }
 
-/// The LeRobot feature dictionary of the frame columns (`info.json` → `features`).
+/// The LeRobot feature dictionary of the frame columns (`info.json` → `features`), one camera.
 pub fn features() -> Value {
+    features_for(Cameras::Scene)
+}
+
+/// [`features`] for `cameras` (image features first, in column order).
+pub fn features_for(cameras: Cameras) -> Value {
     let scalar = |dt: &str| json!({"dtype": dt, "shape": [1], "names": null});
-    json!({
-        "observation.image": {"dtype": "image", "shape": [OBS, OBS, 3], "names": ["height", "width", "channel"]},
+    let mut f = serde_json::Map::new();
+    for k in cameras.keys() {
+        f.insert(
+            (*k).into(),
+            json!({"dtype": "image", "shape": [OBS, OBS, 3], "names": ["height", "width", "channel"]}),
+        );
+    }
+    let rest = json!({
         "observation.state": {"dtype": "float32", "shape": [2], "names": {"motors": ["x", "y"]}},
         "action": {"dtype": "float32", "shape": [2], "names": {"motors": ["x", "y"]}},
         "next.reward": scalar("float32"),
@@ -248,10 +298,19 @@ pub fn features() -> Value {
         "episode_index": scalar("int64"),
         "index": scalar("int64"),
         "task_index": scalar("int64"),
-    })
+    });
+    f.extend(rest.as_object().expect("an object").clone());
+    Value::Object(f)
 }
 
-/// Column order of the data files (that of `features()`).
+/// Column order of the data files for `cameras` (that of [`features_for`]).
+pub fn data_columns(cameras: Cameras) -> Vec<&'static str> {
+    let mut c = cameras.keys().to_vec();
+    c.extend_from_slice(&DATA_COLUMNS[1..]);
+    c
+}
+
+/// Column order of the one-camera data files (that of `features()`).
 pub const DATA_COLUMNS: [&str; 11] = [
     "observation.image",
     "observation.state",
@@ -267,12 +326,14 @@ pub const DATA_COLUMNS: [&str; 11] = [
 ];
 
 /// The `huggingface` schema metadata `datasets` writes for these features.
-fn hf_metadata() -> String {
+fn hf_metadata(cameras: Cameras) -> String {
     let v = |dt: &str| json!({"dtype": dt, "_type": "Value"});
     let l2 =
         json!({"feature": {"dtype": "float32", "_type": "Value"}, "length": 2, "_type": "List"});
     let mut f = serde_json::Map::new();
-    f.insert("observation.image".into(), json!({"_type": "Image"}));
+    for k in cameras.keys() {
+        f.insert((*k).into(), json!({"_type": "Image"}));
+    }
     f.insert("observation.state".into(), l2.clone());
     f.insert("action".into(), l2);
     for (k, dt) in [
@@ -290,10 +351,10 @@ fn hf_metadata() -> String {
     json!({"info": {"features": f}}).to_string()
 }
 
-fn data_schema() -> Arc<Type> {
+fn data_schema(cameras: Cameras) -> Arc<Type> {
     use PhysicalType as P;
-    message(vec![
-        image_struct("observation.image"),
+    let mut fields: Vec<TypePtr> = cameras.keys().iter().map(|k| image_struct(k)).collect();
+    fields.extend([
         list_of("observation.state", P::FLOAT, None),
         list_of("action", P::FLOAT, None),
         prim("next.reward", P::FLOAT, None),
@@ -304,7 +365,8 @@ fn data_schema() -> Arc<Type> {
         prim("episode_index", P::INT64, None),
         prim("index", P::INT64, None),
         prim("task_index", P::INT64, None),
-    ])
+    ]);
+    message(fields)
 }
 
 /// Where an episode's frames went.
@@ -393,15 +455,22 @@ pub struct DatasetWriter {
     episodes: Vec<EpisodeEntry>,
     seeds: Vec<u64>,
     total_frames: usize,
-    /// Image pixel values per channel, as 256-bin histograms (exact statistics at no memory cost).
-    image_hist: [[u64; 256]; 3],
+    cameras: Cameras,
+    /// Image pixel values per camera and channel, as 256-bin histograms (exact statistics at no
+    /// memory cost).
+    image_hist: Vec<[[u64; 256]; 3]>,
     accs: Vec<(&'static str, Acc)>,
     file_bytes_limit: u64,
 }
 
 impl DatasetWriter {
-    /// Starts a dataset in `root`.
+    /// Starts a one-camera dataset in `root`.
     pub fn create(root: &Path) -> Result<Self> {
+        Self::create_with(root, Cameras::Scene)
+    }
+
+    /// Starts a dataset with `cameras` in `root`.
+    pub fn create_with(root: &Path, cameras: Cameras) -> Result<Self> {
         if root.exists() && std::fs::read_dir(root)?.next().is_some() {
             bail!("{} exists and is not empty", root.display());
         }
@@ -425,7 +494,8 @@ impl DatasetWriter {
             episodes: Vec::new(),
             seeds: Vec::new(),
             total_frames: 0,
-            image_hist: [[0; 256]; 3],
+            cameras,
+            image_hist: vec![[[0; 256]; 3]; cameras.keys().len()],
             accs: names.iter().map(|n| (*n, Acc::default())).collect(),
             file_bytes_limit: (DATA_FILE_SIZE_IN_MB as u64) << 20,
         })
@@ -442,8 +512,11 @@ impl DatasetWriter {
         let f = File::create(&p).with_context(|| format!("creating {}", p.display()))?;
         self.writer = Some(SerializedFileWriter::new(
             f,
-            data_schema(),
-            props(vec![KeyValue::new("huggingface".into(), hf_metadata())]),
+            data_schema(self.cameras),
+            props(vec![KeyValue::new(
+                "huggingface".into(),
+                hf_metadata(self.cameras),
+            )]),
         )?);
         Ok(())
     }
@@ -467,20 +540,31 @@ impl DatasetWriter {
         let e = self.episodes.len();
         let n = ep.frames.len();
         let from = self.total_frames;
-        let mut pngs = Vec::with_capacity(n);
+        let nc = self.cameras.keys().len();
+        let mut pngs: Vec<Vec<ByteArray>> = vec![Vec::with_capacity(n); nc];
         for f in &ep.frames {
-            ensure!(f.image.len() == OBS * OBS * 3, "frame is not 96×96×3");
-            pngs.push(ByteArray::from(encode_png(&f.image)?));
-            for px in f.image.chunks_exact(3) {
-                for (h, &v) in self.image_hist.iter_mut().zip(px) {
-                    h[v as usize] += 1;
+            let views: [&[u8]; 2] = [&f.image, &f.wrist];
+            for (c, view) in views.iter().take(nc).enumerate() {
+                ensure!(
+                    view.len() == OBS * OBS * 3,
+                    "{} frame is not 96×96×3",
+                    self.cameras.keys()[c]
+                );
+                pngs[c].push(ByteArray::from(encode_png(view)?));
+                for px in view.chunks_exact(3) {
+                    for (h, &v) in self.image_hist[c].iter_mut().zip(px) {
+                        h[v as usize] += 1;
+                    }
                 }
             }
         }
         let ts: Vec<f32> = (0..n).map(|i| i as f32 / FPS as f32).collect();
-        let leaves = vec![
-            Leaf::Bytes(pngs, vec![2; n], None),
-            Leaf::Bytes(Vec::new(), vec![1; n], None),
+        let mut leaves = Vec::new();
+        for p in pngs {
+            leaves.push(Leaf::Bytes(p, vec![2; n], None));
+            leaves.push(Leaf::Bytes(Vec::new(), vec![1; n], None));
+        }
+        leaves.extend([
             f32_lists(ep.frames.iter().map(|f| f.state)),
             f32_lists(ep.frames.iter().map(|f| f.action)),
             Leaf::F32(
@@ -499,7 +583,7 @@ impl DatasetWriter {
             i64s(vec![e as i64; n]),
             i64s((from as i64..(from + n) as i64).collect()),
             i64s(vec![0; n]),
-        ];
+        ]);
         write_row_group(self.writer.as_mut().expect("open"), leaves)?;
         for (i, f) in ep.frames.iter().enumerate() {
             let vals: [&[f64]; 10] = [
@@ -604,11 +688,11 @@ impl DatasetWriter {
         Ok(())
     }
 
-    fn image_stats(&self) -> Value {
+    fn image_stats(&self, camera: usize) -> Value {
         let mut o = serde_json::Map::new();
-        let total: u64 = self.image_hist[0].iter().sum();
+        let total: u64 = self.image_hist[camera][0].iter().sum();
         let mut cols: Vec<Vec<f64>> = vec![Vec::new(); 9];
-        for h in &self.image_hist {
+        for h in &self.image_hist[camera] {
             let n = total.max(1) as f64;
             let lo = h.iter().position(|&c| c > 0).unwrap_or(0) as f64 / 255.0;
             let hi = h.iter().rposition(|&c| c > 0).unwrap_or(0) as f64 / 255.0;
@@ -682,7 +766,9 @@ impl DatasetWriter {
         self.write_tasks()?;
         self.write_episodes()?;
         let mut stats = serde_json::Map::new();
-        stats.insert("observation.image".into(), self.image_stats());
+        for (c, k) in self.cameras.keys().iter().enumerate() {
+            stats.insert((*k).into(), self.image_stats(c));
+        }
         for (name, acc) in &self.accs {
             stats.insert((*name).into(), stats_of(&acc.dims, self.total_frames));
         }
@@ -693,7 +779,7 @@ impl DatasetWriter {
         let info = json!({
             "codebase_version": "v3.0",
             "fps": FPS,
-            "features": features(),
+            "features": features_for(self.cameras),
             "total_episodes": self.episodes.len(),
             "total_frames": self.total_frames,
             "total_tasks": 1,
@@ -761,33 +847,49 @@ pub fn read_data_file(path: &Path) -> Result<ReadBack> {
         .iter()
         .map(|f| f.name().to_string())
         .collect();
-    ensure!(names == DATA_COLUMNS, "columns {names:?}");
+    let nc = match [Cameras::Scene, Cameras::SceneAndWrist]
+        .into_iter()
+        .find(|&c| names == data_columns(c))
+    {
+        Some(c) => c.keys().len(),
+        None => bail!("columns {names:?}"),
+    };
+    let o = nc - 1; // columns after the images shift by the extra cameras
     for row in r.get_row_iter(None)? {
         let row = row?;
-        let img = row.get_group(0)?;
-        let png = img.get_bytes(0)?.data().to_vec();
+        let mut views = Vec::with_capacity(nc);
+        for c in 0..nc {
+            let img = row.get_group(c)?;
+            if !matches!(img.get_column_iter().nth(1), Some((_, Field::Null))) {
+                bail!("image path is not null");
+            }
+            views.push(decode_png(img.get_bytes(0)?.data())?);
+        }
         let pair = |i: usize| -> Result<[f32; 2]> {
-            let l = row.get_list(i)?;
+            let l = row.get_list(i + o)?;
             ensure!(l.len() == 2, "list of {} values", l.len());
             Ok([l.get_float(0)?, l.get_float(1)?])
         };
-        if !matches!(img.get_column_iter().nth(1), Some((_, Field::Null))) {
-            bail!("image path is not null");
-        }
+        let wrist = if nc > 1 {
+            views.pop().expect("two views")
+        } else {
+            Vec::new()
+        };
         out.frames.push(Frame {
-            image: decode_png(&png)?,
+            image: views.pop().expect("one view"),
+            wrist,
             state: pair(1)?,
             action: pair(2)?,
-            reward: row.get_float(3)?,
-            done: row.get_bool(4)?,
-            success: row.get_bool(5)?,
+            reward: row.get_float(3 + o)?,
+            done: row.get_bool(4 + o)?,
+            success: row.get_bool(5 + o)?,
         });
         out.indices.push((
-            row.get_long(8)?,
-            row.get_long(7)?,
-            row.get_long(9)?,
-            row.get_long(10)?,
-            row.get_float(6)?,
+            row.get_long(8 + o)?,
+            row.get_long(7 + o)?,
+            row.get_long(9 + o)?,
+            row.get_long(10 + o)?,
+            row.get_float(6 + o)?,
         ));
     }
     Ok(out)
@@ -816,6 +918,10 @@ pub struct RecordArgs {
     /// Worker threads for the expert (0: all cores).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
+    /// Record two cameras, `observation.images.scene` (the frame) and
+    /// `observation.images.wrist` (the pusher-centred view), instead of `observation.image`.
+    #[arg(long)]
+    pub wrist_camera: bool,
 }
 
 /// Records `episodes` expert episodes from `seed` into `out`; returns the episode index and the
@@ -835,11 +941,14 @@ pub fn record(
         max_steps,
         keep_failures,
         threads,
+        Cameras::Scene,
         Progress::Hidden,
     )
 }
 
-/// [`record`], with progress bars (expert episodes, then episodes written) per [`Progress`].
+/// [`record`] with `cameras`, with progress bars (expert episodes, then episodes written) per
+/// [`Progress`].
+#[allow(clippy::too_many_arguments)]
 pub fn record_with_progress(
     out: &Path,
     cfg: &ExpertConfig,
@@ -847,16 +956,17 @@ pub fn record_with_progress(
     max_steps: u32,
     keep_failures: bool,
     threads: usize,
+    cameras: Cameras,
     progress: Progress,
 ) -> Result<(Vec<EpisodeEntry>, Vec<ExpertEpisode>)> {
-    let mut w = DatasetWriter::create(out)?;
+    let mut w = DatasetWriter::create_with(out, cameras)?;
     let bar = progress.bar(seeds.len() as u64, "expert episodes");
     let eps = expert::run_episodes_with_progress(cfg, seeds, max_steps, threads, &bar);
     bar.finish_and_clear();
     let kept: Vec<&ExpertEpisode> = eps.iter().filter(|e| e.success || keep_failures).collect();
     let bar = progress.bar(kept.len() as u64, "episodes written");
     for e in kept {
-        let rec = replay(e.seed, &e.actions);
+        let rec = replay_cameras(e.seed, &e.actions, cameras);
         w.add_episode(&rec)?;
         bar.inc(1);
     }
@@ -877,6 +987,11 @@ pub fn run_cli(a: &RecordArgs) -> Result<()> {
         a.max_steps,
         a.keep_failures,
         expert::threads_or_all(a.threads),
+        if a.wrist_camera {
+            Cameras::SceneAndWrist
+        } else {
+            Cameras::Scene
+        },
         Progress::Terminal,
     )?;
     let frames: usize = idx.iter().map(|e| e.length).sum();

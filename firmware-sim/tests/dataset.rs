@@ -2,7 +2,8 @@
 //! round trip through the parquet reader.
 
 use firmware_sim::dataset::{
-    decode_png, encode_png, read_data_file, record, replay, DatasetWriter, DATA_COLUMNS,
+    data_columns, decode_png, encode_png, read_data_file, record, replay, replay_cameras, Cameras,
+    DatasetWriter, DATA_COLUMNS,
 };
 use firmware_sim::expert::ExpertConfig;
 use firmware_sim::render::{Frame512, OBS};
@@ -143,4 +144,60 @@ fn replay_marks_the_last_frame_done() {
         r.frames.iter().map(|f| f.done).collect::<Vec<_>>(),
         [false, false, true]
     );
+}
+
+/// `record --wrist-camera`: two image columns, `observation.images.scene` (the frame the
+/// one-camera dataset has) and `observation.images.wrist` (the pusher-centred view), before the
+/// state, each with its own statistics; frames round-trip through the parquet reader.
+#[test]
+fn two_camera_dataset_round_trips() {
+    let out = scratch("two-cameras");
+    let acts: Vec<[f64; 2]> = (0..7)
+        .map(|t| [200.0 + 9.0 * t as f64, 300.0 - 7.0 * t as f64])
+        .collect();
+    let ep = replay_cameras(3, &acts, Cameras::SceneAndWrist);
+    let one = replay(3, &acts);
+    let mut w = DatasetWriter::create_with(&out, Cameras::SceneAndWrist).unwrap();
+    w.add_episode(&ep).unwrap();
+    w.finish(&ExpertConfig::default()).unwrap();
+
+    for (a, b) in ep.frames.iter().zip(&one.frames) {
+        assert_eq!(a.image, b.image, "the scene camera is the one-camera frame");
+        assert_eq!(a.state, b.state);
+        assert_eq!(a.wrist.len(), OBS * OBS * 3);
+        assert_ne!(a.wrist, a.image);
+        assert!(b.wrist.is_empty());
+    }
+    let info: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("meta/info.json")).unwrap())
+            .unwrap();
+    let f = &info["features"];
+    assert!(f.get("observation.image").is_none());
+    for k in Cameras::SceneAndWrist.keys() {
+        assert_eq!(f[*k]["dtype"], "image", "{k}");
+    }
+    let stats: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("meta/stats.json")).unwrap())
+            .unwrap();
+    let mean = |k: &str| stats[k]["mean"][0][0][0].as_f64().unwrap();
+    assert_ne!(
+        mean("observation.images.scene"),
+        mean("observation.images.wrist")
+    );
+    assert_eq!(
+        data_columns(Cameras::SceneAndWrist)[..3],
+        [
+            "observation.images.scene",
+            "observation.images.wrist",
+            "observation.state"
+        ]
+    );
+    let rb = read_data_file(&out.join("data/chunk-000/file-000.parquet")).unwrap();
+    assert_eq!(rb.frames, ep.frames);
+    // a frame without its wrist view is refused
+    let out2 = scratch("two-cameras-missing");
+    let mut w = DatasetWriter::create_with(&out2, Cameras::SceneAndWrist).unwrap();
+    assert!(w.add_episode(&one).is_err());
+    std::fs::remove_dir_all(&out).unwrap();
+    std::fs::remove_dir_all(&out2).unwrap();
 }

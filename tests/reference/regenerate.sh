@@ -24,7 +24,7 @@ work=${WORK:-/tmp/golden-work}
 mkdir -p "$work"
 work=$(cd "$work" && pwd)   # absolute, so meta.json records it as <path>
 
-ORDER=(pusht-small pusht-variant pusht-batchnorm obs3-h32-k3 nonsquare-crop no-crop two-level noclip-ddim5 linear-vpred scaled-linear-sample resize-crop camera-480x640 env-state env-state-only quantiles two-cameras two-cameras-separate pusht-full)
+ORDER=(pusht-small pusht-variant pusht-batchnorm obs3-h32-k3 nonsquare-crop no-crop two-level noclip-ddim5 linear-vpred scaled-linear-sample resize-crop camera-480x640 env-state env-state-only quantiles quantile10 two-cameras two-cameras-separate pusht-full arm-6dof)
 
 # the arguments of `make_policy_golden.py generate` for case $1, output folder $2 (sets array G)
 case_args() {
@@ -83,6 +83,10 @@ case_args() {
     pusht-full) G=(--case pusht-full --out "$o" --seed 16 --steps 9 --ddim-steps 10 --overrides '{}'
       --description 'The full Push-T checkpoint configuration (PUSHT_BASE: down_dims 512,1024,2048; model.safetensors ~1.05 GB, ships as a skeleton); DDPM in config.json, sampled with DDIM 10 steps; 9 steps, 2 chunks.'
       --pusht-python "$p") ;;
+    arm-6dof) G=(--case arm-6dof --out "$o" --seed 27 --steps 2 --ddim-steps 10 --cameras front,wrist --arm-dof 6
+      --overrides '{"horizon":64,"n_action_steps":32,"use_group_norm":false,"use_separate_rgb_encoder_per_camera":true,"crop_shape":null,"image_shape":[3,480,640],"resize_shape":[240,320]}'
+      --description 'A real-arm configuration: LeRobot 0.6.1 DiffusionConfig class defaults (horizon 64, n_action_steps 32, BatchNorm ResNet18, one encoder per camera, down_dims 512/1024/2048, no crop) for a 6-DoF arm with two 480x640 cameras (observation.images.front: the scene frame, observation.images.wrist: a pusher-centred view) resized to 240x320 (feature map 8x10), 6-D state and action (a fixed joint trajectory); pretrained_backbone_weights null (weights from the generator; ImageNet weights would need a download); model.safetensors ~1.1 GB, ships as a skeleton; 2 steps, 1 chunk (frames are 0.9 MB each); DDPM in config.json, sampled with DDIM 10 steps.'
+      --pusht-python "$p") ;;
     env-state) G=(--case env-state --out "$o" --seed 17 --steps 16 --ddim-steps 10 --env-state
       --overrides '{"down_dims":[64,128,256]}'
       --description 'Push-T config with down_dims (64,128,256), camera + observation.environment_state (the 16 gym-pusht block keypoints, MIN_MAX): global_cond per step [state, features, env_state]; DDPM in config.json, sampled with DDIM 10 steps.'
@@ -94,6 +98,10 @@ case_args() {
     quantiles) G=(--case quantiles --out "$o" --seed 22 --steps 16 --ddim-steps 10
       --overrides '{"down_dims":[64,128,256],"normalization_mapping":{"VISUAL":"MEAN_STD","STATE":"QUANTILES","ACTION":"QUANTILES"}}'
       --description 'Push-T config with down_dims (64,128,256), QUANTILES normalisation of state and action (q01/q99 of the QUANTILE_STATS table), image MEAN_STD; DDPM in config.json, sampled with DDIM 10 steps.'
+      --pusht-python "$p") ;;
+    quantile10) G=(--case quantile10 --out "$o" --seed 28 --steps 16 --ddim-steps 10
+      --overrides '{"down_dims":[64,128,256],"normalization_mapping":{"VISUAL":"MEAN_STD","STATE":"QUANTILE10","ACTION":"QUANTILE10"}}'
+      --description 'Push-T config with down_dims (64,128,256), QUANTILE10 normalisation of state and action (q10/q90 of the QUANTILE_STATS table: values outside the deciles map beyond [-1, 1]), image MEAN_STD; DDPM in config.json, sampled with DDIM 10 steps.'
       --pusht-python "$p") ;;
     *) echo "unknown case $c (known: ${ORDER[*]})" >&2; exit 2 ;;
   esac

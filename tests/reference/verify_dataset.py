@@ -7,7 +7,9 @@
 Checks (exit status 1 on any failure):
   1. `LeRobotDataset(repo_id, root=dir)` loads it (v3.0 metadata, tasks, episodes, stats, data);
      number of frames/episodes, fps and features equal meta/info.json.
-  2. For sampled frames (first/last of every episode + random ones): the image LeRobot returns
+  2. For sampled frames (first/last of every episode + random ones): each camera's image LeRobot
+     returns (one camera, `observation.image`, or `record --wrist-camera`'s two,
+     `observation.images.scene` and `observation.images.wrist`)
      (float32 CHW in [0, 1]) times 255 equals, byte for byte, the PNG stored in the parquet file
      (decoded independently with pyarrow + PIL), and `observation.state` / `action` / indices
      equal the stored values exactly.
@@ -56,7 +58,10 @@ def main() -> int:
     check(len(ds) == info["total_frames"], f"len(ds) {len(ds)} == total_frames {info['total_frames']}")
     check(ds.num_episodes == info["total_episodes"], f"num_episodes {ds.num_episodes}")
     check(ds.fps == 10, f"fps {ds.fps}")
-    check(ds.meta.camera_keys == ["observation.image"] and ds.meta.video_keys == [],
+    cams = [k for k, f in info["features"].items() if f["dtype"] == "image"]
+    check(cams in (["observation.image"], ["observation.images.scene", "observation.images.wrist"]),
+          f"image features {cams}")
+    check(ds.meta.camera_keys == cams and ds.meta.video_keys == [],
           f"camera keys {ds.meta.camera_keys}, video keys {ds.meta.video_keys}")
 
     # Independent decode of the stored columns.
@@ -65,11 +70,11 @@ def main() -> int:
     if table is None:
         import pyarrow as pa
         table = pa.concat_tables([pq.read_table(f) for f in files])
-    imgs = table.column("observation.image").to_pylist()
+    imgs = {c: table.column(c).to_pylist() for c in cams}
     states = np.array(table.column("observation.state").to_pylist(), dtype=np.float32)
     actions = np.array(table.column("action").to_pylist(), dtype=np.float32)
     ep_col = np.array(table.column("episode_index").to_pylist())
-    check(len(imgs) == len(ds), "parquet rows == len(ds)")
+    check(all(len(v) == len(ds) for v in imgs.values()), "parquet rows == len(ds)")
 
     rng = np.random.default_rng(0)
     idx = set(rng.integers(0, len(ds), size=a.samples).tolist())
@@ -79,10 +84,13 @@ def main() -> int:
     bad = 0
     for i in sorted(idx):
         item = ds[i]
-        img = item["observation.image"]
-        ref = np.array(Image.open(io.BytesIO(imgs[i]["bytes"])).convert("RGB"))
-        got = (img.permute(1, 2, 0).numpy() * 255.0).round().astype(np.uint8)
-        same = (tuple(img.shape) == (3, 96, 96) and img.dtype == torch.float32 and np.array_equal(got, ref)
+        same = True
+        for c in cams:
+            img = item[c]
+            ref = np.array(Image.open(io.BytesIO(imgs[c][i]["bytes"])).convert("RGB"))
+            got = (img.permute(1, 2, 0).numpy() * 255.0).round().astype(np.uint8)
+            same &= tuple(img.shape) == (3, 96, 96) and img.dtype == torch.float32 and np.array_equal(got, ref)
+        same = (same
                 and np.array_equal(item["observation.state"].numpy(), states[i])
                 and np.array_equal(item["action"].numpy(), actions[i])
                 and int(item["episode_index"]) == ep_col[i] and int(item["index"]) == i
@@ -91,24 +99,24 @@ def main() -> int:
     check(bad == 0, f"{len(idx)} sampled frames: image/state/action/indices/task round-trip exactly ({bad} mismatches)")
 
     # Diffusion Policy's temporal queries (LeRobot's Push-T config: n_obs_steps 2, horizon 16).
-    dt = {"observation.image": [-0.1, 0.0], "observation.state": [-0.1, 0.0],
+    dt = {**{c: [-0.1, 0.0] for c in cams}, "observation.state": [-0.1, 0.0],
           "action": [i / 10 for i in range(-1, 15)]}
     dq = LeRobotDataset("local/wrist-pusht", root=a.root, delta_timestamps=dt)
     ep0 = dq.meta.episodes[0]
     last = ep0["dataset_to_index"] - 1
     it = dq[last]
-    check(tuple(it["observation.image"].shape) == (2, 3, 96, 96) and tuple(it["action"].shape) == (16, 2),
-          f"delta_timestamps shapes {tuple(it['observation.image'].shape)} {tuple(it['action'].shape)}")
+    check(all(tuple(it[c].shape) == (2, 3, 96, 96) for c in cams) and tuple(it["action"].shape) == (16, 2),
+          f"delta_timestamps shapes {[tuple(it[c].shape) for c in cams]} {tuple(it['action'].shape)}")
     check(bool(it["action_is_pad"][2:].all()) and not bool(it["action_is_pad"][:2].any()),
           "action padding past the episode end")
     loader = torch.utils.data.DataLoader(dq, batch_size=8, shuffle=True, num_workers=0)
     b = next(iter(loader))
-    check(tuple(b["observation.image"].shape) == (8, 2, 3, 96, 96), "DataLoader batch")
+    check(all(tuple(b[c].shape) == (8, 2, 3, 96, 96) for c in cams), "DataLoader batch")
 
     st = ds.meta.stats
     check(np.allclose(st["action"]["min"], actions.min(0)) and np.allclose(st["action"]["max"], actions.max(0)),
           "stats action min/max")
-    check(np.asarray(st["observation.image"]["mean"]).shape == (3, 1, 1), "image stats shape (3, 1, 1)")
+    check(all(np.asarray(st[c]["mean"]).shape == (3, 1, 1) for c in cams), "image stats shape (3, 1, 1)")
 
     if a.pusht_python:
         rec = json.loads((a.root / "meta/wrist_record.json").read_text())
@@ -142,7 +150,8 @@ json.dump(out, sys.stdout)
             for j, g in zip(jobs, res):
                 n = len(j["actions"])
                 gf = np.frombuffer(bytes.fromhex(g["frames"]), dtype=np.uint8).reshape(n, 96, 96, 3)
-                ours = [np.array(Image.open(io.BytesIO(imgs[j["from"] + t]["bytes"])).convert("RGB")) for t in range(n)]
+                ours = [np.array(Image.open(io.BytesIO(imgs[cams[0]][j["from"] + t]["bytes"])).convert("RGB"))
+                        for t in range(n)]
                 first_ok += np.array_equal(gf[0], ours[0])
                 state_ok += np.array_equal(np.float32(g["agent"][0]), states[j["from"]])
                 k = 0

@@ -369,8 +369,9 @@ pub fn fix_crc(blob: &mut [u8]) {
     }
 }
 
-/// The golden cases small enough for the default test run (every case but `pusht-full`).
-pub const SMALL_GOLDEN_CASES: [&str; 15] = [
+/// The golden cases small enough for the default test run (every case but `pusht-full`,
+/// `arm-6dof` and the environment-state cases).
+pub const SMALL_GOLDEN_CASES: [&str; 16] = [
     "pusht-small",
     "pusht-variant",
     "pusht-batchnorm",
@@ -386,6 +387,7 @@ pub const SMALL_GOLDEN_CASES: [&str; 15] = [
     "two-cameras",
     "two-cameras-separate",
     "quantiles",
+    "quantile10",
 ];
 
 /// `tests/fixtures/calib/pusht-traj64.safetensors`: 64 gym-pusht observations of the reference

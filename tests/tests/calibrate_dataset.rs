@@ -1,9 +1,10 @@
 //! `wrist convert --weights i8 --calibrate <LeRobot v3.0 dataset folder>`: a dataset recorded
 //! with `firmware-sim`'s own writer calibrates exactly as the same frames given as a
-//! safetensors file (bit-identical blob); a folder that is not a dataset and a dataset without
-//! a camera are typed errors.
+//! safetensors file (bit-identical blob), with one camera and with two (matched to the policy's
+//! cameras by key); a folder that is not a dataset and a dataset without a camera are typed
+//! errors.
 
-use firmware_sim::dataset::{replay, DatasetWriter};
+use firmware_sim::dataset::{replay, replay_cameras, Cameras, DatasetWriter};
 use firmware_sim::expert::ExpertConfig;
 use safetensors::tensor::TensorView;
 use safetensors::Dtype;
@@ -102,6 +103,123 @@ fn dataset_folder_calibrates_like_the_same_frames_as_safetensors() {
     assert!(a.calibrated > 0);
     assert_eq!(a.calibrated, b.calibrated);
     assert!(a.blob == b.blob, "blobs differ");
+}
+
+/// A two-camera dataset (`record --wrist-camera`: `observation.images.scene`,
+/// `observation.images.wrist`) calibrates a two-camera policy with each camera's own frames,
+/// matched by key: frames under the policy's keys in either order, and the same frames as an
+/// unnamed [S, 2, H, W, 3] safetensors file in the policy's order, give one blob; keys the
+/// policy does not have are refused by name.
+#[test]
+fn two_camera_dataset_calibrates_each_camera_with_its_frames() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = tmp.path().join("ds");
+    let mut w = DatasetWriter::create_with(&root, Cameras::SceneAndWrist).unwrap();
+    let mut all = Vec::new();
+    for (seed, n) in [(6u64, 7usize), (7, 6)] {
+        let ep = replay_cameras(seed, &actions(n, seed as f64), Cameras::SceneAndWrist);
+        w.add_episode(&ep).unwrap();
+        all.extend(ep.frames);
+    }
+    w.finish(&ExpertConfig::default()).unwrap();
+    let d = read_dataset(&root, 3, 3).unwrap();
+    assert_eq!(d.len(), 3);
+    assert_eq!(d.views, 2);
+    assert_eq!(
+        d.keys,
+        ["observation.images.scene", "observation.images.wrist"]
+    );
+    let fl = 96 * 96 * 3;
+    for (i, f) in [0usize, 3, 6].iter().map(|&i| &all[i]).enumerate() {
+        assert_eq!(&d.images[(2 * i) * fl..(2 * i + 1) * fl], &f.image[..]);
+        assert_eq!(&d.images[(2 * i + 1) * fl..(2 * i + 2) * fl], &f.wrist[..]);
+    }
+
+    // the two-camera golden case's cameras are observation.images.scene and .gripper
+    let c = materialize("two-cameras-separate").unwrap();
+    let conv = |frames: Frames| {
+        convert_dir(
+            &c.model_dir(),
+            &ConvertOptions {
+                ddim_steps: Some(10),
+                weights: WeightType::I8,
+                calibrate: Some(frames),
+                ..Default::default()
+            },
+        )
+    };
+    let e = conv(d.clone()).unwrap_err();
+    assert!(
+        format!("{e:#}").contains("no camera `observation.images.gripper`"),
+        "{e:#}"
+    );
+    // the wrist view under the policy's key
+    let mut named = d.clone();
+    named.keys[1] = "observation.images.gripper".into();
+    // the same, views stored the other way round
+    let mut swapped = named.clone();
+    swapped.keys.reverse();
+    for step in swapped.images.chunks_exact_mut(2 * fl) {
+        let (a, b) = step.split_at_mut(fl);
+        a.swap_with_slice(b);
+    }
+    // unnamed, in the policy's order
+    let st = tmp.path().join("frames.safetensors");
+    let states: Vec<u8> = d.states.iter().flat_map(|v| v.to_le_bytes()).collect();
+    safetensors::tensor::serialize_to_file(
+        vec![
+            (
+                "obs.image".to_string(),
+                TensorView::new(Dtype::U8, vec![3, 2, 96, 96, 3], &d.images).unwrap(),
+            ),
+            (
+                "obs.state".to_string(),
+                TensorView::new(Dtype::F32, vec![3, 2], &states).unwrap(),
+            ),
+        ],
+        None,
+        &st,
+    )
+    .unwrap();
+    let unnamed = read_frames(&st).unwrap();
+    assert_eq!((unnamed.views, unnamed.keys.len()), (2, 0));
+    let a = conv(named).unwrap();
+    let b = conv(swapped).unwrap();
+    let u = conv(unnamed).unwrap();
+    assert!(a.calibrated > 0);
+    assert!(a.blob == b.blob, "key matching: blobs differ");
+    assert!(a.blob == u.blob, "unnamed frames: blobs differ");
+    // one camera's frames on both cameras calibrate differently
+    let mut one = d.clone();
+    one.views = 1;
+    one.keys.truncate(1);
+    one.images = d
+        .images
+        .chunks_exact(2 * fl)
+        .flat_map(|s| s[..fl].iter().copied())
+        .collect();
+    assert!(conv(one).unwrap().blob != a.blob);
+    // three views for two cameras
+    let mut three = unnamed_like(&d, 3);
+    three.keys.clear();
+    let e = conv(three).unwrap_err();
+    assert!(
+        format!("{e:#}").contains("3 cameras per observation"),
+        "{e:#}"
+    );
+}
+
+/// `d` with `views` copies of its first view per step.
+fn unnamed_like(d: &Frames, views: usize) -> Frames {
+    let fl = d.hw.0 * d.hw.1 * 3;
+    let mut f = d.clone();
+    f.views = views;
+    f.images = d
+        .images
+        .chunks_exact(d.views * fl)
+        .flat_map(|s| s[..fl].repeat(views))
+        .collect();
+    f
 }
 
 #[test]

@@ -80,12 +80,28 @@ fn quantiles() {
     golden("quantiles");
 }
 
+/// QUANTILE10 normalisation of state and action (q10/q90: values outside the deciles map beyond
+/// [−1, 1]), image MEAN_STD.
+#[test]
+fn quantile10() {
+    golden("quantile10");
+}
+
 /// The full Push-T size (down_dims 512, 1024, 2048; 262.7 M parameters, a 1.05 GB checkpoint
 /// generated at test time). Slow: `cargo test --release -p wrist-tests --test golden_policy -- --ignored`.
 #[test]
 #[ignore]
 fn pusht_full() {
     golden("pusht-full");
+}
+
+/// A real-arm configuration: LeRobot's default diffusion config for a two-camera 6-DoF arm
+/// (480×640 frames resized to 240×320, one BatchNorm ResNet18 per camera, horizon 64, 32 action
+/// steps, down_dims 512/1024/2048; 277.8 M parameters, a 1.1 GB checkpoint generated at test
+/// time; about 35 s in release).
+#[test]
+fn arm_6dof() {
+    golden("arm-6dof");
 }
 
 /// Feature caching (each frame encoded once, frames the next chunk uses encoded in the call they
