@@ -83,9 +83,9 @@ case_args() {
     pusht-full) G=(--case pusht-full --out "$o" --seed 16 --steps 9 --ddim-steps 10 --overrides '{}'
       --description 'The full Push-T checkpoint configuration (PUSHT_BASE: down_dims 512,1024,2048; model.safetensors ~1.05 GB, ships as a skeleton); DDPM in config.json, sampled with DDIM 10 steps; 9 steps, 2 chunks.'
       --pusht-python "$p") ;;
-    arm-6dof) G=(--case arm-6dof --out "$o" --seed 27 --steps 2 --ddim-steps 10 --cameras front,wrist --arm-dof 6
+    arm-6dof) G=(--case arm-6dof --out "$o" --seed 27 --steps 1 --ddim-steps 10 --cameras front,wrist --arm-dof 6
       --overrides '{"horizon":64,"n_action_steps":32,"use_group_norm":false,"use_separate_rgb_encoder_per_camera":true,"crop_shape":null,"image_shape":[3,480,640],"resize_shape":[240,320]}'
-      --description 'A real-arm configuration: LeRobot 0.6.1 DiffusionConfig class defaults (horizon 64, n_action_steps 32, BatchNorm ResNet18, one encoder per camera, down_dims 512/1024/2048, no crop) for a 6-DoF arm with two 480x640 cameras (observation.images.front: the scene frame, observation.images.wrist: a pusher-centred view) resized to 240x320 (feature map 8x10), 6-D state and action (a fixed joint trajectory); pretrained_backbone_weights null (weights from the generator; ImageNet weights would need a download); model.safetensors ~1.1 GB, ships as a skeleton; 2 steps, 1 chunk (frames are 0.9 MB each); DDPM in config.json, sampled with DDIM 10 steps.'
+      --description 'A real-arm configuration: LeRobot 0.6.1 DiffusionConfig class defaults (horizon 64, n_action_steps 32, BatchNorm ResNet18, one encoder per camera, down_dims 512/1024/2048, no crop) for a 6-DoF arm with two 480x640 cameras (observation.images.front: the scene frame, observation.images.wrist: a pusher-centred view) resized to 240x320 (feature map 8x10), 6-D state and action (a fixed joint trajectory); pretrained_backbone_weights null (weights from the generator; ImageNet weights would need a download); model.safetensors ~1.1 GB, ships as a skeleton; 1 step, 1 chunk (frames are 0.9 MB each; the queue holds two copies of the first observation, as at every episode start); DDPM in config.json, sampled with DDIM 10 steps.'
       --pusht-python "$p") ;;
     env-state) G=(--case env-state --out "$o" --seed 17 --steps 16 --ddim-steps 10 --env-state
       --overrides '{"down_dims":[64,128,256]}'

@@ -98,7 +98,7 @@ fn pusht_full() {
 /// A real-arm configuration: LeRobot's default diffusion config for a two-camera 6-DoF arm
 /// (480×640 frames resized to 240×320, one BatchNorm ResNet18 per camera, horizon 64, 32 action
 /// steps, down_dims 512/1024/2048; 277.8 M parameters, a 1.1 GB checkpoint generated at test
-/// time; about 35 s in release).
+/// time; about 21 s in release).
 #[test]
 fn arm_6dof() {
     golden("arm-6dof");
