@@ -1,15 +1,24 @@
 #!/bin/bash
-# (Re)generates the policy fixture cases in tests/fixtures/policy/ with the real LeRobot 0.6.1
-# (make_policy_golden.py beside this script), strips model.safetensors to model.skeleton
-# (strip_skeleton.py) and copies the case into the fixture folder. See README.md beside this file.
+# (Re)generates the policy fixture cases with the real LeRobot (make_policy_golden.py beside this
+# script), strips model.safetensors to model.skeleton (strip_skeleton.py) and copies the case into
+# the fixture folder. See README.md beside this file.
 #
 # usage: tests/reference/regenerate.sh [CASE ...]        (no CASE: every case below)
-# env:   LEROBOT_PYTHON  interpreter with lerobot 0.6.1 (default: python3)
+# env:   LEROBOT_RELEASE which LeRobot release makes the fixtures (default: 0.6.1):
+#                          0.6.1  -> tests/fixtures/policy/<case>/        (requirements-lerobot.txt)
+#                          0.7.1  -> tests/fixtures/policy-0.7.1/<case>/  (requirements-lerobot-0.7.1.txt)
+#                        the same cases and argument lists for both; the interpreter's lerobot
+#                        version must be this release (checked before anything is written)
+#        LEROBOT_PYTHON  interpreter with that lerobot release (default: python3)
 #        PUSHT_PYTHON    interpreter with gym-pusht 0.1.8 (required)
-#        WORK            scratch folder for the full, unstripped cases (default: /tmp/golden-work)
+#        WORK            scratch folder for the full, unstripped cases (default: /tmp/golden-work,
+#                        /tmp/golden-work-<release> for a release other than 0.6.1)
 #        VERIFY=1        also run `make_policy_golden.py verify` on each unstripped case
 #        KEEP_MODEL=1    keep WORK/<case>/pretrained_model/model.safetensors (default: deleted
 #                        after stripping; pusht-full's is ~1 GB)
+#
+# e.g. LEROBOT_RELEASE=0.7.1 LEROBOT_PYTHON=/work/venvs/lerobot071/bin/python \
+#        PUSHT_PYTHON=/work/venvs/pusht/bin/python VERIFY=1 tests/reference/regenerate.sh two-level
 #
 # Rerunning with the pinned versions (requirements-*.txt) gives byte-identical files, meta.json
 # included (meta.json records the command line, with absolute paths written as <path>; the
@@ -17,10 +26,19 @@
 set -euo pipefail
 here=$(cd "$(dirname "$0")" && pwd)
 repo=$(cd "$here/../.." && pwd)
-fixtures=$repo/tests/fixtures/policy
+release=${LEROBOT_RELEASE:-0.6.1}
+case $release in
+  0.6.1) fixtures=$repo/tests/fixtures/policy; work=${WORK:-/tmp/golden-work} ;;
+  0.7.1) fixtures=$repo/tests/fixtures/policy-$release; work=${WORK:-/tmp/golden-work-$release} ;;
+  *) echo "LEROBOT_RELEASE=$release: known releases are 0.6.1 and 0.7.1" >&2; exit 2 ;;
+esac
 py=${LEROBOT_PYTHON:-python3}
 : "${PUSHT_PYTHON:?set PUSHT_PYTHON to an interpreter with gym-pusht 0.1.8}"
-work=${WORK:-/tmp/golden-work}
+have=$("$py" -c 'import importlib.metadata as m; print(m.version("lerobot"))')
+if [[ $have != "$release" ]]; then
+  echo "$py has lerobot $have, LEROBOT_RELEASE is $release" >&2
+  exit 2
+fi
 mkdir -p "$work"
 work=$(cd "$work" && pwd)   # absolute, so meta.json records it as <path>
 

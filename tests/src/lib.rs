@@ -12,6 +12,25 @@ pub fn policy_fixtures() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/policy")
 }
 
+/// `tests/fixtures/policy-<release>`: the same cases made with another LeRobot release
+/// (`policy-0.7.1`; `tests/reference/regenerate.sh` with `LEROBOT_RELEASE`).
+pub fn release_fixtures(release: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("fixtures/policy-{release}"))
+}
+
+/// The case folders under a fixture root, sorted by name.
+pub fn fixture_cases(root: &Path) -> Result<Vec<String>> {
+    let mut v = Vec::new();
+    for e in std::fs::read_dir(root).with_context(|| format!("reading {}", root.display()))? {
+        let e = e?;
+        if e.path().join("meta.json").is_file() {
+            v.push(e.file_name().to_string_lossy().to_string());
+        }
+    }
+    v.sort();
+    Ok(v)
+}
+
 /// A fixture case rebuilt into a temporary folder: `dir/pretrained_model/` is a runnable LeRobot
 /// checkpoint (model.safetensors regenerated from the skeleton, sha256 checked).
 pub struct Case {
@@ -21,6 +40,8 @@ pub struct Case {
     pub name: String,
     /// `meta.json`.
     pub meta: serde_json::Value,
+    /// The fixture root the case came from ([`policy_fixtures`] for [`materialize`]).
+    pub root: PathBuf,
 }
 
 impl Case {
@@ -30,13 +51,18 @@ impl Case {
     }
     /// The case's io.safetensors.
     pub fn io_path(&self) -> PathBuf {
-        policy_fixtures().join(&self.name).join("io.safetensors")
+        self.root.join(&self.name).join("io.safetensors")
     }
 }
 
-/// Rebuilds fixture `name`.
+/// Rebuilds fixture `name` of `tests/fixtures/policy`.
 pub fn materialize(name: &str) -> Result<Case> {
-    let src = policy_fixtures().join(name);
+    materialize_from(&policy_fixtures(), name)
+}
+
+/// Rebuilds fixture `name` of the fixture root `root` (e.g. [`release_fixtures`]`("0.7.1")`).
+pub fn materialize_from(root: &Path, name: &str) -> Result<Case> {
+    let src = root.join(name);
     let meta: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(src.join("meta.json"))?)?;
     let seed = meta["seed"]
@@ -71,6 +97,7 @@ pub fn materialize(name: &str) -> Result<Case> {
         tmp,
         name: name.to_string(),
         meta,
+        root: root.to_path_buf(),
     })
 }
 
