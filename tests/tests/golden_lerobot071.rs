@@ -1,0 +1,179 @@
+//! Golden tests against the real LeRobot 0.7.1: the cases of `tests/fixtures/policy-0.7.1/`,
+//! made by `tests/reference/regenerate.sh` with `LEROBOT_RELEASE=0.7.1` (the same argument lists
+//! as the 0.6.1 cases of `tests/fixtures/policy/`). Each case is converted and rolled out as
+//! `golden_policy` does, with the same bounds; and where a case exists for both releases, the two
+//! references are compared with each other (same inputs, same weights: their expected outputs
+//! may differ only by float rounding, so they must agree within the same bounds).
+
+use safetensors::SafeTensors;
+use std::path::Path;
+use wrist_tests::{
+    assert_within, expected, fixture_cases, materialize_from, max_abs_diff, policy_fixtures,
+    release_fixtures, run_golden, Bounds, Errors,
+};
+
+const RELEASE: &str = "0.7.1";
+
+/// The cases that must be present for 0.7.1 (more may be; every present case is tested).
+const REQUIRED: [&str; 10] = [
+    "pusht-small",
+    "pusht-batchnorm",
+    "two-cameras-separate",
+    "resize-crop",
+    "camera-480x640",
+    "env-state",
+    "quantiles",
+    "linear-vpred",
+    "scaled-linear-sample",
+    "noclip-ddim5",
+];
+
+/// Cases LeRobot runs but `wrist convert` refuses (checked in `convert_checks`), and the
+/// full-size case (its own `#[ignore]`d test below).
+const NOT_GOLDEN: [&str; 2] = ["env-state-only", "pusht-full"];
+
+fn cases() -> Vec<String> {
+    let cases = fixture_cases(&release_fixtures(RELEASE)).expect("tests/fixtures/policy-0.7.1");
+    for r in REQUIRED {
+        assert!(
+            cases.iter().any(|c| c == r),
+            "case {r} missing from tests/fixtures/policy-{RELEASE}"
+        );
+    }
+    cases
+}
+
+fn golden(case: &str) -> (Errors, Bounds) {
+    let root = release_fixtures(RELEASE);
+    let c = materialize_from(&root, case).expect("fixture rebuilds");
+    let (e, b, _) = run_golden(&c.model_dir(), &c.io_path()).expect("rollout runs");
+    (e, b)
+}
+
+/// Every 0.7.1 case (but those in [`NOT_GOLDEN`]): wrist against LeRobot 0.7.1, features and
+/// global_cond ≤ 1e-4, chunk ≤ 1e-4 · max(1, max|ref|), actions ≤ 0.05 px · max(1, max|ref|/512).
+#[test]
+fn golden_lerobot071_cases() {
+    let mut failed = Vec::new();
+    for case in cases() {
+        if NOT_GOLDEN.contains(&case.as_str()) {
+            continue;
+        }
+        let (e, b) = golden(&case);
+        let ok = std::panic::catch_unwind(|| assert_within(&format!("{RELEASE} {case}"), &e, &b));
+        if ok.is_err() {
+            failed.push(case);
+        }
+    }
+    assert!(failed.is_empty(), "outside the bounds: {failed:?}");
+}
+
+/// The full Push-T size, if its 0.7.1 case was generated. Slow (1 GB of weights): `cargo test
+/// --release -p wrist-tests --test golden_lerobot071 -- --ignored`.
+#[test]
+#[ignore]
+fn pusht_full() {
+    if release_fixtures(RELEASE).join("pusht-full").is_dir() {
+        let (e, b) = golden("pusht-full");
+        assert_within(&format!("{RELEASE} pusht-full"), &e, &b);
+    }
+}
+
+/// Both releases' checkpoints of `case`, rebuilt from their skeletons, hold the same tensors
+/// (names, dtypes, shapes, bytes). The files differ: 0.7.1 saves with huggingface_hub's
+/// `save_torch_state_dict`, whose header has `__metadata__ {"format": "pt"}`, so the
+/// model.safetensors sha256 is not the same.
+fn same_weights(case: &str) {
+    let a = materialize_from(&policy_fixtures(), case).expect("0.6.1 fixture rebuilds");
+    let b = materialize_from(&release_fixtures(RELEASE), case).expect("0.7.1 fixture rebuilds");
+    let read = |c: &wrist_tests::Case| std::fs::read(c.model_dir().join("model.safetensors")).unwrap();
+    let (ab, bb) = (read(&a), read(&b));
+    let (sa, sb) = (
+        SafeTensors::deserialize(&ab).unwrap(),
+        SafeTensors::deserialize(&bb).unwrap(),
+    );
+    let mut na: Vec<_> = sa.names().into_iter().map(String::from).collect();
+    let mut nb: Vec<_> = sb.names().into_iter().map(String::from).collect();
+    na.sort();
+    nb.sort();
+    assert_eq!(na, nb, "{case}: tensor names differ between the releases");
+    for n in &na {
+        let (ta, tb) = (sa.tensor(n).unwrap(), sb.tensor(n).unwrap());
+        assert!(
+            ta.dtype() == tb.dtype() && ta.shape() == tb.shape() && ta.data() == tb.data(),
+            "{case}: tensor {n} differs between the releases"
+        );
+    }
+}
+
+/// The raw bytes of tensor `k` of a safetensors file (None if absent).
+fn tensor_bytes(st: &SafeTensors, k: &str) -> Option<(Vec<usize>, Vec<u8>)> {
+    st.tensor(k)
+        .ok()
+        .map(|t| (t.shape().to_vec(), t.data().to_vec()))
+}
+
+/// Both references of a case: the same inputs (frames, states, environment state, initial noise,
+/// bit for bit) and the same weights (every tensor, [`same_weights`]), so the expected outputs of 0.6.1
+/// and 0.7.1 differ only by what the releases (and their torch) compute. Prints the differences
+/// and asserts them within the golden bounds (of the 0.6.1 reference).
+#[test]
+fn releases_agree() {
+    let old_root = policy_fixtures();
+    let new_root = release_fixtures(RELEASE);
+    let mut compared = 0;
+    let mut failed = Vec::new();
+    println!("0.6.1 vs {RELEASE}: max abs difference of the expected outputs");
+    for case in cases() {
+        let old = old_root.join(&case);
+        if !old.join("meta.json").is_file() {
+            println!("{case}: no 0.6.1 case");
+            continue;
+        }
+        let new = new_root.join(&case);
+        let io = |d: &Path| std::fs::read(d.join("io.safetensors")).expect("io.safetensors");
+        let (ob, nb) = (io(&old), io(&new));
+        let (os, ns) = (
+            SafeTensors::deserialize(&ob).expect("0.6.1 io"),
+            SafeTensors::deserialize(&nb).expect("0.7.1 io"),
+        );
+        for k in ["obs.image", "obs.state", "obs.env_state", "noise"] {
+            assert_eq!(
+                tensor_bytes(&os, k),
+                tensor_bytes(&ns, k),
+                "{case}: input {k} differs between the releases"
+            );
+        }
+        same_weights(&case);
+        let (eo, en) = (
+            expected(&old.join("io.safetensors")).expect("0.6.1 expected"),
+            expected(&new.join("io.safetensors")).expect("0.7.1 expected"),
+        );
+        let d = Errors {
+            features: max_abs_diff(&eo.features, &en.features),
+            global_cond: max_abs_diff(&eo.global_cond, &en.global_cond),
+            chunk: max_abs_diff(&eo.chunk, &en.chunk),
+            action: max_abs_diff(&eo.action, &en.action),
+        };
+        let bits_equal = eo.action == en.action
+            && eo.chunk == en.chunk
+            && eo.features == en.features
+            && eo.global_cond == en.global_cond;
+        println!(
+            "{case}: features {:.2e}, global_cond {:.2e}, chunk {:.2e}, action {:.2e} px{}",
+            d.features,
+            d.global_cond,
+            d.chunk,
+            d.action,
+            if bits_equal { " (bit-identical)" } else { "" }
+        );
+        let b = Bounds::for_reference(&eo);
+        let label = format!("0.6.1 vs {RELEASE} {case}");
+        if std::panic::catch_unwind(|| assert_within(&label, &d, &b)).is_err() {
+            failed.push(case.clone());
+        }
+        compared += 1;
+    }
+    assert!(compared >= REQUIRED.len(), "compared {compared} cases");
+    assert!(failed.is_empty(), "references disagree: {failed:?}");
+}
