@@ -32,8 +32,21 @@ const REQUIRED: [&str; 10] = [
 /// full-size case (its own `#[ignore]`d test below).
 const NOT_GOLDEN: [&str; 2] = ["env-state-only", "pusht-full"];
 
+/// `versions.lerobot` of a case's meta.json.
+fn lerobot_version(case_dir: &Path) -> String {
+    let meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(case_dir.join("meta.json")).unwrap())
+            .unwrap();
+    meta["versions"]["lerobot"].as_str().unwrap_or("").to_string()
+}
+
+/// The 0.7.1 cases (each made by LeRobot 0.7.1, as its meta.json says).
 fn cases() -> Vec<String> {
-    let cases = fixture_cases(&release_fixtures(RELEASE)).expect("tests/fixtures/policy-0.7.1");
+    let root = release_fixtures(RELEASE);
+    let cases = fixture_cases(&root).expect("tests/fixtures/policy-0.7.1");
+    for c in &cases {
+        assert_eq!(lerobot_version(&root.join(c)), RELEASE, "{c}: meta.json versions.lerobot");
+    }
     for r in REQUIRED {
         assert!(
             cases.iter().any(|c| c == r),
@@ -123,13 +136,13 @@ fn releases_agree() {
     let new_root = release_fixtures(RELEASE);
     let mut compared = 0;
     let mut failed = Vec::new();
-    println!("0.6.1 vs {RELEASE}: max abs difference of the expected outputs");
     for case in cases() {
         let old = old_root.join(&case);
         if !old.join("meta.json").is_file() {
             println!("{case}: no 0.6.1 case");
             continue;
         }
+        assert_eq!(lerobot_version(&old), "0.6.1", "{case}: 0.6.1 meta.json");
         let new = new_root.join(&case);
         let io = |d: &Path| std::fs::read(d.join("io.safetensors")).expect("io.safetensors");
         let (ob, nb) = (io(&old), io(&new));
@@ -159,16 +172,11 @@ fn releases_agree() {
             && eo.chunk == en.chunk
             && eo.features == en.features
             && eo.global_cond == en.global_cond;
-        println!(
-            "{case}: features {:.2e}, global_cond {:.2e}, chunk {:.2e}, action {:.2e} px{}",
-            d.features,
-            d.global_cond,
-            d.chunk,
-            d.action,
+        let b = Bounds::for_reference(&eo);
+        let label = format!(
+            "0.6.1 vs {RELEASE} {case}{}",
             if bits_equal { " (bit-identical)" } else { "" }
         );
-        let b = Bounds::for_reference(&eo);
-        let label = format!("0.6.1 vs {RELEASE} {case}");
         if std::panic::catch_unwind(|| assert_within(&label, &d, &b)).is_err() {
             failed.push(case.clone());
         }
