@@ -119,6 +119,27 @@ fn same_weights(case: &str) {
     }
 }
 
+/// Both releases' `model.skeleton` of `case` describe the same tensors (the header's tensor table,
+/// `__metadata__` left out) with the same kept buffer bytes, for the same seed: the weight
+/// generator then makes the same model. Cheap, so it also covers pusht-full, whose 1 GB
+/// checkpoints [`same_weights`] does not rebuild in the default run.
+fn same_skeleton(case: &str) {
+    let read = |root: &Path| {
+        let b = std::fs::read(root.join(case).join("pretrained_model/model.skeleton")).unwrap();
+        let n = u64::from_le_bytes(b[..8].try_into().unwrap()) as usize;
+        let mut h: serde_json::Map<String, serde_json::Value> =
+            serde_json::from_slice(&b[8..8 + n]).unwrap();
+        h.remove("__metadata__");
+        let meta: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(root.join(case).join("meta.json")).unwrap(),
+        )
+        .unwrap();
+        (h, b[8 + n..].to_vec(), meta["seed"].clone())
+    };
+    let (a, b) = (read(&policy_fixtures()), read(&release_fixtures(RELEASE)));
+    assert!(a == b, "{case}: model.skeleton tensors, buffers or seed differ");
+}
+
 /// The raw bytes of tensor `k` of a safetensors file (None if absent).
 fn tensor_bytes(st: &SafeTensors, k: &str) -> Option<(Vec<usize>, Vec<u8>)> {
     st.tensor(k)
@@ -127,7 +148,7 @@ fn tensor_bytes(st: &SafeTensors, k: &str) -> Option<(Vec<usize>, Vec<u8>)> {
 }
 
 /// Both references of a case: the same inputs (frames, states, environment state, initial noise,
-/// bit for bit) and the same weights (every tensor, [`same_weights`]), so the expected outputs of 0.6.1
+/// bit for bit) and the same weights ([`same_skeleton`]; every tensor, [`same_weights`]), so the expected outputs of 0.6.1
 /// and 0.7.1 differ only by what the releases (and their torch) compute. Prints the differences
 /// and asserts them within the golden bounds (of the 0.6.1 reference).
 #[test]
@@ -157,7 +178,10 @@ fn releases_agree() {
                 "{case}: input {k} differs between the releases"
             );
         }
-        same_weights(&case);
+        same_skeleton(&case);
+        if case != "pusht-full" {
+            same_weights(&case);
+        }
         let (eo, en) = (
             expected(&old.join("io.safetensors")).expect("0.6.1 expected"),
             expected(&new.join("io.safetensors")).expect("0.7.1 expected"),
