@@ -37,7 +37,10 @@ fn lerobot_version(case_dir: &Path) -> String {
     let meta: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(case_dir.join("meta.json")).unwrap())
             .unwrap();
-    meta["versions"]["lerobot"].as_str().unwrap_or("").to_string()
+    meta["versions"]["lerobot"]
+        .as_str()
+        .unwrap_or("")
+        .to_string()
 }
 
 /// The 0.7.1 cases (each made by LeRobot 0.7.1, as its meta.json says).
@@ -45,7 +48,11 @@ fn cases() -> Vec<String> {
     let root = release_fixtures(RELEASE);
     let cases = fixture_cases(&root).expect("tests/fixtures/policy-0.7.1");
     for c in &cases {
-        assert_eq!(lerobot_version(&root.join(c)), RELEASE, "{c}: meta.json versions.lerobot");
+        assert_eq!(
+            lerobot_version(&root.join(c)),
+            RELEASE,
+            "{c}: meta.json versions.lerobot"
+        );
     }
     for r in REQUIRED {
         assert!(
@@ -99,7 +106,8 @@ fn pusht_full() {
 fn same_weights(case: &str) {
     let a = materialize_from(&policy_fixtures(), case).expect("0.6.1 fixture rebuilds");
     let b = materialize_from(&release_fixtures(RELEASE), case).expect("0.7.1 fixture rebuilds");
-    let read = |c: &wrist_tests::Case| std::fs::read(c.model_dir().join("model.safetensors")).unwrap();
+    let read =
+        |c: &wrist_tests::Case| std::fs::read(c.model_dir().join("model.safetensors")).unwrap();
     let (ab, bb) = (read(&a), read(&b));
     let (sa, sb) = (
         SafeTensors::deserialize(&ab).unwrap(),
@@ -137,7 +145,10 @@ fn same_skeleton(case: &str) {
         (h, b[8 + n..].to_vec(), meta["seed"].clone())
     };
     let (a, b) = (read(&policy_fixtures()), read(&release_fixtures(RELEASE)));
-    assert!(a == b, "{case}: model.skeleton tensors, buffers or seed differ");
+    assert!(
+        a == b,
+        "{case}: model.skeleton tensors, buffers or seed differ"
+    );
 }
 
 /// The raw bytes of tensor `k` of a safetensors file (None if absent).
