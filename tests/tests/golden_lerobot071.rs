@@ -14,18 +14,22 @@ use wrist_tests::{
 
 const RELEASE: &str = "0.7.1";
 
-/// The cases that must be present for 0.7.1 (more may be; every present case is tested).
-const REQUIRED: [&str; 10] = [
+/// The committed 0.7.1 cases, all of which must be present (a case added later is tested too:
+/// every case in the folder is).
+const REQUIRED: [&str; 13] = [
     "pusht-small",
     "pusht-batchnorm",
-    "two-cameras-separate",
+    "two-level",
+    "noclip-ddim5",
+    "linear-vpred",
+    "scaled-linear-sample",
     "resize-crop",
     "camera-480x640",
     "env-state",
+    "env-state-only",
     "quantiles",
-    "linear-vpred",
-    "scaled-linear-sample",
-    "noclip-ddim5",
+    "two-cameras-separate",
+    "pusht-full",
 ];
 
 /// Cases LeRobot runs but `wrist convert` refuses (checked in `convert_checks`), and the
