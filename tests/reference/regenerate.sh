@@ -17,6 +17,10 @@
 #        KEEP_MODEL=1    keep WORK/<case>/pretrained_model/model.safetensors (default: deleted
 #                        after stripping; pusht-full's is ~1 GB)
 #
+# A 0.7.1 case keeps no copy of the camera frames its 0.6.1 case holds: share_inputs.py checks
+# they are equal, drops obs.image from its io.safetensors and records where the frames are and
+# their sha256 in inputs.json (the tests rebuild the full file and check its sha256).
+#
 # e.g. LEROBOT_RELEASE=0.7.1 LEROBOT_PYTHON=/work/venvs/lerobot071/bin/python \
 #        PUSHT_PYTHON=/work/venvs/pusht/bin/python VERIFY=1 tests/reference/regenerate.sh two-level
 #
@@ -143,6 +147,10 @@ for c in "${cases[@]}"; do
     [[ $(basename "$f") == model.safetensors ]] || cp "$f" "$dst/pretrained_model/"
   done
   python3 "$here/strip_skeleton.py" "$out/pretrained_model/model.safetensors" "$dst/pretrained_model"
+  # another release's case keeps no copy of the frames the 0.6.1 case of the same seeds holds
+  if [[ $release != 0.6.1 && -f $repo/tests/fixtures/policy/$c/io.safetensors ]]; then
+    python3 "$here/share_inputs.py" "$dst" "$repo/tests/fixtures/policy" "$c"
+  fi
   chmod 644 "$dst"/* "$dst"/pretrained_model/* 2>/dev/null || true
   chmod 755 "$dst/pretrained_model"
   [[ ${KEEP_MODEL:-0} == 1 ]] || rm -f "$out/pretrained_model/model.safetensors"

@@ -42,6 +42,9 @@ pub struct Case {
     pub meta: serde_json::Value,
     /// The fixture root the case came from ([`policy_fixtures`] for [`materialize`]).
     pub root: PathBuf,
+    /// The case's io.safetensors: the fixture's own, or the one rebuilt in `tmp` where the
+    /// fixture shares its frames with another case ([`rebuild_shared_io`]).
+    pub io: PathBuf,
 }
 
 impl Case {
@@ -51,7 +54,7 @@ impl Case {
     }
     /// The case's io.safetensors.
     pub fn io_path(&self) -> PathBuf {
-        self.root.join(&self.name).join("io.safetensors")
+        self.io.clone()
     }
 }
 
@@ -93,12 +96,134 @@ pub fn materialize_from(root: &Path, name: &str) -> Result<Case> {
         ));
     }
     std::fs::write(dst.join("model.safetensors"), model)?;
+    let io = if src.join("inputs.json").is_file() {
+        let io = tmp.path().join("io.safetensors");
+        std::fs::write(&io, rebuild_shared_io(root, &src)?)?;
+        io
+    } else {
+        src.join("io.safetensors")
+    };
     Ok(Case {
         tmp,
         name: name.to_string(),
         meta,
         root: root.to_path_buf(),
+        io,
     })
+}
+
+fn sha256_hex(b: &[u8]) -> String {
+    Sha256::digest(b)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
+}
+
+/// The full io.safetensors of a case whose frames live in another case (`inputs.json`, written
+/// by `tests/reference/share_inputs.py`: the 0.7.1 cases take `obs.image` from the 0.6.1 case of
+/// the same seeds). Each shared tensor is checked against its recorded sha256, put back, and the
+/// file is written in the generator's layout; its sha256 must equal the recorded original's.
+pub fn rebuild_shared_io(root: &Path, case_dir: &Path) -> Result<Vec<u8>> {
+    let spec: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(case_dir.join("inputs.json"))?)?;
+    let own = std::fs::read(case_dir.join("io.safetensors"))?;
+    let (meta, mut tensors) = read_st(&own)?;
+    let shared = spec["tensors"]
+        .as_object()
+        .ok_or_else(|| anyhow!("inputs.json lacks tensors"))?;
+    for (name, t) in shared {
+        let from = t["from"]
+            .as_str()
+            .ok_or_else(|| anyhow!("{name}: no from"))?;
+        // `from` is relative to the fixture folder holding the other release's cases
+        let other = root
+            .parent()
+            .map(|p| p.join("policy").join(from))
+            .ok_or_else(|| anyhow!("fixture root has no parent"))?;
+        let bytes =
+            std::fs::read(&other).with_context(|| format!("reading {}", other.display()))?;
+        let (_, theirs) = read_st(&bytes)?;
+        let (dt, shape, raw) = theirs
+            .into_iter()
+            .find(|(n, _)| n == name)
+            .map(|(_, v)| v)
+            .ok_or_else(|| anyhow!("{}: no tensor {name}", other.display()))?;
+        if sha256_hex(&raw) != t["sha256"].as_str().unwrap_or("") {
+            return Err(anyhow!("{name} from {}: sha256 differs", other.display()));
+        }
+        tensors.push((name.clone(), (dt, shape, raw)));
+    }
+    let full = write_st(&meta, tensors);
+    let want = spec["io.safetensors sha256"].as_str().unwrap_or("");
+    if sha256_hex(&full) != want {
+        return Err(anyhow!(
+            "{}: rebuilt io.safetensors sha256 {} != recorded {want}",
+            case_dir.display(),
+            sha256_hex(&full)
+        ));
+    }
+    Ok(full)
+}
+
+type StTensor = (String, Vec<u64>, Vec<u8>);
+
+/// (metadata, [(name, (dtype, shape, bytes))]) of a safetensors file.
+fn read_st(b: &[u8]) -> Result<(serde_json::Value, Vec<(String, StTensor)>)> {
+    let n = u64::from_le_bytes(b.get(..8).ok_or_else(|| anyhow!("short"))?.try_into()?) as usize;
+    let mut h: serde_json::Map<String, serde_json::Value> =
+        serde_json::from_slice(b.get(8..8 + n).ok_or_else(|| anyhow!("short header"))?)?;
+    let meta = h.remove("__metadata__").unwrap_or_default();
+    let data = &b[8 + n..];
+    let mut out = Vec::new();
+    for (k, v) in h {
+        let off: Vec<usize> = serde_json::from_value(v["data_offsets"].clone())?;
+        let shape: Vec<u64> = serde_json::from_value(v["shape"].clone())?;
+        let dt = v["dtype"].as_str().unwrap_or("").to_string();
+        let raw = data
+            .get(off[0]..off[1])
+            .ok_or_else(|| anyhow!("{k}: offsets"))?
+            .to_vec();
+        out.push((k, (dt, shape, raw)));
+    }
+    Ok((meta, out))
+}
+
+/// The generator's layout: tensors by dtype size descending then name, compact JSON header with
+/// `__metadata__` first (keys sorted), padded with spaces to a multiple of 8.
+fn write_st(meta: &serde_json::Value, mut t: Vec<(String, StTensor)>) -> Vec<u8> {
+    let size = |d: &str| match d {
+        "F32" => 4,
+        _ => 1,
+    };
+    t.sort_by(|a, b| {
+        size(&b.1 .0)
+            .cmp(&size(&a.1 .0))
+            .then_with(|| a.0.cmp(&b.0))
+    });
+    let mut h = format!(
+        "{{\"__metadata__\":{}",
+        serde_json::to_string(meta).unwrap()
+    );
+    let mut off = 0usize;
+    for (k, (dt, shape, raw)) in &t {
+        h += &format!(
+            ",{}:{{\"dtype\":\"{dt}\",\"shape\":{},\"data_offsets\":[{off},{}]}}",
+            serde_json::to_string(k).unwrap(),
+            serde_json::to_string(shape).unwrap(),
+            off + raw.len()
+        );
+        off += raw.len();
+    }
+    h.push('}');
+    while h.len() % 8 != 0 {
+        h.push(' ');
+    }
+    let mut out = (h.len() as u64).to_le_bytes().to_vec();
+    out.extend_from_slice(h.as_bytes());
+    for (_, (_, _, raw)) in &t {
+        out.extend_from_slice(raw);
+    }
+    out
 }
 
 /// Expected outputs of a case.

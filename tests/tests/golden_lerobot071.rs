@@ -9,7 +9,7 @@ use safetensors::SafeTensors;
 use std::path::Path;
 use wrist_tests::{
     assert_within, expected, fixture_cases, materialize_from, max_abs_diff, policy_fixtures,
-    release_fixtures, run_golden, Bounds, Errors,
+    rebuild_shared_io, release_fixtures, run_golden, Bounds, Errors,
 };
 
 const RELEASE: &str = "0.7.1";
@@ -180,8 +180,16 @@ fn releases_agree() {
         }
         assert_eq!(lerobot_version(&old), "0.6.1", "{case}: 0.6.1 meta.json");
         let new = new_root.join(&case);
-        let io = |d: &Path| std::fs::read(d.join("io.safetensors")).expect("io.safetensors");
-        let (ob, nb) = (io(&old), io(&new));
+        // a case sharing its frames with the 0.6.1 case (inputs.json) is rebuilt whole first:
+        // the frames are checked against their recorded sha256 there
+        let io = |root: &Path, d: &Path| {
+            if d.join("inputs.json").is_file() {
+                rebuild_shared_io(root, d).expect("shared inputs rebuild")
+            } else {
+                std::fs::read(d.join("io.safetensors")).expect("io.safetensors")
+            }
+        };
+        let (ob, nb) = (io(&old_root, &old), io(&new_root, &new));
         let (os, ns) = (
             SafeTensors::deserialize(&ob).expect("0.6.1 io"),
             SafeTensors::deserialize(&nb).expect("0.7.1 io"),
@@ -223,4 +231,42 @@ fn releases_agree() {
     }
     assert!(compared >= REQUIRED.len(), "compared {compared} cases");
     assert!(failed.is_empty(), "references disagree: {failed:?}");
+}
+
+/// A case that shares its frames (`inputs.json`) is rebuilt only from the frames it recorded:
+/// other frames, or a rebuilt file that is not the original, are errors.
+#[test]
+fn shared_frames_are_checked() {
+    let case = "two-level";
+    let tmp = tempfile::tempdir().unwrap();
+    let (old, new) = (
+        tmp.path().join("policy").join(case),
+        tmp.path().join("policy-0.7.1").join(case),
+    );
+    std::fs::create_dir_all(&old).unwrap();
+    std::fs::create_dir_all(&new).unwrap();
+    let src = release_fixtures(RELEASE).join(case);
+    for f in ["io.safetensors", "inputs.json"] {
+        std::fs::copy(src.join(f), new.join(f)).unwrap();
+    }
+    let theirs = std::fs::read(policy_fixtures().join(case).join("io.safetensors")).unwrap();
+    std::fs::write(old.join("io.safetensors"), &theirs).unwrap();
+    let root = tmp.path().join("policy-0.7.1");
+    assert!(rebuild_shared_io(&root, &new).is_ok());
+    // one pixel of the other case's frames changed
+    let st = SafeTensors::deserialize(&theirs).unwrap();
+    let img = st.tensor("obs.image").unwrap().data().as_ptr() as usize - theirs.as_ptr() as usize;
+    let mut bad = theirs.clone();
+    bad[img + 100] ^= 1;
+    std::fs::write(old.join("io.safetensors"), &bad).unwrap();
+    let e = rebuild_shared_io(&root, &new).unwrap_err();
+    assert!(format!("{e:#}").contains("sha256"), "{e:#}");
+    // the right frames, but a recorded file hash the rebuild does not reach
+    std::fs::write(old.join("io.safetensors"), &theirs).unwrap();
+    let spec = std::fs::read_to_string(new.join("inputs.json")).unwrap();
+    let mut v: serde_json::Value = serde_json::from_str(&spec).unwrap();
+    v["io.safetensors sha256"] = "00".into();
+    std::fs::write(new.join("inputs.json"), v.to_string()).unwrap();
+    let e = rebuild_shared_io(&root, &new).unwrap_err();
+    assert!(format!("{e:#}").contains("rebuilt io.safetensors"), "{e:#}");
 }
