@@ -16,7 +16,7 @@ const RELEASE: &str = "0.7.1";
 
 /// The committed 0.7.1 cases, all of which must be present (a case added later is tested too:
 /// every case in the folder is).
-const REQUIRED: [&str; 13] = [
+const REQUIRED: [&str; 15] = [
     "pusht-small",
     "pusht-batchnorm",
     "two-level",
@@ -30,6 +30,8 @@ const REQUIRED: [&str; 13] = [
     "quantiles",
     "two-cameras-separate",
     "pusht-full",
+    "quantile10",
+    "arm-6dof",
 ];
 
 /// Cases LeRobot runs but `wrist convert` refuses (checked in `convert_checks`), and the
