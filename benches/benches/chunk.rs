@@ -26,9 +26,16 @@ const WEIGHTS: [(WeightType, &str); 3] = [
 fn bench_config(c: &mut Criterion, name: &str, dims: &[usize]) {
     let tmp = std::env::temp_dir().join(format!("wrist-bench-{name}"));
     wgen::synth_pusht_checkpoint(&tmp, dims, 1).expect("synthesise");
+    bench_weight_types(c, name, &tmp, dims);
+    let _ = std::fs::remove_dir_all(&tmp);
+}
+
+/// Converts the checkpoint folder `dir` for each weight type with DDIM 10 steps and benches each
+/// blob in turn (one blob in memory at a time).
+fn bench_weight_types(c: &mut Criterion, name: &str, dir: &std::path::Path, dims: &[usize]) {
     for (weights, wname) in WEIGHTS {
         let conv = convert_dir(
-            &tmp,
+            dir,
             &ConvertOptions {
                 ddim_steps: Some(10),
                 weights,
@@ -40,7 +47,6 @@ fn bench_config(c: &mut Criterion, name: &str, dims: &[usize]) {
         drop(conv);
         bench_blob(c, &format!("{name}/{wname}"), dims, &blob);
     }
-    let _ = std::fs::remove_dir_all(&tmp);
 }
 
 /// A golden fixture case's checkpoint (weights regenerated from its skeleton and seed, as the
@@ -74,20 +80,7 @@ fn bench_fixture(c: &mut Criterion, name: &str, case: &str) {
         wgen::materialize(&skel, seed).expect("materialize"),
     )
     .unwrap();
-    for (weights, wname) in WEIGHTS {
-        let conv = convert_dir(
-            &tmp,
-            &ConvertOptions {
-                ddim_steps: Some(10),
-                weights,
-                ..Default::default()
-            },
-        )
-        .expect("convert");
-        let blob = AlignedBytes::from_slice(&conv.blob);
-        drop(conv);
-        bench_blob(c, &format!("{name}/{wname}"), &[512], &blob);
-    }
+    bench_weight_types(c, name, &tmp, &[512]);
     let _ = std::fs::remove_dir_all(&tmp);
 }
 
