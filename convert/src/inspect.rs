@@ -42,14 +42,23 @@ pub fn macs(cfg: &ModelConfig) -> Macs {
     let (sh, sw) = (trunk_sides(eh), trunk_sides(ew));
     let mut enc = Vec::new();
     enc.push(("conv1".to_string(), (64 * 3 * 49 * sh[0] * sw[0]) as u64));
+    let bb = cfg.encoder.backbone;
     let mut cin = 64;
-    for (l, &c) in LAYER_CHANNELS.iter().enumerate() {
+    for (l, &width) in LAYER_CHANNELS.iter().enumerate() {
+        let (hi, wi) = (sh[l + 1], sw[l + 1]);
         let (ho, wo) = (sh[l + 2], sw[l + 2]);
+        let c = bb.layer_out(l);
         let mut m = 0u64;
-        for b in 0..2 {
+        for b in 0..bb.layers()[l] {
             let bin = if b == 0 { cin } else { c };
-            m += (c * bin * 9 * ho * wo + c * c * 9 * ho * wo) as u64;
-            if b == 0 && l > 0 {
+            // a Bottleneck's 1×1 conv1 runs at the block input's sides (before the stride)
+            let (h1, w1) = if b == 0 { (hi, wi) } else { (ho, wo) };
+            m += if bb.bottleneck() {
+                (width * bin * h1 * w1 + width * width * 9 * ho * wo + c * width * ho * wo) as u64
+            } else {
+                (c * bin * 9 * ho * wo + c * c * 9 * ho * wo) as u64
+            };
+            if bb.has_downsample(l, b) {
                 m += (c * bin * ho * wo) as u64;
             }
         }
@@ -58,7 +67,10 @@ pub fn macs(cfg: &ModelConfig) -> Macs {
     }
     let k = cfg.encoder.num_keypoints as usize;
     let hw = sh[5] * sw[5];
-    enc.push(("spatial softmax conv".into(), (k * 512 * hw) as u64));
+    enc.push((
+        "spatial softmax conv".into(),
+        (k * bb.out_channels() * hw) as u64,
+    ));
     enc.push(("keypoint expectation".into(), (k * hw * 2) as u64));
     enc.push(("head linear".into(), (4 * k * k) as u64));
 
@@ -202,7 +214,7 @@ pub fn report(blob: &Blob<'_>) -> String {
     );
     let _ = writeln!(
         s,
-        "  image {}x{}{} crop {:?} → feature map {:?}; backbone {:?}; keypoints {} (features {} per camera); separate encoder per camera: {}",
+        "  image {}x{}{} crop {:?} → feature map {:?}; backbone {} {:?}; keypoints {} (features {} per camera); separate encoder per camera: {}",
         m.image.height,
         m.image.width,
         match m.image.resize {
@@ -211,6 +223,7 @@ pub fn report(blob: &Blob<'_>) -> String {
         },
         m.image.crop,
         m.feature_map_hw(),
+        m.encoder.backbone.name(),
         m.encoder.norm,
         m.encoder.num_keypoints,
         m.feature_dim(),

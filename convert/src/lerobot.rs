@@ -8,8 +8,8 @@ use serde_json::Value;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use wrist_runtime::config::{
-    BackboneNorm, EncoderConfig, ImageConfig, ModelConfig, Norm, PredictionType, UnetConfig,
-    IMAGE_CHANNELS,
+    Backbone, BackboneNorm, EncoderConfig, ImageConfig, ModelConfig, Norm, PredictionType,
+    UnetConfig, IMAGE_CHANNELS,
 };
 
 /// The scheduler settings of config.json.
@@ -300,14 +300,14 @@ pub fn parse_config(text: &str) -> Result<ParsedConfig, ConvertError> {
     }
 
     // Encoder.
-    let backbone = get_str(&v, "vision_backbone")?;
-    if backbone != "resnet18" {
-        return Err(unsupported(
+    let backbone_name = get_str(&v, "vision_backbone")?;
+    let backbone = Backbone::from_name(backbone_name).ok_or_else(|| {
+        unsupported(
             "vision_backbone",
-            backbone,
-            "only resnet18 is implemented",
-        ));
-    }
+            backbone_name,
+            "supported: resnet18, resnet34, resnet50, resnet101, resnet152",
+        )
+    })?;
     // resize_shape / crop_ratio / crop_shape as LeRobot's DiffusionConfig.__post_init__ derives
     // them on load: with a resize, the crop is int(resize · crop_ratio) where crop_ratio < 1 and
     // none where it is 1 (crop_shape as saved is then ignored); without one, crop_shape as is.
@@ -488,6 +488,7 @@ pub fn parse_config(text: &str) -> Result<ParsedConfig, ConvertError> {
             separate_per_camera: sep,
             // what the checkpoint has; `wrist convert` chooses the stored form
             winograd_layers: 0,
+            backbone,
         },
         unet,
         prediction,

@@ -168,6 +168,10 @@ enum Cmd {
         /// Weight generator seed.
         #[arg(long, default_value_t = 1)]
         seed: u64,
+        /// Trunk (LeRobot `vision_backbone`): resnet18, resnet34, resnet50, resnet101 or
+        /// resnet152.
+        #[arg(long, default_value = "resnet18")]
+        backbone: String,
     },
     /// Build the default untrained Push-T policy and print the actions it takes (the default).
     Demo {
@@ -395,10 +399,11 @@ fn main() -> Result<()> {
             out,
             down_dims,
             seed,
+            backbone,
         } => {
-            wgen::synth_pusht_checkpoint(&out, &down_dims, seed)?;
+            wgen::synth_checkpoint(&out, &down_dims, &backbone, seed)?;
             println!(
-                "wrote an untrained Push-T checkpoint (down_dims {down_dims:?}, seed {seed}) to {}",
+                "wrote an untrained Push-T checkpoint ({backbone}, down_dims {down_dims:?}, seed {seed}) to {}",
                 out.display()
             );
         }

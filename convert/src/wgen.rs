@@ -200,8 +200,20 @@ pub fn synth_pusht_checkpoint(
     down_dims: &[usize],
     seed: u64,
 ) -> Result<(), ConvertError> {
+    synth_checkpoint(dir, down_dims, "resnet18", seed)
+}
+
+/// [`synth_pusht_checkpoint`] with the trunk `vision_backbone` (`resnet18`, `resnet34`,
+/// `resnet50`, `resnet101` or `resnet152`).
+pub fn synth_checkpoint(
+    dir: &Path,
+    down_dims: &[usize],
+    vision_backbone: &str,
+    seed: u64,
+) -> Result<(), ConvertError> {
     let mut cfg: Value = serde_json::from_str(PUSHT_CONFIG_JSON).expect("asset is JSON");
     cfg["down_dims"] = Value::from(down_dims.to_vec());
+    cfg["vision_backbone"] = Value::from(vision_backbone);
     let io = |p: &Path, e: std::io::Error| ConvertError::Io {
         path: p.display().to_string(),
         why: e.to_string(),

@@ -329,7 +329,7 @@ fn bn_for_conv(conv: &str) -> Option<String> {
     if let Some(p) = conv.strip_suffix(".downsample.0") {
         return Some(format!("{p}.downsample.1"));
     }
-    for (c, b) in [(".conv1", ".bn1"), (".conv2", ".bn2")] {
+    for (c, b) in [(".conv1", ".bn1"), (".conv2", ".bn2"), (".conv3", ".bn3")] {
         if let Some(p) = conv.strip_suffix(c) {
             if p.contains(".backbone.") {
                 return Some(format!("{p}{b}"));

@@ -29,7 +29,9 @@
 //! fragmentation).
 #![forbid(unsafe_code)]
 
-use crate::config::{trunk_sides, ModelConfig, LAYER_CHANNELS, MAX_LEVELS, STEM_PAD};
+use crate::config::{
+    trunk_sides, Backbone, ModelConfig, LAYER_CHANNELS, MAX_BLOCKS, MAX_LEVELS, STEM_PAD,
+};
 use crate::layout::{
     conv1d_scratch, conv2d_scratch_len, padded_len, winograd_rows_in, winograd_scratch_len,
     Conv2dShape,
@@ -38,22 +40,39 @@ use crate::planner::{
     self, disjoint_mut, Graph, Kind, OpLabel, Phase, Stage, Tid, MAX_TENSORS, NONE,
 };
 
-/// One encoder BasicBlock's tensors.
+/// One trunk block's tensors (a BasicBlock or a Bottleneck).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct EncBlockIds {
     /// conv1 → norm → ReLU output.
     pub h: Tid,
-    /// conv2 → norm output, then the block output (residual added, ReLU) in place.
+    /// A Bottleneck's conv2 → norm → ReLU output ([`NONE`] in a BasicBlock).
+    pub h2: Tid,
+    /// The last conv → norm output (conv2 of a BasicBlock, conv3 of a Bottleneck), then the
+    /// block output (residual added, ReLU) in place.
     pub o: Tid,
     /// Downsample projection of the identity ([`NONE`] without one).
     pub d: Tid,
     /// conv1's zero-padded copy of the block input (op-local scratch of
-    /// [`crate::kernels::padded`]).
+    /// [`crate::kernels::padded`]); [`NONE`] for a Bottleneck's 1×1 conv1, which runs
+    /// without one.
     pub px: Tid,
     /// conv2's zero-padded copy of `h` (op-local scratch).
     pub ph: Tid,
-    /// The downsample's gathered copy of the block input (op-local; [`NONE`] without one).
+    /// The downsample's gathered copy of the block input (op-local; [`NONE`] without one or
+    /// where it has stride 1).
     pub pd: Tid,
+}
+
+impl EncBlockIds {
+    const EMPTY: EncBlockIds = EncBlockIds {
+        h: NONE,
+        h2: NONE,
+        o: NONE,
+        d: NONE,
+        px: NONE,
+        ph: NONE,
+        pd: NONE,
+    };
 }
 
 /// The encoder's tensors.
@@ -68,8 +87,9 @@ pub struct EncoderIds {
     pub stem: Tid,
     /// Max-pool output.
     pub pool: Tid,
-    /// The eight BasicBlocks.
-    pub blocks: [EncBlockIds; 8],
+    /// The trunk's blocks in execution order ([`crate::config::Backbone::blocks`] of them;
+    /// the rest [`NONE`]).
+    pub blocks: [EncBlockIds; MAX_BLOCKS],
     /// Keypoint conv logits (K, h, w), softmaxed in place.
     pub logits: Tid,
     /// The 2K expected keypoint coordinates.
@@ -174,23 +194,28 @@ fn unet_op(g: &mut Graph, stage: Stage, a: u8, b: u8, kind: Kind) {
     });
 }
 
+/// Most Winograd convs of a trunk (two per block at most).
+const MAX_WINO: usize = 2 * MAX_BLOCKS;
+
 /// Tile rows per block of each Winograd conv (index [`wino_index`]), and for each the op that
 /// runs it, its scratch tensor and its geometry, filled in by [`encoder_graph`].
 #[derive(Clone, Copy)]
 struct WinoConvs {
-    rows: [usize; 16],
+    rows: [usize; MAX_WINO],
     /// (op, scratch tensor, cin, cout, h, w) of each Winograd conv, `None` for the others.
-    at: [Option<(usize, Tid, [usize; 4])>; 16],
+    at: [Option<(usize, Tid, [usize; 4])>; MAX_WINO],
 }
 
-/// Index of conv `conv` (1 or 2) of block `b` of trunk layer `layer` (0-based) in [`WinoConvs`].
-const fn wino_index(layer: usize, b: usize, conv: usize) -> usize {
-    layer * 4 + b * 2 + (conv - 1)
+/// Index of conv `conv` (1 or 2) of trunk block `block` (counted over all layers) in
+/// [`WinoConvs`].
+const fn wino_index(block: usize, conv: usize) -> usize {
+    block * 2 + (conv - 1)
 }
 
 fn encoder_graph(g: &mut Graph, cfg: &ModelConfig, wc: &mut WinoConvs) -> EncoderIds {
     let (eh, ew) = cfg.image.encoder_hw();
     let (sh, sw) = (trunk_sides(eh), trunk_sides(ew));
+    let bb = cfg.encoder.backbone;
     enc_op(g, Stage::Input, X, X, Kind::NormaliseCrop);
     // with a resize: the width pass's output over the crop's columns, all frame rows
     let resized = match cfg.image.resize {
@@ -206,84 +231,100 @@ fn encoder_graph(g: &mut Graph, cfg: &ModelConfig, wc: &mut WinoConvs) -> Encode
     g.use_(stem);
     let pool = g.def(64 * sh[1] * sw[1]);
     let mut x = pool;
-    let mut blocks = [EncBlockIds {
-        h: NONE,
-        o: NONE,
-        d: NONE,
-        px: NONE,
-        ph: NONE,
-        pd: NONE,
-    }; 8];
+    let mut blocks = [EncBlockIds::EMPTY; MAX_BLOCKS];
     let mut cin = 64;
-    for (layer, &c) in LAYER_CHANNELS.iter().enumerate() {
+    let mut flat = 0;
+    for (layer, &width) in LAYER_CHANNELS.iter().enumerate() {
+        let cout = bb.layer_out(layer);
         let (ho, wo) = (sh[layer + 2], sw[layer + 2]);
-        let n = c * ho * wo;
-        for b in 0..2 {
-            let (la, bb) = (layer as u8 + 1, b as u8);
+        let n = cout * ho * wo;
+        for b in 0..bb.layers()[layer] {
+            let (la, lb) = (layer as u8 + 1, b as u8);
             // block input sides (the previous layer's, or the pool's)
             let (hi, wi) = if b == 0 {
                 (sh[layer + 1], sw[layer + 1])
             } else {
                 (ho, wo)
             };
-            let bin = if b == 0 { cin } else { c };
-            let shape =
-                |cin: usize, h: usize, w: usize, k: usize, stride: usize, pad: usize| Conv2dShape {
-                    cin,
-                    h,
-                    w,
-                    cout: c,
-                    k,
-                    stride,
-                    pad,
-                };
-            let stride = if b == 0 && layer > 0 { 2 } else { 1 };
-            enc_op(g, Stage::Layer, la, bb, Kind::Conv1NormRelu);
-            g.use_(x);
+            let bin = if b == 0 { cin } else { cout };
+            let shape = |cin: usize,
+                         cout: usize,
+                         h: usize,
+                         w: usize,
+                         k: usize,
+                         stride: usize,
+                         pad: usize| Conv2dShape {
+                cin,
+                h,
+                w,
+                cout,
+                k,
+                stride,
+                pad,
+            };
+            let stride = Backbone::stride(layer, b);
             let enc = &cfg.encoder;
             let mut wino = |g: &mut Graph, conv: usize, [ci, co, h, w]: [usize; 4]| {
-                let k = wino_index(layer, b, conv);
+                let k = wino_index(flat, conv);
                 let t = g.def(winograd_scratch_len(ci, co, wc.rows[k], w));
                 wc.at[k] = Some((g.ops().len() - 1, t, [ci, co, h, w]));
                 t
             };
-            let px = if enc.winograd(layer, b, 1) {
-                wino(g, 1, [bin, c, hi, wi])
+            let mut ids = EncBlockIds::EMPTY;
+            enc_op(g, Stage::Layer, la, lb, Kind::Conv1NormRelu);
+            g.use_(x);
+            if bb.bottleneck() {
+                // conv1 1×1 (bin → width): a plain GEMM, no scratch
+                ids.h = g.def(width * hi * wi);
+                enc_op(g, Stage::Layer, la, lb, Kind::Conv2NormRelu);
+                g.use_(ids.h);
+                ids.ph = if enc.winograd(layer, b, 2) {
+                    wino(g, 2, [width, width, hi, wi])
+                } else {
+                    g.def(conv2d_scratch_len(&shape(
+                        width, width, hi, wi, 3, stride, 1,
+                    )))
+                };
+                ids.h2 = g.def(width * ho * wo);
+                // conv3 1×1 (width → 4·width): no scratch
+                enc_op(g, Stage::Layer, la, lb, Kind::Conv3Norm);
+                g.use_(ids.h2);
+                ids.o = g.def(n);
             } else {
-                g.def(conv2d_scratch_len(&shape(bin, hi, wi, 3, stride, 1)))
-            };
-            let h = g.def(n);
-            enc_op(g, Stage::Layer, la, bb, Kind::Conv2Norm);
-            g.use_(h);
-            let ph = if enc.winograd(layer, b, 2) {
-                wino(g, 2, [c, c, ho, wo])
-            } else {
-                g.def(conv2d_scratch_len(&shape(c, ho, wo, 3, 1, 1)))
-            };
-            let o = g.def(n);
-            let (d, pd) = if b == 0 && layer > 0 {
-                enc_op(g, Stage::Layer, la, bb, Kind::DownsampleAddRelu);
+                ids.px = if enc.winograd(layer, b, 1) {
+                    wino(g, 1, [bin, cout, hi, wi])
+                } else {
+                    g.def(conv2d_scratch_len(&shape(bin, cout, hi, wi, 3, stride, 1)))
+                };
+                ids.h = g.def(n);
+                enc_op(g, Stage::Layer, la, lb, Kind::Conv2Norm);
+                g.use_(ids.h);
+                ids.ph = if enc.winograd(layer, b, 2) {
+                    wino(g, 2, [cout, cout, ho, wo])
+                } else {
+                    g.def(conv2d_scratch_len(&shape(cout, cout, ho, wo, 3, 1, 1)))
+                };
+                ids.o = g.def(n);
+            }
+            if bb.has_downsample(layer, b) {
+                enc_op(g, Stage::Layer, la, lb, Kind::DownsampleAddRelu);
                 g.use_(x);
-                g.use_(o);
-                let d = g.def(n);
-                (d, g.def(conv2d_scratch_len(&shape(bin, hi, wi, 1, 2, 0))))
+                g.use_(ids.o);
+                ids.d = g.def(n);
+                // stride 1 (a Bottleneck's layer 1): a plain GEMM, no scratch
+                if stride == 2 {
+                    ids.pd = g.def(conv2d_scratch_len(&shape(bin, cout, hi, wi, 1, 2, 0)));
+                }
             } else {
-                enc_op(g, Stage::Layer, la, bb, Kind::AddRelu);
+                enc_op(g, Stage::Layer, la, lb, Kind::AddRelu);
                 g.use_(x);
-                g.use_(o);
-                (NONE, NONE)
-            };
-            blocks[layer * 2 + b] = EncBlockIds {
-                h,
-                o,
-                d,
-                px,
-                ph,
-                pd,
-            };
-            x = o;
+                g.use_(ids.o);
+            }
+            blocks[flat] = ids;
+            flat += 1;
+            x = ids.o;
         }
-        cin = c;
+        cin = cout;
     }
     let k = cfg.encoder.num_keypoints as usize;
     enc_op(g, Stage::Softmax, X, X, Kind::KeypointConv);
@@ -525,8 +566,8 @@ pub fn model_graph_for(cfg: &ModelConfig, pauses: Pauses) -> ModelGraph {
         }
     };
     let mut wc = WinoConvs {
-        rows: [1; 16],
-        at: [None; 16],
+        rows: [1; MAX_WINO],
+        at: [None; MAX_WINO],
     };
     let first = build(&mut wc);
     if wc.at.iter().all(Option::is_none) {
@@ -545,7 +586,7 @@ pub fn model_graph_for(cfg: &ModelConfig, pauses: Pauses) -> ModelGraph {
     } else {
         0
     };
-    let mut room = [1usize; 16];
+    let mut room = [1usize; MAX_WINO];
     for (k, at) in wc.at.iter().enumerate() {
         if let Some((op, t, [ci, co, h, w])) = *at {
             let own = g.tensors()[t as usize].size;
@@ -558,7 +599,7 @@ pub fn model_graph_for(cfg: &ModelConfig, pauses: Pauses) -> ModelGraph {
     // and a whole-map block reads them once instead of once per row of tiles), keeping each
     // growth only where the extent stays.
     let mut best = first;
-    for k in (0..16).rev() {
+    for k in (0..MAX_WINO).rev() {
         let mut r = room[k];
         while r > wc.rows[k] {
             let mut trial = wc;
@@ -768,6 +809,7 @@ pub(crate) mod tests {
                 num_keypoints: 32,
                 separate_per_camera: false,
                 winograd_layers: crate::config::DEFAULT_WINOGRAD_LAYERS,
+                backbone: Backbone::ResNet18,
             },
             unet: UnetConfig {
                 down_dims: Vec::from_slice(dims).unwrap(),
@@ -807,6 +849,55 @@ pub(crate) mod tests {
         assert!(mg.graph.tensors().len() <= planner::MAX_TENSORS);
         assert!(mg.graph.ops().len() <= planner::MAX_OPS);
         check(&c);
+    }
+
+    #[test]
+    fn capacity_at_resnet152_and_four_levels() {
+        let mut c = cfg(&[32, 64, 128, 256], 96, 96, Some((84, 84)), 32);
+        c.encoder.backbone = Backbone::ResNet152;
+        let mg = model_graph(&c);
+        // the most any config needs: 50 Bottlenecks (4 tensors each, + d on the first block
+        // of each layer, + its gathered input in layers 2–4) and the 4-level UNet
+        assert_eq!((mg.graph.tensors().len(), mg.graph.ops().len()), (324, 284));
+        assert!(mg.graph.tensors().len() <= planner::MAX_TENSORS);
+        assert!(mg.graph.ops().len() <= planner::MAX_OPS);
+        check(&c);
+    }
+
+    #[test]
+    fn every_backbone_plans_within_the_bound() {
+        extern crate std;
+        for bb in Backbone::ALL {
+            for (h, w, crop) in [
+                (96, 96, Some((84, 84))),
+                (81, 121, Some((64, 96))),
+                (4, 4, None),
+            ] {
+                for pauses in [Pauses::Steps, Pauses::Ops] {
+                    let mut c = cfg(&[64, 128, 256], h, w, crop, 16);
+                    c.encoder.backbone = bb;
+                    let p = check(&c);
+                    let pp = plan_for(&c, pauses);
+                    let g = model_graph_for(&c, pauses).graph;
+                    assert_eq!(planner::conflict(&g, &pp.placement()), None);
+                    let blocks = pp.encoder.blocks;
+                    assert_eq!(
+                        blocks.iter().filter(|b| b.o != NONE).count(),
+                        bb.blocks(),
+                        "{bb:?}"
+                    );
+                    if (h, pauses) == (96, Pauses::Steps) {
+                        std::println!(
+                            "{}: planned {} B, lower bound {} B, ratio {:.4}",
+                            bb.name(),
+                            p.total_bytes,
+                            p.lower_bound_bytes,
+                            p.total_bytes as f64 / p.lower_bound_bytes as f64
+                        );
+                    }
+                }
+            }
+        }
     }
 
     #[test]

@@ -35,7 +35,8 @@ pub const MAGIC: [u8; 8] = *b"WRISTPOL";
 /// Version 4: `encoder.winograd_layers`.
 /// Version 5: `ImageConfig::resize`, linear / scaled_linear schedules, `v_prediction`, environment
 /// state (`ModelConfig::env_state_dim`, `NormStats::env_state`).
-pub const FORMAT_VERSION: u32 = 5;
+/// Version 6: `encoder.backbone` (ResNet18/34/50/101/152 trunks).
+pub const FORMAT_VERSION: u32 = 6;
 /// Bytes before the header.
 pub const PREAMBLE_LEN: usize = 32;
 /// Alignment of the weight section and of every tensor in it.

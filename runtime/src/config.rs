@@ -13,7 +13,7 @@ pub const MAX_VEC_DIM: usize = 32;
 pub const MAX_DDIM_STEPS: usize = 128;
 /// Most observation steps (`n_obs_steps`).
 pub const MAX_OBS_STEPS: usize = 8;
-/// Image channels (the ResNet18 stem takes RGB).
+/// Image channels (the ResNet stem takes RGB).
 pub const IMAGE_CHANNELS: usize = 3;
 /// Largest image side accepted, in pixels.
 pub const MAX_IMAGE_SIDE: usize = 1024;
@@ -26,7 +26,96 @@ pub const MAX_CAMERAS: usize = 4;
 /// Largest SpatialSoftmax keypoint count.
 pub const MAX_KEYPOINTS: usize = 512;
 
-/// How the ResNet18 trunk normalises.
+/// The torchvision ResNet of the trunk (LeRobot `vision_backbone`), children up to `layer4`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum Backbone {
+    /// BasicBlocks, layers of [2, 2, 2, 2].
+    ResNet18,
+    /// BasicBlocks, layers of [3, 4, 6, 3].
+    ResNet34,
+    /// Bottlenecks (expansion 4), layers of [3, 4, 6, 3].
+    ResNet50,
+    /// Bottlenecks, layers of [3, 4, 23, 3].
+    ResNet101,
+    /// Bottlenecks, layers of [3, 8, 36, 3].
+    ResNet152,
+}
+
+/// Most residual blocks a trunk has (ResNet152: 3 + 8 + 36 + 3).
+pub const MAX_BLOCKS: usize = 50;
+
+impl Backbone {
+    /// Every backbone, shallowest first.
+    pub const ALL: [Backbone; 5] = [
+        Backbone::ResNet18,
+        Backbone::ResNet34,
+        Backbone::ResNet50,
+        Backbone::ResNet101,
+        Backbone::ResNet152,
+    ];
+    /// Blocks in each of layers 1..4.
+    pub const fn layers(self) -> [usize; 4] {
+        match self {
+            Backbone::ResNet18 => [2, 2, 2, 2],
+            Backbone::ResNet34 | Backbone::ResNet50 => [3, 4, 6, 3],
+            Backbone::ResNet101 => [3, 4, 23, 3],
+            Backbone::ResNet152 => [3, 8, 36, 3],
+        }
+    }
+    /// Blocks in all (at most [`MAX_BLOCKS`]).
+    pub const fn blocks(self) -> usize {
+        let l = self.layers();
+        l[0] + l[1] + l[2] + l[3]
+    }
+    /// Whether the blocks are Bottlenecks (1×1, 3×3, 1×1; expansion 4) rather than
+    /// BasicBlocks (3×3, 3×3).
+    pub const fn bottleneck(self) -> bool {
+        matches!(
+            self,
+            Backbone::ResNet50 | Backbone::ResNet101 | Backbone::ResNet152
+        )
+    }
+    /// Output channels of a block of layer `layer` (0-based): [`LAYER_CHANNELS`] times the
+    /// expansion (1, or 4 for Bottlenecks).
+    pub const fn layer_out(self, layer: usize) -> usize {
+        LAYER_CHANNELS[layer] * if self.bottleneck() { 4 } else { 1 }
+    }
+    /// Channels of the trunk's output map (the SpatialSoftmax input): 512 or 2048.
+    pub const fn out_channels(self) -> usize {
+        self.layer_out(3)
+    }
+    /// Whether block `block` of layer `layer` (0-based) has a downsample projection of its
+    /// identity: the first block of layers 2–4, and of layer 1 too for Bottlenecks (64 → 256).
+    pub const fn has_downsample(self, layer: usize, block: usize) -> bool {
+        block == 0 && (layer > 0 || self.bottleneck())
+    }
+    /// Stride of block `block` of layer `layer`: 2 for the first block of layers 2–4 (on the
+    /// BasicBlock's conv1, the Bottleneck's 3×3 conv2, and the downsample), else 1.
+    pub const fn stride(layer: usize, block: usize) -> usize {
+        if block == 0 && layer > 0 {
+            2
+        } else {
+            1
+        }
+    }
+    /// torchvision's name (`resnet18`, …).
+    pub const fn name(self) -> &'static str {
+        match self {
+            Backbone::ResNet18 => "resnet18",
+            Backbone::ResNet34 => "resnet34",
+            Backbone::ResNet50 => "resnet50",
+            Backbone::ResNet101 => "resnet101",
+            Backbone::ResNet152 => "resnet152",
+        }
+    }
+    /// The backbone torchvision calls `name`.
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|b| b.name() == name)
+    }
+}
+
+/// How the ResNet trunk normalises.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub enum BackboneNorm {
@@ -183,6 +272,8 @@ pub struct EncoderConfig {
     /// through [`crate::kernels::conv3x3_winograd`]; the other convolutions keep their
     /// `<conv>.weight`. `wrist convert` writes [`DEFAULT_WINOGRAD_LAYERS`] unless told otherwise.
     pub winograd_layers: u8,
+    /// The trunk (LeRobot `vision_backbone`). Added in blob format 6.
+    pub backbone: Backbone,
 }
 
 /// Layers 1 and 2 (21×21 and 11×11 maps for an 84×84 crop): there F(4×4, 3×3) does 3.1–3.4×
@@ -191,12 +282,18 @@ pub struct EncoderConfig {
 pub const DEFAULT_WINOGRAD_LAYERS: u8 = 0b0011;
 
 impl EncoderConfig {
-    /// Whether the convolution `conv` (1 or 2) of block `block` (0 or 1) of trunk layer
-    /// `layer` (0-based) runs through Winograd: a 3×3 stride-1 conv of a layer in
+    /// Whether the convolution `conv` (1, 2 or 3) of block `block` of trunk layer `layer`
+    /// (0-based) runs through Winograd: a 3×3 stride-1 conv (either conv of a BasicBlock but
+    /// a strided conv1; a Bottleneck's conv2 unless strided) of a layer in
     /// [`EncoderConfig::winograd_layers`].
     pub const fn winograd(&self, layer: usize, block: usize, conv: usize) -> bool {
-        let stride1 = conv == 2 || block > 0 || layer == 0;
-        layer < 4 && stride1 && (self.winograd_layers >> layer) & 1 == 1
+        let stride1 = Backbone::stride(layer, block) == 1;
+        let eligible = if self.backbone.bottleneck() {
+            conv == 2 && stride1
+        } else {
+            conv == 2 || (conv == 1 && stride1)
+        };
+        layer < 4 && eligible && (self.winograd_layers >> layer) & 1 == 1
     }
 }
 
@@ -271,7 +368,8 @@ pub const fn trunk_sides(n: usize) -> [usize; 6] {
 /// Zero padding of the trunk's 7×7 stride-2 stem conv.
 pub const STEM_PAD: usize = 3;
 
-/// Channels of the trunk's layers 1..4.
+/// Channels of the trunk's layers 1..4: a BasicBlock's output, a Bottleneck's width (its
+/// output is 4× that, [`Backbone::layer_out`]).
 pub const LAYER_CHANNELS: [usize; 4] = [64, 128, 256, 512];
 
 impl ModelConfig {

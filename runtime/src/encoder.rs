@@ -1,12 +1,14 @@
-//! The vision encoder: normalise (+ resize, [`crate::resize`]) + centre crop → ResNet18 trunk (GroupNorm, or BatchNorm folded
-//! at conversion) → SpatialSoftmax (1×1 conv to K maps, softmax over positions, expected (x, y)
-//! against the numpy-linspace position grid, interleaved) → Linear(2K, 2K) → ReLU.
+//! The vision encoder: normalise (+ resize, [`crate::resize`]) + centre crop → ResNet trunk
+//! ([`Backbone`]: ResNet18/34 BasicBlocks or ResNet50/101/152 Bottlenecks; GroupNorm, or
+//! BatchNorm folded at conversion) → SpatialSoftmax (1×1 conv to K maps, softmax over
+//! positions, expected (x, y) against the numpy-linspace position grid, interleaved) →
+//! Linear(2K, 2K) → ReLU.
 #![forbid(unsafe_code)]
 
 use crate::arena::Plan;
 use crate::config::{
-    backbone_groups, BackboneNorm, ModelConfig, Norm, IMAGE_CHANNELS, LAYER_CHANNELS,
-    MAX_RESIZE_TAPS, STEM_PAD,
+    backbone_groups, Backbone, BackboneNorm, ModelConfig, Norm, IMAGE_CHANNELS, LAYER_CHANNELS,
+    MAX_BLOCKS, MAX_RESIZE_TAPS, STEM_PAD,
 };
 use crate::error::Error;
 use crate::kernels::{conv2d, exp_shift_sum, group_norm, linear, max_pool2d_3x3s2p1, relu_inplace};
@@ -20,23 +22,51 @@ use crate::weights::{TensorSource, Weights};
 /// GroupNorm/BatchNorm eps in the trunk.
 const NORM_EPS: f32 = 1e-5;
 
+/// A trunk conv's normalisation.
+#[derive(Clone, Copy, Debug)]
+pub enum ConvNormParams<'a> {
+    /// BatchNorm folded into the conv: its bias.
+    Bias(&'a [f32]),
+    /// GroupNorm(C/16, C) after the conv: (γ, β).
+    GroupNorm(&'a [f32], &'a [f32]),
+}
+
 /// A trunk conv with its normalisation: conv (no bias) + GroupNorm, or a BatchNorm-folded conv
-/// with bias.
+/// with bias. Kept small (80 bytes on 64-bit targets): an [`Encoder`] holds one per conv of up
+/// to [`MAX_BLOCKS`] blocks.
 #[derive(Clone, Copy, Debug)]
 pub struct ConvNorm<'a> {
-    /// Geometry (input sizes are filled in at run time).
-    pub shape: Conv2dShape,
-    /// (cout, cin, k, k).
+    /// (cout, cin, k, k), or the (36·cout, cin) Winograd weight of a 3×3 stride-1 conv.
     pub w: Weights<'a>,
-    /// Folded BatchNorm bias.
-    pub b: Option<&'a [f32]>,
-    /// GroupNorm (γ, β).
-    pub gn: Option<(&'a [f32], &'a [f32])>,
-    /// `w` is the (36·cout, cin) Winograd weight of a 3×3 stride-1 conv.
+    /// The normalisation.
+    pub norm: ConvNormParams<'a>,
+    /// Input channels.
+    pub cin: u16,
+    /// Output channels.
+    pub cout: u16,
+    /// Square kernel side.
+    pub k: u8,
+    /// Stride.
+    pub stride: u8,
+    /// Zero padding on each side.
+    pub pad: u8,
+    /// `w` is a Winograd weight.
     pub winograd: bool,
 }
 
 impl<'a> ConvNorm<'a> {
+    /// An unused slot of [`Encoder`]'s fixed block array.
+    const EMPTY: ConvNorm<'static> = ConvNorm {
+        w: Weights::F32(&[]),
+        norm: ConvNormParams::Bias(&[]),
+        cin: 0,
+        cout: 0,
+        k: 0,
+        stride: 0,
+        pad: 0,
+        winograd: false,
+    };
+
     #[allow(clippy::too_many_arguments)]
     fn bind<S: TensorSource<'a>>(
         src: &mut S,
@@ -59,35 +89,52 @@ impl<'a> ConvNorm<'a> {
         } else {
             src.take_weights(&tname!("{conv}.weight"), &[cout, cin, k, k], 0)?
         };
-        let (b, gn) = match norm {
+        let norm = match norm {
             BackboneNorm::FoldedBatchNorm => {
-                (Some(src.take(&tname!("{conv}.bias"), &[cout])?), None)
+                ConvNormParams::Bias(src.take(&tname!("{conv}.bias"), &[cout])?)
             }
             BackboneNorm::GroupNorm => {
                 let g = src.take(&tname!("{bn}.weight"), &[cout])?;
                 let be = src.take(&tname!("{bn}.bias"), &[cout])?;
-                (None, Some((g, be)))
+                ConvNormParams::GroupNorm(g, be)
             }
         };
+        // trunk channels ≤ 2048, kernels ≤ 7, strides ≤ 2, padding ≤ 3: every field fits
         Ok(ConvNorm {
-            shape: Conv2dShape {
-                cin,
-                h: 0,
-                w: 0,
-                cout,
-                k,
-                stride,
-                pad,
-            },
             w,
-            b,
-            gn,
+            norm,
+            cin: cin as u16,
+            cout: cout as u16,
+            k: k as u8,
+            stride: stride as u8,
+            pad: pad as u8,
             winograd,
         })
     }
 
-    /// conv → norm, into `y`, through the padded kernel and its op-local `scratch`; returns
-    /// the output (h, w).
+    /// The conv's geometry on an (h, w) input.
+    fn shape(&self, h: usize, w: usize) -> Conv2dShape {
+        Conv2dShape {
+            cin: self.cin as usize,
+            h,
+            w,
+            cout: self.cout as usize,
+            k: self.k as usize,
+            stride: self.stride as usize,
+            pad: self.pad as usize,
+        }
+    }
+
+    /// The folded BatchNorm bias, if any.
+    fn bias(&self) -> Option<&'a [f32]> {
+        match self.norm {
+            ConvNormParams::Bias(b) => Some(b),
+            ConvNormParams::GroupNorm(..) => None,
+        }
+    }
+
+    /// conv → norm, into `y`, through the padded kernel and its op-local `scratch` (a 1×1
+    /// stride-1 conv runs as a plain GEMM and takes none); returns the output (h, w).
     fn run(
         &self,
         x: &[f32],
@@ -96,48 +143,69 @@ impl<'a> ConvNorm<'a> {
         scratch: &mut [f32],
         y: &mut [f32],
     ) -> (usize, usize) {
-        let s = Conv2dShape { h, w, ..self.shape };
+        let s = self.shape(h, w);
         let y = &mut y[..s.out_len()];
+        let b = self.bias();
         if self.winograd {
-            conv3x3_winograd(x, (s.cin, h, w), &self.w, s.cout, self.b, scratch, y);
+            conv3x3_winograd(x, (s.cin, h, w), &self.w, s.cout, b, scratch, y);
+        } else if s.k == 1 && s.stride == 1 && s.pad == 0 {
+            conv2d(x, s, &self.w, b, y);
         } else {
-            conv2d_padded(x, s, &self.w, self.b, scratch, y);
+            conv2d_padded(x, s, &self.w, b, scratch, y);
         }
         self.norm(s, y)
     }
 
     /// [`ConvNorm::run`] on an input the caller wrote padded (the stem's).
     fn run_prepadded(&self, xp: &[f32], h: usize, w: usize, y: &mut [f32]) -> (usize, usize) {
-        let s = Conv2dShape { h, w, ..self.shape };
+        let s = self.shape(h, w);
         let y = &mut y[..s.out_len()];
-        conv2d_prepadded(xp, s, &self.w, self.b, y);
+        conv2d_prepadded(xp, s, &self.w, self.bias(), y);
         self.norm(s, y)
     }
 
     fn norm(&self, s: Conv2dShape, y: &mut [f32]) -> (usize, usize) {
-        if let Some((g, b)) = self.gn {
+        if let ConvNormParams::GroupNorm(g, b) = self.norm {
             group_norm(y, s.cout, backbone_groups(s.cout), g, b, NORM_EPS);
         }
         s.out_hw()
     }
 }
 
-/// A torchvision BasicBlock.
+/// A torchvision BasicBlock or Bottleneck.
 #[derive(Clone, Copy, Debug)]
-pub struct BasicBlock<'a> {
-    /// 3×3 (stride 2 in the first block of layers 2–4) + norm + ReLU.
+pub struct Block<'a> {
+    /// BasicBlock: 3×3 (stride 2 in the first block of layers 2–4) + norm + ReLU.
+    /// Bottleneck: 1×1 (block input → width) + norm + ReLU.
     pub conv1: ConvNorm<'a>,
-    /// 3×3 + norm.
+    /// BasicBlock: 3×3 + norm. Bottleneck: 3×3 (width → width; stride 2 in the first block of
+    /// layers 2–4) + norm + ReLU.
     pub conv2: ConvNorm<'a>,
-    /// 1×1 stride-2 projection of the identity, first block of layers 2–4.
+    /// Bottleneck: 1×1 (width → 4·width) + norm; `None` in a BasicBlock.
+    pub conv3: Option<ConvNorm<'a>>,
+    /// 1×1 projection (stride 2 in layers 2–4) of the identity, first block of layers 2–4 (and
+    /// of layer 1 for Bottlenecks).
     pub downsample: Option<ConvNorm<'a>>,
+}
+
+impl Block<'_> {
+    const EMPTY: Block<'static> = Block {
+        conv1: ConvNorm::EMPTY,
+        conv2: ConvNorm::EMPTY,
+        conv3: None,
+        downsample: None,
+    };
 }
 
 /// One camera's encoder, borrowing its weights from the blob.
 #[derive(Clone, Debug)]
 pub struct Encoder<'a> {
     stem: ConvNorm<'a>,
-    blocks: [BasicBlock<'a>; 8],
+    /// The trunk's blocks in execution order; the first `n_blocks` are bound.
+    blocks: [Block<'a>; MAX_BLOCKS],
+    n_blocks: usize,
+    /// Channels of the trunk's output map.
+    out_channels: usize,
     kp_w: Weights<'a>,
     kp_b: &'a [f32],
     out_w: Weights<'a>,
@@ -153,7 +221,9 @@ impl<'a> Encoder<'a> {
         cfg: &ModelConfig,
         prefix: &str,
     ) -> Result<Self, Error> {
-        let norm = cfg.encoder.norm;
+        let enc = &cfg.encoder;
+        let norm = enc.norm;
+        let backbone = enc.backbone;
         let bb = tname!("{prefix}.backbone");
         let stem = ConvNorm::bind(
             src,
@@ -167,71 +237,86 @@ impl<'a> Encoder<'a> {
             STEM_PAD,
             false,
         )?;
-        let mut blocks = [None; 8];
+        let mut blocks = [Block::EMPTY; MAX_BLOCKS];
+        let mut n_blocks = 0;
         let mut cin = 64;
-        for (layer, &c) in LAYER_CHANNELS.iter().enumerate() {
-            for b in 0..2 {
-                let first = b == 0 && layer > 0;
-                let stride = if first { 2 } else { 1 };
+        for (layer, &width) in LAYER_CHANNELS.iter().enumerate() {
+            let cout = backbone.layer_out(layer);
+            for b in 0..backbone.layers()[layer] {
+                let stride = Backbone::stride(layer, b);
                 let p = tname!("{bb}.{}.{b}", layer + 4);
-                let bin = if b == 0 { cin } else { c };
-                let conv1 = ConvNorm::bind(
-                    src,
-                    norm,
-                    &tname!("{p}.conv1"),
-                    &tname!("{p}.bn1"),
-                    bin,
-                    c,
-                    3,
-                    stride,
-                    1,
-                    cfg.encoder.winograd(layer, b, 1),
-                )?;
-                let conv2 = ConvNorm::bind(
-                    src,
-                    norm,
-                    &tname!("{p}.conv2"),
-                    &tname!("{p}.bn2"),
-                    c,
-                    c,
-                    3,
-                    1,
-                    1,
-                    cfg.encoder.winograd(layer, b, 2),
-                )?;
-                let downsample = if first {
+                let bin = if b == 0 { cin } else { cout };
+                let conv = |src: &mut S, i: usize, (ci, co, k, s): (usize, usize, usize, usize)| {
+                    ConvNorm::bind(
+                        src,
+                        norm,
+                        &tname!("{p}.conv{i}"),
+                        &tname!("{p}.bn{i}"),
+                        ci,
+                        co,
+                        k,
+                        s,
+                        k / 2,
+                        enc.winograd(layer, b, i),
+                    )
+                };
+                let block = if backbone.bottleneck() {
+                    Block {
+                        conv1: conv(src, 1, (bin, width, 1, 1))?,
+                        conv2: conv(src, 2, (width, width, 3, stride))?,
+                        conv3: Some(conv(src, 3, (width, cout, 1, 1))?),
+                        downsample: None,
+                    }
+                } else {
+                    Block {
+                        conv1: conv(src, 1, (bin, cout, 3, stride))?,
+                        conv2: conv(src, 2, (cout, cout, 3, 1))?,
+                        conv3: None,
+                        downsample: None,
+                    }
+                };
+                let downsample = if backbone.has_downsample(layer, b) {
                     Some(ConvNorm::bind(
                         src,
                         norm,
                         &tname!("{p}.downsample.0"),
                         &tname!("{p}.downsample.1"),
                         bin,
-                        c,
+                        cout,
                         1,
-                        2,
+                        stride,
                         0,
                         false,
                     )?)
                 } else {
                     None
                 };
-                blocks[layer * 2 + b] = Some(BasicBlock {
-                    conv1,
-                    conv2,
-                    downsample,
-                });
+                // at most MAX_BLOCKS: Backbone::blocks
+                if let Some(slot) = blocks.get_mut(n_blocks) {
+                    *slot = Block {
+                        downsample,
+                        ..block
+                    };
+                }
+                n_blocks += 1;
             }
-            cin = c;
+            cin = cout;
         }
-        let k = cfg.encoder.num_keypoints as usize;
-        let kp_w = src.take_weights(&tname!("{prefix}.pool.nets.weight"), &[k, 512, 1, 1], 0)?;
+        let out_channels = backbone.out_channels();
+        let k = enc.num_keypoints as usize;
+        let kp_w = src.take_weights(
+            &tname!("{prefix}.pool.nets.weight"),
+            &[k, out_channels, 1, 1],
+            0,
+        )?;
         let kp_b = src.take(&tname!("{prefix}.pool.nets.bias"), &[k])?;
         let out_w = src.take_weights(&tname!("{prefix}.out.weight"), &[2 * k, 2 * k], 0)?;
         let out_b = src.take(&tname!("{prefix}.out.bias"), &[2 * k])?;
-        let blocks = blocks.map(|b| b.expect("all eight blocks are bound above"));
         Ok(Encoder {
             stem,
             blocks,
+            n_blocks: n_blocks.min(MAX_BLOCKS),
+            out_channels,
             kp_w,
             kp_b,
             out_w,
@@ -358,14 +443,28 @@ impl<'a> Encoder<'a> {
         // Layers 1–4.
         let mut x = ids.pool;
         let (mut hh, mut ww, mut ch) = (hp, wp, 64usize);
-        for (blk, bi) in self.blocks.iter().zip(&ids.blocks) {
-            let cout = blk.conv1.shape.cout;
+        for (blk, bi) in self.blocks[..self.n_blocks].iter().zip(&ids.blocks) {
             let [xb, h, px] = plan.bufs(work, [x, bi.h, bi.px]);
-            let (h2, w2) = blk.conv1.run(&xb[..ch * hh * ww], hh, ww, px, h);
+            let (h1, w1) = blk.conv1.run(&xb[..ch * hh * ww], hh, ww, px, h);
+            let n1 = blk.conv1.cout as usize * h1 * w1;
+            relu_inplace(&mut h[..n1]);
+            let (h2, w2, cout) = match &blk.conv3 {
+                Some(c3) => {
+                    let [h, h2b, ph] = plan.bufs(work, [bi.h, bi.h2, bi.ph]);
+                    let (h2, w2) = blk.conv2.run(&h[..n1], h1, w1, ph, h2b);
+                    let n2 = blk.conv2.cout as usize * h2 * w2;
+                    relu_inplace(&mut h2b[..n2]);
+                    let [h2b, o] = plan.bufs(work, [bi.h2, bi.o]);
+                    c3.run(&h2b[..n2], h2, w2, &mut [], o);
+                    (h2, w2, c3.cout as usize)
+                }
+                None => {
+                    let [h, o, ph] = plan.bufs(work, [bi.h, bi.o, bi.ph]);
+                    let (h2, w2) = blk.conv2.run(&h[..n1], h1, w1, ph, o);
+                    (h2, w2, blk.conv2.cout as usize)
+                }
+            };
             let n = cout * h2 * w2;
-            relu_inplace(&mut h[..n]);
-            let [h, o, ph] = plan.bufs(work, [bi.h, bi.o, bi.ph]);
-            blk.conv2.run(&h[..n], h2, w2, ph, o);
             match &blk.downsample {
                 Some(ds) => {
                     let [xb, o, d, pd] = plan.bufs(work, [x, bi.o, bi.d, bi.pd]);
@@ -387,13 +486,14 @@ impl<'a> Encoder<'a> {
             (hh, ww, ch) = (h2, w2, cout);
         }
 
-        // SpatialSoftmax over the (512, hh, ww) map in x.
+        // SpatialSoftmax over the (C, hh, ww) map in x (C = 512, or 2048 after Bottlenecks).
         let k = self.keypoints;
+        let c = self.out_channels;
         let hw = hh * ww;
         let [xb, logits] = plan.bufs(work, [x, ids.logits]);
         let logits = &mut logits[..k * hw];
         let s = Conv2dShape {
-            cin: 512,
+            cin: c,
             h: hh,
             w: ww,
             cout: k,
@@ -401,7 +501,7 @@ impl<'a> Encoder<'a> {
             stride: 1,
             pad: 0,
         };
-        conv2d(&xb[..512 * hw], s, &self.kp_w, Some(self.kp_b), logits);
+        conv2d(&xb[..c * hw], s, &self.kp_w, Some(self.kp_b), logits);
         let [logits, kps] = plan.bufs(work, [ids.logits, ids.kps]);
         let kps = &mut kps[..2 * k];
         for (j, row) in logits[..k * hw].chunks_exact_mut(hw).enumerate() {
@@ -441,6 +541,23 @@ pub fn grid_coord(n: usize, i: usize) -> f32 {
 #[cfg(test)]
 mod tests {
     use super::grid_coord;
+
+    #[test]
+    fn bound_sizes() {
+        extern crate std;
+        use super::{Block, ConvNorm, Encoder};
+        use core::mem::size_of;
+        std::println!(
+            "size_of: ConvNorm {} B, Block {} B, Encoder {} B ({} blocks)",
+            size_of::<ConvNorm>(),
+            size_of::<Block>(),
+            size_of::<Encoder>(),
+            crate::config::MAX_BLOCKS
+        );
+        #[cfg(target_pointer_width = "64")]
+        assert!(size_of::<ConvNorm>() <= 80);
+    }
+
     #[test]
     fn linspace_grid() {
         assert_eq!(

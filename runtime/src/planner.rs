@@ -10,10 +10,12 @@
 
 use core::fmt;
 
-/// Most tensors one graph may hold (the model graph has at most 155: 4 UNet levels).
-pub const MAX_TENSORS: usize = 176;
-/// Most ops one graph may hold (the model graph has at most 108: 4 UNet levels).
-pub const MAX_OPS: usize = 128;
+/// Most tensors one graph may hold (the model graph has at most 324: a ResNet152 trunk and 4
+/// UNet levels; 155 with ResNet18).
+pub const MAX_TENSORS: usize = 344;
+/// Most ops one graph may hold (the model graph has at most 284: a ResNet152 trunk and 4 UNet
+/// levels; 108 with ResNet18).
+pub const MAX_OPS: usize = 304;
 /// Every tensor starts at a multiple of this many f32 elements (16 bytes).
 pub const ALIGN_ELEMS: usize = 4;
 
@@ -93,6 +95,10 @@ pub enum Kind {
     Conv1NormRelu,
     /// `conv2+norm`.
     Conv2Norm,
+    /// `conv2+norm+relu` (a Bottleneck's 3×3).
+    Conv2NormRelu,
+    /// `conv3+norm` (a Bottleneck's expanding 1×1).
+    Conv3Norm,
     /// `downsample+add+relu`.
     DownsampleAddRelu,
     /// `add+relu`.
@@ -138,6 +144,8 @@ impl Kind {
             Kind::Maxpool => "maxpool",
             Kind::Conv1NormRelu => "conv1+norm+relu",
             Kind::Conv2Norm => "conv2+norm",
+            Kind::Conv2NormRelu => "conv2+norm+relu",
+            Kind::Conv3Norm => "conv3+norm",
             Kind::DownsampleAddRelu => "downsample+add+relu",
             Kind::AddRelu => "add+relu",
             Kind::KeypointConv => "keypoint conv",

@@ -24,7 +24,7 @@ work=${WORK:-/tmp/golden-work}
 mkdir -p "$work"
 work=$(cd "$work" && pwd)   # absolute, so meta.json records it as <path>
 
-ORDER=(pusht-small pusht-variant pusht-batchnorm obs3-h32-k3 nonsquare-crop no-crop two-level noclip-ddim5 linear-vpred scaled-linear-sample resize-crop camera-480x640 env-state env-state-only quantiles two-cameras two-cameras-separate pusht-full)
+ORDER=(pusht-small pusht-variant pusht-batchnorm obs3-h32-k3 nonsquare-crop no-crop two-level noclip-ddim5 linear-vpred scaled-linear-sample resize-crop camera-480x640 env-state env-state-only quantiles two-cameras two-cameras-separate resnet34 resnet50 resnet50-batchnorm resnet101 resnet152 pusht-full)
 
 # the arguments of `make_policy_golden.py generate` for case $1, output folder $2 (sets array G)
 case_args() {
@@ -79,6 +79,26 @@ case_args() {
     two-cameras-separate) G=(--case two-cameras-separate --out "$o" --seed 24 --steps 16 --ddim-steps 10 --cameras scene,gripper
       --overrides '{"down_dims":[64,128,256],"use_separate_rgb_encoder_per_camera":true,"use_group_norm":false}'
       --description 'Push-T config with down_dims (64,128,256), two cameras (scene, gripper: a pusher-centred view), one encoder per camera (rgb_encoder.0 / rgb_encoder.1), BatchNorm backbones; DDPM in config.json, sampled with DDIM 10 steps.'
+      --pusht-python "$p") ;;
+    resnet34) G=(--case resnet34 --out "$o" --seed 25 --steps 9 --ddim-steps 10
+      --overrides '{"down_dims":[64,128,256],"vision_backbone":"resnet34"}'
+      --description 'Push-T config with down_dims (64,128,256) and a torchvision resnet34 trunk (BasicBlocks, layers of 3, 4, 6, 3 blocks), GroupNorm; 9 steps, 2 chunks; DDPM in config.json, sampled with DDIM 10 steps.'
+      --pusht-python "$p") ;;
+    resnet50) G=(--case resnet50 --out "$o" --seed 26 --steps 9 --ddim-steps 10
+      --overrides '{"down_dims":[64,128,256],"vision_backbone":"resnet50"}'
+      --description 'Push-T config with down_dims (64,128,256) and a torchvision resnet50 trunk (Bottlenecks, expansion 4, layers of 3, 4, 6, 3 blocks: a 2048-channel feature map), GroupNorm; 9 steps, 2 chunks; DDPM in config.json, sampled with DDIM 10 steps.'
+      --pusht-python "$p") ;;
+    resnet50-batchnorm) G=(--case resnet50-batchnorm --out "$o" --seed 27 --steps 9 --ddim-steps 10
+      --overrides '{"down_dims":[64,128,256],"vision_backbone":"resnet50","use_group_norm":false}'
+      --description 'Push-T config with down_dims (64,128,256) and a torchvision resnet50 trunk with BatchNorm (eval statistics from the generator, folded into the convs by wrist), conv3/bn3 included; 9 steps, 2 chunks; DDPM in config.json, sampled with DDIM 10 steps.'
+      --pusht-python "$p") ;;
+    resnet101) G=(--case resnet101 --out "$o" --seed 28 --steps 9 --ddim-steps 10
+      --overrides '{"down_dims":[64,128,256],"vision_backbone":"resnet101"}'
+      --description 'Push-T config with down_dims (64,128,256) and a torchvision resnet101 trunk (Bottlenecks, layers of 3, 4, 23, 3 blocks), GroupNorm; 9 steps, 2 chunks; DDPM in config.json, sampled with DDIM 10 steps.'
+      --pusht-python "$p") ;;
+    resnet152) G=(--case resnet152 --out "$o" --seed 29 --steps 9 --ddim-steps 10
+      --overrides '{"down_dims":[64,128,256],"vision_backbone":"resnet152"}'
+      --description 'Push-T config with down_dims (64,128,256) and a torchvision resnet152 trunk (Bottlenecks, layers of 3, 8, 36, 3 blocks: 50 blocks), GroupNorm; 9 steps, 2 chunks; DDPM in config.json, sampled with DDIM 10 steps.'
       --pusht-python "$p") ;;
     pusht-full) G=(--case pusht-full --out "$o" --seed 16 --steps 9 --ddim-steps 10 --overrides '{}'
       --description 'The full Push-T checkpoint configuration (PUSHT_BASE: down_dims 512,1024,2048; model.safetensors ~1.05 GB, ships as a skeleton); DDPM in config.json, sampled with DDIM 10 steps; 9 steps, 2 chunks.'

@@ -93,7 +93,8 @@ fn unsupported_settings_are_refused_by_name() {
         ("beta_schedule", json!("sigmoid")),
         ("beta_schedule", json!("cosine")),
         ("prediction_type", json!("x0")),
-        ("vision_backbone", json!("resnet34")),
+        ("vision_backbone", json!("resnet200")),
+        ("vision_backbone", json!("wide_resnet50_2")),
         ("type", json!("act")),
     ];
     for (f, v) in cases {

@@ -80,6 +80,37 @@ fn quantiles() {
     golden("quantiles");
 }
 
+/// A torchvision resnet34 trunk: BasicBlocks, layers of 3, 4, 6, 3 blocks, GroupNorm.
+#[test]
+fn resnet34() {
+    golden("resnet34");
+}
+
+/// A torchvision resnet50 trunk: Bottlenecks (1×1, 3×3 with the stride, 1×1 expanding 4×; a
+/// downsample on the first block of every layer), a 2048-channel map into the SpatialSoftmax.
+#[test]
+fn resnet50() {
+    golden("resnet50");
+}
+
+/// resnet50 with BatchNorm (eval statistics, folded into every conv, conv3/bn3 included).
+#[test]
+fn resnet50_batchnorm() {
+    golden("resnet50-batchnorm");
+}
+
+/// resnet101: 23 Bottlenecks in layer 3.
+#[test]
+fn resnet101() {
+    golden("resnet101");
+}
+
+/// resnet152: 50 Bottlenecks, the most blocks a trunk has (`MAX_BLOCKS`).
+#[test]
+fn resnet152() {
+    golden("resnet152");
+}
+
 /// The full Push-T size (down_dims 512, 1024, 2048; 262.7 M parameters, a 1.05 GB checkpoint
 /// generated at test time). Slow: `cargo test --release -p wrist-tests --test golden_policy -- --ignored`.
 #[test]
@@ -262,11 +293,16 @@ fn threads_give_the_same_bits_on_a_golden_case() {
 }
 
 /// The golden cases run with the default Winograd layers (1 and 2); here every trunk layer as
-/// Winograd and none at all, on a GroupNorm and a folded-BatchNorm trunk, within the same
-/// bounds.
+/// Winograd and none at all, on GroupNorm and folded-BatchNorm trunks of BasicBlocks and of
+/// Bottlenecks, within the same bounds.
 #[test]
 fn winograd_everywhere_and_nowhere_meet_the_bounds() {
-    for case in ["pusht-small", "pusht-batchnorm"] {
+    for case in [
+        "pusht-small",
+        "pusht-batchnorm",
+        "resnet34",
+        "resnet50-batchnorm",
+    ] {
         let c = materialize(case).unwrap();
         let (all, b, a) =
             run_golden_winograd(&c.model_dir(), &c.io_path(), true, Some(0b1111)).unwrap();

@@ -96,15 +96,22 @@ fn unshared(p: &wrist_runtime::arena::Plan) -> wrist_runtime::arena::Plan {
 }
 
 /// Aliasing check: the encoder and one UNet call give bit-identical outputs with the planned
-/// (shared) offsets and with every tensor in its own buffer, for 1 to 4 UNet levels.
+/// (shared) offsets and with every tensor in its own buffer, for 1 to 4 UNet levels and the
+/// BasicBlock (ResNet18, ResNet34) and Bottleneck (ResNet50) trunks.
 #[test]
 fn planned_buffers_give_the_unshared_results() {
     use wrist_runtime::blob::Blob;
     use wrist_runtime::policy::bind_model;
     use wrist_runtime::weights::BlobSource;
-    for dims in [&[8usize][..], &[8, 16], &[8, 16, 16, 32]] {
+    for (dims, backbone) in [
+        (&[8usize][..], "resnet18"),
+        (&[8, 16], "resnet18"),
+        (&[8, 16, 16, 32], "resnet18"),
+        (&[8, 16], "resnet34"),
+        (&[8, 16], "resnet50"),
+    ] {
         let tmp = tempfile::tempdir().unwrap();
-        wrist_convert::wgen::synth_pusht_checkpoint(tmp.path(), dims, 5).unwrap();
+        wrist_convert::wgen::synth_checkpoint(tmp.path(), dims, backbone, 5).unwrap();
         let c = wrist_convert::convert_dir(
             tmp.path(),
             &wrist_convert::ConvertOptions {
@@ -146,10 +153,10 @@ fn planned_buffers_give_the_unshared_results() {
                 .collect();
             let mut out = vec![0.0f32; cfg.chunk_len()];
             unet.forward(&cfg, pl, 1, &sample, &g, &mut work, &mut out);
-            assert!(out.iter().all(|v| v.is_finite()), "{dims:?}");
+            assert!(out.iter().all(|v| v.is_finite()), "{dims:?} {backbone}");
             let bits: Vec<u32> = feat.iter().chain(&out).map(|v| v.to_bits()).collect();
             outs.push(bits);
         }
-        assert_eq!(outs[0], outs[1], "{dims:?}");
+        assert_eq!(outs[0], outs[1], "{dims:?} {backbone}");
     }
 }
