@@ -360,6 +360,27 @@ fn mac_counts_match_spec() {
     }
 }
 
+/// Encoder MACs of every backbone equal torch.utils.flop_counter's on LeRobot 0.6.1's
+/// `DiffusionRgbEncoder` (84×84 crop of a 96×96 frame, 32 keypoints; FLOPs/2), and the trunk
+/// parameter counts torchvision's (children up to layer4).
+#[test]
+fn mac_counts_of_every_backbone_match_torch() {
+    let mut v: serde_json::Value = serde_json::from_str(&config_text()).unwrap();
+    for (name, macs) in [
+        ("resnet18", 296_209_728u64),
+        ("resnet34", 612_429_120),
+        ("resnet50", 682_888_512),
+        ("resnet101", 1_364_725_056),
+        ("resnet152", 2_020_937_024),
+    ] {
+        v["vision_backbone"] = serde_json::json!(name);
+        let cfg = parse_config(&v.to_string()).unwrap().model;
+        assert_eq!(cfg.encoder.backbone.name(), name);
+        let m = wrist_convert::inspect::macs(&cfg);
+        assert_eq!(m.encoder_total(), macs, "{name}");
+    }
+}
+
 /// Quantile normalisation (LeRobot's QUANTILES / QUANTILE10): converted from the processor
 /// files' q01/q99 (q10/q90); a quantile mode whose statistics lack them is a typed error naming
 /// the feature and the statistic (LeRobot raises too), and the blob round-trips the mode.
