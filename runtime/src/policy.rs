@@ -1098,3 +1098,23 @@ impl<'a> Policy<'a> {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    /// The sizes the fixed capacities give the bound structs (`MAX_BLOCKS` trunk blocks per
+    /// encoder, `MAX_CAMERAS` encoders, the planner's `MAX_TENSORS` / `MAX_OPS`).
+    #[test]
+    fn bound_struct_sizes() {
+        extern crate std;
+        use core::mem::size_of;
+        std::println!(
+            "size_of: Policy {} B, Encoders {} B, Unet {} B, Plan {} B, ModelGraph {} B, Graph {} B",
+            size_of::<super::Policy>(),
+            size_of::<super::Encoders>(),
+            size_of::<crate::unet::Unet>(),
+            size_of::<crate::arena::Plan>(),
+            size_of::<crate::arena::ModelGraph>(),
+            size_of::<crate::planner::Graph>(),
+        );
+    }
+}
