@@ -214,6 +214,19 @@ pub struct Encoder<'a> {
 }
 
 impl<'a> Encoder<'a> {
+    /// An encoder with nothing bound, for [`Encoder::bind_into`] to fill in place.
+    pub const EMPTY: Encoder<'static> = Encoder {
+        stem: ConvNorm::EMPTY,
+        blocks: [Block::EMPTY; MAX_BLOCKS],
+        n_blocks: 0,
+        out_channels: 0,
+        kp_w: Weights::F32(&[]),
+        kp_b: &[],
+        out_w: Weights::F32(&[]),
+        out_b: &[],
+        keypoints: 0,
+    };
+
     /// Takes the encoder's tensors from `src`, in order, under `prefix` (`rgb_encoder` or
     /// `rgb_encoder.<i>`).
     pub fn bind<S: TensorSource<'a>>(
@@ -221,6 +234,19 @@ impl<'a> Encoder<'a> {
         cfg: &ModelConfig,
         prefix: &str,
     ) -> Result<Self, Error> {
+        let mut e = Encoder::EMPTY;
+        e.bind_into(src, cfg, prefix)?;
+        Ok(e)
+    }
+
+    /// [`Encoder::bind`] into `self`, in place (an [`Encoder`] is 16 KB: its blocks are written
+    /// where they stay rather than built and moved). On an error `self` is left partly bound.
+    pub fn bind_into<S: TensorSource<'a>>(
+        &mut self,
+        src: &mut S,
+        cfg: &ModelConfig,
+        prefix: &str,
+    ) -> Result<(), Error> {
         let enc = &cfg.encoder;
         let norm = enc.norm;
         let backbone = enc.backbone;
@@ -237,7 +263,7 @@ impl<'a> Encoder<'a> {
             STEM_PAD,
             false,
         )?;
-        let mut blocks = [Block::EMPTY; MAX_BLOCKS];
+        self.stem = stem;
         let mut n_blocks = 0;
         let mut cin = 64;
         for (layer, &width) in LAYER_CHANNELS.iter().enumerate() {
@@ -292,7 +318,7 @@ impl<'a> Encoder<'a> {
                     None
                 };
                 // at most MAX_BLOCKS: Backbone::blocks
-                if let Some(slot) = blocks.get_mut(n_blocks) {
+                if let Some(slot) = self.blocks.get_mut(n_blocks) {
                     *slot = Block {
                         downsample,
                         ..block
@@ -312,17 +338,11 @@ impl<'a> Encoder<'a> {
         let kp_b = src.take(&tname!("{prefix}.pool.nets.bias"), &[k])?;
         let out_w = src.take_weights(&tname!("{prefix}.out.weight"), &[2 * k, 2 * k], 0)?;
         let out_b = src.take(&tname!("{prefix}.out.bias"), &[2 * k])?;
-        Ok(Encoder {
-            stem,
-            blocks,
-            n_blocks: n_blocks.min(MAX_BLOCKS),
-            out_channels,
-            kp_w,
-            kp_b,
-            out_w,
-            out_b,
-            keypoints: k,
-        })
+        self.n_blocks = n_blocks.min(MAX_BLOCKS);
+        self.out_channels = out_channels;
+        (self.kp_w, self.kp_b, self.out_w, self.out_b) = (kp_w, kp_b, out_w, out_b);
+        self.keypoints = k;
+        Ok(())
     }
 
     /// u8 HWC → f32/255 → normalise → resize to `(rh, rw)` ([`crate::resize`]: width pass, then

@@ -119,11 +119,13 @@ pub fn bind_model<'a, S: TensorSource<'a>>(
 ) -> Result<(Encoders<'a>, Unet<'a>), Error> {
     let mut encs = Encoders::new();
     for cam in 0..encoder_count(cfg) {
-        let e = Encoder::bind(src, cfg, &encoder_prefix(cfg, cam))?;
-        encs.push(e).map_err(|_| Error::InvalidField {
+        encs.push(Encoder::EMPTY).map_err(|_| Error::InvalidField {
             field: "n_cameras",
             reason: "must be in 1..=4",
         })?;
+        if let Some(e) = encs.last_mut() {
+            e.bind_into(src, cfg, &encoder_prefix(cfg, cam))?;
+        }
     }
     let unet = Unet::bind(src, cfg, n_steps)?;
     Ok((encs, unet))
