@@ -45,6 +45,15 @@ pub enum Backbone {
 /// Most residual blocks a trunk has (ResNet152: 3 + 8 + 36 + 3).
 pub const MAX_BLOCKS: usize = 50;
 
+// Every backbone's blocks fit the capacity (checked at compile time).
+const _: () = {
+    let mut i = 0;
+    while i < Backbone::ALL.len() {
+        assert!(Backbone::ALL[i].blocks() <= MAX_BLOCKS);
+        i += 1;
+    }
+};
+
 impl Backbone {
     /// Every backbone, shallowest first.
     pub const ALL: [Backbone; 5] = [
