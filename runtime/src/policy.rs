@@ -119,11 +119,13 @@ pub fn bind_model<'a, S: TensorSource<'a>>(
 ) -> Result<(Encoders<'a>, Unet<'a>), Error> {
     let mut encs = Encoders::new();
     for cam in 0..encoder_count(cfg) {
-        let e = Encoder::bind(src, cfg, &encoder_prefix(cfg, cam))?;
-        encs.push(e).map_err(|_| Error::InvalidField {
+        encs.push(Encoder::EMPTY).map_err(|_| Error::InvalidField {
             field: "n_cameras",
             reason: "must be in 1..=4",
         })?;
+        if let Some(e) = encs.last_mut() {
+            e.bind_into(src, cfg, &encoder_prefix(cfg, cam))?;
+        }
     }
     let unet = Unet::bind(src, cfg, n_steps)?;
     Ok((encs, unet))
@@ -1096,5 +1098,25 @@ impl<'a> Policy<'a> {
             out,
         );
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    /// The sizes the fixed capacities give the bound structs (`MAX_BLOCKS` trunk blocks per
+    /// encoder, `MAX_CAMERAS` encoders, the planner's `MAX_TENSORS` / `MAX_OPS`).
+    #[test]
+    fn bound_struct_sizes() {
+        extern crate std;
+        use core::mem::size_of;
+        std::println!(
+            "size_of: Policy {} B, Encoders {} B, Unet {} B, Plan {} B, ModelGraph {} B, Graph {} B",
+            size_of::<super::Policy>(),
+            size_of::<super::Encoders>(),
+            size_of::<crate::unet::Unet>(),
+            size_of::<crate::arena::Plan>(),
+            size_of::<crate::arena::ModelGraph>(),
+            size_of::<crate::planner::Graph>(),
+        );
     }
 }

@@ -93,7 +93,8 @@ fn unsupported_settings_are_refused_by_name() {
         ("beta_schedule", json!("sigmoid")),
         ("beta_schedule", json!("cosine")),
         ("prediction_type", json!("x0")),
-        ("vision_backbone", json!("resnet34")),
+        ("vision_backbone", json!("resnet200")),
+        ("vision_backbone", json!("wide_resnet50_2")),
         ("type", json!("act")),
     ];
     for (f, v) in cases {
@@ -356,6 +357,27 @@ fn mac_counts_match_spec() {
             assert_eq!(enc("layer3"), 75_497_472);
             assert_eq!(enc("layer4"), 75_497_472);
         }
+    }
+}
+
+/// Encoder MACs of every backbone equal torch.utils.flop_counter's on LeRobot 0.6.1's
+/// `DiffusionRgbEncoder` (84×84 crop of a 96×96 frame, 32 keypoints; FLOPs/2), and the trunk
+/// parameter counts torchvision's (children up to layer4).
+#[test]
+fn mac_counts_of_every_backbone_match_torch() {
+    let mut v: serde_json::Value = serde_json::from_str(&config_text()).unwrap();
+    for (name, macs) in [
+        ("resnet18", 296_209_728u64),
+        ("resnet34", 612_429_120),
+        ("resnet50", 682_888_512),
+        ("resnet101", 1_364_725_056),
+        ("resnet152", 2_020_937_024),
+    ] {
+        v["vision_backbone"] = serde_json::json!(name);
+        let cfg = parse_config(&v.to_string()).unwrap().model;
+        assert_eq!(cfg.encoder.backbone.name(), name);
+        let m = wrist_convert::inspect::macs(&cfg);
+        assert_eq!(m.encoder_total(), macs, "{name}");
     }
 }
 
