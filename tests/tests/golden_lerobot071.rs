@@ -16,7 +16,7 @@ const RELEASE: &str = "0.7.1";
 
 /// The committed 0.7.1 cases, all of which must be present (a case added later is tested too:
 /// every case in the folder is).
-const REQUIRED: [&str; 15] = [
+const REQUIRED: [&str; 20] = [
     "pusht-small",
     "pusht-batchnorm",
     "two-level",
@@ -32,6 +32,11 @@ const REQUIRED: [&str; 15] = [
     "pusht-full",
     "quantile10",
     "arm-6dof",
+    "resnet34",
+    "resnet50",
+    "resnet50-batchnorm",
+    "resnet101",
+    "resnet152",
 ];
 
 /// Cases LeRobot runs but `wrist convert` refuses (checked in `convert_checks`), and the
