@@ -4,6 +4,7 @@
 use anyhow::{anyhow, Context, Result};
 use safetensors::SafeTensors;
 use sha2::{Digest, Sha256};
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use wrist_convert::{rollout, wgen, AlignedBytes};
 
@@ -142,16 +143,14 @@ pub fn rebuild_shared_io(root: &Path, case_dir: &Path) -> Result<Vec<u8>> {
             .ok_or_else(|| anyhow!("fixture root has no parent"))?;
         let bytes =
             std::fs::read(&other).with_context(|| format!("reading {}", other.display()))?;
-        let (_, theirs) = read_st(&bytes)?;
-        let (dt, shape, raw) = theirs
-            .into_iter()
-            .find(|(n, _)| n == name)
-            .map(|(_, v)| v)
-            .ok_or_else(|| anyhow!("{}: no tensor {name}", other.display()))?;
-        if sha256_hex(&raw) != t["sha256"].as_str().unwrap_or("") {
+        let st = SafeTensors::deserialize(&bytes).map_err(|e| anyhow!("{e}"))?;
+        let tv = st
+            .tensor(name)
+            .map_err(|_| anyhow!("{}: no tensor {name}", other.display()))?;
+        if sha256_hex(tv.data()) != t["sha256"].as_str().unwrap_or("") {
             return Err(anyhow!("{name} from {}: sha256 differs", other.display()));
         }
-        tensors.push((name.clone(), (dt, shape, raw)));
+        tensors.push((name.clone(), st_tensor(&tv)));
     }
     let full = write_st(&meta, tensors);
     let want = spec["io.safetensors sha256"].as_str().unwrap_or("");
@@ -165,32 +164,41 @@ pub fn rebuild_shared_io(root: &Path, case_dir: &Path) -> Result<Vec<u8>> {
     Ok(full)
 }
 
-type StTensor = (String, Vec<u64>, Vec<u8>);
+/// (dtype name, shape, bytes) of one tensor.
+type StTensor = (String, Vec<usize>, Vec<u8>);
 
-/// (metadata, [(name, (dtype, shape, bytes))]) of a safetensors file.
-fn read_st(b: &[u8]) -> Result<(serde_json::Value, Vec<(String, StTensor)>)> {
-    let n = u64::from_le_bytes(b.get(..8).ok_or_else(|| anyhow!("short"))?.try_into()?) as usize;
-    let mut h: serde_json::Map<String, serde_json::Value> =
-        serde_json::from_slice(b.get(8..8 + n).ok_or_else(|| anyhow!("short header"))?)?;
-    let meta = h.remove("__metadata__").unwrap_or_default();
-    let data = &b[8 + n..];
-    let mut out = Vec::new();
-    for (k, v) in h {
-        let off: Vec<usize> = serde_json::from_value(v["data_offsets"].clone())?;
-        let shape: Vec<u64> = serde_json::from_value(v["shape"].clone())?;
-        let dt = v["dtype"].as_str().unwrap_or("").to_string();
-        let raw = data
-            .get(off[0]..off[1])
-            .ok_or_else(|| anyhow!("{k}: offsets"))?
-            .to_vec();
-        out.push((k, (dt, shape, raw)));
-    }
-    Ok((meta, out))
+fn st_tensor(t: &safetensors::tensor::TensorView<'_>) -> StTensor {
+    (
+        format!("{:?}", t.dtype()),
+        t.shape().to_vec(),
+        t.data().to_vec(),
+    )
+}
+
+/// A safetensors file's metadata (sorted) and every (name, tensor).
+type StFile = (BTreeMap<String, String>, Vec<(String, StTensor)>);
+
+/// [`StFile`] of a safetensors file, read with the safetensors crate.
+fn read_st(b: &[u8]) -> Result<StFile> {
+    let (_, md) = SafeTensors::read_metadata(b).map_err(|e| anyhow!("{e}"))?;
+    let meta = md
+        .metadata()
+        .clone()
+        .unwrap_or_default()
+        .into_iter()
+        .collect();
+    let st = SafeTensors::deserialize(b).map_err(|e| anyhow!("{e}"))?;
+    let tensors = st
+        .tensors()
+        .into_iter()
+        .map(|(n, t)| (n, st_tensor(&t)))
+        .collect();
+    Ok((meta, tensors))
 }
 
 /// The generator's layout: tensors by dtype size descending then name, compact JSON header with
 /// `__metadata__` first (keys sorted), padded with spaces to a multiple of 8.
-fn write_st(meta: &serde_json::Value, mut t: Vec<(String, StTensor)>) -> Vec<u8> {
+fn write_st(meta: &BTreeMap<String, String>, mut t: Vec<(String, StTensor)>) -> Vec<u8> {
     let size = |d: &str| match d {
         "F32" => 4,
         _ => 1,
