@@ -12,8 +12,8 @@ use std::path::Path;
 use wrist_convert::calibrate::{read_calibration, read_dataset, read_frames, Frames};
 use wrist_convert::dataset::DatasetError;
 use wrist_convert::quant::WeightType;
-use wrist_convert::{convert_dir, ConvertOptions};
-use wrist_tests::materialize;
+use wrist_convert::{convert_dir, ConvertError, ConvertOptions, Converted};
+use wrist_tests::{materialize, Case};
 
 /// A pusher path around the centre of the table.
 fn actions(n: usize, phase: f64) -> Vec<[f64; 2]> {
@@ -58,6 +58,19 @@ fn write_frames(path: &Path, frames: &[&(Vec<u8>, [f32; 2])]) {
     safetensors::tensor::serialize_to_file(views, None, path).unwrap();
 }
 
+/// `c`'s checkpoint as an all-i8 blob (DDIM 10) calibrated on `frames`.
+fn calibrated_i8(c: &Case, frames: Frames) -> Result<Converted, ConvertError> {
+    convert_dir(
+        &c.model_dir(),
+        &ConvertOptions {
+            ddim_steps: Some(10),
+            weights: WeightType::I8,
+            calibrate: Some(frames),
+            ..Default::default()
+        },
+    )
+}
+
 fn same(a: &Frames, b: &Frames) {
     assert_eq!(a.hw, b.hw);
     assert_eq!(a.state_dim, b.state_dim);
@@ -86,18 +99,7 @@ fn dataset_folder_calibrates_like_the_same_frames_as_safetensors() {
     assert_eq!(&d.states[8..10], &all[16].1[..]);
 
     let c = materialize("pusht-small").unwrap();
-    let conv = |frames: Frames| {
-        convert_dir(
-            &c.model_dir(),
-            &ConvertOptions {
-                ddim_steps: Some(10),
-                weights: WeightType::I8,
-                calibrate: Some(frames),
-                ..Default::default()
-            },
-        )
-        .unwrap()
-    };
+    let conv = |frames: Frames| calibrated_i8(&c, frames).unwrap();
     let a = conv(from_ds);
     let b = conv(from_st);
     assert!(a.calibrated > 0);
@@ -137,17 +139,7 @@ fn two_camera_dataset_calibrates_each_camera_with_its_frames() {
 
     // the two-camera golden case's cameras are observation.images.scene and .gripper
     let c = materialize("two-cameras-separate").unwrap();
-    let conv = |frames: Frames| {
-        convert_dir(
-            &c.model_dir(),
-            &ConvertOptions {
-                ddim_steps: Some(10),
-                weights: WeightType::I8,
-                calibrate: Some(frames),
-                ..Default::default()
-            },
-        )
-    };
+    let conv = |frames: Frames| calibrated_i8(&c, frames);
     let e = conv(d.clone()).unwrap_err();
     assert!(
         format!("{e:#}").contains("no camera `observation.images.gripper`"),
