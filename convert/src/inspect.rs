@@ -38,6 +38,18 @@ impl Macs {
 
 /// Counts conv / linear / matmul MACs the way `torch.utils.flop_counter` does (FLOPs/2).
 pub fn macs(cfg: &ModelConfig) -> Macs {
+    let mut m = Macs {
+        encoder: Vec::new(),
+        unet: unet_macs(cfg),
+    };
+    if cfg.has_cameras() {
+        m.encoder = encoder_macs(cfg);
+    }
+    m
+}
+
+/// The encoder's MACs per image, by stage.
+fn encoder_macs(cfg: &ModelConfig) -> Vec<(String, u64)> {
     let (eh, ew) = cfg.image.encoder_hw();
     let (sh, sw) = (trunk_sides(eh), trunk_sides(ew));
     let mut enc = Vec::new();
@@ -73,7 +85,11 @@ pub fn macs(cfg: &ModelConfig) -> Macs {
     ));
     enc.push(("keypoint expectation".into(), (k * hw * 2) as u64));
     enc.push(("head linear".into(), (4 * k * k) as u64));
+    enc
+}
 
+/// The UNet's MACs per call, by stage (LeRobot's count: the step encoder included).
+fn unet_macs(cfg: &ModelConfig) -> Vec<(String, u64)> {
     let u = &cfg.unet;
     let kk = u.kernel_size as usize;
     let cond = cfg.cond_dim();
@@ -116,10 +132,7 @@ pub fn macs(cfg: &ModelConfig) -> Macs {
     }
     let d0 = u.down_dims[0] as usize;
     un.push(("final".into(), (d0 * d0 * kk * t + a * d0 * t) as u64));
-    Macs {
-        encoder: enc,
-        unet: un,
-    }
+    un
 }
 
 /// Stage of a tensor name, for the byte table.
@@ -212,36 +225,43 @@ pub fn report(blob: &Blob<'_>) -> String {
             String::new()
         }
     );
-    let _ = writeln!(
-        s,
-        "  image {}x{}{} crop {:?} → feature map {:?}; backbone {} {:?}; keypoints {} (features {} per camera); separate encoder per camera: {}",
-        m.image.height,
-        m.image.width,
-        match m.image.resize {
-            Some((h, w)) => format!(" resized to {h}x{w}"),
-            None => String::new(),
-        },
-        m.image.crop,
-        m.feature_map_hw(),
-        m.encoder.backbone.name(),
-        m.encoder.norm,
-        m.encoder.num_keypoints,
-        m.feature_dim(),
-        m.encoder.separate_per_camera
-    );
-    let wl: Vec<usize> = (0..4)
-        .filter(|l| (m.encoder.winograd_layers >> l) & 1 == 1)
-        .map(|l| l + 1)
-        .collect();
-    let _ = writeln!(
-        s,
-        "  trunk 3×3 stride-1 convs as Winograd F(4×4, 3×3): {}",
-        if wl.is_empty() {
-            "none (direct convolution everywhere)".to_string()
-        } else {
-            format!("layers {wl:?}")
-        }
-    );
+    if m.has_cameras() {
+        let _ = writeln!(
+            s,
+            "  image {}x{}{} crop {:?} → feature map {:?}; backbone {} {:?}; keypoints {} (features {} per camera); separate encoder per camera: {}",
+            m.image.height,
+            m.image.width,
+            match m.image.resize {
+                Some((h, w)) => format!(" resized to {h}x{w}"),
+                None => String::new(),
+            },
+            m.image.crop,
+            m.feature_map_hw(),
+            m.encoder.backbone.name(),
+            m.encoder.norm,
+            m.encoder.num_keypoints,
+            m.feature_dim(),
+            m.encoder.separate_per_camera
+        );
+        let wl: Vec<usize> = (0..4)
+            .filter(|l| (m.encoder.winograd_layers >> l) & 1 == 1)
+            .map(|l| l + 1)
+            .collect();
+        let _ = writeln!(
+            s,
+            "  trunk 3×3 stride-1 convs as Winograd F(4×4, 3×3): {}",
+            if wl.is_empty() {
+                "none (direct convolution everywhere)".to_string()
+            } else {
+                format!("layers {wl:?}")
+            }
+        );
+    } else {
+        let _ = writeln!(
+            s,
+            "  no camera: no encoder; global_cond per step is [state, environment state]"
+        );
+    }
     let _ =
         writeln!(
         s,
@@ -267,11 +287,15 @@ pub fn report(blob: &Blob<'_>) -> String {
     let _ = writeln!(
         s,
         "  cameras (frame order): {}",
-        h.cameras
-            .iter()
-            .map(|k| k.as_str())
-            .collect::<Vec<_>>()
-            .join(", ")
+        if h.cameras.is_empty() {
+            "none".to_string()
+        } else {
+            h.cameras
+                .iter()
+                .map(|k| k.as_str())
+                .collect::<Vec<_>>()
+                .join(", ")
+        }
     );
     for (k, n) in h.cameras.iter().zip(&h.norm.images) {
         let _ = writeln!(s, "  normalisation: {k} {n:?}");
@@ -281,6 +305,13 @@ pub fn report(blob: &Blob<'_>) -> String {
         "                 state {:?}\n                 action {:?}",
         h.norm.state, h.norm.action
     );
+    if m.env_state_dim > 0 {
+        let _ = writeln!(
+            s,
+            "                 environment state {:?}",
+            h.norm.env_state
+        );
+    }
     let mut by_stage: BTreeMap<String, (usize, u64, u64)> = BTreeMap::new();
     let mut total = (0usize, 0u64, 0u64);
     for e in blob.tensors().flatten() {
@@ -359,6 +390,9 @@ pub fn report(blob: &Blob<'_>) -> String {
         )
     );
     for ph in [Phase::Encoder, Phase::Unet] {
+        if ph == Phase::Encoder && !m.has_cameras() {
+            continue;
+        }
         let (live, op) = (0..g.ops().len())
             .filter(|&i| g.ops()[i].phase == ph)
             .map(|i| (g.live_at(i), i))
@@ -376,11 +410,15 @@ pub fn report(blob: &Blob<'_>) -> String {
         );
     }
     let mc = macs(m);
-    let _ = writeln!(
-        s,
-        "MACs per image (encoder): {}",
-        fmt_int(mc.encoder_total())
-    );
+    if m.has_cameras() {
+        let _ = writeln!(
+            s,
+            "MACs per image (encoder): {}",
+            fmt_int(mc.encoder_total())
+        );
+    } else {
+        let _ = writeln!(s, "MACs per image (encoder): none (no camera)");
+    }
     for (k, v) in &mc.encoder {
         let _ = writeln!(s, "  {k:<24} {:>16}", fmt_int(*v));
     }

@@ -190,18 +190,11 @@ pub fn parse_config(text: &str) -> Result<ParsedConfig, ConvertError> {
             }
         }
     }
-    if images.is_empty() && env.is_some() {
+    if images.is_empty() && env.is_none() {
         return Err(unsupported(
             "input_features",
-            "no VISUAL feature",
-            "an environment state without a camera is not supported yet (one camera is required)",
-        ));
-    }
-    if images.is_empty() {
-        return Err(unsupported(
-            "input_features",
-            "no VISUAL feature",
-            "a camera input is required",
+            "no VISUAL or ENV feature",
+            "a camera or an environment state input is required (LeRobot requires one too)",
         ));
     }
     if images.len() > wrist_runtime::config::MAX_CAMERAS {
@@ -211,7 +204,10 @@ pub fn parse_config(text: &str) -> Result<ParsedConfig, ConvertError> {
             "at most 4 cameras are supported",
         ));
     }
-    let ishape = images[0].1.clone();
+    // without a camera (environment state only) the image settings are unused
+    let ishape = images
+        .first()
+        .map_or_else(|| vec![IMAGE_CHANNELS, 4, 4], |i| i.1.clone());
     for (k, shape) in &images {
         if shape.len() != 3 || shape[0] != IMAGE_CHANNELS {
             return Err(unsupported(
@@ -358,7 +354,7 @@ pub fn parse_config(text: &str) -> Result<ParsedConfig, ConvertError> {
             derived
         }
         None => {
-            if let Some(c) = saved_crop {
+            if let Some(c) = saved_crop.filter(|_| n_cameras > 0) {
                 if c.0 > ishape[1] || c.1 > ishape[2] {
                     return Err(bad(
                         "crop_shape",
@@ -472,11 +468,15 @@ pub fn parse_config(text: &str) -> Result<ParsedConfig, ConvertError> {
         n_action_steps: u16_of("n_action_steps", get_usize(&v, "n_action_steps")?)?,
         state_dim: u16_of("state_dim", sshape[0])?,
         action_dim: u16_of("action_dim", ashape[0])?,
-        image: ImageConfig {
-            height: u16_of("image height", ishape[1])?,
-            width: u16_of("image width", ishape[2])?,
-            resize,
-            crop,
+        image: if n_cameras == 0 {
+            ImageConfig::NO_CAMERA
+        } else {
+            ImageConfig {
+                height: u16_of("image height", ishape[1])?,
+                width: u16_of("image width", ishape[2])?,
+                resize,
+                crop,
+            }
         },
         encoder: EncoderConfig {
             norm: if use_gn {

@@ -13,9 +13,11 @@ use wrist_runtime::{Observation, Policy};
 /// Inputs of a rollout.
 #[derive(Clone, Debug)]
 pub struct RolloutInputs {
-    /// Frames, S × cameras × H × W × 3 u8 (each step's cameras in the model's order).
+    /// Frames, S × cameras × H × W × 3 u8 (each step's cameras in the model's order); empty
+    /// for a model without a camera.
     pub images: Vec<u8>,
-    /// Cameras per step (`obs.image` is [S, H, W, 3] for one, [S, N, H, W, 3] for N).
+    /// Cameras per step (`obs.image` is [S, H, W, 3] for one, [S, N, H, W, 3] for N; 0
+    /// without `obs.image`, which only inputs with `obs.env_state` may leave out).
     pub cameras: usize,
     /// (H, W).
     pub image_hw: (usize, usize),
@@ -82,17 +84,23 @@ pub fn read_inputs(path: &Path) -> Result<RolloutInputs> {
         }
         Ok((t.shape().to_vec(), t.data().to_vec()))
     };
-    let rank = st.tensor("obs.image").map(|t| t.shape().len()).unwrap_or(4);
-    let (ish, images) = get("obs.image", Dtype::U8, if rank == 5 { 5 } else { 4 })?;
-    // one camera: [S, H, W, 3]; several: [S, N, H, W, 3]
-    let (cameras, ish) = if ish.len() == 5 {
-        (ish[1], vec![ish[0], ish[2], ish[3], ish[4]])
-    } else {
-        (1, ish)
-    };
     let (ssh, states) = get("obs.state", Dtype::F32, 2)?;
     let (nsh, noise) = get("noise", Dtype::F32, 3)?;
-    if ish[3] != 3 || ssh[0] != ish[0] || cameras == 0 {
+    // one camera: [S, H, W, 3]; several: [S, N, H, W, 3]; none (a model with an environment
+    // state only): no obs.image
+    let (cameras, ish, images) = match st.tensor("obs.image") {
+        Err(_) if st.tensor("obs.env_state").is_ok() => (0, vec![ssh[0], 0, 0, 3], Vec::new()),
+        _ => {
+            let rank = st.tensor("obs.image").map(|t| t.shape().len()).unwrap_or(4);
+            let (ish, images) = get("obs.image", Dtype::U8, if rank == 5 { 5 } else { 4 })?;
+            if ish.len() == 5 {
+                (ish[1], vec![ish[0], ish[2], ish[3], ish[4]], images)
+            } else {
+                (1, ish, images)
+            }
+        }
+    };
+    if ish[3] != 3 || ssh[0] != ish[0] || (cameras == 0 && !images.is_empty()) {
         bail!("obs.image must be [S, H, W, 3] (or [S, cameras, H, W, 3]) and obs.state [S, state_dim] with the same S");
     }
     let (env_states, env_state_dim) = if st.tensor("obs.env_state").is_ok() {
@@ -151,7 +159,7 @@ pub fn run_observed(
         }
     }
     let (h, w) = (cfg.image.height as usize, cfg.image.width as usize);
-    if io.image_hw != (h, w) {
+    if cfg.n_cameras > 0 && io.image_hw != (h, w) {
         bail!(
             "obs.image frames are {:?}, the policy expects {h}x{w}",
             io.image_hw

@@ -428,9 +428,13 @@ pub fn convert_parts_with_progress(
     progress: Progress,
 ) -> Result<Converted, ConvertError> {
     let mut config = config;
-    config.model.encoder.winograd_layers = opts
-        .winograd
-        .unwrap_or(wrist_runtime::config::DEFAULT_WINOGRAD_LAYERS);
+    // (no camera: no trunk, nothing to choose)
+    config.model.encoder.winograd_layers = if config.model.has_cameras() {
+        opts.winograd
+            .unwrap_or(wrist_runtime::config::DEFAULT_WINOGRAD_LAYERS)
+    } else {
+        0
+    };
     config
         .model
         .validate()

@@ -341,13 +341,22 @@ pub fn run_on(
                     // generator's two-camera layout); a third or fourth camera sees the
                     // pusher view too
                     let views: [&[u8]; 4] = [&obs[..], &near[..], &near[..], &near[..]];
+                    // a policy with an environment state gets gym-pusht's (the 16 block
+                    // keypoint coordinates, `obs_type="environment_state_agent_pos"`); one of
+                    // another size is refused by the policy as an input-size error
+                    let keypoints = env.env_state_obs().environment_state.map(|v| v as f32);
+                    let env_state: &[f32] = if p.config().env_state_dim > 0 {
+                        &keypoints
+                    } else {
+                        &[]
+                    };
                     let t0 = clock.now_us();
                     let (r, n) = count_allocations(|| {
                         p.select_action_timed(
                             &Observation {
                                 images: &views[..cameras as usize],
                                 state: &state,
-                                env_state: &[],
+                                env_state,
                             },
                             None,
                             &mut act,

@@ -96,6 +96,19 @@ pub struct EncoderIds {
     pub kps: Tid,
 }
 
+impl EncoderIds {
+    /// The ids of a model without a camera: no encoder tensor.
+    pub const NONE: EncoderIds = EncoderIds {
+        resized: NONE,
+        img: NONE,
+        stem: NONE,
+        pool: NONE,
+        blocks: [EncBlockIds::EMPTY; MAX_BLOCKS],
+        logits: NONE,
+        kps: NONE,
+    };
+}
+
 /// One UNet residual block's tensors.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct ResIds {
@@ -557,7 +570,12 @@ pub fn model_graph_for(cfg: &ModelConfig, pauses: Pauses) -> ModelGraph {
     let build = |wc: &mut WinoConvs| {
         let mut graph = Graph::new();
         graph.set_pausable(pauses == Pauses::Ops);
-        let encoder = encoder_graph(&mut graph, cfg, wc);
+        // no camera: no encoder run, the graph is one UNet call
+        let encoder = if cfg.has_cameras() {
+            encoder_graph(&mut graph, cfg, wc)
+        } else {
+            EncoderIds::NONE
+        };
         let unet = unet_graph(&mut graph, cfg);
         ModelGraph {
             graph,
@@ -622,7 +640,7 @@ pub struct Plan {
     /// Bytes of the u8 frame queue, n_obs × n_cameras frames (before the f32 region, padded to
     /// 16).
     pub frame_bytes: usize,
-    /// Bytes of one camera's frame.
+    /// Bytes of one camera's frame (0 without a camera).
     pub frame_len: usize,
     /// State queue.
     pub states: usize,
@@ -713,8 +731,12 @@ pub fn plan(cfg: &ModelConfig) -> Plan {
 /// The whole plan for `cfg` with the given pause points.
 pub fn plan_for(cfg: &ModelConfig, pauses: Pauses) -> Plan {
     let n_obs = cfg.n_obs_steps as usize;
-    let frame_len = cfg.image.frame_bytes();
     let n_cams = cfg.n_cameras as usize;
+    let frame_len = if n_cams == 0 {
+        0
+    } else {
+        cfg.image.frame_bytes()
+    };
     let frame_bytes = round_up(n_obs * n_cams * frame_len, 16);
     let chunk_len = cfg.chunk_len();
     let mut off = 0usize;
@@ -838,6 +860,35 @@ pub(crate) mod tests {
         assert!(p.total_bytes >= p.lower_bound_bytes);
         assert_eq!(p, plan(c), "deterministic");
         p
+    }
+
+    /// An environment state without a camera: no encoder op or tensor, no frame bytes, the
+    /// plan at its bound; without the environment state, or with an image config other than
+    /// NO_CAMERA, the config is refused.
+    #[test]
+    fn no_camera_plans_the_unet_alone() {
+        let mut c = cfg(&[64, 128, 256], 96, 96, Some((84, 84)), 16);
+        c.n_cameras = 0;
+        c.env_state_dim = 16;
+        assert_eq!(
+            c.validate(),
+            Err(("image", "must be ImageConfig::NO_CAMERA without a camera"))
+        );
+        c.image = ImageConfig::NO_CAMERA;
+        let p = check(&c);
+        let mg = model_graph(&c);
+        assert!(mg.graph.ops().iter().all(|o| o.phase == Phase::Unet));
+        assert_eq!(mg.encoder, EncoderIds::NONE);
+        assert_eq!((p.frame_bytes, p.frame_len, p.unet_op0), (0, 0, 0));
+        assert_eq!(p.features, p.cond, "an empty feature cache");
+        assert_eq!(p.total_bytes, p.lower_bound_bytes);
+        assert_eq!(c.global_cond_dim(), 2 * (2 + 16));
+        // the UNet's plan is the camera model's UNet phase: the same work at most
+        let mut cam = cfg(&[64, 128, 256], 96, 96, Some((84, 84)), 16);
+        cam.env_state_dim = 16;
+        assert!(p.work_len <= plan(&cam).work_len);
+        c.env_state_dim = 0;
+        assert_eq!(c.validate().unwrap_err().0, "n_cameras");
     }
 
     #[test]

@@ -226,6 +226,17 @@ pub struct ImageConfig {
 }
 
 impl ImageConfig {
+    /// The image config of a model without a camera (`n_cameras` 0: LeRobot's
+    /// `observation.environment_state` with no `VISUAL` feature). No frame is read and no
+    /// encoder runs; the converter stores this value so that such blobs are canonical, and
+    /// [`ModelConfig::validate`] requires it.
+    pub const NO_CAMERA: ImageConfig = ImageConfig {
+        height: 4,
+        width: 4,
+        resize: None,
+        crop: None,
+    };
+
     /// The (height, width) of the frame after the resize (the frame's own without one).
     pub fn resized_hw(&self) -> (usize, usize) {
         match self.resize {
@@ -347,10 +358,12 @@ pub struct ModelConfig {
     /// Environment state dimension (`observation.environment_state`, an ENV feature), 0 when
     /// the checkpoint has none. Added last (blob format 5).
     pub env_state_dim: u16,
-    /// Cameras, 1..=[`MAX_CAMERAS`], in LeRobot's order (the config's `input_features` order);
+    /// Cameras, 0..=[`MAX_CAMERAS`], in LeRobot's order (the config's `input_features` order);
     /// each observation carries one frame per camera in this order. With
     /// `encoder.separate_per_camera` each has its own encoder weights, otherwise one encoder
-    /// runs on every camera's frame.
+    /// runs on every camera's frame. 0 only with an environment state (LeRobot requires an
+    /// image or an environment state): then the model has no encoder, global_cond is
+    /// `[state, env_state]` per step, and `image` is [`ImageConfig::NO_CAMERA`].
     pub n_cameras: u8,
 }
 
@@ -382,6 +395,10 @@ pub const STEM_PAD: usize = 3;
 pub const LAYER_CHANNELS: [usize; 4] = [64, 128, 256, 512];
 
 impl ModelConfig {
+    /// Whether the model has a vision encoder (at least one camera).
+    pub fn has_cameras(&self) -> bool {
+        self.n_cameras > 0
+    }
     /// Feature dimension per camera (2K).
     pub fn feature_dim(&self) -> usize {
         2 * self.encoder.num_keypoints as usize
@@ -439,11 +456,20 @@ impl ModelConfig {
         if self.action_dim == 0 || self.action_dim as usize > MAX_VEC_DIM {
             return Err(("action_dim", "must be in 1..=32"));
         }
-        if self.n_cameras == 0 || self.n_cameras as usize > MAX_CAMERAS {
-            return Err(("n_cameras", "must be in 1..=4"));
+        if self.n_cameras as usize > MAX_CAMERAS {
+            return Err(("n_cameras", "must be in 0..=4"));
         }
         if self.env_state_dim as usize > MAX_VEC_DIM {
             return Err(("env_state_dim", "must be in 0..=32"));
+        }
+        if self.n_cameras == 0 && self.env_state_dim == 0 {
+            return Err((
+                "n_cameras",
+                "a model without a camera needs an environment state (env_state_dim > 0)",
+            ));
+        }
+        if self.n_cameras == 0 && self.image != ImageConfig::NO_CAMERA {
+            return Err(("image", "must be ImageConfig::NO_CAMERA without a camera"));
         }
         if self.encoder.winograd_layers >> LAYER_CHANNELS.len() != 0 {
             return Err(("winograd_layers", "names a trunk layer beyond layer 4"));

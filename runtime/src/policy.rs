@@ -101,9 +101,9 @@ pub fn encoder_prefix(cfg: &ModelConfig, cam: usize) -> Name {
 /// The bound encoders: one per camera with separate encoders, else the one shared.
 pub type Encoders<'a> = heapless::Vec<Encoder<'a>, MAX_CAMERAS>;
 
-/// Encoders the config has: `n_cameras` with separate encoders, else 1.
+/// Encoders the config has: `n_cameras` with separate encoders, else 1 (0 without a camera).
 pub fn encoder_count(cfg: &ModelConfig) -> usize {
-    if cfg.encoder.separate_per_camera {
+    if cfg.encoder.separate_per_camera || !cfg.has_cameras() {
         cfg.n_cameras as usize
     } else {
         1
@@ -121,7 +121,7 @@ pub fn bind_model<'a, S: TensorSource<'a>>(
     for cam in 0..encoder_count(cfg) {
         encs.push(Encoder::EMPTY).map_err(|_| Error::InvalidField {
             field: "n_cameras",
-            reason: "must be in 1..=4",
+            reason: "must be in 0..=4",
         })?;
         if let Some(e) = encs.last_mut() {
             e.bind_into(src, cfg, &encoder_prefix(cfg, cam))?;
@@ -667,6 +667,11 @@ impl<'a> Policy<'a> {
         let n_obs = self.obs.capacity();
         let p = self.obs.slot(i);
         if self.obs.is_encoded(p) {
+            return;
+        }
+        if nc == 0 {
+            // no camera: nothing to encode
+            self.obs.set_encoded(p);
             return;
         }
         let r = regions(self.mem, &self.plan);

@@ -194,3 +194,89 @@ fn device_loop_feeds_both_views() {
     assert_eq!(s.latencies.chunk_us.len(), 2);
     assert_eq!(s.control_steps, 9);
 }
+
+/// A policy without a camera (`observation.environment_state` only, the env-state-only
+/// case): an observation carries no frame and the 16 keypoint values; a frame, a wrong-sized
+/// or non-finite environment state are typed errors that queue nothing, and the device loop
+/// runs it on the simulator's keypoints.
+#[test]
+fn environment_state_without_a_camera() {
+    use firmware_sim::device::{self, Driver, LoopConfig};
+    let b = blob("env-state-only");
+    let mut arena = AlignedBytes::zeroed(Policy::arena_bytes(b.as_slice()).unwrap());
+    let mut p = Policy::new(b.as_slice(), arena.as_mut_slice()).unwrap();
+    assert_eq!(p.camera_keys().count(), 0);
+    assert_eq!(p.plan().frame_bytes, 0);
+    let (state, env) = ([250.0f32, 250.0], [256.0f32; 16]);
+    let frame = vec![0u8; 96 * 96 * 3];
+    let mut act = [0.0f32; 2];
+    let mut nan = env;
+    nan[3] = f32::NAN;
+    for (images, env_state, want) in [
+        (
+            vec![frame.as_slice()],
+            &env[..],
+            Error::InputSize {
+                what: "camera frames",
+                expected: 0,
+                got: 1,
+            },
+        ),
+        (
+            vec![],
+            &env[..15],
+            Error::InputSize {
+                what: "environment state",
+                expected: 16,
+                got: 15,
+            },
+        ),
+        (
+            vec![],
+            &nan[..],
+            Error::NonFiniteInput {
+                what: "environment state",
+                index: 3,
+            },
+        ),
+    ] {
+        let o = Observation {
+            images: &images,
+            state: &state,
+            env_state,
+        };
+        assert_eq!(p.select_action(&o, None, &mut act), Err(want));
+        assert_eq!(p.queued_actions(), 0);
+    }
+    let mut out = [0.0f32; 64];
+    assert!(matches!(
+        p.encode_frame(&frame, &mut out),
+        Err(Error::InputSize { .. })
+    ));
+    let o = Observation {
+        images: &[],
+        state: &state,
+        env_state: &env,
+    };
+    let info = p.select_action(&o, None, &mut act).unwrap();
+    assert!(info.chunk_computed);
+    assert_eq!(info.frames_encoded, 0);
+    assert!(info.encode_us.is_empty());
+    assert!(p.last_features(0).is_empty());
+    assert!(act.iter().all(|a| a.is_finite()));
+    p.reset();
+    let s = device::run(
+        Driver::Policy(&mut p),
+        &LoopConfig {
+            episodes: 1,
+            seed: 3,
+            deadline_us: 1_000_000_000,
+            max_steps: 9,
+            record_first_episode: false,
+            first_action_waits: false,
+        },
+    )
+    .expect("the loop runs");
+    assert_eq!(s.latencies.chunk_us.len(), 2);
+    assert!(s.latencies.encoder_us.is_empty());
+}

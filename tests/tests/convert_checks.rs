@@ -172,7 +172,7 @@ fn unsupported_settings_are_refused_by_name() {
     let c = parse_config(&v.to_string()).unwrap();
     assert_eq!(c.model.n_cameras, 2);
     assert_eq!(c.model.global_cond_dim(), 2 * (2 + 2 * 64));
-    // no camera at all
+    // neither a camera nor an environment state: refused (LeRobot refuses it too)
     let mut v: serde_json::Value = serde_json::from_str(&config_text()).unwrap();
     v["input_features"]
         .as_object_mut()
@@ -183,6 +183,7 @@ fn unsupported_settings_are_refused_by_name() {
         matches!(&e, ConvertError::Unsupported { setting, .. } if setting == "input_features"),
         "{e}"
     );
+    assert!(e.to_string().contains("environment state"), "{e}");
     // environment state: [env_dim] with env_dim in 1..=32 is read; other shapes are refused
     let mut v: serde_json::Value = serde_json::from_str(&config_text()).unwrap();
     v["input_features"]["observation.environment_state"] = json!({"type": "ENV", "shape": [16]});
@@ -203,14 +204,14 @@ fn unsupported_settings_are_refused_by_name() {
             other => panic!("ENV shape {shape}: {other:?}"),
         }
     }
-    // an environment state without a camera (the env-state-only fixture, which LeRobot runs)
+    // an environment state without a camera (the env-state-only fixture): no encoder, the
+    // image settings (crop_shape [84, 84] as saved) are unused and stored as NO_CAMERA
     let p = wrist_tests::policy_fixtures().join("env-state-only/pretrained_model/config.json");
-    let e = parse_config(&std::fs::read_to_string(p).unwrap()).unwrap_err();
-    assert!(
-        matches!(&e, ConvertError::Unsupported { setting, .. } if setting == "input_features"),
-        "{e}"
-    );
-    assert!(e.to_string().contains("camera"), "{e}");
+    let c = parse_config(&std::fs::read_to_string(p).unwrap()).unwrap();
+    assert_eq!(c.model.n_cameras, 0);
+    assert_eq!(c.model.image, wrist_runtime::config::ImageConfig::NO_CAMERA);
+    assert_eq!(c.model.global_cond_dim(), 2 * (2 + 16));
+    assert!(c.features.image_keys.is_empty());
     // missing field: never a default
     let mut v: serde_json::Value = serde_json::from_str(&config_text()).unwrap();
     v.as_object_mut().unwrap().remove("horizon");

@@ -39,9 +39,8 @@ const REQUIRED: [&str; 20] = [
     "resnet152",
 ];
 
-/// Cases LeRobot runs but `wrist convert` refuses (checked in `convert_checks`), and the
-/// full-size case (its own `#[ignore]`d test below).
-const NOT_GOLDEN: [&str; 2] = ["env-state-only", "pusht-full"];
+/// The full-size case (its own `#[ignore]`d test below).
+const NOT_GOLDEN: [&str; 1] = ["pusht-full"];
 
 /// `versions.lerobot` of a case's meta.json.
 fn lerobot_version(case_dir: &Path) -> String {

@@ -74,6 +74,13 @@ fn env_state() {
     golden("env-state");
 }
 
+/// `observation.environment_state` without a camera: no encoder, global_cond per step is
+/// [state, environment state].
+#[test]
+fn env_state_only() {
+    golden("env-state-only");
+}
+
 /// QUANTILES normalisation of state and action (q01/q99), image MEAN_STD.
 #[test]
 fn quantiles() {

@@ -23,13 +23,9 @@ fn golden_configs_plan_without_overlap() {
             continue;
         };
         let name = case.file_name().unwrap().to_string_lossy().to_string();
-        let parsed = wrist_convert::lerobot::parse_config(&text);
-        if name == "env-state-only" {
-            // a LeRobot reference without a camera: refused by the converter for now
-            assert!(parsed.is_err(), "{name}");
-            continue;
-        }
-        let cfg = parsed.unwrap().model;
+        let cfg = wrist_convert::lerobot::parse_config(&text)
+            .unwrap_or_else(|e| panic!("{name}: {e}"))
+            .model;
         let mut steps_bytes = 0;
         for pauses in [Pauses::Steps, Pauses::Ops] {
             let mg = model_graph_for(&cfg, pauses);
@@ -55,7 +51,12 @@ fn golden_configs_plan_without_overlap() {
                         }
                     }
                 }
-                assert!(p.total_bytes > steps_bytes, "{case:?}");
+                if cfg.has_cameras() {
+                    assert!(p.total_bytes > steps_bytes, "{case:?}");
+                } else {
+                    // no encoder runs beside a paused UNet call: pausing inside steps is free
+                    assert_eq!(p.total_bytes, steps_bytes, "{case:?}");
+                }
             } else {
                 steps_bytes = p.total_bytes;
             }
