@@ -37,7 +37,8 @@ use wrist_runtime::Policy;
 /// Seed of the calibration rollout's initial noise.
 pub const NOISE_SEED: u64 = 0xCA11_B0A7;
 
-/// Calibration frames: S observations of N camera frames each (H × W × 3 u8) and S raw states.
+/// Calibration frames: S observations of N camera frames each (H × W × 3 u8; N may be 0), S raw
+/// states and, where the source has them, S raw environment states.
 ///
 /// A policy with several cameras takes frames with one camera on every camera, or frames with
 /// as many cameras as it has: matched by key where `keys` names them (a dataset's
@@ -56,6 +57,10 @@ pub struct Frames {
     pub states: Vec<f32>,
     /// state_dim.
     pub state_dim: usize,
+    /// S × env_state_dim (empty where the source has no environment state).
+    pub env_states: Vec<f32>,
+    /// env_state_dim (0 where the source has none).
+    pub env_state_dim: usize,
 }
 
 impl Frames {
@@ -69,52 +74,81 @@ impl Frames {
     }
 }
 
-/// Reads `obs.image` [S, H, W, 3] (or [S, N, H, W, 3], N cameras in the policy's order) u8 and
-/// `obs.state` [S, d] f32 from a safetensors file (a golden `io.safetensors` qualifies; other
-/// tensors are ignored).
+/// Reads `obs.image` [S, H, W, 3] (or [S, N, H, W, 3], N cameras in the policy's order) u8,
+/// `obs.state` [S, d] f32 and `obs.env_state` [S, e] f32 where present from a safetensors file
+/// (a golden `io.safetensors` qualifies; other tensors are ignored). `obs.image` may be left out
+/// where `obs.env_state` is there (for a policy without a camera).
 pub fn read_frames(path: &Path) -> Result<Frames> {
     let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
     let st = SafeTensors::deserialize(&bytes).map_err(|e| anyhow!("{}: {e}", path.display()))?;
-    let img = st
-        .tensor("obs.image")
-        .map_err(|_| anyhow!("{}: missing tensor `obs.image`", path.display()))?;
+    let f32s = |d: &[u8]| -> Vec<f32> {
+        d.chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect()
+    };
     let state = st
         .tensor("obs.state")
         .map_err(|_| anyhow!("{}: missing tensor `obs.state`", path.display()))?;
-    let (ish, ssh) = (img.shape(), state.shape());
-    // [S, H, W, 3] is one camera: [S, 1, H, W, 3]
-    let ish: Vec<usize> = if ish.len() == 4 {
-        [&ish[..1], &[1], &ish[1..]].concat()
-    } else {
-        ish.to_vec()
-    };
-    if img.dtype() != Dtype::U8
-        || ish.len() != 5
-        || ish[4] != 3
-        || ish[1] == 0
-        || state.dtype() != Dtype::F32
-        || ssh.len() != 2
-        || ssh[0] != ish[0]
-        || ish[0] == 0
-    {
+    let ssh = state.shape();
+    if state.dtype() != Dtype::F32 || ssh.len() != 2 || ssh[0] == 0 {
         bail!(
-            "{}: calibration needs obs.image U8 [S, H, W, 3] or [S, N, H, W, 3] and obs.state F32 [S, d] with the same S > 0 (found {:?} {ish:?}, {:?} {ssh:?})",
+            "{}: calibration needs obs.state F32 [S, d] with S > 0 (found {:?} {ssh:?})",
             path.display(),
-            img.dtype(),
             state.dtype()
         );
     }
+    let (env_states, env_state_dim) = match st.tensor("obs.env_state") {
+        Ok(e) => {
+            let esh = e.shape();
+            if e.dtype() != Dtype::F32 || esh.len() != 2 || esh[0] != ssh[0] {
+                bail!(
+                    "{}: obs.env_state must be F32 [S, e] with obs.state's S (found {:?} {esh:?})",
+                    path.display(),
+                    e.dtype()
+                );
+            }
+            (f32s(e.data()), esh[1])
+        }
+        Err(_) => (Vec::new(), 0),
+    };
+    let (images, ish) = match st.tensor("obs.image") {
+        Ok(img) => {
+            let ish = img.shape();
+            // [S, H, W, 3] is one camera: [S, 1, H, W, 3]
+            let ish: Vec<usize> = if ish.len() == 4 {
+                [&ish[..1], &[1], &ish[1..]].concat()
+            } else {
+                ish.to_vec()
+            };
+            if img.dtype() != Dtype::U8
+                || ish.len() != 5
+                || ish[4] != 3
+                || ish[1] == 0
+                || ish[0] != ssh[0]
+            {
+                bail!(
+                    "{}: calibration needs obs.image U8 [S, H, W, 3] or [S, N, H, W, 3] with obs.state's S (found {:?} {ish:?}, obs.state {ssh:?})",
+                    path.display(),
+                    img.dtype(),
+                );
+            }
+            (img.data().to_vec(), ish)
+        }
+        Err(_) if env_state_dim > 0 => (Vec::new(), vec![ssh[0], 0, 0, 0, 3]),
+        Err(_) => bail!(
+            "{}: missing tensor `obs.image` (only frames with `obs.env_state` may leave it out)",
+            path.display()
+        ),
+    };
     Ok(Frames {
-        images: img.data().to_vec(),
+        images,
         views: ish[1],
         keys: Vec::new(),
         hw: (ish[2], ish[3]),
-        states: state
-            .data()
-            .chunks_exact(4)
-            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-            .collect(),
+        states: f32s(state.data()),
         state_dim: ssh[1],
+        env_states,
+        env_state_dim,
     })
 }
 
@@ -126,12 +160,18 @@ pub const DATASET_LIMIT: usize = 64;
 
 /// Reads calibration frames from a LeRobot v3.0 dataset folder ([`crate::dataset`]): every
 /// `every`-th frame, at most `limit`, of its cameras (`observation.image`, or every
-/// `observation.images.*`, keys kept to match the policy's) and `observation.state`. Errors are
-/// [`crate::dataset::DatasetError`]s.
+/// `observation.images.*`, keys kept to match the policy's), `observation.state` and
+/// `observation.environment_state` where the dataset has one (a dataset without a camera must
+/// have it). Errors are [`crate::dataset::DatasetError`]s.
 pub fn read_dataset(root: &Path, every: usize, limit: usize) -> Result<Frames> {
     let ds = crate::dataset::Dataset::open(root)?;
-    let cams = ds.camera_keys()?;
-    let s = ds.sample(&cams, every, limit)?;
+    let env = ds.has_env_state();
+    let cams = match ds.camera_keys() {
+        Ok(c) => c,
+        Err(_) if env => Vec::new(),
+        Err(e) => return Err(e.into()),
+    };
+    let s = ds.sample(&cams, env, every, limit)?;
     Ok(Frames {
         images: s.images,
         views: s.cameras.len(),
@@ -139,6 +179,8 @@ pub fn read_dataset(root: &Path, every: usize, limit: usize) -> Result<Frames> {
         hw: s.hw,
         states: s.states,
         state_dim: s.state_dim,
+        env_states: s.env_states,
+        env_state_dim: s.env_state_dim,
     })
 }
 
@@ -317,15 +359,18 @@ pub fn collect_with_progress(
             cfg.state_dim
         );
     }
-    if cfg.env_state_dim > 0 {
+    if cfg.env_state_dim as usize != frames.env_state_dim && cfg.env_state_dim > 0 {
         bail!(
-            "calibration frames carry no environment state, the policy expects {} values per step",
+            "calibration frames carry {} environment-state values per step, the policy expects {} (a dataset's `observation.environment_state`, or `obs.env_state` in a safetensors file)",
+            frames.env_state_dim,
             cfg.env_state_dim
         );
     }
     let nc = cfg.n_cameras as usize;
     let order = camera_order(frames, &parsed.header.cameras)?;
-    let images = if frames.hw == (h, w) {
+    let images = if nc == 0 {
+        Vec::new()
+    } else if frames.hw == (h, w) {
         frames.images.clone()
     } else {
         resize(&frames.images, frames.hw, (h, w))
@@ -337,7 +382,7 @@ pub fn collect_with_progress(
     // each step's frames in the policy's camera order (one camera: seen by every camera)
     let fl = h * w * 3;
     let images: Vec<u8> = images
-        .chunks_exact(fl * frames.views)
+        .chunks_exact((fl * frames.views).max(1))
         .flat_map(|step| order.iter().flat_map(move |&v| &step[v * fl..(v + 1) * fl]))
         .copied()
         .collect();
@@ -347,8 +392,13 @@ pub fn collect_with_progress(
         image_hw: (h, w),
         states: frames.states.clone(),
         state_dim: frames.state_dim,
-        env_states: Vec::new(),
-        env_state_dim: 0,
+        // (frames with an environment state calibrate a policy without one too: unused)
+        env_states: if cfg.env_state_dim > 0 {
+            frames.env_states.clone()
+        } else {
+            Vec::new()
+        },
+        env_state_dim: cfg.env_state_dim as usize,
         noise,
         chunks: steps,
         steps,

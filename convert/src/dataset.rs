@@ -3,7 +3,9 @@
 //!
 //! Only what calibration needs is read: the camera columns (`image` features: the Hugging Face
 //! `Image` struct `{bytes, path}` with PNG bytes; `observation.image`, or every
-//! `observation.images.<name>`) and `observation.state` (a list of float32).
+//! `observation.images.<name>`), `observation.state` (a list of float32) and, where the
+//! dataset has it, `observation.environment_state` (a list of float32, e.g. gym-pusht's 16
+//! block keypoint coordinates of LeRobot's `pusht_keypoints`).
 //! Video features (frames in MP4 files) are refused by name; there is no video decoder here.
 //! Data files are read in path order (chunk, then file), rows in file order, which is the
 //! dataset's `index` order for datasets LeRobot or `firmware-sim record` wrote.
@@ -21,6 +23,8 @@ pub const IMAGE_KEY: &str = "observation.image";
 pub const IMAGES_PREFIX: &str = "observation.images.";
 /// The robot state key.
 pub const STATE_KEY: &str = "observation.state";
+/// The environment state key (LeRobot's ENV feature).
+pub const ENV_STATE_KEY: &str = "observation.environment_state";
 
 /// Why a dataset could not be read.
 #[derive(Debug, Error)]
@@ -201,17 +205,37 @@ impl Dataset {
         Ok(cams)
     }
 
+    /// Whether the dataset has an environment state ([`ENV_STATE_KEY`]).
+    pub fn has_env_state(&self) -> bool {
+        self.features.contains_key(ENV_STATE_KEY)
+    }
+
+    fn check_float_list(&self, key: &str) -> Result<(), DatasetError> {
+        let feat = self
+            .features
+            .get(key)
+            .ok_or_else(|| self.missing(&format!("`{key}`")))?;
+        if feat.get("dtype").and_then(Value::as_str) != Some("float32") {
+            return Err(self.unsupported(key, "expected dtype float32".into()));
+        }
+        Ok(())
+    }
+
     /// Reads every `every`-th frame (frames 0, every, 2·every, … in dataset order), at most
     /// `limit` of them: the frame of each camera in `cameras` (PNG-decoded to HWC RGB; every
-    /// camera's frames must have one size) and `observation.state`.
+    /// camera's frames must have one size), `observation.state`, and with `env_state`
+    /// `observation.environment_state`. `cameras` may be empty only with `env_state`.
     pub fn sample(
         &self,
         cameras: &[String],
+        env_state: bool,
         every: usize,
         limit: usize,
     ) -> Result<SampledFrames, DatasetError> {
-        if cameras.is_empty() {
-            return Err(self.missing(&format!("`{IMAGE_KEY}` or `{IMAGES_PREFIX}*`")));
+        if cameras.is_empty() && !env_state {
+            return Err(self.missing(&format!(
+                "`{IMAGE_KEY}`, `{IMAGES_PREFIX}*` or `{ENV_STATE_KEY}`"
+            )));
         }
         for camera in cameras {
             let feat = self
@@ -234,12 +258,9 @@ impl Dataset {
                 }
             }
         }
-        let sfeat = self
-            .features
-            .get(STATE_KEY)
-            .ok_or_else(|| self.missing(&format!("`{STATE_KEY}`")))?;
-        if sfeat.get("dtype").and_then(Value::as_str) != Some("float32") {
-            return Err(self.unsupported(STATE_KEY, "expected dtype float32".into()));
+        self.check_float_list(STATE_KEY)?;
+        if env_state {
+            self.check_float_list(ENV_STATE_KEY)?;
         }
         let every = every.max(1);
         let mut out = SampledFrames {
@@ -270,6 +291,11 @@ impl Dataset {
                 .map(|c| col(c))
                 .collect::<Result<Vec<_>, _>>()?;
             let si = col(STATE_KEY)?;
+            let ei = if env_state {
+                Some(col(ENV_STATE_KEY)?)
+            } else {
+                None
+            };
             for row in r.get_row_iter(None).map_err(|e| read_err(path, e))? {
                 if out.len() >= limit {
                     break;
@@ -280,29 +306,47 @@ impl Dataset {
                     continue;
                 }
                 let row = row.map_err(|e| read_err(path, e))?;
-                let state = state_of(&row, si).map_err(|e| read_err(path, e))?;
+                let state = floats_of(&row, si).map_err(|e| read_err(path, e))?;
+                let env = match ei {
+                    Some(ei) => floats_of(&row, ei).map_err(|e| read_err(path, e))?,
+                    None => Vec::new(),
+                };
+                if out.is_empty() {
+                    out.state_dim = state.len();
+                    out.env_state_dim = env.len();
+                } else if state.len() != out.state_dim || env.len() != out.env_state_dim {
+                    return Err(read_err(
+                        path,
+                        format!(
+                            "frame {} has {} state and {} environment-state values, earlier ones {} and {}",
+                            g - 1,
+                            state.len(),
+                            env.len(),
+                            out.state_dim,
+                            out.env_state_dim
+                        ),
+                    ));
+                }
                 for (c, &ci) in cis.iter().enumerate() {
                     let (h, w, rgb) = image_of(&row, ci).map_err(|e| read_err(path, e))?;
                     if out.is_empty() && c == 0 {
                         out.hw = (h, w);
-                        out.state_dim = state.len();
-                    } else if (h, w) != out.hw || state.len() != out.state_dim {
+                    } else if (h, w) != out.hw {
                         return Err(read_err(
                             path,
                             format!(
-                                "frame {} of `{}` is {h}×{w} with a {}-value state, earlier ones {}×{} with {}",
+                                "frame {} of `{}` is {h}×{w}, earlier ones {}×{}",
                                 g - 1,
                                 cameras[c],
-                                state.len(),
                                 out.hw.0,
                                 out.hw.1,
-                                out.state_dim
                             ),
                         ));
                     }
                     out.images.extend_from_slice(&rgb);
                 }
                 out.states.extend_from_slice(&state);
+                out.env_states.extend_from_slice(&env);
                 out.frame_numbers.push(g - 1);
             }
         }
@@ -321,7 +365,7 @@ impl Dataset {
 pub struct SampledFrames {
     /// The camera keys, in the order of `images`.
     pub cameras: Vec<String>,
-    /// S × N × H × W × 3 RGB (N = `cameras.len()`).
+    /// S × N × H × W × 3 RGB (N = `cameras.len()`, may be 0).
     pub images: Vec<u8>,
     /// (H, W).
     pub hw: (usize, usize),
@@ -329,6 +373,10 @@ pub struct SampledFrames {
     pub states: Vec<f32>,
     /// state_dim.
     pub state_dim: usize,
+    /// S × env_state_dim (empty unless the environment state was read).
+    pub env_states: Vec<f32>,
+    /// env_state_dim (0 unless the environment state was read).
+    pub env_state_dim: usize,
     /// The dataset frame number (0-based, dataset order) of each frame.
     pub frame_numbers: Vec<usize>,
 }
@@ -356,7 +404,7 @@ fn image_of(row: &Row, ci: usize) -> Result<(usize, usize, Vec<u8>), String> {
     }
 }
 
-fn state_of(row: &Row, si: usize) -> Result<Vec<f32>, String> {
+fn floats_of(row: &Row, si: usize) -> Result<Vec<f32>, String> {
     let l = row.get_list(si).map_err(|e| e.to_string())?;
     (0..l.len())
         .map(|j| l.get_float(j).map_err(|e| e.to_string()))

@@ -13,7 +13,9 @@
 //! observation, PNG-encoded, as the Hugging Face `Image` struct `{bytes, path}`: lossless, no
 //! video) — or, with [`Cameras::SceneAndWrist`] (`record --wrist-camera`), LeRobot's
 //! multi-camera keys `observation.images.scene` (the same frame) and `observation.images.wrist`
-//! (the pusher-centred view, a wrist-camera analogue), in that order — `observation.state` (agent position, float32 ×2), `action` (absolute pusher target,
+//! (the pusher-centred view, a wrist-camera analogue), in that order — `observation.state` (agent position, float32 ×2),
+//! with `record --env-state` `observation.environment_state` (gym-pusht's 16 block keypoint
+//! coordinates, float32 ×16, the layout of LeRobot's `pusht_keypoints`), `action` (absolute pusher target,
 //! float32 ×2), `next.reward`, `next.done`, `next.success`, `timestamp` (frame_index / fps),
 //! `frame_index`, `episode_index`, `index`, `task_index`. Frame t is the observation before action
 //! t; `next.*` describe the step that action t took. The parquet files carry the `huggingface`
@@ -49,6 +51,11 @@ pub const CHUNKS_SIZE: usize = 1000;
 /// LeRobot's `DEFAULT_DATA_FILE_SIZE_IN_MB`: a data file is closed once it passes this size.
 pub const DATA_FILE_SIZE_IN_MB: usize = 100;
 
+/// The environment state key (written with `record --env-state`).
+pub const ENV_STATE_KEY: &str = "observation.environment_state";
+/// Values of the environment state: gym-pusht's 8 block keypoints, (x, y) each.
+pub const ENV_STATE_DIM: usize = 16;
+
 /// The cameras a dataset records.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum Cameras {
@@ -79,6 +86,9 @@ pub struct Frame {
     pub wrist: Vec<u8>,
     /// Agent position.
     pub state: [f32; 2],
+    /// The block keypoints (gym-pusht's `environment_state`, [`ENV_STATE_DIM`] values) where
+    /// the dataset records them; empty otherwise.
+    pub env_state: Vec<f32>,
     /// Absolute pusher target.
     pub action: [f32; 2],
     /// Reward of the step this action took.
@@ -105,6 +115,17 @@ pub fn replay(seed: u64, actions: &[[f64; 2]]) -> RecordedEpisode {
 
 /// [`replay`], rendering the views `cameras` names.
 pub fn replay_cameras(seed: u64, actions: &[[f64; 2]], cameras: Cameras) -> RecordedEpisode {
+    replay_with(seed, actions, cameras, false)
+}
+
+/// [`replay_cameras`], keeping each frame's environment state (the block keypoints) where
+/// `env_state` is set.
+pub fn replay_with(
+    seed: u64,
+    actions: &[[f64; 2]],
+    cameras: Cameras,
+    env_state: bool,
+) -> RecordedEpisode {
     let mut env = PushT::new();
     env.reset(Some(seed));
     let mut frame = Frame512::new();
@@ -120,11 +141,21 @@ pub fn replay_cameras(seed: u64, actions: &[[f64; 2]], cameras: Cameras) -> Reco
                 near.to_vec()
             }
         };
+        let keypoints = if env_state {
+            env.env_state_obs()
+                .environment_state
+                .iter()
+                .map(|&v| v as f32)
+                .collect()
+        } else {
+            Vec::new()
+        };
         let info = env.step(*a);
         frames.push(Frame {
             image: obs.to_vec(),
             wrist,
             state: [agent[0] as f32, agent[1] as f32],
+            env_state: keypoints,
             action: [a[0] as f32, a[1] as f32],
             reward: info.reward as f32,
             done: info.terminated || info.truncated || t + 1 == actions.len(),
@@ -224,12 +255,14 @@ enum Leaf {
     Bool(Vec<bool>, Vec<i16>, Option<Vec<i16>>),
 }
 
-fn f32_lists(rows: impl Iterator<Item = [f32; 2]>) -> Leaf {
+fn f32_lists<'r>(rows: impl Iterator<Item = &'r [f32]>) -> Leaf {
     let (mut v, mut d, mut r) = (Vec::new(), Vec::new(), Vec::new());
     for x in rows {
-        v.extend_from_slice(&x);
-        d.extend_from_slice(&[3, 3]);
-        r.extend_from_slice(&[0, 1]);
+        v.extend_from_slice(x);
+        for i in 0..x.len() {
+            d.push(3);
+            r.push(if i == 0 { 0 } else { 1 });
+        }
     }
     Leaf::F32(v, d, Some(r))
 }
@@ -279,6 +312,12 @@ pub fn features() -> Value {
 
 /// [`features`] for `cameras` (image features first, in column order).
 pub fn features_for(cameras: Cameras) -> Value {
+    features_with(cameras, false)
+}
+
+/// [`features_for`], with the environment state after `observation.state` where `env_state`
+/// is set (the column order).
+pub fn features_with(cameras: Cameras, env_state: bool) -> Value {
     let scalar = |dt: &str| json!({"dtype": dt, "shape": [1], "names": null});
     let mut f = serde_json::Map::new();
     for k in cameras.keys() {
@@ -299,14 +338,34 @@ pub fn features_for(cameras: Cameras) -> Value {
         "index": scalar("int64"),
         "task_index": scalar("int64"),
     });
-    f.extend(rest.as_object().expect("an object").clone());
+    for (k, v) in rest.as_object().expect("an object") {
+        f.insert(k.clone(), v.clone());
+        if env_state && k == "observation.state" {
+            let names: Vec<String> = (0..ENV_STATE_DIM / 2)
+                .flat_map(|i| [format!("kp{i}_x"), format!("kp{i}_y")])
+                .collect();
+            f.insert(
+                ENV_STATE_KEY.into(),
+                json!({"dtype": "float32", "shape": [ENV_STATE_DIM], "names": names}),
+            );
+        }
+    }
     Value::Object(f)
 }
 
 /// Column order of the data files for `cameras` (that of [`features_for`]).
 pub fn data_columns(cameras: Cameras) -> Vec<&'static str> {
+    data_columns_with(cameras, false)
+}
+
+/// Column order of the data files for `cameras` and `env_state` (that of [`features_with`]).
+pub fn data_columns_with(cameras: Cameras, env_state: bool) -> Vec<&'static str> {
     let mut c = cameras.keys().to_vec();
-    c.extend_from_slice(&DATA_COLUMNS[1..]);
+    c.push(DATA_COLUMNS[1]);
+    if env_state {
+        c.push(ENV_STATE_KEY);
+    }
+    c.extend_from_slice(&DATA_COLUMNS[2..]);
     c
 }
 
@@ -326,7 +385,7 @@ pub const DATA_COLUMNS: [&str; 11] = [
 ];
 
 /// The `huggingface` schema metadata `datasets` writes for these features.
-fn hf_metadata(cameras: Cameras) -> String {
+fn hf_metadata(cameras: Cameras, env_state: bool) -> String {
     let v = |dt: &str| json!({"dtype": dt, "_type": "Value"});
     let l2 =
         json!({"feature": {"dtype": "float32", "_type": "Value"}, "length": 2, "_type": "List"});
@@ -335,6 +394,12 @@ fn hf_metadata(cameras: Cameras) -> String {
         f.insert((*k).into(), json!({"_type": "Image"}));
     }
     f.insert("observation.state".into(), l2.clone());
+    if env_state {
+        f.insert(
+            ENV_STATE_KEY.into(),
+            json!({"feature": {"dtype": "float32", "_type": "Value"}, "length": ENV_STATE_DIM, "_type": "List"}),
+        );
+    }
     f.insert("action".into(), l2);
     for (k, dt) in [
         ("next.reward", "float32"),
@@ -351,11 +416,14 @@ fn hf_metadata(cameras: Cameras) -> String {
     json!({"info": {"features": f}}).to_string()
 }
 
-fn data_schema(cameras: Cameras) -> Arc<Type> {
+fn data_schema(cameras: Cameras, env_state: bool) -> Arc<Type> {
     use PhysicalType as P;
     let mut fields: Vec<TypePtr> = cameras.keys().iter().map(|k| image_struct(k)).collect();
+    fields.push(list_of("observation.state", P::FLOAT, None));
+    if env_state {
+        fields.push(list_of(ENV_STATE_KEY, P::FLOAT, None));
+    }
     fields.extend([
-        list_of("observation.state", P::FLOAT, None),
         list_of("action", P::FLOAT, None),
         prim("next.reward", P::FLOAT, None),
         prim("next.done", P::BOOLEAN, None),
@@ -456,6 +524,7 @@ pub struct DatasetWriter {
     seeds: Vec<u64>,
     total_frames: usize,
     cameras: Cameras,
+    env_state: bool,
     /// Image pixel values per camera and channel, as 256-bin histograms (exact statistics at no
     /// memory cost).
     image_hist: Vec<[[u64; 256]; 3]>,
@@ -471,12 +540,21 @@ impl DatasetWriter {
 
     /// Starts a dataset with `cameras` in `root`.
     pub fn create_with(root: &Path, cameras: Cameras) -> Result<Self> {
+        Self::create_layout(root, cameras, false)
+    }
+
+    /// Starts a dataset with `cameras`, and the environment state where `env_state` is set
+    /// (every episode's frames must then carry it), in `root`.
+    pub fn create_layout(root: &Path, cameras: Cameras, env_state: bool) -> Result<Self> {
         if root.exists() && std::fs::read_dir(root)?.next().is_some() {
             bail!("{} exists and is not empty", root.display());
         }
         std::fs::create_dir_all(root.join("meta/episodes/chunk-000"))?;
-        let names = [
-            "observation.state",
+        let mut names = vec!["observation.state"];
+        if env_state {
+            names.push(ENV_STATE_KEY);
+        }
+        names.extend([
             "action",
             "next.reward",
             "next.done",
@@ -486,7 +564,7 @@ impl DatasetWriter {
             "episode_index",
             "index",
             "task_index",
-        ];
+        ]);
         Ok(DatasetWriter {
             root: root.to_path_buf(),
             writer: None,
@@ -495,6 +573,7 @@ impl DatasetWriter {
             seeds: Vec::new(),
             total_frames: 0,
             cameras,
+            env_state,
             image_hist: vec![[[0; 256]; 3]; cameras.keys().len()],
             accs: names.iter().map(|n| (*n, Acc::default())).collect(),
             file_bytes_limit: (DATA_FILE_SIZE_IN_MB as u64) << 20,
@@ -512,10 +591,10 @@ impl DatasetWriter {
         let f = File::create(&p).with_context(|| format!("creating {}", p.display()))?;
         self.writer = Some(SerializedFileWriter::new(
             f,
-            data_schema(self.cameras),
+            data_schema(self.cameras, self.env_state),
             props(vec![KeyValue::new(
                 "huggingface".into(),
-                hf_metadata(self.cameras),
+                hf_metadata(self.cameras, self.env_state),
             )]),
         )?);
         Ok(())
@@ -537,6 +616,12 @@ impl DatasetWriter {
         if self.writer.is_none() {
             self.open_file()?;
         }
+        let want = if self.env_state { ENV_STATE_DIM } else { 0 };
+        ensure!(
+            ep.frames.iter().all(|f| f.env_state.len() == want),
+            "episode seed {}: every frame must carry {want} environment-state values",
+            ep.seed
+        );
         let e = self.episodes.len();
         let n = ep.frames.len();
         let from = self.total_frames;
@@ -564,9 +649,12 @@ impl DatasetWriter {
             leaves.push(Leaf::Bytes(p, vec![2; n], None));
             leaves.push(Leaf::Bytes(Vec::new(), vec![1; n], None));
         }
+        leaves.push(f32_lists(ep.frames.iter().map(|f| &f.state[..])));
+        if self.env_state {
+            leaves.push(f32_lists(ep.frames.iter().map(|f| &f.env_state[..])));
+        }
         leaves.extend([
-            f32_lists(ep.frames.iter().map(|f| f.state)),
-            f32_lists(ep.frames.iter().map(|f| f.action)),
+            f32_lists(ep.frames.iter().map(|f| &f.action[..])),
             Leaf::F32(
                 ep.frames.iter().map(|f| f.reward).collect(),
                 vec![1; n],
@@ -586,19 +674,22 @@ impl DatasetWriter {
         ]);
         write_row_group(self.writer.as_mut().expect("open"), leaves)?;
         for (i, f) in ep.frames.iter().enumerate() {
-            let vals: [&[f64]; 10] = [
-                &[f.state[0] as f64, f.state[1] as f64],
-                &[f.action[0] as f64, f.action[1] as f64],
-                &[f.reward as f64],
-                &[f.done as u8 as f64],
-                &[f.success as u8 as f64],
-                &[ts[i] as f64],
-                &[i as f64],
-                &[e as f64],
-                &[(from + i) as f64],
-                &[0.0],
-            ];
-            for ((_, a), v) in self.accs.iter_mut().zip(vals) {
+            let mut vals: Vec<Vec<f64>> = vec![vec![f.state[0] as f64, f.state[1] as f64]];
+            if self.env_state {
+                vals.push(f.env_state.iter().map(|&v| v as f64).collect());
+            }
+            vals.extend([
+                vec![f.action[0] as f64, f.action[1] as f64],
+                vec![f.reward as f64],
+                vec![f.done as u8 as f64],
+                vec![f.success as u8 as f64],
+                vec![ts[i] as f64],
+                vec![i as f64],
+                vec![e as f64],
+                vec![(from + i) as f64],
+                vec![0.0],
+            ]);
+            for ((_, a), v) in self.accs.iter_mut().zip(&vals) {
                 a.push(v);
             }
         }
@@ -779,7 +870,7 @@ impl DatasetWriter {
         let info = json!({
             "codebase_version": "v3.0",
             "fps": FPS,
-            "features": features_for(self.cameras),
+            "features": features_with(self.cameras, self.env_state),
             "total_episodes": self.episodes.len(),
             "total_frames": self.total_frames,
             "total_tasks": 1,
@@ -847,14 +938,18 @@ pub fn read_data_file(path: &Path) -> Result<ReadBack> {
         .iter()
         .map(|f| f.name().to_string())
         .collect();
-    let nc = match [Cameras::Scene, Cameras::SceneAndWrist]
+    let layouts = [Cameras::Scene, Cameras::SceneAndWrist]
         .into_iter()
-        .find(|&c| names == data_columns(c))
+        .flat_map(|c| [(c, false), (c, true)]);
+    let (nc, env) = match layouts
+        .into_iter()
+        .find(|&(c, e)| names == data_columns_with(c, e))
     {
-        Some(c) => c.keys().len(),
+        Some((c, e)) => (c.keys().len(), e),
         None => bail!("columns {names:?}"),
     };
-    let o = nc - 1; // columns after the images shift by the extra cameras
+    let o = nc - 1; // the state column shifts by the extra cameras
+    let q = o + env as usize; // the columns after it by the environment state too
     for row in r.get_row_iter(None)? {
         let row = row?;
         let mut views = Vec::with_capacity(nc);
@@ -865,10 +960,14 @@ pub fn read_data_file(path: &Path) -> Result<ReadBack> {
             }
             views.push(decode_png(img.get_bytes(0)?.data())?);
         }
+        let floats = |i: usize| -> Result<Vec<f32>> {
+            let l = row.get_list(i)?;
+            (0..l.len()).map(|j| Ok(l.get_float(j)?)).collect()
+        };
         let pair = |i: usize| -> Result<[f32; 2]> {
-            let l = row.get_list(i + o)?;
-            ensure!(l.len() == 2, "list of {} values", l.len());
-            Ok([l.get_float(0)?, l.get_float(1)?])
+            let v = floats(i)?;
+            ensure!(v.len() == 2, "list of {} values", v.len());
+            Ok([v[0], v[1]])
         };
         let wrist = if nc > 1 {
             views.pop().expect("two views")
@@ -878,18 +977,19 @@ pub fn read_data_file(path: &Path) -> Result<ReadBack> {
         out.frames.push(Frame {
             image: views.pop().expect("one view"),
             wrist,
-            state: pair(1)?,
-            action: pair(2)?,
-            reward: row.get_float(3 + o)?,
-            done: row.get_bool(4 + o)?,
-            success: row.get_bool(5 + o)?,
+            state: pair(1 + o)?,
+            env_state: if env { floats(2 + o)? } else { Vec::new() },
+            action: pair(2 + q)?,
+            reward: row.get_float(3 + q)?,
+            done: row.get_bool(4 + q)?,
+            success: row.get_bool(5 + q)?,
         });
         out.indices.push((
-            row.get_long(8 + o)?,
-            row.get_long(7 + o)?,
-            row.get_long(9 + o)?,
-            row.get_long(10 + o)?,
-            row.get_float(6 + o)?,
+            row.get_long(8 + q)?,
+            row.get_long(7 + q)?,
+            row.get_long(9 + q)?,
+            row.get_long(10 + q)?,
+            row.get_float(6 + q)?,
         ));
     }
     Ok(out)
@@ -922,6 +1022,11 @@ pub struct RecordArgs {
     /// `observation.images.wrist` (the pusher-centred view), instead of `observation.image`.
     #[arg(long)]
     pub wrist_camera: bool,
+    /// Also record `observation.environment_state`: the 16 block keypoint coordinates
+    /// gym-pusht's `environment_state_agent_pos` observation gives (LeRobot's `pusht_keypoints`
+    /// layout), for policies that take an environment state.
+    #[arg(long)]
+    pub env_state: bool,
 }
 
 /// Records `episodes` expert episodes from `seed` into `out`; returns the episode index and the
@@ -942,11 +1047,13 @@ pub fn record(
         keep_failures,
         threads,
         Cameras::Scene,
+        false,
         Progress::Hidden,
     )
 }
 
-/// [`record`] with `cameras`, with progress bars (expert episodes, then episodes written) per
+/// [`record`] with `cameras` (and the environment state where `env_state` is set), with
+/// progress bars (expert episodes, then episodes written) per
 /// [`Progress`].
 #[allow(clippy::too_many_arguments)]
 pub fn record_with_progress(
@@ -957,16 +1064,17 @@ pub fn record_with_progress(
     keep_failures: bool,
     threads: usize,
     cameras: Cameras,
+    env_state: bool,
     progress: Progress,
 ) -> Result<(Vec<EpisodeEntry>, Vec<ExpertEpisode>)> {
-    let mut w = DatasetWriter::create_with(out, cameras)?;
+    let mut w = DatasetWriter::create_layout(out, cameras, env_state)?;
     let bar = progress.bar(seeds.len() as u64, "expert episodes");
     let eps = expert::run_episodes_with_progress(cfg, seeds, max_steps, threads, &bar);
     bar.finish_and_clear();
     let kept: Vec<&ExpertEpisode> = eps.iter().filter(|e| e.success || keep_failures).collect();
     let bar = progress.bar(kept.len() as u64, "episodes written");
     for e in kept {
-        let rec = replay_cameras(e.seed, &e.actions, cameras);
+        let rec = replay_with(e.seed, &e.actions, cameras, env_state);
         w.add_episode(&rec)?;
         bar.inc(1);
     }
@@ -992,6 +1100,7 @@ pub fn run_cli(a: &RecordArgs) -> Result<()> {
         } else {
             Cameras::Scene
         },
+        a.env_state,
         Progress::Terminal,
     )?;
     let frames: usize = idx.iter().map(|e| e.length).sum();

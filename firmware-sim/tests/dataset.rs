@@ -201,3 +201,53 @@ fn two_camera_dataset_round_trips() {
     std::fs::remove_dir_all(&out).unwrap();
     std::fs::remove_dir_all(&out2).unwrap();
 }
+
+/// `record --env-state`: `observation.environment_state` (the 16 block keypoint coordinates of
+/// gym-pusht's `environment_state_agent_pos`, float32), the column after `observation.state`, with its
+/// statistics; frames round-trip, with one camera and with two, and an episode without the
+/// keypoints is refused.
+#[test]
+fn environment_state_dataset_round_trips() {
+    use firmware_sim::dataset::{data_columns_with, replay_with, ENV_STATE_DIM, ENV_STATE_KEY};
+    let acts: Vec<[f64; 2]> = (0..6)
+        .map(|t| [220.0 + 11.0 * t as f64, 280.0 - 5.0 * t as f64])
+        .collect();
+    for cams in [Cameras::Scene, Cameras::SceneAndWrist] {
+        let out = scratch(&format!("env-state-{cams:?}"));
+        let ep = replay_with(4, &acts, cams, true);
+        let mut env = firmware_sim::env::PushT::new();
+        env.reset(Some(4));
+        let first = env.env_state_obs().environment_state.map(|v| v as f32);
+        assert_eq!(ep.frames[0].env_state, first);
+        assert!(ep.frames.iter().all(|f| f.env_state.len() == ENV_STATE_DIM));
+        let mut w = DatasetWriter::create_layout(&out, cams, true).unwrap();
+        w.add_episode(&ep).unwrap();
+        w.finish(&ExpertConfig::default()).unwrap();
+        let info: Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("meta/info.json")).unwrap())
+                .unwrap();
+        let f = &info["features"];
+        assert_eq!(f[ENV_STATE_KEY]["dtype"], "float32");
+        assert_eq!(f[ENV_STATE_KEY]["shape"][0], ENV_STATE_DIM);
+        let cols = data_columns_with(cams, true);
+        assert_eq!(cols[cols.len() - 10], ENV_STATE_KEY);
+        let stats: Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("meta/stats.json")).unwrap())
+                .unwrap();
+        let min0 = stats[ENV_STATE_KEY]["min"][0].as_f64().unwrap();
+        let want = ep
+            .frames
+            .iter()
+            .map(|f| f.env_state[0] as f64)
+            .fold(f64::INFINITY, f64::min);
+        assert_eq!(min0, want);
+        let rb = read_data_file(&out.join("data/chunk-000/file-000.parquet")).unwrap();
+        assert_eq!(rb.frames, ep.frames, "{cams:?}");
+        std::fs::remove_dir_all(&out).unwrap();
+        // frames without the keypoints are refused by a writer that records them
+        let out2 = scratch(&format!("env-state-missing-{cams:?}"));
+        let mut w = DatasetWriter::create_layout(&out2, cams, true).unwrap();
+        assert!(w.add_episode(&replay_cameras(4, &acts, cams)).is_err());
+        std::fs::remove_dir_all(&out2).unwrap();
+    }
+}

@@ -530,10 +530,9 @@ pub fn fix_crc(blob: &mut [u8]) {
 }
 
 /// The golden cases small enough for the default test run of the quantised and portable-path
-/// checks (not `pusht-full` and `arm-6dof`, full-size UNets; not the environment-state cases; of
-/// the deeper trunks not `resnet101` and `resnet152`, whose f32 golden tests still run:
+/// checks (not `pusht-full` and `arm-6dof`, full-size UNets; of the deeper trunks not `resnet101` and `resnet152`, whose f32 golden tests still run:
 /// resnet152's f16 preset measures 0.93 px of LeRobot's, past the 0.5 px target of `quantised`).
-pub const SMALL_GOLDEN_CASES: [&str; 19] = [
+pub const SMALL_GOLDEN_CASES: [&str; 21] = [
     "pusht-small",
     "pusht-variant",
     "pusht-batchnorm",
@@ -548,6 +547,8 @@ pub const SMALL_GOLDEN_CASES: [&str; 19] = [
     "camera-480x640",
     "two-cameras",
     "two-cameras-separate",
+    "env-state",
+    "env-state-only",
     "quantiles",
     "quantile10",
     "resnet34",

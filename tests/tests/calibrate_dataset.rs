@@ -4,7 +4,7 @@
 //! cameras by key); a folder that is not a dataset and a dataset without a camera are typed
 //! errors.
 
-use firmware_sim::dataset::{replay, replay_cameras, Cameras, DatasetWriter};
+use firmware_sim::dataset::{replay, replay_cameras, replay_with, Cameras, DatasetWriter};
 use firmware_sim::expert::ExpertConfig;
 use safetensors::tensor::TensorView;
 use safetensors::Dtype;
@@ -74,9 +74,97 @@ fn calibrated_i8(c: &Case, frames: Frames) -> Result<Converted, ConvertError> {
 fn same(a: &Frames, b: &Frames) {
     assert_eq!(a.hw, b.hw);
     assert_eq!(a.state_dim, b.state_dim);
+    assert_eq!(a.env_state_dim, b.env_state_dim);
     assert_eq!(a.images, b.images);
     let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
     assert_eq!(bits(&a.states), bits(&b.states));
+    assert_eq!(bits(&a.env_states), bits(&b.env_states));
+}
+
+fn view<'b>(k: &str, dt: Dtype, shape: Vec<usize>, b: &'b [u8]) -> (String, TensorView<'b>) {
+    (k.to_string(), TensorView::new(dt, shape, b).unwrap())
+}
+
+fn f32_bytes(v: &[f32]) -> Vec<u8> {
+    v.iter().flat_map(|x| x.to_le_bytes()).collect()
+}
+
+/// A dataset with `observation.environment_state` (`record --env-state`: the 16 block
+/// keypoint coordinates) calibrates the environment-state policies: the camera one
+/// (env-state) and the one without a camera (env-state-only), bit-identically to the same
+/// frames as a safetensors file with `obs.env_state` (without `obs.image` for the policy
+/// without a camera); a dataset without the environment state is refused by name for them.
+#[test]
+fn environment_state_dataset_calibrates_env_state_policies() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = tmp.path().join("ds");
+    let mut w = DatasetWriter::create_layout(&root, Cameras::Scene, true).unwrap();
+    let mut all = Vec::new();
+    for (seed, n) in [(8u64, 8usize), (9, 7)] {
+        let ep = replay_with(seed, &actions(n, seed as f64), Cameras::Scene, true);
+        w.add_episode(&ep).unwrap();
+        all.extend(ep.frames);
+    }
+    w.finish(&ExpertConfig::default()).unwrap();
+    let d = read_dataset(&root, 3, 5).unwrap();
+    assert_eq!((d.len(), d.views, d.env_state_dim), (5, 1, 16));
+    let picked: Vec<_> = [0usize, 3, 6, 9, 12].iter().map(|&i| &all[i]).collect();
+    for (i, f) in picked.iter().enumerate() {
+        assert_eq!(&d.env_states[16 * i..16 * (i + 1)], &f.env_state[..]);
+    }
+    let img: Vec<u8> = picked.iter().flat_map(|f| f.image.clone()).collect();
+    let st: Vec<u8> = f32_bytes(&picked.iter().flat_map(|f| f.state).collect::<Vec<_>>());
+    let env: Vec<u8> = f32_bytes(&d.env_states);
+    let with_image = tmp.path().join("frames.safetensors");
+    let without_image = tmp.path().join("states.safetensors");
+    safetensors::tensor::serialize_to_file(
+        vec![
+            view("obs.image", Dtype::U8, vec![5, 96, 96, 3], &img),
+            view("obs.state", Dtype::F32, vec![5, 2], &st),
+            view("obs.env_state", Dtype::F32, vec![5, 16], &env),
+        ],
+        None,
+        &with_image,
+    )
+    .unwrap();
+    safetensors::tensor::serialize_to_file(
+        vec![
+            view("obs.state", Dtype::F32, vec![5, 2], &st),
+            view("obs.env_state", Dtype::F32, vec![5, 16], &env),
+        ],
+        None,
+        &without_image,
+    )
+    .unwrap();
+    let st_frames = read_frames(&with_image).unwrap();
+    same(&d, &st_frames);
+    let states_only = read_frames(&without_image).unwrap();
+    assert_eq!((states_only.views, states_only.env_state_dim), (0, 16));
+
+    for (case, other) in [("env-state", &st_frames), ("env-state-only", &states_only)] {
+        let c = materialize(case).unwrap();
+        let a = calibrated_i8(&c, d.clone()).unwrap();
+        let b = calibrated_i8(&c, other.clone()).unwrap();
+        assert!(a.calibrated > 0, "{case}");
+        assert!(a.blob == b.blob, "{case}: blobs differ");
+        // the keypoints matter: other environment states calibrate differently
+        let mut moved = d.clone();
+        moved.env_states.iter_mut().for_each(|v| *v += 40.0);
+        assert!(calibrated_i8(&c, moved).unwrap().blob != a.blob, "{case}");
+        // frames without an environment state are refused, naming it
+        let mut none = d.clone();
+        none.env_states.clear();
+        none.env_state_dim = 0;
+        let e = calibrated_i8(&c, none).unwrap_err();
+        assert!(
+            format!("{e:#}").contains("environment-state"),
+            "{case}: {e:#}"
+        );
+    }
+    // a policy with a camera needs frames: states alone are refused
+    let c = materialize("env-state").unwrap();
+    let e = calibrated_i8(&c, states_only).unwrap_err();
+    assert!(format!("{e:#}").contains("0 cameras"), "{e:#}");
 }
 
 #[test]
