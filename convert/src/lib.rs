@@ -22,6 +22,7 @@ pub mod schedule;
 pub mod sign;
 pub mod st_write;
 pub mod verify;
+pub mod video;
 pub mod wgen;
 pub mod write;
 
