@@ -6,7 +6,11 @@
 //! `observation.images.<name>`), `observation.state` (a list of float32) and, where the
 //! dataset has it, `observation.environment_state` (a list of float32, e.g. gym-pusht's 16
 //! block keypoint coordinates of LeRobot's `pusht_keypoints`).
-//! Video features (frames in MP4 files) are refused by name; there is no video decoder here.
+//! Cameras stored as video (`dtype` "video": AV1 in MP4, LeRobot's default for recorded arm
+//! datasets) are decoded with [`crate::video`]: each frame is looked up in its episode's MP4 file
+//! (`meta/episodes`: `videos/<key>/chunk_index`, `file_index`, `from_timestamp`; the file named
+//! by `video_path`) at `from_timestamp + timestamp`, the nearest frame within LeRobot's
+//! tolerance (1e-4 s), as LeRobot's loader finds it.
 //! Data files are read in path order (chunk, then file), rows in file order, which is the
 //! dataset's `index` order for datasets LeRobot or `firmware-sim record` wrote.
 
@@ -102,7 +106,15 @@ pub struct Dataset {
     pub total_frames: usize,
     /// The data files, in path order.
     pub data_files: Vec<PathBuf>,
+    /// `meta/info.json` → `video_path` (the template of the MP4 files), if any.
+    pub video_path: Option<String>,
 }
+
+/// LeRobot's default `tolerance_s`: a video frame must lie this close to the asked timestamp.
+pub const VIDEO_TOLERANCE_S: f64 = 1e-4;
+
+/// Where one episode's frames of one camera are: (chunk index, file index, from_timestamp).
+type VideoSpan = (i64, i64, f64);
 
 impl Dataset {
     /// Opens `root`: reads `meta/info.json` (codebase_version "v3.0") and lists
@@ -166,6 +178,10 @@ impl Dataset {
             features,
             total_frames,
             data_files,
+            video_path: info
+                .get("video_path")
+                .and_then(Value::as_str)
+                .map(String::from),
         })
     }
 
@@ -245,16 +261,19 @@ impl Dataset {
             match feat.get("dtype").and_then(Value::as_str) {
                 Some("image") => {}
                 Some("video") => {
-                    return Err(self.unsupported(
-                        camera,
-                        "stored as video (MP4); only image datasets (PNG frames in the parquet files) are read"
-                            .into(),
-                    ))
+                    if self.video_path.is_none() {
+                        return Err(self.unsupported(
+                            camera,
+                            "stored as video but meta/info.json has no video_path".into(),
+                        ));
+                    }
+                    self.video_shape(camera)?;
                 }
                 other => {
-                    return Err(
-                        self.unsupported(camera, format!("dtype {other:?}, expected \"image\""))
-                    )
+                    return Err(self.unsupported(
+                        camera,
+                        format!("dtype {other:?}, expected \"image\" or \"video\""),
+                    ))
                 }
             }
         }
@@ -263,6 +282,10 @@ impl Dataset {
             self.check_float_list(ENV_STATE_KEY)?;
         }
         let every = every.max(1);
+        let videos: Vec<usize> = (0..cameras.len())
+            .filter(|&c| self.is_video(&cameras[c]))
+            .collect();
+        let mut frame_at: Vec<(i64, f64)> = Vec::new();
         let mut out = SampledFrames {
             cameras: cameras.to_vec(),
             ..Default::default()
@@ -286,10 +309,22 @@ impl Dataset {
                     .position(|n| n == k)
                     .ok_or_else(|| read_err(path, format!("no column `{k}` (columns {names:?})")))
             };
+            // image cameras: their column; video cameras: none (their frames are in MP4 files)
             let cis = cameras
                 .iter()
-                .map(|c| col(c))
+                .map(|c| {
+                    if self.is_video(c) {
+                        Ok(None)
+                    } else {
+                        col(c).map(Some)
+                    }
+                })
                 .collect::<Result<Vec<_>, _>>()?;
+            let ti = if videos.is_empty() {
+                None
+            } else {
+                Some((col("timestamp")?, col("episode_index")?))
+            };
             let si = col(STATE_KEY)?;
             let ei = if env_state {
                 Some(col(ENV_STATE_KEY)?)
@@ -327,8 +362,20 @@ impl Dataset {
                         ),
                     ));
                 }
+                if let Some((tc, ec)) = ti {
+                    let t = row.get_float(tc).map_err(|e| read_err(path, e))?;
+                    let ep = row.get_long(ec).map_err(|e| read_err(path, e))?;
+                    frame_at.push((ep, t as f64));
+                }
                 for (c, &ci) in cis.iter().enumerate() {
-                    let (h, w, rgb) = image_of(&row, ci).map_err(|e| read_err(path, e))?;
+                    let (h, w, rgb) = match ci {
+                        Some(ci) => image_of(&row, ci).map_err(|e| read_err(path, e))?,
+                        None => {
+                            // filled from the video below
+                            let (h, w) = self.video_shape(&cameras[c])?;
+                            (h, w, vec![0u8; h * w * 3])
+                        }
+                    };
                     if out.is_empty() && c == 0 {
                         out.hw = (h, w);
                     } else if (h, w) != out.hw {
@@ -356,7 +403,143 @@ impl Dataset {
                 why: "its data files hold no frames".into(),
             });
         }
+        if !videos.is_empty() {
+            self.fill_video_frames(&mut out, &videos, &frame_at)?;
+        }
         Ok(out)
+    }
+
+    /// Whether camera `key` is stored as video.
+    pub fn is_video(&self, key: &str) -> bool {
+        self.features
+            .get(key)
+            .and_then(|f| f.get("dtype"))
+            .and_then(Value::as_str)
+            == Some("video")
+    }
+
+    /// (height, width) of video camera `key` (its feature's shape [H, W, 3]).
+    fn video_shape(&self, key: &str) -> Result<(usize, usize), DatasetError> {
+        let shape: Option<Vec<usize>> = self
+            .features
+            .get(key)
+            .and_then(|f| f.get("shape"))
+            .and_then(Value::as_array)
+            .and_then(|a| a.iter().map(|x| x.as_u64().map(|v| v as usize)).collect());
+        match shape.as_deref() {
+            Some(&[h, w, 3]) if h > 0 && w > 0 && h <= 8192 && w <= 8192 => Ok((h, w)),
+            _ => Err(self.unsupported(
+                key,
+                format!("video shape {shape:?}, expected [height, width, 3]"),
+            )),
+        }
+    }
+
+    /// Each episode's MP4 location for every camera in `keys` (`meta/episodes/*/*.parquet`).
+    fn video_spans(
+        &self,
+        keys: &[&str],
+    ) -> Result<std::collections::HashMap<(String, i64), VideoSpan>, DatasetError> {
+        let dir = self.root.join("meta/episodes");
+        let mut files = Vec::new();
+        for c in std::fs::read_dir(&dir).map_err(|e| read_err(&dir, e))? {
+            let c = c.map_err(|e| read_err(&dir, e))?.path();
+            if c.is_dir() {
+                for f in std::fs::read_dir(&c).map_err(|e| read_err(&c, e))? {
+                    let f = f.map_err(|e| read_err(&c, e))?.path();
+                    if f.extension().is_some_and(|x| x == "parquet") {
+                        files.push(f);
+                    }
+                }
+            }
+        }
+        files.sort();
+        let mut spans = std::collections::HashMap::new();
+        for path in &files {
+            let f = File::open(path).map_err(|e| read_err(path, e))?;
+            let r = SerializedFileReader::new(f).map_err(|e| read_err(path, e))?;
+            for row in r.get_row_iter(None).map_err(|e| read_err(path, e))? {
+                let row = row.map_err(|e| read_err(path, e))?;
+                let get = |name: &str| -> Result<f64, DatasetError> {
+                    match row.get_column_iter().find(|(n, _)| n.as_str() == name) {
+                        Some((_, Field::Long(v))) => Ok(*v as f64),
+                        Some((_, Field::Int(v))) => Ok(*v as f64),
+                        Some((_, Field::Double(v))) => Ok(*v),
+                        Some((_, Field::Float(v))) => Ok(*v as f64),
+                        other => Err(read_err(
+                            path,
+                            format!("episode column `{name}`: {other:?}, expected a number"),
+                        )),
+                    }
+                };
+                let ep = get("episode_index")? as i64;
+                for k in keys {
+                    let chunk = get(&format!("videos/{k}/chunk_index"))? as i64;
+                    let file = get(&format!("videos/{k}/file_index"))? as i64;
+                    let from = get(&format!("videos/{k}/from_timestamp"))?;
+                    spans.insert((k.to_string(), ep), (chunk, file, from));
+                }
+            }
+        }
+        Ok(spans)
+    }
+
+    /// Decodes the video cameras' frames of `out` (camera positions `videos` in `out.cameras`;
+    /// `frame_at[s]` is frame s's (episode_index, timestamp)) into their slots.
+    fn fill_video_frames(
+        &self,
+        out: &mut SampledFrames,
+        videos: &[usize],
+        frame_at: &[(i64, f64)],
+    ) -> Result<(), DatasetError> {
+        let keys: Vec<&str> = videos.iter().map(|&c| out.cameras[c].as_str()).collect();
+        let spans = self.video_spans(&keys)?;
+        let template = self.video_path.clone().unwrap_or_default();
+        let (h, w) = out.hw;
+        let (n, fl) = (out.cameras.len(), h * w * 3);
+        for (&c, key) in videos.iter().zip(&keys) {
+            // the frames of each file: (frame slot, timestamp in the file)
+            let mut by_file: std::collections::BTreeMap<(i64, i64), Vec<(usize, f64)>> =
+                Default::default();
+            for (s, &(ep, t)) in frame_at.iter().enumerate() {
+                let &(chunk, file, from) = spans.get(&(key.to_string(), ep)).ok_or_else(|| {
+                    self.unsupported(
+                        key,
+                        format!("episode {ep} has no video entry in meta/episodes"),
+                    )
+                })?;
+                by_file
+                    .entry((chunk, file))
+                    .or_default()
+                    .push((s, from + t));
+            }
+            for ((chunk, file), frames) in by_file {
+                let rel = template
+                    .replace("{video_key}", key)
+                    .replace("{chunk_index:03d}", &format!("{chunk:03}"))
+                    .replace("{file_index:03d}", &format!("{file:03}"));
+                let path = self.root.join(&rel);
+                let bytes = std::fs::read(&path).map_err(|e| read_err(&path, e))?;
+                let track = crate::video::parse_mp4(&bytes).map_err(|e| read_err(&path, e))?;
+                let ts: Vec<f64> = frames.iter().map(|f| f.1).collect();
+                let decoded = crate::video::decode_frames(&bytes, &track, &ts, VIDEO_TOLERANCE_S)
+                    .map_err(|e| read_err(&path, e))?;
+                for (&(s, _), d) in frames.iter().zip(decoded) {
+                    if (d.height, d.width) != (h, w) {
+                        return Err(read_err(
+                            &path,
+                            format!(
+                                "frames are {}×{}, the feature's shape says {h}×{w}",
+                                d.height, d.width
+                            ),
+                        ));
+                    }
+                    let at = (s * n + c) * fl;
+                    out.images[at..at + fl].copy_from_slice(&d.rgb);
+                }
+            }
+        }
+        Ok(())
     }
 }
 

@@ -133,8 +133,11 @@ impl<'a> Rd<'a> {
     }
 }
 
-/// The boxes directly inside `b`: (four-character code, payload).
-fn boxes(b: &[u8]) -> Result<Vec<([u8; 4], &[u8])>, VideoError> {
+/// A box: its four-character code and payload.
+type Mp4Box<'a> = ([u8; 4], &'a [u8]);
+
+/// The boxes directly inside `b`.
+fn boxes(b: &[u8]) -> Result<Vec<Mp4Box<'_>>, VideoError> {
     let mut out = Vec::new();
     let mut r = Rd::new(b);
     while r.at < b.len() {
@@ -161,13 +164,7 @@ fn boxes(b: &[u8]) -> Result<Vec<([u8; 4], &[u8])>, VideoError> {
 
 fn fourcc(k: &[u8; 4]) -> String {
     k.iter()
-        .map(|&c| {
-            if c.is_ascii_graphic() {
-                c as char
-            } else {
-                '?'
-            }
-        })
+        .map(|&c| if c.is_ascii_graphic() { c as char } else { '?' })
         .collect()
 }
 
@@ -180,7 +177,10 @@ fn child<'a>(b: &'a [u8], kind: &[u8; 4]) -> Result<&'a [u8], VideoError> {
 }
 
 fn opt_child<'a>(b: &'a [u8], kind: &[u8; 4]) -> Result<Option<&'a [u8]>, VideoError> {
-    Ok(boxes(b)?.into_iter().find(|(k, _)| k == kind).map(|(_, p)| p))
+    Ok(boxes(b)?
+        .into_iter()
+        .find(|(k, _)| k == kind)
+        .map(|(_, p)| p))
 }
 
 /// A full box's payload after its version and flags: (version, rest).
@@ -273,7 +273,9 @@ fn parse_track(trak: &[u8], mdia: &[u8]) -> Result<Track, VideoError> {
     e.take(50)?;
     let av1c = child(e.rest(), b"av1C")?;
     if av1c.len() < 4 || av1c[0] & 0x7f != 1 {
-        return Err(bad("av1C is not an AV1CodecConfigurationRecord (version 1)"));
+        return Err(bad(
+            "av1C is not an AV1CodecConfigurationRecord (version 1)",
+        ));
     }
     let config_obus = av1c[4..].to_vec();
 
@@ -299,9 +301,15 @@ fn parse_track(trak: &[u8], mdia: &[u8]) -> Result<Track, VideoError> {
         let mut i = 0usize;
         for _ in 0..count(&mut r, 8)? {
             let (k, off) = (r.u32()? as usize, r.u32()?);
-            let off = if v == 1 { off as i32 as i64 } else { off as i64 };
+            let off = if v == 1 {
+                off as i32 as i64
+            } else {
+                off as i64
+            };
             for _ in 0..k {
-                let p = pts.get_mut(i).ok_or_else(|| bad("ctts covers more samples than stts"))?;
+                let p = pts
+                    .get_mut(i)
+                    .ok_or_else(|| bad("ctts covers more samples than stts"))?;
                 *p += off;
                 i += 1;
             }
@@ -495,7 +503,8 @@ pub fn decode_frames(
         let (i, d) = (0..n)
             .map(|i| (i, (track.time_s(i) - t).abs()))
             .fold((0, f64::INFINITY), |b, x| if x.1 < b.1 { x } else { b });
-        if !(d < tolerance_s) {
+        // (a NaN timestamp is never within the tolerance)
+        if d.is_nan() || d >= tolerance_s {
             return Err(VideoError::Timestamp {
                 timestamp_s: t,
                 tolerance_s,
@@ -565,9 +574,9 @@ pub fn decode_frames(
         } else {
             next = Some(target + 1);
         }
-        out[k] = Some(got.ok_or_else(|| {
-            VideoError::Decode(format!("sample {target} gave no picture"))
-        })?);
+        out[k] = Some(
+            got.ok_or_else(|| VideoError::Decode(format!("sample {target} gave no picture")))?,
+        );
     }
     Ok(out.into_iter().flatten().collect())
 }
@@ -590,9 +599,13 @@ impl Decoder {
             dav1d_default_settings(NonNull::new_unchecked(s.as_mut_ptr()));
             s.assume_init()
         };
-        // one thread, no frame delay: pictures come out in order, one per temporal unit
-        s.n_threads = 1;
-        s.max_frame_delay = 1;
+        // Two frame contexts: rav1d 1.1 with one (n_threads or max_frame_delay 1) aborts the
+        // process on any decode error (its error path unwraps a header it already dropped,
+        // inside an `extern "C"` function: memorysafety/rav1d#1497); with two, a corrupt
+        // stream is an error. Pictures may then come out a frame late: each carries the
+        // sample index it was sent with, and the stream is drained where one is missing.
+        s.n_threads = 2;
+        s.max_frame_delay = 2;
         let mut ctx = None;
         // SAFETY: both pointers are valid for the call; `ctx` receives the context.
         let r = unsafe { dav1d_open(Some(NonNull::from(&mut ctx)), Some(NonNull::from(&mut s))) };
@@ -622,9 +635,12 @@ impl Decoder {
         data.m.timestamp = tag;
         let result = loop {
             // SAFETY: the context is open and `data` is a valid Dav1dData.
-            let r = unsafe { dav1d_send_data(self.ctx.clone(), Some(NonNull::from(&mut data))) };
+            let r = unsafe { dav1d_send_data(self.ctx, Some(NonNull::from(&mut data))) };
             if r.0 != 0 && r.0 != -EAGAIN {
-                break Err(VideoError::Decode(format!("dav1d_send_data: error {}", r.0)));
+                break Err(VideoError::Decode(format!(
+                    "dav1d_send_data: error {}",
+                    r.0
+                )));
             }
             match self.pictures(&mut out) {
                 Err(e) => break Err(e),
@@ -656,12 +672,15 @@ impl Decoder {
         loop {
             let mut pic = Dav1dPicture::default();
             // SAFETY: the context is open; `pic` is valid to write.
-            let r = unsafe { dav1d_get_picture(self.ctx.clone(), Some(NonNull::from(&mut pic))) };
+            let r = unsafe { dav1d_get_picture(self.ctx, Some(NonNull::from(&mut pic))) };
             if r.0 == -EAGAIN {
                 return Ok(());
             }
             if r.0 != 0 {
-                return Err(VideoError::Decode(format!("dav1d_get_picture: error {}", r.0)));
+                return Err(VideoError::Decode(format!(
+                    "dav1d_get_picture: error {}",
+                    r.0
+                )));
             }
             let conv = (|| {
                 let (w, h) = (pic.p.w as usize, pic.p.h as usize);
@@ -713,7 +732,7 @@ impl Decoder {
     #[allow(unsafe_code)]
     fn flush(&mut self) {
         use rav1d::src::lib::dav1d_flush;
-        if let Some(c) = self.ctx.clone() {
+        if let Some(c) = self.ctx {
             // SAFETY: the context is open.
             unsafe { dav1d_flush(c) };
         }
@@ -748,7 +767,11 @@ mod tests {
         let rgb = yuv420_to_rgb(&[234; 4], 2, &[128], &[128], 1, 2, 2, false, false);
         assert_eq!(&rgb[..3], &[253, 253, 253]);
         let rgb = yuv420_to_rgb(&[81; 4], 2, &[90], &[240], 1, 2, 2, false, false);
-        assert!(rgb[0] >= 253 && rgb[1] <= 2 && rgb[2] <= 2, "{:?}", &rgb[..3]);
+        assert!(
+            rgb[0] >= 253 && rgb[1] <= 2 && rgb[2] <= 2,
+            "{:?}",
+            &rgb[..3]
+        );
     }
 
     #[test]

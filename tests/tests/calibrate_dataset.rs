@@ -347,7 +347,7 @@ fn not_a_dataset_and_no_camera_are_typed_errors() {
         }
         _ => panic!("{e:#}"),
     }
-    // a camera stored as video
+    // a camera said to be stored as video in a dataset without videos (no video_path)
     let mut video = info.clone();
     video["features"]["observation.image"]["dtype"] = "video".into();
     std::fs::write(&info_p, video.to_string()).unwrap();
