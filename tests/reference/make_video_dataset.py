@@ -13,11 +13,12 @@ two-cameras golden cases), plus
 `observation.state` (agent_pos) and `action`. Episodes: traj_00 steps 0..EP0-1 and traj_01 steps
 0..EP1-1 (LeRobot concatenates both into one MP4 per camera).
 
-Then loads the dataset with `LeRobotDataset(root=...)` and writes `<out>/decoded.safetensors`:
-`frames` U8 [S, 2, 96, 96, 3], every frame of the dataset in index order as LeRobot returns it
-(float32 CHW in [0, 1], times 255, rounded, back to HWC; cameras scene, gripper), and `states` F32
-[S, 2]; the metadata names the decoder backend LeRobot used and the versions.
+Then loads the dataset with `LeRobotDataset(root=...)` and writes `<out>/decoded.json`: for every
+frame of the dataset in index order and each camera (scene, gripper), the sha256 and the mean of
+the frame as LeRobot returns it (float32 CHW in [0, 1], times 255, rounded, back to HWC u8 bytes),
+the states (float32 values), the decoder backend LeRobot used and the versions.
 """
+import hashlib
 import gzip
 import json
 import shutil
@@ -69,14 +70,14 @@ back = LeRobotDataset("local/wrist-video", root=ds_root)
 frames, states = [], []
 for i in range(len(back)):
     it = back[i]
-    frames.append(np.stack([(it[k].permute(1, 2, 0).numpy() * 255.0).round().astype(np.uint8) for k in KEYS]))
-    states.append(it["observation.state"].numpy())
-# (contiguous: safetensors.numpy writes a strided array's buffer as it lies in memory)
-frames = np.ascontiguousarray(np.stack(frames))
-states = np.ascontiguousarray(np.stack(states).astype(np.float32))
+    row = []
+    for k in KEYS:
+        a = np.ascontiguousarray((it[k].permute(1, 2, 0).numpy() * 255.0).round().astype(np.uint8))
+        row.append({"sha256": hashlib.sha256(a.tobytes()).hexdigest(), "mean": float(a.mean())})
+    frames.append(row)
+    states.append([float(v) for v in it["observation.state"].numpy().astype(np.float32)])
 
 from lerobot.datasets.video_utils import get_safe_default_video_backend
-from safetensors.numpy import save_file
 
 info = json.loads((ds_root / "meta" / "info.json").read_text())
 meta = {
@@ -86,13 +87,16 @@ meta = {
     "decoder_backend": get_safe_default_video_backend(),
     "codec": info["features"][KEYS[0]]["info"]["video.codec"],
     "pix_fmt": info["features"][KEYS[0]]["info"]["video.pix_fmt"],
-    "episodes": ",".join(map(str, EP)),
-    "cameras": ",".join(KEYS),
+    "episodes": EP,
+    "cameras": KEYS,
 }
 try:
     import av
     meta["pyav"] = av.__version__
 except ImportError:
     pass
-save_file({"frames": frames, "states": states}, str(out / "decoded.safetensors"), metadata=meta)
-print(f"wrote {ds_root} ({len(back)} frames, {back.num_episodes} episodes) and {out / 'decoded.safetensors'}: {meta}")
+(out / "decoded.json").write_text(json.dumps({"meta": meta, "frames": frames, "states": states}, indent=1) + "\n")
+old = out / "decoded.safetensors"
+if old.exists():
+    old.unlink()
+print(f"wrote {ds_root} ({len(back)} frames, {back.num_episodes} episodes) and {out / 'decoded.json'}: {meta}")
