@@ -172,6 +172,16 @@ enum Cmd {
         /// resnet152.
         #[arg(long, default_value = "resnet18")]
         backbone: String,
+        /// Cameras `observation.images.<NAME>`, in this order (e.g. `scene,wrist`); default
+        /// Push-T's one `observation.image`.
+        #[arg(long, value_delimiter = ',')]
+        cameras: Vec<String>,
+        /// One encoder per camera (`use_separate_rgb_encoder_per_camera`).
+        #[arg(long)]
+        separate_encoders: bool,
+        /// Add `observation.environment_state` (16 values: gym-pusht's block keypoints).
+        #[arg(long)]
+        env_state: bool,
     },
     /// Build the default untrained Push-T policy and print the actions it takes (the default).
     Demo {
@@ -400,10 +410,21 @@ fn main() -> Result<()> {
             down_dims,
             seed,
             backbone,
+            cameras,
+            separate_encoders,
+            env_state,
         } => {
-            wgen::synth_checkpoint(&out, &down_dims, &backbone, seed)?;
+            let inputs = wgen::SynthInputs {
+                cameras,
+                separate_encoders,
+                env_state,
+            };
+            wgen::synth_checkpoint_with(&out, &down_dims, &backbone, seed, &inputs)?;
             println!(
-                "wrote an untrained Push-T checkpoint ({backbone}, down_dims {down_dims:?}, seed {seed}) to {}",
+                "wrote an untrained Push-T checkpoint ({backbone}, down_dims {down_dims:?}, seed {seed}; cameras {}{}{}) to {}",
+                inputs.camera_keys().join(", "),
+                if separate_encoders { ", one encoder each" } else { "" },
+                if env_state { "; environment state" } else { "" },
                 out.display()
             );
         }

@@ -211,15 +211,84 @@ pub fn synth_checkpoint(
     vision_backbone: &str,
     seed: u64,
 ) -> Result<(), ConvertError> {
+    synth_checkpoint_with(
+        dir,
+        down_dims,
+        vision_backbone,
+        seed,
+        &SynthInputs::default(),
+    )
+}
+
+/// The inputs of a synthetic checkpoint.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct SynthInputs {
+    /// Camera names: `observation.images.<name>` in this order (LeRobot's camera order is the
+    /// config's); empty for Push-T's one `observation.image`.
+    pub cameras: Vec<String>,
+    /// `use_separate_rgb_encoder_per_camera`.
+    pub separate_encoders: bool,
+    /// Add `observation.environment_state` (16 values, MIN_MAX over 0..512, gym-pusht's block
+    /// keypoints).
+    pub env_state: bool,
+}
+
+impl SynthInputs {
+    /// The camera keys, in order.
+    pub fn camera_keys(&self) -> Vec<String> {
+        if self.cameras.is_empty() {
+            vec![crate::dataset::IMAGE_KEY.to_string()]
+        } else {
+            self.cameras
+                .iter()
+                .map(|c| format!("{}{c}", crate::dataset::IMAGES_PREFIX))
+                .collect()
+        }
+    }
+
+    /// The `input_features` object as JSON text, in LeRobot's order (cameras first, in order;
+    /// serde_json's map would sort the keys, and the camera order is the file's).
+    fn input_features_json(&self) -> String {
+        let mut items: Vec<String> = self
+            .camera_keys()
+            .iter()
+            .map(|k| format!("\"{k}\": {{\"type\": \"VISUAL\", \"shape\": [3, 96, 96]}}"))
+            .collect();
+        items.push("\"observation.state\": {\"type\": \"STATE\", \"shape\": [2]}".into());
+        if self.env_state {
+            items.push(format!(
+                "\"{}\": {{\"type\": \"ENV\", \"shape\": [16]}}",
+                crate::dataset::ENV_STATE_KEY
+            ));
+        }
+        format!("{{{}}}", items.join(", "))
+    }
+}
+
+/// [`synth_checkpoint`] with the cameras, encoders and environment state of `inputs`.
+pub fn synth_checkpoint_with(
+    dir: &Path,
+    down_dims: &[usize],
+    vision_backbone: &str,
+    seed: u64,
+    inputs: &SynthInputs,
+) -> Result<(), ConvertError> {
     let mut cfg: Value = serde_json::from_str(PUSHT_CONFIG_JSON).expect("asset is JSON");
     cfg["down_dims"] = Value::from(down_dims.to_vec());
     cfg["vision_backbone"] = Value::from(vision_backbone);
+    cfg["use_separate_rgb_encoder_per_camera"] = Value::from(inputs.separate_encoders);
+    cfg["input_features"] = Value::from("@INPUT_FEATURES@");
+    if inputs.env_state {
+        cfg["normalization_mapping"]["ENV"] = Value::from("MIN_MAX");
+    }
     let io = |p: &Path, e: std::io::Error| ConvertError::Io {
         path: p.display().to_string(),
         why: e.to_string(),
     };
     std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;
-    let text = serde_json::to_string_pretty(&cfg).expect("serialises");
+    let text = serde_json::to_string_pretty(&cfg)
+        .expect("serialises")
+        .replace("\"@INPUT_FEATURES@\"", &inputs.input_features_json());
     std::fs::write(dir.join("config.json"), &text).map_err(|e| io(dir, e))?;
     let parsed = crate::lerobot::parse_config(&text)?;
     let m = &parsed.model;
@@ -252,10 +321,13 @@ pub fn synth_checkpoint(
             ]
         })
         .collect();
-    tensors.insert(
-        "diffusion.rgb_encoder.pool.pos_grid".into(),
-        (vec![fh * fw, 2], grid),
-    );
+    for e in 0..wrist_runtime::policy::encoder_count(m) {
+        let prefix = wrist_runtime::policy::encoder_prefix(m, e);
+        tensors.insert(
+            format!("diffusion.{}.pool.pos_grid", prefix.as_str()),
+            (vec![fh * fw, 2], grid.clone()),
+        );
+    }
     write_f32_safetensors(&dir.join("model.safetensors"), &tensors, None)?;
     std::fs::write(
         dir.join("policy_preprocessor.json"),
@@ -267,7 +339,26 @@ pub fn synth_checkpoint(
         PUSHT_POSTPROCESSOR_JSON,
     )
     .map_err(|e| io(dir, e))?;
-    let stats = pusht_stats();
+    let mut stats = pusht_stats();
+    if !inputs.cameras.is_empty() {
+        let (mean, std) = (
+            stats
+                .remove("observation.image.mean")
+                .expect("Push-T has it"),
+            stats
+                .remove("observation.image.std")
+                .expect("Push-T has it"),
+        );
+        for k in inputs.camera_keys() {
+            stats.insert(format!("{k}.mean"), mean.clone());
+            stats.insert(format!("{k}.std"), std.clone());
+        }
+    }
+    if inputs.env_state {
+        let k = crate::dataset::ENV_STATE_KEY;
+        stats.insert(format!("{k}.min"), (vec![16], vec![0.0; 16]));
+        stats.insert(format!("{k}.max"), (vec![16], vec![512.0; 16]));
+    }
     write_f32_safetensors(
         &dir.join("policy_preprocessor_step_3_normalizer_processor.safetensors"),
         &stats,

@@ -280,3 +280,57 @@ fn environment_state_without_a_camera() {
     assert_eq!(s.latencies.chunk_us.len(), 2);
     assert!(s.latencies.encoder_us.is_empty());
 }
+
+/// `wrist synth --cameras wrist,scene --separate-encoders --env-state`: the checkpoint names the
+/// cameras in the given order (not sorted), one encoder each (`rgb_encoder.0`, `.1`, each with its
+/// position grid) and the environment state; it converts, and the policy takes two frames and
+/// the keypoints per observation. (LeRobot 0.6.1's `DiffusionPolicy.from_pretrained` loads such
+/// a checkpoint with exactly these keys: docs/cli.md.)
+#[test]
+fn synth_writes_multi_camera_checkpoints() {
+    use wrist_convert::wgen::{synth_checkpoint_with, SynthInputs};
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("ckpt");
+    let inputs = SynthInputs {
+        cameras: vec!["wrist".into(), "scene".into()],
+        separate_encoders: true,
+        env_state: true,
+    };
+    synth_checkpoint_with(&dir, &[32, 64], "resnet18", 3, &inputs).unwrap();
+    let cfg = parse_config(&std::fs::read_to_string(dir.join("config.json")).unwrap()).unwrap();
+    assert_eq!(
+        cfg.features.image_keys,
+        ["observation.images.wrist", "observation.images.scene"]
+    );
+    assert!(cfg.model.encoder.separate_per_camera);
+    assert_eq!((cfg.model.n_cameras, cfg.model.env_state_dim), (2, 16));
+    let conv = convert_dir(&dir, &ConvertOptions::default()).unwrap();
+    let b = AlignedBytes::from_slice(&conv.blob);
+    let mut arena = AlignedBytes::zeroed(Policy::arena_bytes(b.as_slice()).unwrap());
+    let mut p = Policy::new(b.as_slice(), arena.as_mut_slice()).unwrap();
+    assert_eq!(
+        p.camera_keys().collect::<Vec<_>>(),
+        ["observation.images.wrist", "observation.images.scene"]
+    );
+    let (a, c) = (vec![30u8; 96 * 96 * 3], vec![220u8; 96 * 96 * 3]);
+    let mut act = [0.0f32; 2];
+    let info = p
+        .select_action(
+            &Observation {
+                images: &[&a, &c],
+                state: &[200.0, 300.0],
+                env_state: &[250.0; 16],
+            },
+            None,
+            &mut act,
+        )
+        .unwrap();
+    // (the first observation fills both queue slots: encoded once, both cameras)
+    assert!(info.chunk_computed && info.frames_encoded == 2);
+    assert!(act.iter().all(|v| v.is_finite()));
+    // camera 1 has its own encoder: the same frame gives other features than camera 0's
+    let (mut f0, mut f1) = (vec![0.0f32; 64], vec![0.0f32; 64]);
+    p.encode_camera_frame(0, &a, &mut f0).unwrap();
+    p.encode_camera_frame(1, &a, &mut f1).unwrap();
+    assert_ne!(f0, f1);
+}
