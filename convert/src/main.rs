@@ -107,7 +107,8 @@ enum Cmd {
         /// The f32 blob of the same policy, or its pretrained_model folder.
         #[arg(long)]
         against: PathBuf,
-        /// io.safetensors rollout inputs (obs.image, obs.state, noise).
+        /// io.safetensors rollout inputs (obs.image, obs.state, noise; obs.env_state for a policy
+        /// with an environment state, which may then leave out obs.image if it has no camera).
         #[arg(long)]
         inputs: PathBuf,
     },
@@ -150,7 +151,7 @@ enum Cmd {
     Run {
         /// The blob.
         blob: PathBuf,
-        /// io.safetensors with obs.image, obs.state, noise.
+        /// io.safetensors with obs.image, obs.state, noise (and obs.env_state: see `verify`).
         #[arg(long)]
         inputs: PathBuf,
         /// Output safetensors (action, chunk, features, global_cond).

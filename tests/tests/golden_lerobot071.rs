@@ -16,9 +16,13 @@ const RELEASE: &str = "0.7.1";
 
 /// The committed 0.7.1 cases, all of which must be present (a case added later is tested too:
 /// every case in the folder is).
-const REQUIRED: [&str; 20] = [
+const REQUIRED: [&str; 25] = [
     "pusht-small",
+    "pusht-variant",
     "pusht-batchnorm",
+    "obs3-h32-k3",
+    "nonsquare-crop",
+    "no-crop",
     "two-level",
     "noclip-ddim5",
     "linear-vpred",
@@ -28,6 +32,7 @@ const REQUIRED: [&str; 20] = [
     "env-state",
     "env-state-only",
     "quantiles",
+    "two-cameras",
     "two-cameras-separate",
     "pusht-full",
     "quantile10",
