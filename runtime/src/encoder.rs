@@ -199,10 +199,11 @@ impl Block<'_> {
 
 /// One camera's encoder, borrowing its weights from the blob.
 #[derive(Clone, Debug)]
-pub struct Encoder<'a> {
+pub struct Encoder<'a, const B: usize = MAX_BLOCKS> {
     stem: ConvNorm<'a>,
-    /// The trunk's blocks in execution order; the first `n_blocks` are bound.
-    blocks: [Block<'a>; MAX_BLOCKS],
+    /// The trunk's blocks in execution order; the first `n_blocks` are bound (room for `B`: a
+    /// trunk with more is refused when binding).
+    blocks: [Block<'a>; B],
     n_blocks: usize,
     /// Channels of the trunk's output map.
     out_channels: usize,
@@ -213,11 +214,11 @@ pub struct Encoder<'a> {
     keypoints: usize,
 }
 
-impl<'a> Encoder<'a> {
+impl<'a, const B: usize> Encoder<'a, B> {
     /// An encoder with nothing bound, for [`Encoder::bind_into`] to fill in place.
-    pub const EMPTY: Encoder<'static> = Encoder {
+    pub const EMPTY: Encoder<'static, B> = Encoder {
         stem: ConvNorm::EMPTY,
-        blocks: [Block::EMPTY; MAX_BLOCKS],
+        blocks: [Block::EMPTY; B],
         n_blocks: 0,
         out_channels: 0,
         kp_w: Weights::F32(&[]),
@@ -239,8 +240,10 @@ impl<'a> Encoder<'a> {
         Ok(e)
     }
 
-    /// [`Encoder::bind`] into `self`, in place (an [`Encoder`] is 16 KB: its blocks are written
-    /// where they stay rather than built and moved). On an error `self` is left partly bound.
+    /// [`Encoder::bind`] into `self`, in place (an [`Encoder`] with room for [`MAX_BLOCKS`]
+    /// blocks is 16 KB: its blocks are written where they stay rather than built and moved).
+    /// `InvalidField` (`vision_backbone`) for a trunk of more than `B` blocks, before anything
+    /// is bound; on another error `self` is left partly bound.
     pub fn bind_into<S: TensorSource<'a>>(
         &mut self,
         src: &mut S,
@@ -250,6 +253,12 @@ impl<'a> Encoder<'a> {
         let enc = &cfg.encoder;
         let norm = enc.norm;
         let backbone = enc.backbone;
+        if backbone.blocks() > B {
+            return Err(Error::InvalidField {
+                field: "vision_backbone",
+                reason: "the trunk has more blocks than this Policy's block bound (Policy<'_, B>)",
+            });
+        }
         let bb = tname!("{prefix}.backbone");
         let stem = ConvNorm::bind(
             src,
@@ -317,7 +326,7 @@ impl<'a> Encoder<'a> {
                 } else {
                     None
                 };
-                // at most MAX_BLOCKS: Backbone::blocks
+                // at most B: checked above
                 if let Some(slot) = self.blocks.get_mut(n_blocks) {
                     *slot = Block {
                         downsample,
@@ -338,7 +347,7 @@ impl<'a> Encoder<'a> {
         let kp_b = src.take(&tname!("{prefix}.pool.nets.bias"), &[k])?;
         let out_w = src.take_weights(&tname!("{prefix}.out.weight"), &[2 * k, 2 * k], 0)?;
         let out_b = src.take(&tname!("{prefix}.out.bias"), &[2 * k])?;
-        self.n_blocks = n_blocks.min(MAX_BLOCKS);
+        self.n_blocks = n_blocks.min(B);
         self.out_channels = out_channels;
         (self.kp_w, self.kp_b, self.out_w, self.out_b) = (kp_w, kp_b, out_w, out_b);
         self.keypoints = k;

@@ -18,7 +18,7 @@
 
 use crate::arena::{plan, plan_for, Pauses, Plan};
 use crate::blob::{Blob, Header, NormStats};
-use crate::config::{ModelConfig, MAX_CAMERAS, MAX_DDIM_STEPS, MAX_OBS_STEPS};
+use crate::config::{ModelConfig, MAX_BLOCKS, MAX_CAMERAS, MAX_DDIM_STEPS, MAX_OBS_STEPS};
 use crate::ddim;
 use crate::encoder::Encoder;
 use crate::error::Error;
@@ -98,8 +98,9 @@ pub fn encoder_prefix(cfg: &ModelConfig, cam: usize) -> Name {
     }
 }
 
-/// The bound encoders: one per camera with separate encoders, else the one shared.
-pub type Encoders<'a> = heapless::Vec<Encoder<'a>, MAX_CAMERAS>;
+/// The bound encoders: one per camera with separate encoders, else the one shared; each with
+/// room for `B` trunk blocks.
+pub type Encoders<'a, const B: usize = MAX_BLOCKS> = heapless::Vec<Encoder<'a, B>, MAX_CAMERAS>;
 
 /// Encoders the config has: `n_cameras` with separate encoders, else 1 (0 without a camera).
 pub fn encoder_count(cfg: &ModelConfig) -> usize {
@@ -117,6 +118,16 @@ pub fn bind_model<'a, S: TensorSource<'a>>(
     cfg: &ModelConfig,
     n_steps: usize,
 ) -> Result<(Encoders<'a>, Unet<'a>), Error> {
+    bind_model_bounded(src, cfg, n_steps)
+}
+
+/// [`bind_model`] into encoders with room for `B` trunk blocks (`InvalidField`
+/// `vision_backbone` for a trunk with more).
+pub fn bind_model_bounded<'a, S: TensorSource<'a>, const B: usize>(
+    src: &mut S,
+    cfg: &ModelConfig,
+    n_steps: usize,
+) -> Result<(Encoders<'a, B>, Unet<'a>), Error> {
     let mut encs = Encoders::new();
     for cam in 0..encoder_count(cfg) {
         encs.push(Encoder::EMPTY).map_err(|_| Error::InvalidField {
@@ -135,8 +146,8 @@ pub fn bind_model<'a, S: TensorSource<'a>>(
 /// `out` (2K features). `encs` and `norm.images` are the validated header's, so `cam` is in
 /// range for both.
 #[allow(clippy::too_many_arguments)]
-fn encode_camera(
-    encs: &[Encoder<'_>],
+fn encode_camera<const B: usize>(
+    encs: &[Encoder<'_, B>],
     cfg: &ModelConfig,
     norm: &NormStats,
     plan: &Plan,
@@ -154,9 +165,15 @@ fn encode_camera(
 }
 
 /// A loaded policy: weights borrowed from the blob, every activation in the arena.
-pub struct Policy<'a> {
+///
+/// `B` bounds the trunk blocks each encoder holds (the default, [`MAX_BLOCKS`], fits every
+/// torchvision ResNet; [`Backbone::blocks`](crate::config::Backbone::blocks) gives a trunk's
+/// count): a firmware that runs ResNet18 policies only can hold a `Policy<'_, 8>`
+/// ([`Policy::new_bounded`]; 33,600 bytes on x86_64 against 87,360) and is refused blobs with
+/// deeper trunks.
+pub struct Policy<'a, const B: usize = MAX_BLOCKS> {
     header: Header,
-    encoders: Encoders<'a>,
+    encoders: Encoders<'a, B>,
     unet: Unet<'a>,
     plan: Plan,
     frames: &'a mut [u8],
@@ -265,6 +282,45 @@ impl<'a> Policy<'a> {
     /// and lays out the arena. `blob` must be 4-byte aligned; `arena` must be 4-byte aligned and
     /// at least [`Policy::arena_bytes`] long.
     pub fn new(blob: &'a [u8], arena: &'a mut [u8]) -> Result<Self, Error> {
+        Self::new_bounded(blob, arena)
+    }
+
+    /// Like [`Policy::new`], for a blob that must be signed by one of `trusted` (keys compiled
+    /// into the firmware, say): the signature is checked first ([`crate::blob::verify_trusted`]:
+    /// `Unsigned`, `UntrustedSigner` or `BadSignature` for a blob that is not, and the arena is
+    /// not touched), then everything [`Policy::new`] checks.
+    pub fn new_trusted(
+        blob: &'a [u8],
+        arena: &'a mut [u8],
+        trusted: &[crate::signature::PublicKey],
+    ) -> Result<Self, Error> {
+        Self::new_trusted_bounded(blob, arena, trusted)
+    }
+
+    /// Arena bytes a blob needs (from its header, after full validation: it equals the memory
+    /// plan of the config and is at most [`crate::blob::MAX_ARENA_BYTES`]).
+    pub fn arena_bytes(blob: &[u8]) -> Result<usize, Error> {
+        Ok(Blob::parse(blob)?.header.arena_bytes as usize)
+    }
+
+    /// Arena bytes a blob needs under `schedule` ([`Policy::arena_bytes`] unless it pauses
+    /// inside UNet steps).
+    pub fn arena_bytes_for(blob: &[u8], schedule: &Schedule) -> Result<usize, Error> {
+        Self::arena_bytes_with(blob, schedule.pauses())
+    }
+
+    /// Arena bytes a blob needs laid out for `pauses` ([`Policy::set_pauses`]).
+    pub fn arena_bytes_with(blob: &[u8], pauses: Pauses) -> Result<usize, Error> {
+        let b = Blob::parse(blob)?;
+        Ok(plan_for(&b.header.model, pauses).total_bytes)
+    }
+}
+
+impl<'a, const B: usize> Policy<'a, B> {
+    /// [`Policy::new`] with room for `B` trunk blocks per encoder: `InvalidField`
+    /// (`vision_backbone`) for a blob whose trunk has more (e.g. `Policy::<8>` takes ResNet18
+    /// policies only: `let p: Policy<'_, 8> = Policy::new_bounded(blob, arena)?`).
+    pub fn new_bounded(blob: &'a [u8], arena: &'a mut [u8]) -> Result<Self, Error> {
         let parsed = Blob::parse(blob)?;
         let cfg = &parsed.header.model;
         // Blob::parse checked header.arena_bytes == plan(cfg).total_bytes ≤ MAX_ARENA_BYTES.
@@ -282,7 +338,8 @@ impl<'a> Policy<'a> {
             });
         }
         let mut src = BlobSource::new(&parsed);
-        let (encoders, unet) = bind_model(&mut src, cfg, parsed.header.schedule.steps.len())?;
+        let (encoders, unet) =
+            bind_model_bounded(&mut src, cfg, parsed.header.schedule.steps.len())?;
         src.finish()?;
         // The policy keeps the whole arena: a schedule that pauses inside UNet steps may need
         // more of it than the header's plan ([`Policy::set_schedule`]).
@@ -312,23 +369,14 @@ impl<'a> Policy<'a> {
         })
     }
 
-    /// Like [`Policy::new`], for a blob that must be signed by one of `trusted` (keys compiled
-    /// into the firmware, say): the signature is checked first ([`crate::blob::verify_trusted`]:
-    /// `Unsigned`, `UntrustedSigner` or `BadSignature` for a blob that is not, and the arena is
-    /// not touched), then everything [`Policy::new`] checks.
-    pub fn new_trusted(
+    /// [`Policy::new_trusted`] with room for `B` trunk blocks per encoder.
+    pub fn new_trusted_bounded(
         blob: &'a [u8],
         arena: &'a mut [u8],
         trusted: &[crate::signature::PublicKey],
     ) -> Result<Self, Error> {
         crate::blob::verify_trusted(blob, trusted)?;
-        Self::new(blob, arena)
-    }
-
-    /// Arena bytes a blob needs (from its header, after full validation: it equals the memory
-    /// plan of the config and is at most [`crate::blob::MAX_ARENA_BYTES`]).
-    pub fn arena_bytes(blob: &[u8]) -> Result<usize, Error> {
-        Ok(Blob::parse(blob)?.header.arena_bytes as usize)
+        Self::new_bounded(blob, arena)
     }
 
     /// The cameras' feature keys, in the order [`Observation::images`] takes their frames.
@@ -433,18 +481,6 @@ impl<'a> Policy<'a> {
         self.job = None;
         self.job_tick = None;
         Ok(())
-    }
-
-    /// Arena bytes a blob needs under `schedule` ([`Policy::arena_bytes`] unless it pauses
-    /// inside UNet steps).
-    pub fn arena_bytes_for(blob: &[u8], schedule: &Schedule) -> Result<usize, Error> {
-        Self::arena_bytes_with(blob, schedule.pauses())
-    }
-
-    /// Arena bytes a blob needs laid out for `pauses` ([`Policy::set_pauses`]).
-    pub fn arena_bytes_with(blob: &[u8], pauses: Pauses) -> Result<usize, Error> {
-        let b = Blob::parse(blob)?;
-        Ok(plan_for(&b.header.model, pauses).total_bytes)
     }
 
     /// The schedule in use.
@@ -1115,8 +1151,9 @@ mod tests {
         extern crate std;
         use core::mem::size_of;
         std::println!(
-            "size_of: Policy {} B, Encoders {} B, Unet {} B, Plan {} B, ModelGraph {} B, Graph {} B",
+            "size_of: Policy {} B (Policy<'_, 8>: {} B), Encoders {} B, Unet {} B, Plan {} B, ModelGraph {} B, Graph {} B",
             size_of::<super::Policy>(),
+            size_of::<super::Policy<'_, 8>>(),
             size_of::<super::Encoders>(),
             size_of::<crate::unet::Unet>(),
             size_of::<crate::arena::Plan>(),

@@ -341,3 +341,58 @@ fn winograd_everywhere_and_nowhere_meet_the_bounds() {
         );
     }
 }
+
+/// A policy with room for 8 trunk blocks (`Policy<'_, 8>`, what a ResNet18-only firmware
+/// holds) gives pusht-small's outputs bit for bit and refuses a resnet34 blob by name before
+/// touching anything.
+#[test]
+fn block_bounded_policy_runs_resnet18_and_refuses_deeper_trunks() {
+    use wrist_convert::{convert_dir, AlignedBytes, ConvertOptions};
+    use wrist_runtime::{Error, Policy};
+    let conv = |case: &str| {
+        let c = materialize(case).unwrap();
+        let io = wrist_convert::rollout::read_inputs(&c.io_path()).unwrap();
+        let blob = convert_dir(
+            &c.model_dir(),
+            &ConvertOptions {
+                ddim_steps: io.ddim_steps,
+                ..Default::default()
+            },
+        )
+        .unwrap()
+        .blob;
+        (AlignedBytes::from_slice(&blob), io)
+    };
+    let (b, io) = conv("pusht-small");
+    let mut a1 = AlignedBytes::zeroed(Policy::arena_bytes(b.as_slice()).unwrap());
+    let mut a2 = AlignedBytes::zeroed(Policy::arena_bytes(b.as_slice()).unwrap());
+    let mut full = Policy::new(b.as_slice(), a1.as_mut_slice()).unwrap();
+    let mut small: Policy<'_, 8> = Policy::new_bounded(b.as_slice(), a2.as_mut_slice()).unwrap();
+    let n = full.config().chunk_len();
+    let (mut c1, mut c2) = (vec![0.0f32; n], vec![0.0f32; n]);
+    let frame = &io.images[..full.plan().frame_len];
+    let obs = wrist_runtime::Observation {
+        images: &[frame],
+        state: &io.states[..2],
+        env_state: &[],
+    };
+    let window = [obs, obs];
+    full.predict_chunk(&window, &io.noise[..n], &mut c1)
+        .unwrap();
+    small
+        .predict_chunk(&window, &io.noise[..n], &mut c2)
+        .unwrap();
+    assert_eq!(c1, c2);
+    // 33,600 B against 87,360 B on x86_64
+    assert!(std::mem::size_of::<Policy<'_, 8>>() * 2 < std::mem::size_of::<Policy>());
+    let (deep, _) = conv("resnet34");
+    let mut a3 = AlignedBytes::zeroed(Policy::arena_bytes(deep.as_slice()).unwrap());
+    let r: Result<Policy<'_, 8>, Error> = Policy::new_bounded(deep.as_slice(), a3.as_mut_slice());
+    assert!(matches!(
+        r,
+        Err(Error::InvalidField {
+            field: "vision_backbone",
+            ..
+        })
+    ));
+}

@@ -117,7 +117,9 @@ fn run() -> Result<(), wrist_runtime::Error> {
         )
     };
     let blob: &'static [u8] = &POLICY.0;
-    let mut p = Policy::new_trusted(blob, arena, &TRUSTED_KEYS)?;
+    // room for ResNet18's 8 trunk blocks (a deeper trunk is refused by name): 3.9 KB per
+    // encoder instead of the 16 KB that every torchvision ResNet needs
+    let mut p = Policy::<8>::new_trusted_bounded(blob, arena, &TRUSTED_KEYS)?;
     let cfg = p.config().clone();
     defmt::println!(
         "blob {=usize} bytes at {=usize:#010x} signed by trusted key {=u64:016x}, arena {=usize} of {=usize} bytes",

@@ -21,6 +21,11 @@ use core::panic::PanicInfo;
 use wrist_runtime::{Observation, Policy};
 
 /// The keys whose blobs this image runs (a malformed `trusted.pub` fails the build).
+/// Trunk blocks the image's policy has room for: 8, ResNet18's (a blob with a deeper trunk is
+/// refused by name); `wrist_runtime::config::MAX_BLOCKS` takes every torchvision ResNet, at
+/// 16 KB per encoder instead of 3.9 KB.
+const TRUNK_BLOCKS: usize = 8;
+
 const TRUSTED_KEYS: [wrist_runtime::signature::PublicKey; 1] = [
     match wrist_runtime::signature::public_key_from_file(include_bytes!("../trusted.pub")) {
         Some(k) => k,
@@ -137,7 +142,7 @@ extern "C" fn run() {
         )
     };
     let mut o = Out::new();
-    let mut p = match Policy::new_trusted(blob, arena, &TRUSTED_KEYS) {
+    let mut p = match Policy::<TRUNK_BLOCKS>::new_trusted_bounded(blob, arena, &TRUSTED_KEYS) {
         Ok(p) => p,
         Err(e) => fail(&e),
     };
