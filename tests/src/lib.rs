@@ -556,6 +556,22 @@ pub const SMALL_GOLDEN_CASES: [&str; 21] = [
     "resnet50-batchnorm",
 ];
 
+/// `c`'s checkpoint as an all-i8 blob (DDIM 10) calibrated on `frames`.
+pub fn calibrated_i8(
+    c: &Case,
+    frames: wrist_convert::calibrate::Frames,
+) -> std::result::Result<wrist_convert::Converted, wrist_convert::ConvertError> {
+    wrist_convert::convert_dir(
+        &c.model_dir(),
+        &wrist_convert::ConvertOptions {
+            ddim_steps: Some(10),
+            weights: wrist_convert::quant::WeightType::I8,
+            calibrate: Some(frames),
+            ..Default::default()
+        },
+    )
+}
+
 /// `tests/fixtures/calib/pusht-traj64.safetensors`: 64 gym-pusht observations of the reference
 /// trajectories (not the golden cases' episodes; made by `tests/reference/make_calib_frames.py`),
 /// the calibration frames the i8 tests convert with.

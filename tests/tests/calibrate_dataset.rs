@@ -12,8 +12,8 @@ use std::path::Path;
 use wrist_convert::calibrate::{read_calibration, read_dataset, read_frames, Frames};
 use wrist_convert::dataset::DatasetError;
 use wrist_convert::quant::WeightType;
-use wrist_convert::{convert_dir, ConvertError, ConvertOptions, Converted};
-use wrist_tests::{materialize, Case};
+use wrist_convert::{convert_dir, ConvertOptions};
+use wrist_tests::{calibrated_i8, materialize};
 
 /// A pusher path around the centre of the table.
 fn actions(n: usize, phase: f64) -> Vec<[f64; 2]> {
@@ -56,19 +56,6 @@ fn write_frames(path: &Path, frames: &[&(Vec<u8>, [f32; 2])]) {
         ),
     ];
     safetensors::tensor::serialize_to_file(views, None, path).unwrap();
-}
-
-/// `c`'s checkpoint as an all-i8 blob (DDIM 10) calibrated on `frames`.
-fn calibrated_i8(c: &Case, frames: Frames) -> Result<Converted, ConvertError> {
-    convert_dir(
-        &c.model_dir(),
-        &ConvertOptions {
-            ddim_steps: Some(10),
-            weights: WeightType::I8,
-            calibrate: Some(frames),
-            ..Default::default()
-        },
-    )
 }
 
 fn same(a: &Frames, b: &Frames) {

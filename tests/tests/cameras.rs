@@ -170,16 +170,11 @@ fn per_camera_encoder_layout_is_checked() {
     );
 }
 
-/// The device loop runs a two-camera policy: the simulator renders the scene and the
-/// pusher-centred view each step and passes them in the policy's camera order.
-#[test]
-fn device_loop_feeds_both_views() {
+/// One episode of 9 control steps of the device loop (seed 3, no deadline to speak of).
+fn nine_steps_in_the_loop(p: &mut Policy<'_>) -> firmware_sim::device::Summary {
     use firmware_sim::device::{self, Driver, LoopConfig};
-    let b = blob("two-cameras");
-    let mut arena = AlignedBytes::zeroed(Policy::arena_bytes(b.as_slice()).unwrap());
-    let mut p = Policy::new(b.as_slice(), arena.as_mut_slice()).unwrap();
-    let s = device::run(
-        Driver::Policy(&mut p),
+    device::run(
+        Driver::Policy(p),
         &LoopConfig {
             episodes: 1,
             seed: 3,
@@ -189,7 +184,17 @@ fn device_loop_feeds_both_views() {
             first_action_waits: false,
         },
     )
-    .expect("the loop runs");
+    .expect("the loop runs")
+}
+
+/// The device loop runs a two-camera policy: the simulator renders the scene and the
+/// pusher-centred view each step and passes them in the policy's camera order.
+#[test]
+fn device_loop_feeds_both_views() {
+    let b = blob("two-cameras");
+    let mut arena = AlignedBytes::zeroed(Policy::arena_bytes(b.as_slice()).unwrap());
+    let mut p = Policy::new(b.as_slice(), arena.as_mut_slice()).unwrap();
+    let s = nine_steps_in_the_loop(&mut p);
     // chunks at steps 0 and 8 (8 actions per chunk)
     assert_eq!(s.latencies.chunk_us.len(), 2);
     assert_eq!(s.control_steps, 9);
@@ -201,7 +206,6 @@ fn device_loop_feeds_both_views() {
 /// runs it on the simulator's keypoints.
 #[test]
 fn environment_state_without_a_camera() {
-    use firmware_sim::device::{self, Driver, LoopConfig};
     let b = blob("env-state-only");
     let mut arena = AlignedBytes::zeroed(Policy::arena_bytes(b.as_slice()).unwrap());
     let mut p = Policy::new(b.as_slice(), arena.as_mut_slice()).unwrap();
@@ -265,18 +269,7 @@ fn environment_state_without_a_camera() {
     assert!(p.last_features(0).is_empty());
     assert!(act.iter().all(|a| a.is_finite()));
     p.reset();
-    let s = device::run(
-        Driver::Policy(&mut p),
-        &LoopConfig {
-            episodes: 1,
-            seed: 3,
-            deadline_us: 1_000_000_000,
-            max_steps: 9,
-            record_first_episode: false,
-            first_action_waits: false,
-        },
-    )
-    .expect("the loop runs");
+    let s = nine_steps_in_the_loop(&mut p);
     assert_eq!(s.latencies.chunk_us.len(), 2);
     assert!(s.latencies.encoder_us.is_empty());
 }

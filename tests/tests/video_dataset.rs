@@ -10,10 +10,8 @@ use sha2::{Digest, Sha256};
 use std::path::{Path, PathBuf};
 use wrist_convert::calibrate::{read_calibration, read_dataset, read_frames};
 use wrist_convert::dataset::DatasetError;
-use wrist_convert::quant::WeightType;
 use wrist_convert::video::{decode_frames, parse_mp4, VideoError};
-use wrist_convert::{convert_dir, ConvertOptions};
-use wrist_tests::materialize;
+use wrist_tests::{calibrated_i8, materialize};
 
 /// The cameras in the fixtures' column order (and the two-camera golden cases' order).
 const KEYS: [&str; 2] = ["observation.images.scene", "observation.images.gripper"];
@@ -118,18 +116,7 @@ fn decoded_frames_equal_lerobots() {
 #[test]
 fn video_dataset_reads_as_lerobot_loads_it_and_calibrates() {
     let c = materialize("two-cameras-separate").unwrap();
-    let conv = |frames| {
-        convert_dir(
-            &c.model_dir(),
-            &ConvertOptions {
-                ddim_steps: Some(10),
-                weights: WeightType::I8,
-                calibrate: Some(frames),
-                ..Default::default()
-            },
-        )
-        .unwrap()
-    };
+    let conv = |frames| calibrated_i8(&c, frames).unwrap();
     for release in RELEASES {
         let (want, states) = lerobot_frames(release);
         let root = fixture(release).join("dataset");
