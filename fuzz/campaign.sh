@@ -10,9 +10,11 @@ secs=${2:-1860}
 [ -d corpus ] || bash make_corpus.sh
 log=campaign.log
 : > "$log"
-for t in blob_header config_json safetensors_parse signed_blob; do
+for t in blob_header config_json safetensors_parse signed_blob mp4_video; do
   echo "== $t: -runs=$runs" | tee -a "$log"
-  cargo +nightly fuzz run -O "$t" "corpus/$t" -- -runs="$runs" -max_len=16384 -rss_limit_mb=4096 -print_final_stats=1 2>&1 \
+  # (mp4_video: rav1d 1.1 leaks 48 bytes per picture inside its C API, see .ci/run)
+  leaks=1; [ "$t" = mp4_video ] && leaks=0
+  ASAN_OPTIONS=detect_leaks=$leaks cargo +nightly fuzz run -O "$t" "corpus/$t" -- -runs="$runs" -max_len=16384 -rss_limit_mb=4096 -detect_leaks=$leaks -print_final_stats=1 2>&1 \
     | grep -E "DONE|stat::|panicked|ERROR|deadly|Test unit" | tee -a "$log"
 done
 echo "== policy_schedule: -max_total_time=$secs (no sanitizer: API call sequences on a real policy)" | tee -a "$log"
