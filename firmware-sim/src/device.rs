@@ -237,6 +237,39 @@ pub fn run_with_progress(
     run_on(&mut Rig::new(), driver, cfg, progress)
 }
 
+/// What a policy camera sees in the loop.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum View {
+    /// The scene frame (gym-pusht's `pixels`).
+    Scene,
+    /// The pusher-centred view, the wrist-camera analogue ([`crate::render::pusher_view_96`]).
+    Pusher,
+}
+
+/// The view of each of a policy's cameras (up to four): a camera whose key names a wrist or a
+/// gripper (`observation.images.wrist`, `.gripper`, `.left_wrist`, …) sees the pusher-centred
+/// view and the others the scene; where no key does, camera 0 sees the scene and the others the
+/// pusher view (the golden generator's layout).
+pub fn camera_views(driver: &Driver<'_, '_>) -> [View; 4] {
+    let mut v = [View::Scene, View::Pusher, View::Pusher, View::Pusher];
+    if let Driver::Policy(p) = driver {
+        let wristlike = |k: &str| {
+            let name = k.rsplit('.').next().unwrap_or(k).to_ascii_lowercase();
+            name.contains("wrist") || name.contains("gripper")
+        };
+        if p.camera_keys().any(wristlike) {
+            for (slot, k) in v.iter_mut().zip(p.camera_keys()) {
+                *slot = if wristlike(k) {
+                    View::Pusher
+                } else {
+                    View::Scene
+                };
+            }
+        }
+    }
+    v
+}
+
 /// The simulator side of the loop: the environment and the frame buffers, allocated once and
 /// reused by every [`run_on`] (a long run in several parts allocates them once).
 pub struct Rig {
@@ -300,6 +333,7 @@ pub fn run_on(
         Driver::Expert(_) => (0, 0, "MPC expert (cross-entropy method)".to_string()),
     };
     let mut act = [0.0f32; 2];
+    let views_of = camera_views(&driver);
     let mut control_allocs = 0u64;
     let mut digest = Fnv1a::new();
     for e in 0..cfg.episodes {
@@ -327,20 +361,21 @@ pub fn run_on(
             let t = clock.now_us();
             let agent = env.pixels_agent_pos(frame, obs);
             let cameras = match &driver {
-                Driver::Policy(p) => p.config().n_cameras,
+                Driver::Policy(p) => p.config().n_cameras as usize,
                 _ => 1,
             };
-            if cameras > 1 {
+            if views_of[..cameras].contains(&View::Pusher) {
                 env.pusher_view(frame, near);
             }
             lat.render_us.push((clock.now_us() - t) as u32);
             let target = match &mut driver {
                 Driver::Policy(p) => {
                     let state = [agent[0] as f32, agent[1] as f32];
-                    // camera 0: the scene; camera 1: the pusher-centred view (the golden
-                    // generator's two-camera layout); a third or fourth camera sees the
-                    // pusher view too
-                    let views: [&[u8]; 4] = [&obs[..], &near[..], &near[..], &near[..]];
+                    // each camera's view ([`camera_views`])
+                    let views: [&[u8]; 4] = views_of.map(|v| match v {
+                        View::Scene => &obs[..],
+                        View::Pusher => &near[..],
+                    });
                     // a policy with an environment state gets gym-pusht's (the 16 block
                     // keypoint coordinates, `obs_type="environment_state_agent_pos"`); one of
                     // another size is refused by the policy as an input-size error
@@ -354,7 +389,7 @@ pub fn run_on(
                     let (r, n) = count_allocations(|| {
                         p.select_action_timed(
                             &Observation {
-                                images: &views[..cameras as usize],
+                                images: &views[..cameras],
                                 state: &state,
                                 env_state,
                             },

@@ -305,6 +305,22 @@ fn synth_writes_multi_camera_checkpoints() {
         p.camera_keys().collect::<Vec<_>>(),
         ["observation.images.wrist", "observation.images.scene"]
     );
+    // in the device loop the camera named wrist sees the pusher view, the other the scene,
+    // whatever their order; with no such name, camera 0 sees the scene
+    {
+        use firmware_sim::device::{camera_views, Driver, View};
+        assert_eq!(
+            camera_views(&Driver::Policy(&mut p))[..2],
+            [View::Pusher, View::Scene]
+        );
+        let b2 = blob("two-cameras");
+        let mut a2 = AlignedBytes::zeroed(Policy::arena_bytes(b2.as_slice()).unwrap());
+        let mut p2 = Policy::new(b2.as_slice(), a2.as_mut_slice()).unwrap();
+        assert_eq!(
+            camera_views(&Driver::Policy(&mut p2))[..2],
+            [View::Scene, View::Pusher]
+        );
+    }
     let (a, c) = (vec![30u8; 96 * 96 * 3], vec![220u8; 96 * 96 * 3]);
     let mut act = [0.0f32; 2];
     let info = p
