@@ -81,11 +81,6 @@ impl Frames {
 pub fn read_frames(path: &Path) -> Result<Frames> {
     let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
     let st = SafeTensors::deserialize(&bytes).map_err(|e| anyhow!("{}: {e}", path.display()))?;
-    let f32s = |d: &[u8]| -> Vec<f32> {
-        d.chunks_exact(4)
-            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-            .collect()
-    };
     let state = st
         .tensor("obs.state")
         .map_err(|_| anyhow!("{}: missing tensor `obs.state`", path.display()))?;
@@ -107,7 +102,7 @@ pub fn read_frames(path: &Path) -> Result<Frames> {
                     e.dtype()
                 );
             }
-            (f32s(e.data()), esh[1])
+            (rollout::f32s(e.data()), esh[1])
         }
         Err(_) => (Vec::new(), 0),
     };
@@ -145,7 +140,7 @@ pub fn read_frames(path: &Path) -> Result<Frames> {
         views: ish[1],
         keys: Vec::new(),
         hw: (ish[2], ish[3]),
-        states: f32s(state.data()),
+        states: rollout::f32s(state.data()),
         state_dim: ssh[1],
         env_states,
         env_state_dim,

@@ -56,7 +56,8 @@ pub struct RolloutOutputs {
     pub frames_encoded: usize,
 }
 
-fn f32s(bytes: &[u8]) -> Vec<f32> {
+/// Little-endian f32 values of a safetensors tensor's bytes.
+pub(crate) fn f32s(bytes: &[u8]) -> Vec<f32> {
     bytes
         .chunks_exact(4)
         .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
