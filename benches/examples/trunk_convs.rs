@@ -1,8 +1,9 @@
 //! The trunk's 3×3 stride-1 convolutions (84×84 crop: 64 ch 21×21, 128 ch 11×11, 256 ch 6×6,
 //! 512 ch 3×3) run direct (`conv2d_padded`) and as Winograd F(4×4, 3×3)
-//! (`conv3x3_winograd`, the whole map as one block), f32 and f16 weights, on the kernel path
+//! (`conv3x3_winograd`, the whole map as one block), f32, f16 and i8 weights, on the kernel path
 //! this CPU takes (`WRIST_KERNEL_PATH` forces one). Prints the fastest of `RUNS` (default 200)
-//! calls of each, in µs: the minimum is the least disturbed figure on a shared machine.
+//! calls of each, in µs, the calls of one shape taken in rounds: the minimum is the least
+//! disturbed figure on a shared machine.
 //!
 //! ```sh
 //! cargo run --release -p wrist-benches --example trunk_convs
@@ -12,17 +13,11 @@ use wrist_runtime::kernels::{conv2d_padded, conv3x3_winograd, path};
 use wrist_runtime::layout::{conv2d_scratch_len, winograd_scratch_len, Conv2dShape};
 use wrist_runtime::weights::Weights;
 
-fn fastest(runs: usize, mut f: impl FnMut()) -> f64 {
-    for _ in 0..5 {
-        f();
-    }
-    (0..runs)
-        .map(|_| {
-            let t = Instant::now();
-            f();
-            t.elapsed().as_secs_f64() * 1e6
-        })
-        .fold(f64::INFINITY, f64::min)
+/// One call's time, µs.
+fn time(f: impl FnOnce()) -> f64 {
+    let t = Instant::now();
+    f();
+    t.elapsed().as_secs_f64() * 1e6
 }
 
 fn main() {
@@ -64,20 +59,45 @@ fn main() {
                 .map(|&v| half::f16::from_f32(v).to_bits())
                 .collect(),
         );
+        let (w8, u8): (Vec<i8>, Vec<i8>) = (
+            w.iter().map(|&v| (v * 1e4) as i8).collect(),
+            u.iter().map(|&v| (v * 1e4) as i8).collect(),
+        );
+        let (scale, uscale) = (vec![1e-4f32; c], vec![1e-4f32; 36 * c]);
         let b = vec![0.1f32; c];
         let mut y = vec![0.0f32; c * hw * hw];
         let mut sd = vec![0.0f32; conv2d_scratch_len(&s)];
         let mut sw = vec![0.0f32; winograd_scratch_len(c, c, hw.div_ceil(4), hw)];
-        for (name, wd, wu) in [
+        let types = [
             ("f32", Weights::F32(&w), Weights::F32(&u)),
             ("f16", Weights::F16(&w16), Weights::F16(&u16)),
-        ] {
-            let td = fastest(runs, || {
-                conv2d_padded(&x, s, &wd, Some(&b), &mut sd, &mut y)
-            });
-            let tw = fastest(runs, || {
-                conv3x3_winograd(&x, (c, hw, hw), &wu, c, Some(&b), &mut sw, &mut y)
-            });
+            (
+                "i8",
+                Weights::I8 {
+                    q: &w8,
+                    scale: &scale,
+                },
+                Weights::I8 {
+                    q: &u8,
+                    scale: &uscale,
+                },
+            ),
+        ];
+        // the six calls in rounds (each once per round), so a slow stretch of a shared machine
+        // falls on all of them alike
+        let mut best = [[f64::INFINITY; 2]; 3];
+        for round in 0..runs + 5 {
+            for (t, (_, wd, wu)) in types.iter().enumerate() {
+                let td = time(|| conv2d_padded(&x, s, wd, Some(&b), &mut sd, &mut y));
+                let tw =
+                    time(|| conv3x3_winograd(&x, (c, hw, hw), wu, c, Some(&b), &mut sw, &mut y));
+                if round >= 5 {
+                    best[t] = [best[t][0].min(td), best[t][1].min(tw)];
+                }
+            }
+        }
+        for (t, (name, _, _)) in types.iter().enumerate() {
+            let [td, tw] = best[t];
             let flops = 2.0 * (c * c * 9 * hw * hw) as f64;
             println!(
                 "| {c}, {hw}×{hw} | {name} | {td:.0} | {tw:.0} | {:.2}× | {:.0} |",

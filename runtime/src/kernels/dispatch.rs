@@ -6,7 +6,7 @@
 
 #[cfg(all(target_arch = "aarch64", target_feature = "neon"))]
 use super::aarch64_neon;
-use super::gemm::{conv_any, Call, Geom};
+use super::gemm::{conv_any_staged, Call, Geom};
 use super::padded::PGeom;
 use super::simd::Portable;
 #[cfg(all(target_arch = "x86_64", any(test, wrist_avx2)))]
@@ -124,7 +124,9 @@ pub fn run_unprobed(c: &Call<'_>, y: &mut [f32]) {
         }
         _ => {}
     }
-    conv_any::<Portable, 4>(Portable, c, y)
+    // the portable path widens f16/i8 weights at the cost of the multiply-adds they feed:
+    // once per map, onto the stack
+    conv_any_staged::<Portable, 4>(Portable, c, y)
 }
 
 /// The general kernel's view of a padded convolution: a valid (unpadded) convolution of the

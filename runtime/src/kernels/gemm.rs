@@ -103,6 +103,16 @@ pub fn conv_any<S: Simd, const PMAX: usize>(s: S, c: &Call<'_>, y: &mut [f32]) {
     }
 }
 
+/// [`conv_staged`] for whichever stored type `c.w` has.
+#[inline(always)]
+pub fn conv_any_staged<S: Simd, const PMAX: usize>(s: S, c: &Call<'_>, y: &mut [f32]) {
+    match c.w {
+        Weights::F32(w) => conv_staged::<S, f32, PMAX>(s, c, w, None, y),
+        Weights::F16(w) => conv_staged::<S, u16, PMAX>(s, c, w, None, y),
+        Weights::I8 { q, scale } => conv_staged::<S, i8, PMAX>(s, c, q, Some(scale), y),
+    }
+}
+
 /// Range of kernel rows ky whose input row oy·s + ky − p lies in 0..h.
 #[inline(always)]
 fn ky_range(oy: usize, g: &Geom) -> (usize, usize) {
@@ -125,29 +135,271 @@ pub fn conv<S: Simd, E: Elem, const PMAX: usize>(
     y: &mut [f32],
 ) {
     let g = &c.g;
-    if g.h == 1 && g.w == 1 && g.kh == 1 && g.kw == 1 && g.ho == 1 && g.wo == 1 {
+    if is_linear(g) {
         return matvec(s, c, w, scale, y);
     }
-    assert!(
-        15 * g.stride.min(2) + g.kw <= LINE,
-        "kernel too wide for the staging line"
-    );
+    let plan = Plan::new::<PMAX>(c);
     let r = g.reduce() * LANES;
-    let runs = g.wo.div_ceil(PMAX).max(1);
-    let len = g.wo.div_ceil(runs);
-    // when a run is a whole short row, a tile takes several rows (≤ 4)
-    let rows = if runs == 1 {
-        (PMAX / len.max(1)).clamp(1, 4).min(g.ho.max(1))
-    } else {
-        1
+    let whole = Reduce {
+        ci0: 0,
+        ci1: g.cin,
+        first: true,
+        last: true,
     };
-    let np_full = match (rows, PMAX / len.max(1)) {
-        (1, 2 | 3) => 2,
-        (1, 4..) => 4,
-        _ => 1,
+    let mut p = 0;
+    while p < plan.panels {
+        let np = plan.np(p);
+        let wps = [0, 1, 2, 3].map(|k| {
+            let start = c.wbase + (p + k.min(np - 1)) * c.panel_stride;
+            &w[start..start + r]
+        });
+        plan.sweep::<S, E, PMAX>(s, c, p, np, scale, &wps, whole, y);
+        p += np;
+    }
+}
+
+/// f32 values a staged weight block holds (8 KiB of stack).
+pub const STAGE: usize = 2048;
+
+/// [`conv`] for the portable path, where widening f16 or i8 weights costs as much as the
+/// multiply-adds it feeds (a branch-free bit conversion or an int-to-float per weight, where a
+/// vector ISA has one instruction). The reduction is cut into blocks of input channels whose
+/// widened weights fit [`STAGE`]; each block is widened once onto the stack and swept over every
+/// output position, the partial sums waiting in `y` between blocks. Every output is the same
+/// sequence of f32 operations as in [`conv`] (the same terms, added in the same order onto the
+/// same accumulator), so the result is bit for bit [`conv`]'s; only the number of conversions
+/// changes: once per map instead of once per tile. The staged sweeps of both types and the f32
+/// weights' sweep are one compiled function ([`sweep_f32`]). A call with one tile per panel
+/// group (nothing to reuse) is [`conv`]; a kernel whose panels' block of one channel does not
+/// fit the stage (more than `STAGE / 16` taps: none in these models) runs position by position
+/// on its stored weights.
+#[inline(always)]
+pub fn conv_staged<S: Simd, E: Elem, const PMAX: usize>(
+    s: S,
+    c: &Call<'_>,
+    w: &[E],
+    scale: Option<&[f32]>,
+    y: &mut [f32],
+) {
+    let g = &c.g;
+    if is_linear(g) {
+        return matvec(s, c, w, scale, y);
+    }
+    let kk = g.kh * g.kw * LANES;
+    let plan = Plan::new::<PMAX>(c);
+    let r = g.reduce() * LANES;
+    if let Some(wf) = E::as_f32(w) {
+        // nothing to widen: the whole reduction in one sweep
+        let whole = Reduce {
+            ci0: 0,
+            ci1: g.cin,
+            first: true,
+            last: true,
+        };
+        let mut p = 0;
+        while p < plan.panels {
+            let np = plan.np(p);
+            let wps = [0, 1, 2, 3].map(|k| {
+                let start = c.wbase + (p + k.min(np - 1)) * c.panel_stride;
+                &wf[start..start + r]
+            });
+            sweep_f32::<S, PMAX>(&plan, s, c, p, np, scale, &wps, whole, y);
+            p += np;
+        }
+        return;
+    }
+    if plan.tiles < 2 {
+        // one tile per panel group: nothing to reuse, widened in registers
+        return conv::<S, E, PMAX>(s, c, w, scale, y);
+    }
+    if plan.np_full * kk > STAGE {
+        return slow(s, c, w, scale, y);
+    }
+    let mut stage = [0.0f32; STAGE];
+    let mut p = 0;
+    while p < plan.panels {
+        let np = plan.np(p);
+        let blk = STAGE / (np * kk);
+        let mut ci0 = 0;
+        while ci0 < g.cin {
+            let ci1 = (ci0 + blk).min(g.cin);
+            let n = (ci1 - ci0) * kk;
+            for k in 0..np {
+                let src = c.wbase + (p + k) * c.panel_stride + ci0 * kk;
+                let (src, dst) = (&w[src..src + n], &mut stage[k * n..(k + 1) * n]);
+                for (d, v) in dst.chunks_exact_mut(LANES).zip(src.chunks_exact(LANES)) {
+                    let v: &[E; LANES] = v.try_into().expect("16 lanes");
+                    s.store(E::load(s, v), d.try_into().expect("16 lanes"));
+                }
+            }
+            let wps: [&[f32]; 4] = [0, 1, 2, 3].map(|k| {
+                let a = k.min(np - 1) * n;
+                &stage[a..a + n]
+            });
+            let red = Reduce {
+                ci0,
+                ci1,
+                first: ci0 == 0,
+                last: ci1 == g.cin,
+            };
+            sweep_f32::<S, PMAX>(&plan, s, c, p, np, scale, &wps, red, y);
+            ci0 = ci1;
+        }
+        p += np;
+    }
+}
+
+/// [`Plan::sweep`] on f32 weights, compiled once for the portable path's three weight types.
+#[inline(never)]
+#[allow(clippy::too_many_arguments)]
+fn sweep_f32<S: Simd, const PMAX: usize>(
+    plan: &Plan,
+    s: S,
+    c: &Call<'_>,
+    p: usize,
+    np: usize,
+    scale: Option<&[f32]>,
+    wps: &[&[f32]; 4],
+    red: Reduce,
+    y: &mut [f32],
+) {
+    plan.sweep::<S, f32, PMAX>(s, c, p, np, scale, wps, red, y)
+}
+
+/// Every output position on its own with the stored weights (one panel, one position per tile).
+fn slow<S: Simd, E: Elem>(s: S, c: &Call<'_>, w: &[E], scale: Option<&[f32]>, y: &mut [f32]) {
+    let plan = Plan {
+        len: 1,
+        rows: 1,
+        np_full: 1,
+        panels: c.cout.div_ceil(LANES),
+        tiles: c.g.ho * c.g.wo,
     };
-    let panels = c.cout.div_ceil(LANES);
-    let epilogue = |p: usize| {
+    let r = c.g.reduce() * LANES;
+    let whole = Reduce {
+        ci0: 0,
+        ci1: c.g.cin,
+        first: true,
+        last: true,
+    };
+    for p in 0..plan.panels {
+        let start = c.wbase + p * c.panel_stride;
+        let wp = &w[start..start + r];
+        plan.sweep_single::<S, E>(s, c, p, scale, &[wp; 4], whole, y);
+    }
+}
+
+/// A linear layer: one output position from one input vector.
+#[inline(always)]
+fn is_linear(g: &Geom) -> bool {
+    g.h == 1 && g.w == 1 && g.kh == 1 && g.kw == 1 && g.ho == 1 && g.wo == 1
+}
+
+/// How [`conv`] cuts a call into tiles.
+struct Plan {
+    /// Positions per run of an output row.
+    len: usize,
+    /// Output rows per tile (> 1 when a run is a whole short row).
+    rows: usize,
+    /// Panels a tile takes where enough remain.
+    np_full: usize,
+    /// Panels of the call.
+    panels: usize,
+    /// Tiles per panel group.
+    tiles: usize,
+}
+
+/// The slice of the reduction (input channels `ci0..ci1`) a sweep adds; `first`: the
+/// accumulators start at zero (else from the partial sums in `y`); `last`: the epilogue writes
+/// the outputs (else the partial sums go to `y`).
+#[derive(Clone, Copy, Debug)]
+struct Reduce {
+    ci0: usize,
+    ci1: usize,
+    first: bool,
+    last: bool,
+}
+
+impl Plan {
+    #[inline(always)]
+    fn new<const PMAX: usize>(c: &Call<'_>) -> Self {
+        let g = &c.g;
+        assert!(
+            15 * g.stride.min(2) + g.kw <= LINE,
+            "kernel too wide for the staging line"
+        );
+        let runs = g.wo.div_ceil(PMAX).max(1);
+        let len = g.wo.div_ceil(runs);
+        // when a run is a whole short row, a tile takes several rows (≤ 4)
+        let rows = if runs == 1 {
+            (PMAX / len.max(1)).clamp(1, 4).min(g.ho.max(1))
+        } else {
+            1
+        };
+        let np_full = match (rows, PMAX / len.max(1)) {
+            (1, 2 | 3) => 2,
+            (1, 4..) => 4,
+            _ => 1,
+        };
+        Plan {
+            len,
+            rows,
+            np_full,
+            panels: c.cout.div_ceil(LANES),
+            tiles: if g.stride <= 2 {
+                g.ho.div_ceil(rows) * g.wo.div_ceil(len)
+            } else {
+                g.ho * g.wo
+            },
+        }
+    }
+
+    /// Panels of the group starting at panel `p`.
+    #[inline(always)]
+    fn np(&self, p: usize) -> usize {
+        if self.panels - p >= self.np_full {
+            self.np_full
+        } else {
+            1
+        }
+    }
+
+    /// [`Plan::sweep`] with one-position tiles of one panel only.
+    #[allow(clippy::too_many_arguments)]
+    fn sweep_single<S: Simd, E: Elem>(
+        &self,
+        s: S,
+        c: &Call<'_>,
+        p: usize,
+        scale: Option<&[f32]>,
+        wps: &[&[E]; 4],
+        red: Reduce,
+        y: &mut [f32],
+    ) {
+        let eps = [0, 1, 2, 3].map(|_| self.epilogue(s, c, p, scale));
+        for oy in 0..c.g.ho {
+            for ox in 0..c.g.wo {
+                let t = Tile {
+                    oy,
+                    ox,
+                    wps,
+                    eps: &eps,
+                    red,
+                };
+                tile::<S, E, 1, 1, 1, 0>(s, c, &t, y);
+            }
+        }
+    }
+
+    /// Panel `p`'s epilogue.
+    #[inline(always)]
+    fn epilogue<S: Simd>(
+        &self,
+        s: S,
+        c: &Call<'_>,
+        p: usize,
+        scale: Option<&[f32]>,
+    ) -> Epilogue<S::V> {
         let valid = (c.cout - p * LANES).min(LANES);
         let mut bias = [0.0f32; LANES];
         if let Some(b) = c.bias {
@@ -164,27 +416,37 @@ pub fn conv<S: Simd, E: Elem, const PMAX: usize>(
             chan0: p * LANES,
             valid,
         }
-    };
-    let panel = |p: usize| {
-        let start = c.wbase + p * c.panel_stride;
-        &w[start..start + r]
-    };
-    let mut p = 0;
-    while p < panels {
-        let np = if panels - p >= np_full { np_full } else { 1 };
-        let eps = [0, 1, 2, 3].map(|k| epilogue(p + k.min(np - 1)));
-        let wps = [0, 1, 2, 3].map(|k| panel(p + k.min(np - 1)));
+    }
+
+    /// Every tile of the `np` panels from `p` (weights `wps`, indexed from `red.ci0`) over the
+    /// reduction slice `red`.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn sweep<S: Simd, E: Elem, const PMAX: usize>(
+        &self,
+        s: S,
+        c: &Call<'_>,
+        p: usize,
+        np: usize,
+        scale: Option<&[f32]>,
+        wps: &[&[E]; 4],
+        red: Reduce,
+        y: &mut [f32],
+    ) {
+        let g = &c.g;
+        let eps = [0, 1, 2, 3].map(|k| self.epilogue(s, c, p + k.min(np - 1), scale));
         let mut oy = 0;
         while oy < g.ho {
-            let nr = (g.ho - oy).min(rows);
+            let nr = (g.ho - oy).min(self.rows);
             let mut ox = 0;
             while ox < g.wo {
-                let n = (g.wo - ox).min(len);
+                let n = (g.wo - ox).min(self.len);
                 let t = Tile {
                     oy,
                     ox,
-                    wps: &wps,
+                    wps,
                     eps: &eps,
+                    red,
                 };
                 match g.stride {
                     1 => tile_n::<S, E, PMAX, 1>(n, nr, np, s, c, &t, y),
@@ -195,7 +457,6 @@ pub fn conv<S: Simd, E: Elem, const PMAX: usize>(
             }
             oy += if g.stride <= 2 { nr } else { 1 };
         }
-        p += np;
     }
 }
 
@@ -269,12 +530,13 @@ fn matvec<S: Simd, E: Elem>(s: S, c: &Call<'_>, w: &[E], scale: Option<&[f32]>, 
     }
 }
 
-/// One tile's position and panels.
+/// One tile's position, panels and reduction slice.
 struct Tile<'t, E, V> {
     oy: usize,
     ox: usize,
     wps: &'t [&'t [E]; 4],
     eps: &'t [Epilogue<V>; 4],
+    red: Reduce,
 }
 
 /// The tile menu: tiles of at most 4 accumulators (every path; on AVX-512 this kernel serves only
@@ -327,8 +589,10 @@ struct Epilogue<V> {
 }
 
 /// Output rows oy..oy+R, columns ox0..ox0+P, of NP panels. `ST` is the stride (0: read it
-/// from the geometry).
+/// from the geometry). (The accumulators are indexed, never iterated by reference: see the
+/// note before the epilogue.)
 #[inline(always)]
+#[allow(clippy::needless_range_loop)]
 fn tile<S: Simd, E: Elem, const P: usize, const R: usize, const NP: usize, const ST: usize>(
     s: S,
     c: &Call<'_>,
@@ -352,10 +616,32 @@ fn tile<S: Simd, E: Elem, const P: usize, const R: usize, const NP: usize, const
     let mut lines = [[0.0f32; LINE]; R];
     let zeros = [0.0f32; LINE];
     let mut acc = [[[s.zero(); P]; R]; NP];
+    // the output address of panel k's lane 0 at row r, position j
+    let at = |k: usize, r: usize, j: usize| {
+        let q = (oy + r) * g.wo + ox0 + j;
+        c.out.off + t.eps[k].chan0 * c.out.cstride + q * c.out.step
+    };
+    if !t.red.first {
+        let mut tmp = [0.0f32; LANES];
+        for k in 0..NP {
+            for r in 0..R {
+                for j in 0..P {
+                    let base = at(k, r, j);
+                    let lanes = y[base..].iter().step_by(c.out.cstride);
+                    for (v, o) in tmp[..t.eps[k].valid].iter_mut().zip(lanes) {
+                        *v = *o;
+                    }
+                    acc[k][r][j] = s.load(&tmp);
+                }
+            }
+        }
+    }
     let kk = g.kh * g.kw * LANES;
     let wps: [&[E]; NP] = core::array::from_fn(|k| t.wps[k]);
-    for ci in 0..g.cin {
-        let wc: [&[E]; NP] = core::array::from_fn(|k| &wps[k][ci * kk..(ci + 1) * kk]);
+    let ci0 = t.red.ci0;
+    for ci in ci0..t.red.ci1 {
+        let wc: [&[E]; NP] =
+            core::array::from_fn(|k| &wps[k][(ci - ci0) * kk..(ci - ci0 + 1) * kk]);
         for ky in ky0..ky1.max(ky0) {
             let mut xr: [&[f32]; R] = [&zeros[..span]; R];
             for (r, line) in lines.iter_mut().enumerate() {
@@ -415,17 +701,128 @@ fn tile<S: Simd, E: Elem, const P: usize, const R: usize, const NP: usize, const
         let ep = &t.eps[k];
         for (r, acc) in acc.iter().enumerate() {
             for (j, a) in acc.iter().enumerate() {
-                let a = s.load(a);
-                let v = match ep.scale {
-                    Some(sc) => s.fma(a, sc, ep.bias),
-                    None => s.add(a, ep.bias),
+                let v = if t.red.last {
+                    let a = s.load(a);
+                    match ep.scale {
+                        Some(sc) => s.fma(a, sc, ep.bias),
+                        None => s.add(a, ep.bias),
+                    }
+                } else {
+                    // a partial sum, kept as it is for the next slice
+                    s.load(a)
                 };
                 s.store(v, &mut tmp);
-                let q = (oy + r) * g.wo + ox0 + j;
-                let base = c.out.off + ep.chan0 * c.out.cstride + q * c.out.step;
-                for (l, v) in tmp[..ep.valid].iter().enumerate() {
-                    y[base + l * c.out.cstride] = *v;
+                let base = at(k, r, j);
+                let lanes = y[base..].iter_mut().step_by(c.out.cstride);
+                for (o, v) in lanes.zip(&tmp[..ep.valid]) {
+                    *o = *v;
                 }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kernels::simd::Portable;
+    use std::vec::Vec;
+
+    /// Values of every sign and magnitude, fixed by `seed`.
+    fn values(n: usize, seed: u32) -> Vec<f32> {
+        let mut s = seed.wrapping_mul(2_654_435_761).max(1);
+        (0..n)
+            .map(|_| {
+                s ^= s << 13;
+                s ^= s >> 17;
+                s ^= s << 5;
+                (s % 20_001) as f32 / 10_000.0 - 1.0
+            })
+            .collect()
+    }
+
+    #[test]
+    fn staged_weights_give_conv_bits() {
+        // (cin, h, w, kh, kw, stride, pad_h, pad_w, cout, out step): several channel blocks
+        // (cin·k² ≫ STAGE/16), one block, a single tile, short rows (2 and 4 panels per
+        // tile), several rows per tile, stride 2 and 3, a 7×7 stem window, a 1-D conv, a
+        // transposed phase's strided output, a linear layer, partial last panels, a 7×7 window
+        // on a single tile of two panels, a 12×12 one too big for the stage
+        let shapes: [[usize; 10]; 13] = [
+            [70, 9, 9, 3, 3, 1, 0, 0, 48, 1],
+            [5, 12, 13, 3, 3, 2, 1, 1, 21, 1],
+            [130, 1, 20, 1, 5, 1, 0, 2, 40, 1],
+            [64, 1, 8, 1, 5, 1, 0, 2, 70, 2],
+            [33, 1, 4, 1, 5, 1, 0, 2, 16, 1],
+            [40, 5, 5, 3, 3, 1, 1, 1, 64, 1],
+            [24, 4, 4, 1, 1, 1, 0, 0, 33, 1],
+            [3, 20, 20, 7, 7, 2, 3, 3, 16, 1],
+            [9, 10, 10, 3, 3, 3, 1, 1, 17, 1],
+            [300, 1, 1, 1, 1, 1, 0, 0, 48, 1],
+            [200, 3, 3, 3, 3, 1, 1, 1, 20, 1],
+            [3, 7, 2, 7, 7, 1, 0, 3, 40, 1],
+            [2, 14, 14, 12, 12, 1, 5, 5, 20, 1],
+        ];
+        for (i, &[cin, h, w, kh, kw, stride, pad_h, pad_w, cout, step]) in shapes.iter().enumerate()
+        {
+            let ho = (h + 2 * pad_h - kh) / stride + 1;
+            let wo = (w + 2 * pad_w - kw) / stride + 1;
+            let g = Geom {
+                cin,
+                h,
+                w,
+                kh,
+                kw,
+                stride,
+                pad_h,
+                pad_w,
+                ho,
+                wo,
+            };
+            let panels = cout.div_ceil(LANES);
+            let r = g.reduce() * LANES;
+            let x = values(cin * h * w, i as u32 + 1);
+            let wf = values(panels * r + 7, i as u32 + 100);
+            let w16: Vec<u16> = wf
+                .iter()
+                .map(|&v| half::f16::from_f32(v).to_bits())
+                .collect();
+            let w8: Vec<i8> = wf.iter().map(|&v| (v * 127.0) as i8).collect();
+            let scale = values(panels * LANES, i as u32 + 200);
+            let bias = values(cout, i as u32 + 300);
+            let out = Out {
+                off: 3,
+                cstride: ho * wo * step + 1,
+                step,
+            };
+            for wt in [
+                Weights::F16(&w16),
+                Weights::I8 {
+                    q: &w8,
+                    scale: &scale,
+                },
+            ] {
+                let c = Call {
+                    x: &x,
+                    g,
+                    w: wt,
+                    wbase: 7,
+                    panel_stride: r,
+                    cout,
+                    bias: Some(&bias),
+                    out,
+                };
+                let n = out.off + cout * out.cstride;
+                // the elements no output owns must stay as they were
+                let mut want = values(n, 999);
+                let mut got = want.clone();
+                conv_any::<Portable, 4>(Portable, &c, &mut want);
+                conv_any_staged::<Portable, 4>(Portable, &c, &mut got);
+                let same = want
+                    .iter()
+                    .zip(&got)
+                    .all(|(a, b)| a.to_bits() == b.to_bits());
+                assert!(same, "shape {i} ({g:?}, cout {cout}): staged differs");
             }
         }
     }

@@ -39,6 +39,11 @@ pub trait Elem: Copy {
     fn load<S: Simd>(s: S, w: &[Self; LANES]) -> S::V;
     /// The concrete type of three panel slices (for code written per stored type).
     fn typed(w: [&[Self]; 3]) -> Typed3<'_>;
+    /// The weights as f32, where they are f32 (nothing to widen).
+    #[inline(always)]
+    fn as_f32(_w: &[Self]) -> Option<&[f32]> {
+        None
+    }
 }
 
 /// Three panel slices of one concrete stored type.
@@ -60,6 +65,10 @@ impl Elem for f32 {
     #[inline(always)]
     fn typed(w: [&[f32]; 3]) -> Typed3<'_> {
         Typed3::F32(w)
+    }
+    #[inline(always)]
+    fn as_f32(w: &[f32]) -> Option<&[f32]> {
+        Some(w)
     }
 }
 impl Elem for u16 {
@@ -106,7 +115,9 @@ pub fn f16_to_f32(h: u16) -> f32 {
     f32::from_bits(v.to_bits() | special | ((h & 0x8000) << 16))
 }
 
-/// The portable vector: 16 f32 in an array (the compiler vectorises the lane loops).
+/// The portable vector: 16 f32 in an array (the compiler vectorises the lane loops). The lane
+/// loops are plain `for` loops: with `array::from_fn` the conversions' closures were not always
+/// inlined, and a call per weight row made the portable f16 encoder 3× slower than f32.
 #[derive(Clone, Copy, Debug)]
 pub struct Portable;
 
@@ -122,11 +133,19 @@ impl Simd for Portable {
     }
     #[inline(always)]
     fn fma(self, a: Self::V, b: Self::V, c: Self::V) -> Self::V {
-        core::array::from_fn(|l| a[l] * b[l] + c[l])
+        let mut o = c;
+        for l in 0..LANES {
+            o[l] += a[l] * b[l];
+        }
+        o
     }
     #[inline(always)]
     fn add(self, a: Self::V, b: Self::V) -> Self::V {
-        core::array::from_fn(|l| a[l] + b[l])
+        let mut o = a;
+        for l in 0..LANES {
+            o[l] += b[l];
+        }
+        o
     }
     #[inline(always)]
     fn load(self, v: &[f32; LANES]) -> Self::V {
@@ -134,11 +153,19 @@ impl Simd for Portable {
     }
     #[inline(always)]
     fn load_f16(self, v: &[u16; LANES]) -> Self::V {
-        core::array::from_fn(|l| f16_to_f32(v[l]))
+        let mut o = [0.0; LANES];
+        for l in 0..LANES {
+            o[l] = f16_to_f32(v[l]);
+        }
+        o
     }
     #[inline(always)]
     fn load_i8(self, v: &[i8; LANES]) -> Self::V {
-        core::array::from_fn(|l| v[l] as f32)
+        let mut o = [0.0; LANES];
+        for l in 0..LANES {
+            o[l] = v[l] as f32;
+        }
+        o
     }
     #[inline(always)]
     fn store(self, v: Self::V, out: &mut [f32; LANES]) {
