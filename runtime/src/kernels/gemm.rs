@@ -169,7 +169,7 @@ pub const STAGE: usize = 2048;
 /// sequence of f32 operations as in [`conv`] (the same terms, added in the same order onto the
 /// same accumulator), so the result is bit for bit [`conv`]'s; only the number of conversions
 /// changes: once per map instead of once per tile. The staged sweeps of both types and the f32
-/// weights' sweep are one compiled function ([`sweep_f32`]). A call with one tile per panel
+/// weights' sweep are one compiled function (`sweep_f32`). A call with one tile per panel
 /// group (nothing to reuse) is [`conv`]; a kernel whose panels' block of one channel does not
 /// fit the stage (more than `STAGE / 16` taps: none in these models) runs position by position
 /// on its stored weights.
