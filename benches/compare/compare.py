@@ -534,13 +534,24 @@ def simd_features() -> str:
 
 
 def cpu_model() -> str:
+    """The CPU's model name, with its family and model numbers where /proc/cpuinfo has them: one
+    model name ("AMD EPYC") covers several microarchitectures (family 23 is Zen 1/2, family 25
+    model 1 Zen 3, model 17 Zen 4)."""
+    fields = {}
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
+            key, _, value = line.partition(":")
+            key = key.strip()
+            if key in ("model name", "cpu family", "model") and key not in fields:
+                fields[key] = value.strip()
+            if not line.strip() and fields:
+                break
     except OSError:
         pass
-    return platform.processor()
+    name = fields.get("model name") or platform.processor()
+    if "cpu family" in fields and "model" in fields:
+        return f"{name}, CPU family {fields['cpu family']} model {fields['model']}"
+    return name
 
 
 def med(d, key):
