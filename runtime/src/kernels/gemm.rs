@@ -139,23 +139,24 @@ pub fn conv<S: Simd, E: Elem, const PMAX: usize>(
         return matvec(s, c, w, scale, y);
     }
     let plan = Plan::new::<PMAX>(c);
-    let r = g.reduce() * LANES;
-    let whole = Reduce {
-        ci0: 0,
-        ci1: g.cin,
-        first: true,
-        last: true,
-    };
     let mut p = 0;
     while p < plan.panels {
         let np = plan.np(p);
-        let wps = [0, 1, 2, 3].map(|k| {
-            let start = c.wbase + (p + k.min(np - 1)) * c.panel_stride;
-            &w[start..start + r]
-        });
-        plan.sweep::<S, E, PMAX>(s, c, p, np, scale, &wps, whole, y);
+        let wps = panels(c, w, p, np);
+        plan.sweep::<S, E, PMAX>(s, c, p, np, scale, &wps, Reduce::whole(g), y);
         p += np;
     }
+}
+
+/// The stored weights of the `np` panels from `p` (the missing ones of a short group repeat
+/// the last real one).
+#[inline(always)]
+fn panels<'w, E: Elem>(c: &Call<'_>, w: &'w [E], p: usize, np: usize) -> [&'w [E]; 4] {
+    let r = c.g.reduce() * LANES;
+    [0, 1, 2, 3].map(|k| {
+        let start = c.wbase + (p + k.min(np - 1)) * c.panel_stride;
+        &w[start..start + r]
+    })
 }
 
 /// f32 values a staged weight block holds (8 KiB of stack).
@@ -187,23 +188,13 @@ pub fn conv_staged<S: Simd, E: Elem, const PMAX: usize>(
     }
     let kk = g.kh * g.kw * LANES;
     let plan = Plan::new::<PMAX>(c);
-    let r = g.reduce() * LANES;
     if let Some(wf) = E::as_f32(w) {
         // nothing to widen: the whole reduction in one sweep
-        let whole = Reduce {
-            ci0: 0,
-            ci1: g.cin,
-            first: true,
-            last: true,
-        };
         let mut p = 0;
         while p < plan.panels {
             let np = plan.np(p);
-            let wps = [0, 1, 2, 3].map(|k| {
-                let start = c.wbase + (p + k.min(np - 1)) * c.panel_stride;
-                &wf[start..start + r]
-            });
-            sweep_f32::<S, PMAX>(&plan, s, c, p, np, scale, &wps, whole, y);
+            let wps = panels(c, wf, p, np);
+            sweep_f32::<S, PMAX>(&plan, s, c, p, np, scale, &wps, Reduce::whole(g), y);
             p += np;
         }
         return;
@@ -275,17 +266,9 @@ fn slow<S: Simd, E: Elem>(s: S, c: &Call<'_>, w: &[E], scale: Option<&[f32]>, y:
         panels: c.cout.div_ceil(LANES),
         tiles: c.g.ho * c.g.wo,
     };
-    let r = c.g.reduce() * LANES;
-    let whole = Reduce {
-        ci0: 0,
-        ci1: c.g.cin,
-        first: true,
-        last: true,
-    };
     for p in 0..plan.panels {
-        let start = c.wbase + p * c.panel_stride;
-        let wp = &w[start..start + r];
-        plan.sweep_single::<S, E>(s, c, p, scale, &[wp; 4], whole, y);
+        let wps = panels(c, w, p, 1);
+        plan.sweep_single::<S, E>(s, c, p, scale, &wps, Reduce::whole(&c.g), y);
     }
 }
 
@@ -318,6 +301,19 @@ struct Reduce {
     ci1: usize,
     first: bool,
     last: bool,
+}
+
+impl Reduce {
+    /// The whole reduction at once.
+    #[inline(always)]
+    fn whole(g: &Geom) -> Self {
+        Reduce {
+            ci0: 0,
+            ci1: g.cin,
+            first: true,
+            last: true,
+        }
+    }
 }
 
 impl Plan {
