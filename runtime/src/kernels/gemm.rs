@@ -721,7 +721,7 @@ fn tile<S: Simd, E: Elem, const P: usize, const R: usize, const NP: usize, const
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::kernels::simd::Portable;
+    use crate::kernels::dispatch::{path, run_unprobed, set_path, Path};
     use std::vec::Vec;
 
     /// Values of every sign and magnitude, fixed by `seed`.
@@ -737,8 +737,27 @@ mod tests {
             .collect()
     }
 
+    /// f16 or i8 weights as the f32 values they stand for.
+    fn widened(w: &Weights<'_>) -> Vec<f32> {
+        match *w {
+            Weights::F32(w) => w.to_vec(),
+            Weights::F16(w) => w
+                .iter()
+                .map(|&h| half::f16::from_bits(h).to_f32())
+                .collect(),
+            Weights::I8 { q, .. } => q.iter().map(|&v| v as f32).collect(),
+        }
+    }
+
+    /// On the portable path (which stages f16 and i8 weights), through the dispatch, so the
+    /// test compiles no kernel of its own.
     #[test]
     fn staged_weights_give_conv_bits() {
+        let _g = crate::kernels::testutil::LOCK
+            .lock()
+            .unwrap_or_else(|e| e.into_inner());
+        let before = path();
+        assert!(set_path(Path::Portable));
         // (cin, h, w, kh, kw, stride, pad_h, pad_w, cout, out step): several channel blocks
         // (cin·k² ≫ STAGE/16), one block, a single tile, short rows (2 and 4 panels per
         // tile), several rows per tile, stride 2 and 3, a 7×7 stem window, a 1-D conv, a
@@ -784,7 +803,7 @@ mod tests {
                 .map(|&v| half::f16::from_f32(v).to_bits())
                 .collect();
             let w8: Vec<i8> = wf.iter().map(|&v| (v * 127.0) as i8).collect();
-            let scale = values(panels * LANES, i as u32 + 200);
+            let scale = std::vec![1.0f32; panels * LANES];
             let bias = values(cout, i as u32 + 300);
             let out = Out {
                 off: 3,
@@ -798,10 +817,10 @@ mod tests {
                     scale: &scale,
                 },
             ] {
-                let c = Call {
+                let call = |w| Call {
                     x: &x,
                     g,
-                    w: wt,
+                    w,
                     wbase: 7,
                     panel_stride: r,
                     cout,
@@ -812,8 +831,11 @@ mod tests {
                 // the elements no output owns must stay as they were
                 let mut want = values(n, 999);
                 let mut got = want.clone();
-                conv_any::<Portable, 4>(Portable, &c, &mut want);
-                conv_any_staged::<Portable, 4>(Portable, &c, &mut got);
+                // the reference: the same weights widened beforehand, f32, the whole reduction
+                // in one sweep (i8 with unit scales: acc·1 + bias is acc + bias exactly)
+                let wide = widened(&wt);
+                run_unprobed(&call(Weights::F32(&wide)), &mut want);
+                run_unprobed(&call(wt), &mut got);
                 let same = want
                     .iter()
                     .zip(&got)
@@ -821,5 +843,6 @@ mod tests {
                 assert!(same, "shape {i} ({g:?}, cout {cout}): staged differs");
             }
         }
+        set_path(before);
     }
 }

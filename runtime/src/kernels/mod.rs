@@ -60,7 +60,8 @@ pub(crate) mod testutil {
     use crate::weights::{pack, packed_len, Weights};
     use std::vec::Vec;
 
-    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    /// Held by every test that forces a kernel path.
+    pub(crate) static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
     /// Packs logical f32 weights `w` (shape, output axis) as f32, f16 and i8; for each type and
     /// each path this host has, `f(packed, logical values they stand for)` returns (output,
