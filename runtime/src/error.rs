@@ -76,6 +76,14 @@ pub enum Error {
         /// What holds it.
         what: &'static str,
     },
+    /// Tensor `index` (a layer's weights, a bias, a norm or a table) holds NaN or ±inf at
+    /// element `element` (found when the policy is bound, before any inference).
+    NonFiniteTensor {
+        /// Position in the table.
+        index: u32,
+        /// Index of the first non-finite stored element.
+        element: u32,
+    },
     /// A buffer is not aligned as required.
     Misaligned {
         /// Which buffer.
@@ -174,6 +182,9 @@ impl fmt::Display for Error {
                 "tensor #{index}: its bytes are out of the weight section, misaligned, overlapping or of the wrong length"
             ),
             Error::NonFiniteWeight { what } => write!(f, "non-finite value in {what}"),
+            Error::NonFiniteTensor { index, element } => {
+                write!(f, "tensor #{index}: element {element} is NaN or infinite")
+            }
             Error::Misaligned { what, align } => {
                 write!(f, "{what} must be aligned to {align} bytes")
             }
@@ -259,6 +270,9 @@ impl defmt::Format for Error {
             Error::TensorShape { index, .. } => defmt::write!(f, "TensorShape({=u32})", index),
             Error::TensorBounds { index } => defmt::write!(f, "TensorBounds({=u32})", index),
             Error::NonFiniteWeight { what } => defmt::write!(f, "NonFiniteWeight({=str})", what),
+            Error::NonFiniteTensor { index, element } => {
+                defmt::write!(f, "NonFiniteTensor({=u32}, {=u32})", index, element)
+            }
             Error::Misaligned { what, align } => {
                 defmt::write!(f, "Misaligned({=str}, {=u32})", what, align)
             }

@@ -236,7 +236,8 @@ impl<'a> TensorSource<'a> for BlobSource<'a> {
         let (index, e) = self.next_entry(name, shape)?;
         match (e.dtype, e.layout) {
             (DType::F32, Layout::Plain) => {
-                f32_view(self.bytes(&e)).ok_or(Error::TensorBounds { index })
+                let v = f32_view(self.bytes(&e)).ok_or(Error::TensorBounds { index })?;
+                finite_f32(index, v)
             }
             _ => Err(Error::InvalidField {
                 field: "tensor dtype",
@@ -262,12 +263,22 @@ impl<'a> TensorSource<'a> for BlobSource<'a> {
         }
         let bytes = self.bytes(&e);
         match e.dtype {
-            DType::F32 => f32_view(bytes)
-                .map(Weights::F32)
-                .ok_or(Error::TensorBounds { index }),
-            DType::F16 => u16_view(bytes)
-                .map(Weights::F16)
-                .ok_or(Error::TensorBounds { index }),
+            DType::F32 => {
+                let v = f32_view(bytes).ok_or(Error::TensorBounds { index })?;
+                finite_f32(index, v).map(Weights::F32)
+            }
+            DType::F16 => {
+                let v = u16_view(bytes).ok_or(Error::TensorBounds { index })?;
+                // all exponent bits set: ±inf or NaN (the portable kernels' f16 conversion is
+                // exact for finite values only, see `kernels::simd::f16_finite_to_f32`)
+                match v.iter().position(|h| h & 0x7c00 == 0x7c00) {
+                    Some(i) => Err(Error::NonFiniteTensor {
+                        index,
+                        element: i as u32,
+                    }),
+                    None => Ok(Weights::F16(v)),
+                }
+            }
             DType::I8 => {
                 let q = i8_view(bytes);
                 let channels = shape.get(axis).copied().unwrap_or(1);
@@ -287,6 +298,17 @@ impl<'a> TensorSource<'a> for BlobSource<'a> {
                 Ok(Weights::I8 { q, scale })
             }
         }
+    }
+}
+
+/// `v`, if every value is finite (else the first one that is not, as an error for tensor `index`).
+fn finite_f32(index: u32, v: &[f32]) -> Result<&[f32], Error> {
+    match v.iter().position(|x| !x.is_finite()) {
+        Some(i) => Err(Error::NonFiniteTensor {
+            index,
+            element: i as u32,
+        }),
+        None => Ok(v),
     }
 }
 

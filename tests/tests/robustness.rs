@@ -921,3 +921,72 @@ fn environment_state_inputs_are_checked() {
         "{r:?}"
     );
 }
+
+/// A stored tensor holding NaN or ±inf (f32 weights, f16 weights, a bias) is refused when the
+/// policy is bound, with the tensor and the element, even with a valid CRC: the portable
+/// kernels' f16 conversion is exact only for finite values, and a non-finite weight would reach
+/// the arm as NaN actions.
+#[test]
+fn non_finite_stored_tensors_are_refused_at_load() {
+    use wrist_runtime::blob::DType;
+    let tmp = tempfile::tempdir().unwrap();
+    wrist_convert::wgen::synth_pusht_checkpoint(tmp.path(), &[8, 16], 3).unwrap();
+    let f16 = wrist_convert::convert_dir(
+        tmp.path(),
+        &wrist_convert::ConvertOptions {
+            ddim_steps: Some(4),
+            weights: wrist_convert::quant::WeightType::F16,
+            ..Default::default()
+        },
+    )
+    .unwrap()
+    .blob;
+    load(&f16).expect("the f16 blob loads");
+    // (blob, dtype of the tensor to spoil, what its name contains, element, bytes written)
+    type Case<'a> = (&'a [u8], DType, &'a str, usize, Vec<u8>);
+    let nan32 = f32::NAN.to_le_bytes().to_vec();
+    let inf32 = f32::NEG_INFINITY.to_le_bytes().to_vec();
+    let cases: [Case<'_>; 5] = [
+        (blob(), DType::F32, "weight", 7, nan32.clone()),
+        (blob(), DType::F32, "bias", 0, inf32),
+        (
+            &f16,
+            DType::F16,
+            "weight",
+            3,
+            0x7c00u16.to_le_bytes().to_vec(),
+        ), // +inf
+        (
+            &f16,
+            DType::F16,
+            "weight",
+            0,
+            0xfe01u16.to_le_bytes().to_vec(),
+        ), // NaN
+        (&f16, DType::F32, "bias", 1, nan32),
+    ];
+    for (b0, dtype, part, element, bytes) in cases {
+        let a = AlignedBytes::from_slice(b0);
+        let parsed = Blob::parse(a.as_slice()).unwrap();
+        let woff = u64_at(b0, 16);
+        let (index, e) = parsed
+            .tensors()
+            .map(|e| e.unwrap())
+            .enumerate()
+            .find(|(_, e)| e.dtype == dtype && e.name.contains(part))
+            .expect("a tensor of that kind");
+        let mut b = b0.to_vec();
+        let at = woff + e.offset as usize + element * bytes.len();
+        b[at..at + bytes.len()].copy_from_slice(&bytes);
+        fix_crc(&mut b);
+        assert_eq!(
+            load(&b),
+            Err(Error::NonFiniteTensor {
+                index: index as u32,
+                element: element as u32
+            }),
+            "{} ({dtype:?}) element {element}",
+            e.name
+        );
+    }
+}

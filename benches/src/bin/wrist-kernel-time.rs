@@ -4,10 +4,13 @@
 //! (compute or memory) against `wrist-peak`'s FMA peak and bandwidth.
 //!
 //! ```text
-//! WRIST_KERNEL_PATH=portable|avx2|avx512 wrist-kernel-time [--runs 30]
+//! WRIST_KERNEL_PATH=portable|avx2|avx512 wrist-kernel-time [--runs 30] [--small]
 //! ```
 //! The weights of one layer (2048 channels: 84 MB in f32) do not fit any cache, and each run
-//! cycles through 4 copies, so the weights stream from DRAM as in a real chunk.
+//! cycles through 4 copies, so the weights stream from DRAM as in a real chunk. `--small` takes
+//! the small UNet's levels instead (64, 128 and 256 channels at T = 16, 8, 4). The three weight
+//! types are timed in rounds (one call of each in turn), and the table gives the median and
+//! the fastest call: on a shared machine the fastest is the least disturbed figure.
 
 use std::hint::black_box;
 use std::time::Instant;
@@ -17,10 +20,13 @@ use wrist_runtime::weights::{pack, packed_len, Weights};
 
 fn main() {
     let mut runs = 30usize;
+    let mut levels = [(512usize, 16usize), (1024, 8), (2048, 4)];
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
-        if a == "--runs" {
-            runs = args.next().and_then(|v| v.parse().ok()).expect("--runs N");
+        match a.as_str() {
+            "--runs" => runs = args.next().and_then(|v| v.parse().ok()).expect("--runs N"),
+            "--small" => levels = [(64, 16), (128, 8), (256, 4)],
+            _ => panic!("unknown argument {a}: wrist-kernel-time [--runs N] [--small]"),
         }
     }
     wrist_benches::kernel_path_from_env();
@@ -28,10 +34,10 @@ fn main() {
         "kernel path {:?}; Conv1d k 5 s 1 p 2, single thread, median of {runs}",
         wrist_runtime::kernels::path()
     );
-    println!("| cin→cout | T | weights | ms | GMAC/s | weight GB/s |");
-    println!("|---|---|---|---|---|---|");
+    println!("| cin→cout | T | weights | median ms | fastest ms | GMAC/s (median) | weight GB/s (median) |");
+    println!("|---|---|---|---|---|---|---|");
     const COPIES: usize = 4;
-    for (c, t) in [(512usize, 16usize), (1024, 8), (2048, 4)] {
+    for (c, t) in levels {
         let k = 5;
         let shape = [c, c, k];
         let n = packed_len(&shape, 0);
@@ -54,11 +60,12 @@ fn main() {
         let copies_f32: Vec<Vec<f32>> = (0..COPIES).map(|_| pf.clone()).collect();
         let copies_f16: Vec<Vec<u16>> = (0..COPIES).map(|_| ph.clone()).collect();
         let copies_i8: Vec<Vec<i8>> = (0..COPIES).map(|_| pq.clone()).collect();
-        for (name, bytes_per) in [("f32", 4usize), ("f16", 2), ("i8", 1)] {
-            let mut times = Vec::with_capacity(runs);
-            for r in 0..runs + 3 {
-                let i = r % COPIES;
-                let w = match name {
+        let types = [("f32", 4usize), ("f16", 2), ("i8", 1)];
+        let mut times = [(); 3].map(|_| Vec::with_capacity(runs));
+        for r in 0..runs + 3 {
+            let i = r % COPIES;
+            for (j, (name, _)) in types.iter().enumerate() {
+                let w = match *name {
                     "f32" => Weights::F32(&copies_f32[i]),
                     "f16" => Weights::F16(&copies_f16[i]),
                     _ => Weights::I8 {
@@ -70,14 +77,17 @@ fn main() {
                 conv1d(black_box(&x), c, t, &w, Some(&b), k, 1, 2, &mut sc, &mut y);
                 black_box(&y);
                 if r >= 3 {
-                    times.push(t0.elapsed().as_secs_f64());
+                    times[j].push(t0.elapsed().as_secs_f64());
                 }
             }
+        }
+        for ((name, bytes_per), times) in types.iter().zip(&mut times) {
             times.sort_by(f64::total_cmp);
             let s = times[times.len() / 2];
             println!(
-                "| {c}→{c} | {t} | {name} | {:.3} | {:.2} | {:.2} |",
+                "| {c}→{c} | {t} | {name} | {:.3} | {:.3} | {:.2} | {:.2} |",
                 s * 1e3,
+                times[0] * 1e3,
                 macs / s / 1e9,
                 (n * bytes_per) as f64 / s / 1e9
             );

@@ -159,8 +159,11 @@ fn panels<'w, E: Elem>(c: &Call<'_>, w: &'w [E], p: usize, np: usize) -> [&'w [E
     })
 }
 
-/// f32 values a staged weight block holds (8 KiB of stack).
-pub const STAGE: usize = 2048;
+/// f32 values a staged weight block holds (32 KiB of stack). Measured on the portable path
+/// (x86_64, the trunk's 3×3 convolutions, f16 and i8): 32 KiB beat 8 and 16 KiB by 5–9 %,
+/// fewer blocks meaning fewer passes of the partial sums through `y`; the firmware image's
+/// stack high-water mark is the same with it (its peak is in `Policy` construction).
+pub const STAGE: usize = 8192;
 
 /// [`conv`] for the portable path, where widening f16 or i8 weights costs as much as the
 /// multiply-adds it feeds (a branch-free bit conversion or an int-to-float per weight, where a
@@ -762,9 +765,9 @@ mod tests {
         // (cin·k² ≫ STAGE/16), one block, a single tile, short rows (2 and 4 panels per
         // tile), several rows per tile, stride 2 and 3, a 7×7 stem window, a 1-D conv, a
         // transposed phase's strided output, a linear layer, partial last panels, a 7×7 window
-        // on a single tile of two panels, a 12×12 one too big for the stage
+        // on a single tile of two panels, a 23×23 one too big for the stage (529 taps > STAGE/16)
         let shapes: [[usize; 10]; 13] = [
-            [70, 9, 9, 3, 3, 1, 0, 0, 48, 1],
+            [150, 9, 9, 3, 3, 1, 0, 0, 48, 1],
             [5, 12, 13, 3, 3, 2, 1, 1, 21, 1],
             [130, 1, 20, 1, 5, 1, 0, 2, 40, 1],
             [64, 1, 8, 1, 5, 1, 0, 2, 70, 2],
@@ -776,8 +779,12 @@ mod tests {
             [300, 1, 1, 1, 1, 1, 0, 0, 48, 1],
             [200, 3, 3, 3, 3, 1, 1, 1, 20, 1],
             [3, 7, 2, 7, 7, 1, 0, 3, 40, 1],
-            [2, 14, 14, 12, 12, 1, 5, 5, 20, 1],
+            [2, 26, 26, 23, 23, 1, 11, 11, 20, 1],
         ];
+        assert!(
+            shapes[0][0] * 9 * LANES > 2 * STAGE && 23 * 23 * LANES > STAGE,
+            "the shapes no longer reach several blocks and the slow path"
+        );
         for (i, &[cin, h, w, kh, kw, stride, pad_h, pad_w, cout, step]) in shapes.iter().enumerate()
         {
             let ho = (h + 2 * pad_h - kh) / stride + 1;

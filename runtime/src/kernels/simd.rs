@@ -115,6 +115,23 @@ pub fn f16_to_f32(h: u16) -> f32 {
     f32::from_bits(v.to_bits() | special | ((h & 0x8000) << 16))
 }
 
+/// A finite f16 (its bits) as f32, exactly: [`f16_to_f32`] without the infinity and NaN cases
+/// (an f16 with all exponent bits set comes out as a finite f32 of the same mantissa times
+/// 2¹⁶, not as infinity or NaN). Four operations per value instead of ten,
+/// which matters where the portable path widens a weight for only a few positions (the small
+/// UNet's T = 4 levels). The portable path may use it because f16 weights reach the kernels only
+/// through [`crate::weights::BlobSource`], which refuses a blob whose f16 (or f32) weights are
+/// not all finite, and through the converter, which refuses weights beyond ±65504.
+#[inline(always)]
+pub fn f16_finite_to_f32(h: u16) -> f32 {
+    // The f16 in the upper half of a word, shifted right 3 with its sign copied in: the sign
+    // stays in bit 31 and exponent and mantissa land in an f32's place (the value times 2⁻¹¹²,
+    // subnormals included); clearing the three sign copies in bits 30..28 and one exact
+    // multiplication by 2¹¹² give the value (one unpack, shift, and, multiply per vector).
+    let y = (((h as u32) << 16) as i32) >> 3;
+    f32::from_bits(y as u32 & 0x8fff_ffff) * f32::from_bits(0x7780_0000)
+}
+
 /// The portable vector: 16 f32 in an array (the compiler vectorises the lane loops). The lane
 /// loops are plain `for` loops: with `array::from_fn` the conversions' closures were not always
 /// inlined, and a call per weight row made the portable f16 encoder 3× slower than f32.
@@ -155,7 +172,7 @@ impl Simd for Portable {
     fn load_f16(self, v: &[u16; LANES]) -> Self::V {
         let mut o = [0.0; LANES];
         for l in 0..LANES {
-            o[l] = f16_to_f32(v[l]);
+            o[l] = f16_finite_to_f32(v[l]);
         }
         o
     }
@@ -201,5 +218,21 @@ mod tests {
             let got = super::f16_to_f32(h);
             assert_eq!(got.to_bits(), want.to_bits(), "{h:#06x}: {got} vs {want}");
         }
+    }
+
+    #[test]
+    fn finite_f16_conversion_is_halfs_on_every_finite_bit_pattern() {
+        let mut finite = 0;
+        for h in 0..=u16::MAX {
+            let want = half::f16::from_bits(h);
+            if !want.is_finite() {
+                continue;
+            }
+            finite += 1;
+            let got = super::f16_finite_to_f32(h);
+            assert_eq!(got.to_bits(), want.to_f32().to_bits(), "{h:#06x}");
+        }
+        // 2 signs × 31 exponents × 1024 mantissas
+        assert_eq!(finite, 63_488);
     }
 }
