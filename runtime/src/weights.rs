@@ -271,7 +271,7 @@ impl<'a> TensorSource<'a> for BlobSource<'a> {
                 let v = u16_view(bytes).ok_or(Error::TensorBounds { index })?;
                 // all exponent bits set: ±inf or NaN (the portable kernels' f16 conversion is
                 // exact for finite values only, see `kernels::simd::f16_finite_to_f32`)
-                match v.iter().position(|h| h & 0x7c00 == 0x7c00) {
+                match first_special(v, u32::from, 0x7c00) {
                     Some(i) => Err(Error::NonFiniteTensor {
                         index,
                         element: i as u32,
@@ -301,9 +301,29 @@ impl<'a> TensorSource<'a> for BlobSource<'a> {
     }
 }
 
+/// Index of the first value whose exponent bits (`exp`) are all set (a NaN or an infinity).
+/// Blocks of 256 are checked without branches (the compiler vectorises them; a tensor of a
+/// million values costs a fraction of a millisecond), and only a block that has one is searched.
+fn first_special<T: Copy>(v: &[T], bits: impl Fn(T) -> u32, exp: u32) -> Option<usize> {
+    let mut base = 0;
+    for block in v.chunks(256) {
+        if block
+            .iter()
+            .fold(false, |any, &x| any | (bits(x) & exp == exp))
+        {
+            return block
+                .iter()
+                .position(|&x| bits(x) & exp == exp)
+                .map(|i| base + i);
+        }
+        base += block.len();
+    }
+    None
+}
+
 /// `v`, if every value is finite (else the first one that is not, as an error for tensor `index`).
 fn finite_f32(index: u32, v: &[f32]) -> Result<&[f32], Error> {
-    match v.iter().position(|x| !x.is_finite()) {
+    match first_special(v, f32::to_bits, 0x7f80_0000) {
         Some(i) => Err(Error::NonFiniteTensor {
             index,
             element: i as u32,
