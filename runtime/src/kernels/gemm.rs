@@ -220,11 +220,7 @@ pub fn conv_staged<S: Simd, E: Elem, const PMAX: usize>(
             let n = (ci1 - ci0) * kk;
             for k in 0..np {
                 let src = c.wbase + (p + k) * c.panel_stride + ci0 * kk;
-                let (src, dst) = (&w[src..src + n], &mut stage[k * n..(k + 1) * n]);
-                for (d, v) in dst.chunks_exact_mut(LANES).zip(src.chunks_exact(LANES)) {
-                    let v: &[E; LANES] = v.try_into().expect("16 lanes");
-                    s.store(E::load(s, v), d.try_into().expect("16 lanes"));
-                }
+                E::widen(&w[src..src + n], &mut stage[k * n..(k + 1) * n]);
             }
             let wps: [&[f32]; 4] = [0, 1, 2, 3].map(|k| {
                 let a = k.min(np - 1) * n;

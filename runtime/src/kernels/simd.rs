@@ -44,6 +44,10 @@ pub trait Elem: Copy {
     fn as_f32(_w: &[Self]) -> Option<&[f32]> {
         None
     }
+    /// Widens `src` into `dst` as the portable loads do, value by value: a plain loop over
+    /// contiguous values, which the compiler vectorises (written as 16-lane loads and stores it
+    /// was vectorised across rows, gathering the values one by one).
+    fn widen(src: &[Self], dst: &mut [f32]);
 }
 
 /// Three panel slices of one concrete stored type.
@@ -70,6 +74,10 @@ impl Elem for f32 {
     fn as_f32(w: &[f32]) -> Option<&[f32]> {
         Some(w)
     }
+    #[inline(always)]
+    fn widen(src: &[f32], dst: &mut [f32]) {
+        dst.copy_from_slice(src)
+    }
 }
 impl Elem for u16 {
     #[inline(always)]
@@ -80,6 +88,12 @@ impl Elem for u16 {
     fn typed(w: [&[u16]; 3]) -> Typed3<'_> {
         Typed3::F16(w)
     }
+    #[inline(always)]
+    fn widen(src: &[u16], dst: &mut [f32]) {
+        for (d, &h) in dst.iter_mut().zip(src) {
+            *d = f16_finite_to_f32(h);
+        }
+    }
 }
 impl Elem for i8 {
     #[inline(always)]
@@ -89,6 +103,12 @@ impl Elem for i8 {
     #[inline(always)]
     fn typed(w: [&[i8]; 3]) -> Typed3<'_> {
         Typed3::I8(w)
+    }
+    #[inline(always)]
+    fn widen(src: &[i8], dst: &mut [f32]) {
+        for (d, &q) in dst.iter_mut().zip(src) {
+            *d = q as f32;
+        }
     }
 }
 
