@@ -237,7 +237,7 @@ impl<'a> TensorSource<'a> for BlobSource<'a> {
         match (e.dtype, e.layout) {
             (DType::F32, Layout::Plain) => {
                 let v = f32_view(self.bytes(&e)).ok_or(Error::TensorBounds { index })?;
-                finite_f32(index, v)
+                finite(index, v, f32::to_bits, 0x7f80_0000)
             }
             _ => Err(Error::InvalidField {
                 field: "tensor dtype",
@@ -265,19 +265,13 @@ impl<'a> TensorSource<'a> for BlobSource<'a> {
         match e.dtype {
             DType::F32 => {
                 let v = f32_view(bytes).ok_or(Error::TensorBounds { index })?;
-                finite_f32(index, v).map(Weights::F32)
+                finite(index, v, f32::to_bits, 0x7f80_0000).map(Weights::F32)
             }
             DType::F16 => {
                 let v = u16_view(bytes).ok_or(Error::TensorBounds { index })?;
-                // all exponent bits set: ±inf or NaN (the portable kernels' f16 conversion is
-                // exact for finite values only, see `kernels::simd::f16_finite_to_f32`)
-                match first_special(v, u32::from, 0x7c00) {
-                    Some(i) => Err(Error::NonFiniteTensor {
-                        index,
-                        element: i as u32,
-                    }),
-                    None => Ok(Weights::F16(v)),
-                }
+                // the portable kernels' f16 conversion is exact for finite values only, see
+                // `kernels::simd::f16_finite_to_f32`
+                finite(index, v, u32::from, 0x7c00).map(Weights::F16)
             }
             DType::I8 => {
                 let q = i8_view(bytes);
@@ -301,35 +295,22 @@ impl<'a> TensorSource<'a> for BlobSource<'a> {
     }
 }
 
-/// Index of the first value whose exponent bits (`exp`) are all set (a NaN or an infinity).
-/// Blocks of 256 are checked without branches (the compiler vectorises them; a tensor of a
-/// million values costs a fraction of a millisecond), and only a block that has one is searched.
-fn first_special<T: Copy>(v: &[T], bits: impl Fn(T) -> u32, exp: u32) -> Option<usize> {
-    let mut base = 0;
-    for block in v.chunks(256) {
-        if block
-            .iter()
-            .fold(false, |any, &x| any | (bits(x) & exp == exp))
-        {
-            return block
-                .iter()
-                .position(|&x| bits(x) & exp == exp)
-                .map(|i| base + i);
+/// `v`, unless a value has all its exponent bits (`exp`, of the bits `bits` gives) set, a NaN
+/// or an infinity: then the first such value, as the error for tensor `index`. Blocks of 256
+/// are checked without branches (the compiler vectorises them; a tensor of a million values
+/// costs a fraction of a millisecond), and only a block that has one is searched.
+fn finite<T: Copy>(index: u32, v: &[T], bits: impl Fn(T) -> u32, exp: u32) -> Result<&[T], Error> {
+    let special = |x: &T| bits(*x) & exp == exp;
+    for (b, block) in v.chunks(256).enumerate() {
+        if block.iter().fold(false, |any, x| any | special(x)) {
+            let i = block.iter().position(special).unwrap_or(0);
+            return Err(Error::NonFiniteTensor {
+                index,
+                element: (b * 256 + i) as u32,
+            });
         }
-        base += block.len();
     }
-    None
-}
-
-/// `v`, if every value is finite (else the first one that is not, as an error for tensor `index`).
-fn finite_f32(index: u32, v: &[f32]) -> Result<&[f32], Error> {
-    match first_special(v, f32::to_bits, 0x7f80_0000) {
-        Some(i) => Err(Error::NonFiniteTensor {
-            index,
-            element: i as u32,
-        }),
-        None => Ok(v),
-    }
+    Ok(v)
 }
 
 /// Reinterprets little-endian u16 (f16 bit) bytes in place; `None` unless 2-byte aligned and

@@ -112,44 +112,22 @@ impl Elem for i8 {
     }
 }
 
-/// An f16 (its bits) as f32, exactly, without branches, so that a loop over lanes vectorises
-/// (`half`'s software conversion branches per value; the portable f16 kernels ran 5× slower
-/// than f32 with it). The exponent and mantissa bits shifted into an f32's place are the value
-/// times 2⁻¹¹² (for subnormals too: the f32 is then subnormal), so one multiplication by 2¹¹²
-/// (a power of two: exact) gives the value; infinities and NaNs (exponent all ones) get the f32
-/// exponent all ones, keeping the mantissa (NaNs quiet). Equal to `half`'s conversion on every
-/// bit pattern (tested).
-#[inline(always)]
-pub fn f16_to_f32(h: u16) -> f32 {
-    let h = h as u32;
-    let em = h & 0x7fff;
-    let v = f32::from_bits(em << 13) * f32::from_bits(0x7780_0000); // 2^112
-                                                                    // NaNs come out quiet, as F16C's, NEON's and `half`'s conversions make them
-    let special = if em > 0x7c00 {
-        0x7fc0_0000
-    } else if em == 0x7c00 {
-        0x7f80_0000
-    } else {
-        0
-    };
-    f32::from_bits(v.to_bits() | special | ((h & 0x8000) << 16))
-}
-
-/// A finite f16 (its bits) as f32, exactly: [`f16_to_f32`] without the infinity and NaN cases
-/// (an f16 with all exponent bits set comes out as a finite f32 of the same mantissa times
-/// 2¹⁶, not as infinity or NaN). Four operations per value instead of ten,
-/// which matters where the portable path widens a weight for only a few positions (the small
-/// UNet's T = 4 levels). The portable path may use it because f16 weights reach the kernels only
-/// through [`crate::weights::BlobSource`], which refuses a blob whose f16 (or f32) weights are
-/// not all finite, and through the converter, which refuses weights beyond ±65504.
+/// A finite f16 (its bits) as f32, exactly and without branches, so that a loop over lanes
+/// vectorises (`half`'s software conversion branches per value; the portable f16 kernels ran 5×
+/// slower than f32 with it). The f16 in the upper half of a word, shifted right 3 with its sign
+/// copied in: the sign stays in bit 31, and exponent and mantissa land in an f32's place, the
+/// value times 2⁻¹¹² (subnormals too: the f32 is then subnormal); clearing the three sign
+/// copies in bits 30..28 and one multiplication by 2¹¹² (a power of two: exact) give the value.
+/// On SSE2 that is one unpack, shift, and and multiply per 4 values. An f16 with all exponent
+/// bits set (±inf, NaN) comes out as a finite f32 (its mantissa times 2¹⁶), which is why the
+/// portable path may use it: f16 weights reach the kernels only through
+/// [`crate::weights::BlobSource`], which refuses a blob whose f16 (or f32) tensors are not all
+/// finite, and from the converter, which refuses weights beyond ±65504. Equal to `half`'s
+/// conversion on every finite bit pattern (tested).
 #[inline(always)]
 pub fn f16_finite_to_f32(h: u16) -> f32 {
-    // The f16 in the upper half of a word, shifted right 3 with its sign copied in: the sign
-    // stays in bit 31 and exponent and mantissa land in an f32's place (the value times 2⁻¹¹²,
-    // subnormals included); clearing the three sign copies in bits 30..28 and one exact
-    // multiplication by 2¹¹² give the value (one unpack, shift, and, multiply per vector).
     let y = (((h as u32) << 16) as i32) >> 3;
-    f32::from_bits(y as u32 & 0x8fff_ffff) * f32::from_bits(0x7780_0000)
+    f32::from_bits(y as u32 & 0x8fff_ffff) * f32::from_bits(0x7780_0000) // 2^112
 }
 
 /// The portable vector: 16 f32 in an array (the compiler vectorises the lane loops). The lane
@@ -231,15 +209,6 @@ pub fn stage(dst: &mut [f32], src: &[f32]) {
 
 #[cfg(test)]
 mod tests {
-    #[test]
-    fn f16_conversion_is_halfs_on_every_bit_pattern() {
-        for h in 0..=u16::MAX {
-            let want = half::f16::from_bits(h).to_f32();
-            let got = super::f16_to_f32(h);
-            assert_eq!(got.to_bits(), want.to_bits(), "{h:#06x}: {got} vs {want}");
-        }
-    }
-
     #[test]
     fn finite_f16_conversion_is_halfs_on_every_finite_bit_pattern() {
         let mut finite = 0;
