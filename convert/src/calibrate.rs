@@ -16,6 +16,7 @@
 //! resized (bilinear) to the policy's input.
 
 use crate::aligned::AlignedBytes;
+use crate::hessian::Accumulator;
 pub use crate::hessian::{block_len, logical_index, Hessian, BLOCK};
 use crate::progress::Progress;
 use crate::rollout::{self, RolloutInputs};
@@ -275,7 +276,7 @@ struct Layer {
     name: String,
     /// Reduction offset within a panel (packed order) → logical reduction index.
     to_logical: Vec<usize>,
-    hess: Hessian,
+    hess: Accumulator,
 }
 
 /// Records the weights' addresses while binding the blob (the runtime binds the same bytes in
@@ -341,7 +342,7 @@ pub fn collect_with_progress(
             Layer {
                 name,
                 to_logical,
-                hess: Hessian::new(r),
+                hess: Accumulator::new(r),
             },
         );
     }
@@ -443,9 +444,8 @@ pub fn collect_with_progress(
         .map_err(|_| anyhow!("calibration hook still referenced"))?
         .into_inner();
     let mut hessians = HashMap::new();
-    for (_, mut l) in layers {
-        l.hess.symmetrise();
-        hessians.insert(l.name, l.hess);
+    for (_, l) in layers {
+        hessians.insert(l.name, l.hess.finish());
     }
     Ok(Calibration {
         hessians,
@@ -460,32 +460,32 @@ fn accumulate(l: &mut Layer, c: &Call<'_>) {
     let n = g.ho * g.wo;
     let taps = g.kh * g.kw;
     let base = c.wbase / LANES;
-    let r = l.hess.r;
-    // xt: R × n, column j = the window of output position j in logical reduction order
-    let mut xt = vec![0.0f64; r * n];
-    for ci in 0..g.cin {
-        for ky in 0..g.kh {
-            for kx in 0..g.kw {
-                let k = l.to_logical[base + ci * taps + ky * g.kw + kx];
-                let row = &mut xt[k * n..(k + 1) * n];
-                for oy in 0..g.ho {
-                    let iy = (oy * g.stride + ky) as isize - g.pad_h as isize;
-                    if iy < 0 || iy >= g.h as isize {
-                        continue;
-                    }
-                    for ox in 0..g.wo {
-                        let ix = (ox * g.stride + kx) as isize - g.pad_w as isize;
-                        if ix < 0 || ix >= g.w as isize {
+    let to_logical = &l.to_logical;
+    // column `col + j` = the window of output position j in logical reduction order
+    l.hess.add_with(n, |xt, stride, col| {
+        for ci in 0..g.cin {
+            for ky in 0..g.kh {
+                for kx in 0..g.kw {
+                    let k = to_logical[base + ci * taps + ky * g.kw + kx];
+                    let row = &mut xt[k * stride + col..][..n];
+                    for oy in 0..g.ho {
+                        let iy = (oy * g.stride + ky) as isize - g.pad_h as isize;
+                        if iy < 0 || iy >= g.h as isize {
                             continue;
                         }
-                        row[oy * g.wo + ox] =
-                            c.x[(ci * g.h + iy as usize) * g.w + ix as usize] as f64;
+                        for ox in 0..g.wo {
+                            let ix = (ox * g.stride + kx) as isize - g.pad_w as isize;
+                            if ix < 0 || ix >= g.w as isize {
+                                continue;
+                            }
+                            row[oy * g.wo + ox] =
+                                c.x[(ci * g.h + iy as usize) * g.w + ix as usize] as f64;
+                        }
                     }
                 }
             }
         }
-    }
-    l.hess.add(&xt, n);
+    });
 }
 
 #[cfg(test)]
