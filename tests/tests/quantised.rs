@@ -259,10 +259,23 @@ fn i8_preset_within_five_pixels_of_lerobot_on_every_case() {
 /// on every golden case. Measured max 4.23 px (nonsquare-crop; pusht-small 4.01 px; AMD EPYC
 /// Zen 4, AVX-512 path, 2026-12-21); plain rounding of the pusht-small blob
 /// reaches 11.3 px there (docs/quantisation.md). The bound is the target, not a fitted one.
+///
+/// The cases are split in two tests (even and odd positions in the list) so that the test
+/// harness's threads share them.
 #[test]
 fn calibrated_i8_within_five_pixels_of_lerobot_on_every_case() {
+    calibrated_i8_within_five_pixels(0);
+}
+
+/// The odd-positioned half of [`calibrated_i8_within_five_pixels_of_lerobot_on_every_case`].
+#[test]
+fn calibrated_i8_within_five_pixels_of_lerobot_on_every_case_odd() {
+    calibrated_i8_within_five_pixels(1);
+}
+
+fn calibrated_i8_within_five_pixels(half: usize) {
     let frames = wrist_tests::calibration_frames();
-    for case in wrist_tests::SMALL_GOLDEN_CASES {
+    for case in wrist_tests::SMALL_GOLDEN_CASES.iter().skip(half).step_by(2) {
         let err = action_error_vs_lerobot(
             case,
             ConvertOptions {
