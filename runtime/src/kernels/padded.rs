@@ -185,15 +185,16 @@ fn fit(menu: &[usize], n: usize) -> usize {
 /// j0..j0+P of `line` (and of the R − 1 output rows below it: R > 1 only for a row line) for
 /// panels p..p+NP, accumulating over (ci, tap), then calls [`Ctx::finish`]. Each instruction
 /// set names the tiles that fit its registers: the run lengths per panel count, the most
-/// panels a tile takes, and whether a 3×3 output map is one tile per panel pair.
+/// panels a tile takes, and how many panels a 3×3 output map's one tile takes.
 pub trait Tiles: Simd {
     /// Run lengths of tiles with 1, 2 and 3 panels (`MENUS[np - 1]`, ascending; entries for
     /// panel counts above [`Tiles::MAX_NP`] are unused).
     const MENUS: [&'static [usize]; 3];
     /// The most panels one tile takes (1..=3).
     const MAX_NP: usize;
-    /// Whether a 3×3 output map runs as one tile (R = 3, P = 3) per pair of panels.
-    const MAP3: bool;
+    /// Panels of the one tile (R = 3, P = 3) that computes a whole 3×3 output map, or 0 where a
+    /// 3×3 map runs by rows like any other.
+    const MAP3_NP: usize;
     /// One tile with `np` panels, `rows` rows and `n` positions, `n` from the menu of `np`
     /// (or `rows` = 3 = `n` for a 3×3 map): the instruction set's `padded_tile` of that shape.
     #[allow(clippy::too_many_arguments)]
@@ -213,25 +214,29 @@ pub trait Tiles: Simd {
 
 /// Implements [`Tiles`] for an instruction set whose tiles take one panel and 2, 3, 4 or 6
 /// positions (AVX2: 12 of 16 ymm registers as accumulators; NEON: 24 of 32 q registers), given
-/// its tile function `tile::<E, P, STRIDE>(ctx, w, p, line, j0, y)`. Six positions fill the
+/// its tile function `tile::<E, P, STRIDE>(ctx, w, p, line, j0, y)` and, where it has one, a
+/// whole-3×3-map tile `map3::<E, STRIDE>(ctx, w, p, line, y)`. Six positions fill the
 /// registers; the shorter runs serve short lines (a 3-wide row, the UNet's T = 4 and T = 2).
 #[cfg(any(
     all(target_arch = "x86_64", any(test, wrist_avx2)),
     all(target_arch = "aarch64", target_feature = "neon")
 ))]
 macro_rules! one_panel_tiles {
-    ($isa:ty, $tile:ident) => {
+    (@one $x:ident) => {
+        1
+    };
+    ($isa:ty, $tile:ident $(, $map3:ident)?) => {
         impl $crate::kernels::padded::Tiles for $isa {
             const MENUS: [&'static [usize]; 3] = [&[2, 3, 4, 6], &[2, 3, 4, 6], &[2, 3, 4, 6]];
             const MAX_NP: usize = 1;
-            const MAP3: bool = false;
+            const MAP3_NP: usize = 0 $(+ $crate::kernels::padded::one_panel_tiles!(@one $map3))?;
 
             #[inline(always)]
             fn tile_n<E: $crate::kernels::simd::Elem>(
                 self,
                 ctx: &$crate::kernels::padded::Ctx<'_, Self>,
                 _np: usize,
-                _rows: usize,
+                rows: usize,
                 n: usize,
                 w: [&[E]; 3],
                 p: usize,
@@ -240,12 +245,23 @@ macro_rules! one_panel_tiles {
                 y: &mut [f32],
             ) {
                 let st = ctx.g.stride;
-                macro_rules! go {
-                    ($p:literal) => {
+                let _ = rows;
+                $(
+                    if rows == 3 {
                         if st == 1 {
-                            $tile::<E, $p, 1>(ctx, w, p, line, j0, y)
+                            $map3::<E, 1>(ctx, w, p, line, y)
                         } else {
-                            $tile::<E, $p, 2>(ctx, w, p, line, j0, y)
+                            $map3::<E, 2>(ctx, w, p, line, y)
+                        }
+                        return;
+                    }
+                )?
+                macro_rules! go {
+                    ($n:literal) => {
+                        if st == 1 {
+                            $tile::<E, $n, 1>(ctx, w, p, line, j0, y)
+                        } else {
+                            $tile::<E, $n, 2>(ctx, w, p, line, j0, y)
                         }
                     };
                 }
@@ -334,10 +350,11 @@ fn conv_padded<S: Tiles, E: Elem>(
         let a = g.wbase + q * g.panel_stride;
         &w[a..a + red]
     };
-    // A 3×3 output map is one tile per panel pair: each weight is read once, no position is
-    // wasted (its flat line would be 13 positions, 9 of them outputs, in 3 runs re-reading the
-    // weights; layer 4's are 4.7–9.4 MB and come from beyond the L2).
-    if S::MAP3 && g.ho == 3 && g.wo == 3 {
+    // A 3×3 output map is one tile per MAP3_NP panels: each weight is read once, no position
+    // is wasted (its flat line would be 13 positions, 9 of them outputs, in 3 runs re-reading
+    // the weights; by rows, 3 runs of 3; layer 4's weights are 4.7–9.4 MB and come from beyond
+    // the L2).
+    if S::MAP3_NP > 0 && g.ho == 3 && g.wo == 3 {
         let line = Line {
             base: g.x0,
             len: 3,
@@ -346,7 +363,7 @@ fn conv_padded<S: Tiles, E: Elem>(
         };
         let mut p = 0;
         while p < panels {
-            let np = (panels - p).min(2);
+            let np = (panels - p).min(S::MAP3_NP);
             let wps: [&[E]; 3] = core::array::from_fn(|k| panel(p + k.min(np - 1)));
             s.tile_n(&ctx, np, 3, 3, wps, p, &line, 0, y);
             p += np;

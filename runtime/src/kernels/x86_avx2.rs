@@ -168,7 +168,7 @@ impl RawElem for i8 {
 /// the UNet's weights stream from DRAM, each used by at most 16 positions).
 const PREFETCH_BYTES: usize = 4096;
 
-super::padded::one_panel_tiles!(Avx2, padded_tile);
+super::padded::one_panel_tiles!(Avx2, padded_tile, map3_tile);
 
 /// One tile of `Tiles::tile_n`'s shapes, on the stored type of `w`.
 #[inline(always)]
@@ -255,6 +255,109 @@ fn padded_tile_impl<W: RawElem, const P: usize, const ST: usize>(
         }
     }
     ctx.finish::<1, P, 1>(&sums, p, line, j0, y)
+}
+
+/// Sums of a 3×3 output map of one panel: [1 panel][3 rows][3 positions][16 lanes].
+type Map3Sums = [[[[f32; LANES]; 3]; 3]; 1];
+
+/// A whole 3×3 output map of panel `p` (layer 4, its stride-2 entry and its downsample): the
+/// 9 positions would need 18 accumulators with both 8-lane halves, more than the 16 registers,
+/// so the halves run one after the other, 9 accumulators each. The first pass pulls the panel's
+/// weight lines in from beyond the L2 (layer 4's weights are 2.4–9.4 MB), the second finds them
+/// in the L2 (one panel's are at most 295 KB); by rows, each weight came from beyond the L2
+/// three times and each tile had only 6 accumulators, too few chains for two FMA pipes of
+/// latency 4.
+#[inline(always)]
+fn map3_tile<E: Elem, const ST: usize>(
+    ctx: &Ctx<'_, Avx2>,
+    w: [&[E]; 3],
+    p: usize,
+    line: &Line,
+    y: &mut [f32],
+) {
+    let mut sums: Map3Sums = [[[[0.0; LANES]; 3]; 3]; 1];
+    // SAFETY: the token (`ctx.s`) exists only where AVX2, FMA and F16C are available.
+    unsafe {
+        match E::typed(w) {
+            Typed3::F32(w) => {
+                map3_half_impl::<f32, 0, ST>(ctx, w[0], line, &mut sums);
+                map3_half_impl::<f32, 1, ST>(ctx, w[0], line, &mut sums);
+            }
+            Typed3::F16(w) => {
+                map3_half_impl::<u16, 0, ST>(ctx, w[0], line, &mut sums);
+                map3_half_impl::<u16, 1, ST>(ctx, w[0], line, &mut sums);
+            }
+            Typed3::I8(w) => {
+                map3_half_impl::<i8, 0, ST>(ctx, w[0], line, &mut sums);
+                map3_half_impl::<i8, 1, ST>(ctx, w[0], line, &mut sums);
+            }
+        }
+    }
+    ctx.finish::<3, 3, 1>(&sums, p, line, 0, y)
+}
+
+/// Lanes 8·H..8·H + 8 of a 3×3 map's sums (see [`map3_tile`]), with the bounds checks and raw
+/// loads of [`padded_tile_impl`].
+#[target_feature(enable = "avx2,fma,f16c")]
+#[inline(never)]
+#[allow(clippy::needless_range_loop)]
+fn map3_half_impl<W: RawElem, const H: usize, const ST: usize>(
+    ctx: &Ctx<'_, Avx2>,
+    w: &[W],
+    line: &Line,
+    sums: &mut Map3Sums,
+) {
+    let g = ctx.g;
+    let taps = g.taps();
+    let base = line.base;
+    let red = g.cin * taps * LANES;
+    assert!(
+        g.cin > 0 && taps >= 1 && taps <= ctx.offs.len(),
+        "padded tile shape"
+    );
+    let offs = &ctx.offs[..taps];
+    // every input read is below `last`, every weight read below `red`
+    let last = base + (g.cin - 1) * g.plane + offs[taps - 1] + 2 * ST * g.pitch + 2 * ST + 1;
+    assert!(last <= ctx.xp.len(), "padded tile input bounds");
+    assert!(w.len() >= red, "padded tile weight bounds");
+    let xp = ctx.xp.as_ptr();
+    let wp = w.as_ptr();
+    let mut acc = [_mm256_setzero_ps(); 9];
+    let ahead = PREFETCH_BYTES / core::mem::size_of::<W>();
+    let mut wi = 0;
+    for ci in 0..g.cin {
+        let xc = base + ci * g.plane;
+        for &off in offs {
+            let o = xc + off;
+            // SAFETY: AVX2/FMA/F16C are available; wi + 16 ≤ red ≤ w.len(), and
+            // o + r·ST·pitch + j·ST < last ≤ xp.len() for r, j < 3 (checked above). A prefetch
+            // never faults; `wrapping_add` keeps the address computation defined.
+            unsafe {
+                if H == 0 {
+                    _mm_prefetch::<_MM_HINT_T0>(wp.wrapping_add(wi + ahead) as *const i8);
+                }
+                // the unused half's load and widening are dead code
+                let (w0, w1) = W::ld(wp.add(wi));
+                let wv = if H == 0 { w0 } else { w1 };
+                for r in 0..3 {
+                    let xr = xp.add(o + r * ST * g.pitch);
+                    for j in 0..3 {
+                        let xb = _mm256_set1_ps(*xr.add(j * ST));
+                        acc[r * 3 + j] = _mm256_fmadd_ps(wv, xb, acc[r * 3 + j]);
+                    }
+                }
+            }
+            wi += LANES;
+        }
+    }
+    for r in 0..3 {
+        for j in 0..3 {
+            // SAFETY: AVX is available; lanes 8·H..8·H + 8 of a 16-lane row are writable.
+            unsafe {
+                _mm256_storeu_ps(sums[0][r][j].as_mut_ptr().add(8 * H), acc[r * 3 + j]);
+            }
+        }
+    }
 }
 
 #[target_feature(enable = "avx2,fma,f16c")]

@@ -255,7 +255,7 @@ const MENU3: [usize; 2] = [4, 6];
 impl Tiles for Avx512 {
     const MENUS: [&'static [usize]; 3] = [&MENU1, &MENU2, &MENU3];
     const MAX_NP: usize = 3;
-    const MAP3: bool = true;
+    const MAP3_NP: usize = 2;
 
     #[inline(always)]
     fn tile_n<E: Elem>(
