@@ -1,6 +1,7 @@
 //! AVX2 + FMA + F16C instantiation of the kernels: a 16-lane vector is two ymm registers. The
 //! padded convolution ([`super::padded`]) runs on tiles of one panel and up to 6 positions (12
-//! accumulators, the panel's two weight halves and one broadcast: 15 of the 16 registers); the
+//! accumulators, the panel's two weight halves and one broadcast: 15 of the 16 registers), and a
+//! 3×3 output map on one tile per panel in two 8-lane passes of 9 accumulators; the
 //! general kernel ([`super::gemm`], linear layers and the keypoint conv) on up to 4 positions.
 //! The generic code lives in [`super::gemm`], [`super::padded`], [`super::act`] and
 //! [`super::norm`]; here it is compiled inside `#[target_feature]` functions, which may only be
