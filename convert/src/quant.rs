@@ -88,24 +88,79 @@ pub fn quantize_i8_gptq(
             continue;
         };
         let s0 = b * BLOCK;
-        let mut row = vec![0.0f64; l];
-        for (o, &sc) in scale.iter().enumerate() {
-            let sc = sc as f64;
-            for (i, v) in row.iter_mut().enumerate() {
-                *v = w[logical_index(shape, axis, o, s0 + i)] as f64;
+        // GPTQ_ROWS output channels at a time, interleaved (element j of row g at
+        // j · GPTQ_ROWS + g), so that U, 2 MB for a block of 512 and beyond the L2, streams once
+        // per group instead of once per row. Every row's operations are those of rounding it
+        // alone, in the same order; a last, partial group is padded with zero rows.
+        let mut wb = vec![0.0f64; l * GPTQ_ROWS];
+        for o0 in (0..rows).step_by(GPTQ_ROWS) {
+            let group = (rows - o0).min(GPTQ_ROWS);
+            let mut sc = [1.0f64; GPTQ_ROWS];
+            wb.fill(0.0);
+            for g in 0..group {
+                sc[g] = scale[o0 + g] as f64;
+                for i in 0..l {
+                    wb[i * GPTQ_ROWS + g] = w[logical_index(shape, axis, o0 + g, s0 + i)] as f64;
+                }
             }
             for i in 0..l {
-                let qi = (row[i] / sc).round_ties_even().clamp(-127.0, 127.0);
-                q[logical_index(shape, axis, o, s0 + i)] = qi as i8;
-                let e = (row[i] - qi * sc) / u[i * l + i];
-                let ui = &u[i * l..(i + 1) * l];
-                for (wj, &uij) in row[i + 1..].iter_mut().zip(&ui[i + 1..]) {
-                    *wj -= e * uij;
+                let mut e = [0.0f64; GPTQ_ROWS];
+                for g in 0..GPTQ_ROWS {
+                    let wi = wb[i * GPTQ_ROWS + g];
+                    let qi = (wi / sc[g]).round_ties_even().clamp(-127.0, 127.0);
+                    if g < group {
+                        q[logical_index(shape, axis, o0 + g, s0 + i)] = qi as i8;
+                    }
+                    e[g] = (wi - qi * sc[g]) / u[i * l + i];
                 }
+                spread_error(
+                    &mut wb[(i + 1) * GPTQ_ROWS..],
+                    &u[i * l + i + 1..(i + 1) * l],
+                    e,
+                );
             }
         }
     }
     (q, scale, plain)
+}
+
+/// Output channels [`quantize_i8_gptq`] rounds together.
+const GPTQ_ROWS: usize = 4;
+
+/// w[j][g] −= e[g] · u[j] for the interleaved rows of a group ([`quantize_i8_gptq`]).
+fn spread_error(w: &mut [f64], u: &[f64], e: [f64; GPTQ_ROWS]) {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: SSE2 is part of the x86_64 baseline, so every x86_64 CPU has the feature.
+    #[allow(unsafe_code)]
+    unsafe {
+        spread_error_sse2(w, u, e)
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    for (wj, &uj) in w.chunks_exact_mut(GPTQ_ROWS).zip(u) {
+        for g in 0..GPTQ_ROWS {
+            wj[g] -= e[g] * uj;
+        }
+    }
+}
+
+/// [`spread_error`] with SSE2 vectors (rows 0–1 and 2–3): the compiler's own vectorisation of
+/// the plain loop shuffles the rows' lanes.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "sse2")]
+fn spread_error_sse2(w: &mut [f64], u: &[f64], e: [f64; GPTQ_ROWS]) {
+    use std::arch::x86_64::{
+        _mm_cvtsd_f64, _mm_mul_pd, _mm_set1_pd, _mm_set_pd, _mm_sub_pd, _mm_unpackhi_pd,
+    };
+    let (e01, e23) = (_mm_set_pd(e[1], e[0]), _mm_set_pd(e[3], e[2]));
+    for (wj, &uj) in w.chunks_exact_mut(GPTQ_ROWS).zip(u) {
+        let uv = _mm_set1_pd(uj);
+        let a = _mm_sub_pd(_mm_set_pd(wj[1], wj[0]), _mm_mul_pd(e01, uv));
+        let b = _mm_sub_pd(_mm_set_pd(wj[3], wj[2]), _mm_mul_pd(e23, uv));
+        wj[0] = _mm_cvtsd_f64(a);
+        wj[1] = _mm_cvtsd_f64(_mm_unpackhi_pd(a, a));
+        wj[2] = _mm_cvtsd_f64(b);
+        wj[3] = _mm_cvtsd_f64(_mm_unpackhi_pd(b, b));
+    }
 }
 
 /// U with Uᵀ·U = (H + λI)⁻¹, U upper triangular (row-major l × l), for a symmetric H given
@@ -337,6 +392,57 @@ mod tests {
         assert!(eg < 0.75 * er, "gptq {eg} vs plain {er}");
         // every value stays a valid i8 of the same scale grid
         assert!(qg.iter().all(|&v| v >= -127));
+    }
+
+    /// Rounding output channels in groups ([`GPTQ_ROWS`] interleaved rows) gives each row what
+    /// rounding it alone gives: 7 rows (a full group and a partial one), two blocks, along
+    /// axis 0 and along axis 1 (a ConvTranspose1d's layout).
+    #[test]
+    fn gptq_groups_round_each_row_as_alone() {
+        use crate::hessian::{Hessian, BLOCK};
+        let r = BLOCK + 10;
+        let mut rng = wrist_runtime::rng::NoiseRng::new(5);
+        let mut z = vec![0.0f32; r * 4];
+        rng.fill_normal(&mut z);
+        // a positive definite block-diagonal H from a few correlated input vectors
+        let h = Hessian {
+            r,
+            blocks: (0..2)
+                .map(|b| {
+                    let l = crate::hessian::block_len(r, b);
+                    let mut m = vec![0.0f32; l * l];
+                    for i in 0..l {
+                        for j in 0..l {
+                            let (a, c) = (b * BLOCK + i, b * BLOCK + j);
+                            m[i * l + j] = (0..4).map(|s| z[a * 4 + s] * z[c * 4 + s]).sum::<f32>()
+                                + if i == j { 0.5 } else { 0.0 };
+                        }
+                    }
+                    m
+                })
+                .collect(),
+            samples: 4,
+        };
+        let rows = 7;
+        let mut w = vec![0.0f32; rows * r];
+        rng.fill_normal(&mut w);
+        let (q, s, plain) = quantize_i8_gptq(&w, &[rows, r], 0, &h);
+        assert_eq!(plain, 0);
+        for o in 0..rows {
+            let (qo, so, _) = quantize_i8_gptq(&w[o * r..(o + 1) * r], &[1, r], 0, &h);
+            assert_eq!((&q[o * r..(o + 1) * r], s[o]), (&qo[..], so[0]), "row {o}");
+        }
+        // axis 1: shape (ci, rows, k) with the reduction (ci, k), r = ci · k
+        let (ci, k) = (r / 3, 3);
+        assert_eq!(ci * k, r);
+        let wt: Vec<f32> = (0..ci * rows * k).map(|i| w[i % w.len()]).collect();
+        let (qt, _, _) = quantize_i8_gptq(&wt, &[ci, rows, k], 1, &h);
+        for o in 0..rows {
+            let row: Vec<f32> = (0..r).map(|e| wt[(e / k * rows + o) * k + e % k]).collect();
+            let (qo, _, _) = quantize_i8_gptq(&row, &[1, r], 0, &h);
+            let got: Vec<i8> = (0..r).map(|e| qt[(e / k * rows + o) * k + e % k]).collect();
+            assert_eq!(got, qo, "axis 1, row {o}");
+        }
     }
 
     #[test]
