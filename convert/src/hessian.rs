@@ -143,21 +143,23 @@ fn accumulate(blocks: &mut [Vec<f32>], r: usize, xt: &[f64], stride: usize, n: u
                     continue;
                 }
                 // j in pairs from i's own (the tile on the diagonal; i is even)
-                let j0 = jb.max(i & !1);
-                for j in (j0..je).step_by(2) {
+                for j in (jb.max(i)..je).step_by(2) {
                     let j1 = (j + 1).min(l - 1);
                     let d = dot2x2(row(s + i), row(s + i1), row(s + j), row(s + j1));
-                    // (i, j), (i, j1), (i1, j), (i1, j1); each written once, upper triangle
-                    for (k, (y, x)) in [(i, j), (i, j1), (i1, j), (i1, j1)].into_iter().enumerate()
-                    {
-                        let first = match k {
-                            1 => j1 != j,
-                            2 => i1 != i,
-                            3 => i1 != i && j1 != j,
-                            _ => true,
-                        };
-                        if first && x >= y {
-                            blk[y * l + x] += d[k] as f32;
+                    // each distinct entry once (i1 = i, j1 = j at an odd block end), upper triangle
+                    let mut add = |y: usize, x: usize, v: f64| {
+                        if x >= y {
+                            blk[y * l + x] += v as f32;
+                        }
+                    };
+                    add(i, j, d[0]);
+                    if j1 != j {
+                        add(i, j1, d[1]);
+                    }
+                    if i1 != i {
+                        add(i1, j, d[2]);
+                        if j1 != j {
+                            add(i1, j1, d[3]);
                         }
                     }
                 }
