@@ -173,19 +173,9 @@ fn padded_tile_impl<W: RawElem, const P: usize, const STR: usize>(
     y: &mut [f32],
 ) {
     let g = ctx.g;
-    let taps = g.taps();
     let base = line.base + j0 * STR;
-    let red = g.cin * taps * LANES;
-    assert!(
-        g.cin > 0 && taps >= 1 && taps <= ctx.offs.len(),
-        "padded tile shape"
-    );
-    let offs = &ctx.offs[..taps];
-    // every input read is below `last` (the tap offsets grow with the tap index), every weight
-    // read below `red`
-    let last = base + (g.cin - 1) * g.plane + offs[taps - 1] + (P - 1) * STR + 1;
-    assert!(last <= ctx.xp.len(), "padded tile input bounds");
-    assert!(w.len() >= red, "padded tile weight bounds");
+    // every weight and input read lies inside `w` and `xp` (checked here)
+    let offs = ctx.tile_offs(base, (P - 1) * STR + 1, w.len());
     let xp = ctx.xp.as_ptr();
     let wp = w.as_ptr();
     // SAFETY: register-only operation.
@@ -196,8 +186,9 @@ fn padded_tile_impl<W: RawElem, const P: usize, const STR: usize>(
         let xc = base + ci * g.plane;
         for &off in offs {
             let o = xc + off;
-            // SAFETY: wi + 16 ≤ red ≤ w.len() (wi counts the cin·taps rows of 16), and
-            // o + j·STR < last ≤ xp.len() (checked above; `off` ≤ offs[taps − 1]).
+            // SAFETY: wi + 16 ≤ cin·taps·16 ≤ w.len() (wi counts the cin·taps rows of 16), and
+            // o + j·STR < xp.len() (`tile_offs` checked the farthest read; `off` ≤
+            // offs[taps − 1]).
             unsafe {
                 let wv = W::ld(wp.add(wi));
                 let xr = xp.add(o);

@@ -426,6 +426,30 @@ pub struct Ctx<'c, S> {
     pub bias: Option<&'c [f32]>,
 }
 
+impl<S> Ctx<'_, S> {
+    /// The one bounds check of a raw-pointer tile (the instruction-set modules' tiles load
+    /// through pointers after it): the shape is one the offsets cover; every input the tile
+    /// reads lies below `base + (cin − 1)·plane + the last tap's offset + reach` (the tap
+    /// offsets grow with the tap index; `reach` is how far past a tap's first input its
+    /// positions go: `(R − 1)·ST·pitch + (P − 1)·ST + 1` for R rows of P positions), inside the
+    /// padded input; and each panel's weights (`wlen`: the shortest panel slice) hold the whole
+    /// reduction, `cin·taps·16`. Returns the `g.taps()` tap offsets the tile walks.
+    #[inline(always)]
+    pub fn tile_offs(&self, base: usize, reach: usize, wlen: usize) -> &[usize] {
+        let g = self.g;
+        let taps = g.taps();
+        assert!(
+            g.cin > 0 && taps >= 1 && taps <= self.offs.len(),
+            "padded tile shape"
+        );
+        let offs = &self.offs[..taps];
+        let last = base + (g.cin - 1) * g.plane + offs[taps - 1] + reach;
+        assert!(last <= self.xp.len(), "padded tile input bounds");
+        assert!(wlen >= g.cin * taps * LANES, "padded tile weight bounds");
+        offs
+    }
+}
+
 impl<S: Simd> Ctx<'_, S> {
     /// A tile's epilogue: sum·scale + bias for panels p..p+NP, stored at the positions that
     /// are real outputs. The sums come through memory: a reference to the accumulators

@@ -207,19 +207,9 @@ fn padded_tile_impl<W: RawElem, const P: usize, const ST: usize>(
     y: &mut [f32],
 ) {
     let g = ctx.g;
-    let taps = g.taps();
     let base = line.base + j0 * ST;
-    let red = g.cin * taps * LANES;
-    assert!(
-        g.cin > 0 && taps >= 1 && taps <= ctx.offs.len(),
-        "padded tile shape"
-    );
-    let offs = &ctx.offs[..taps];
-    // every input read is below `last` (the tap offsets grow with the tap index), every weight
-    // read below `red`
-    let last = base + (g.cin - 1) * g.plane + offs[taps - 1] + (P - 1) * ST + 1;
-    assert!(last <= ctx.xp.len(), "padded tile input bounds");
-    assert!(w.len() >= red, "padded tile weight bounds");
+    // every weight and input read lies inside `w` and `xp` (checked here)
+    let offs = ctx.tile_offs(base, (P - 1) * ST + 1, w.len());
     let xp = ctx.xp.as_ptr();
     let wp = w.as_ptr();
     let mut lo = [_mm256_setzero_ps(); P];
@@ -230,10 +220,10 @@ fn padded_tile_impl<W: RawElem, const P: usize, const ST: usize>(
         let xc = base + ci * g.plane;
         for &off in offs {
             let o = xc + off;
-            // SAFETY: AVX2/FMA/F16C are available; wi + 16 ≤ red ≤ w.len() (wi counts the
-            // cin·taps rows of 16), and o + j·ST < last ≤ xp.len() (checked above; `off` ≤
-            // offs[taps − 1]). A prefetch never faults; `wrapping_add` keeps the address
-            // computation defined past the end of the slice.
+            // SAFETY: AVX2/FMA/F16C are available; wi + 16 ≤ cin·taps·16 ≤ w.len() (wi counts the
+            // cin·taps rows of 16), and o + j·ST < xp.len() (`tile_offs` checked the farthest
+            // read; `off` ≤ offs[taps − 1]). A prefetch never faults; `wrapping_add` keeps the
+            // address computation defined past the end of the slice.
             unsafe {
                 _mm_prefetch::<_MM_HINT_T0>(wp.wrapping_add(wi + ahead) as *const i8);
                 let (w0, w1) = W::ld(wp.add(wi));
@@ -309,18 +299,9 @@ fn map3_half_impl<W: RawElem, const H: usize, const ST: usize>(
     sums: &mut Map3Sums,
 ) {
     let g = ctx.g;
-    let taps = g.taps();
     let base = line.base;
-    let red = g.cin * taps * LANES;
-    assert!(
-        g.cin > 0 && taps >= 1 && taps <= ctx.offs.len(),
-        "padded tile shape"
-    );
-    let offs = &ctx.offs[..taps];
-    // every input read is below `last`, every weight read below `red`
-    let last = base + (g.cin - 1) * g.plane + offs[taps - 1] + 2 * ST * g.pitch + 2 * ST + 1;
-    assert!(last <= ctx.xp.len(), "padded tile input bounds");
-    assert!(w.len() >= red, "padded tile weight bounds");
+    // every weight and input read lies inside `w` and `xp` (checked here)
+    let offs = ctx.tile_offs(base, 2 * ST * g.pitch + 2 * ST + 1, w.len());
     let xp = ctx.xp.as_ptr();
     let wp = w.as_ptr();
     let mut acc = [_mm256_setzero_ps(); 9];
@@ -330,9 +311,10 @@ fn map3_half_impl<W: RawElem, const H: usize, const ST: usize>(
         let xc = base + ci * g.plane;
         for &off in offs {
             let o = xc + off;
-            // SAFETY: AVX2/FMA/F16C are available; wi + 16 ≤ red ≤ w.len(), and
-            // o + r·ST·pitch + j·ST < last ≤ xp.len() for r, j < 3 (checked above). A prefetch
-            // never faults; `wrapping_add` keeps the address computation defined.
+            // SAFETY: AVX2/FMA/F16C are available; wi + 16 ≤ cin·taps·16 ≤ w.len(), and
+            // o + r·ST·pitch + j·ST < xp.len() for r, j < 3 (`tile_offs` checked the farthest
+            // read). A prefetch never faults; `wrapping_add` keeps the address computation
+            // defined.
             unsafe {
                 if H == 0 {
                     _mm_prefetch::<_MM_HINT_T0>(wp.wrapping_add(wi + ahead) as *const i8);

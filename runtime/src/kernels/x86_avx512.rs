@@ -179,22 +179,11 @@ fn padded_tile_impl<
     y: &mut [f32],
 ) {
     let g = ctx.g;
-    let taps = g.taps();
     let base = line.base + j0 * ST;
-    let red = g.cin * taps * LANES;
-    assert!(
-        g.cin > 0 && taps >= 1 && taps <= ctx.offs.len(),
-        "padded tile shape"
-    );
-    let offs = &ctx.offs[..taps];
-    // every input read is below `last` (the tap offsets grow with the tap index), every weight
-    // read below `red`
-    let last =
-        base + (g.cin - 1) * g.plane + offs[taps - 1] + (R - 1) * ST * g.pitch + (P - 1) * ST + 1;
-    assert!(last <= ctx.xp.len(), "padded tile input bounds");
-    for wk in &w[..NP] {
-        assert!(wk.len() >= red, "padded tile weight bounds");
-    }
+    // every weight read lies inside each of the NP panels, every input read inside `xp`
+    // (checked here)
+    let wlen = w[..NP].iter().map(|wk| wk.len()).min().unwrap_or(0);
+    let offs = ctx.tile_offs(base, (R - 1) * ST * g.pitch + (P - 1) * ST + 1, wlen);
     let xp = ctx.xp.as_ptr();
     let wp: [*const W; NP] = core::array::from_fn(|k| w[k].as_ptr());
     let mut acc = [[[_mm512_setzero_ps(); P]; R]; NP];
@@ -204,9 +193,9 @@ fn padded_tile_impl<
         let xc = base + ci * g.plane;
         for &off in offs {
             let o = xc + off;
-            // SAFETY: AVX-512F is available; wi + 16 ≤ red ≤ the length of every panel slice
-            // (wi counts the cin·taps vectors), and o + r·ST·pitch + j·ST < last ≤ xp.len()
-            // (checked above; `off` ≤ offs[taps − 1]).
+            // SAFETY: AVX-512F is available; wi + 16 ≤ cin·taps·16 ≤ the length of every panel slice
+            // (wi counts the cin·taps vectors), and o + r·ST·pitch + j·ST < xp.len()
+            // (`tile_offs` checked the farthest read; `off` ≤ offs[taps − 1]).
             unsafe {
                 // The weights stream from beyond the L2 (each is used by ≤ 16 positions, the
                 // UNet's come from DRAM): ask for them PREFETCH_BYTES ahead. A prefetch never
