@@ -1,0 +1,479 @@
+//! An experiment, not a runtime kernel: how fast an integer i8 convolution tile runs on this
+//! core's AVX2, next to the runtime's own AVX2 i8 convolution (which widens the weights to f32
+//! and multiplies f32 activations with FMA), on the trunk's 3×3 stride-1 shapes.
+//!
+//! The integer tile: activations quantised per call to i16 with one scale for the whole input
+//! (max |x| ↦ 32767) and stored as pairs of input channels in one 32-bit word; i8 weights laid
+//! out as pairs of input channels, `[panel][ci / 2][tap][lane][2]` (what a converter would
+//! store), sign-extended to i16 with `vpmovsxbw`; `vpmaddwd` against the broadcast activation
+//! pair gives two multiply-adds per 32-bit lane, 16 per instruction where an FMA gives 8. The i32
+//! sums are moved into f32 every 252 pairs (|w| ≤ 127, |q| ≤ 32767: 258 pairs cannot overflow).
+//! The epilogue is sum · (weight scale · activation scale) + bias.
+//!
+//! Prints, per shape: the fastest of `RUNS` calls (default 100, in rounds) of the runtime's
+//! f32 and i8 convs (the same weight values) on the current path (`WRIST_KERNEL_PATH=avx2`
+//! forces AVX2 on an AVX-512 machine), of the integer tile (from weights stored in pairs of
+//! input channels, and from the runtime's layout, interleaved per tap with `vpunpck[lh]bw`),
+//! each including its per-call activation quantisation, and of the quantisation alone, in µs; and the integer result's largest
+//! difference from the runtime's i8 result, relative to the largest output. Before timing, the
+//! integer tile's sums are checked against exact i64 sums.
+//!
+//! ```sh
+//! WRIST_KERNEL_PATH=avx2 cargo run --release -p wrist-benches --example int8_tile
+//! ```
+use std::time::Instant;
+use wrist_runtime::kernels::{conv2d_padded, path};
+use wrist_runtime::layout::{conv2d_scratch_len, Conv2dShape};
+use wrist_runtime::weights::Weights;
+
+/// One call's time, µs.
+fn time(f: impl FnOnce()) -> f64 {
+    let t = Instant::now();
+    f();
+    t.elapsed().as_secs_f64() * 1e6
+}
+
+/// Pairs of input positions the i32 sums take before they move into f32 (each pair adds at
+/// most 2 · 127 · 32767 < 2^23.1; 252 of them stay below 2^31).
+const FLUSH_PAIRS: usize = 252;
+
+/// The integer convolution of one call: 3×3, stride 1, padding 1, c → c channels on hw×hw.
+struct IntConv {
+    c: usize,
+    hw: usize,
+    /// `[panel][ci / 2][tap][lane][2]` i8 weights.
+    w: Vec<i8>,
+    /// The same weights in the runtime's layout, `[panel][ci][tap][lane]` (c even).
+    wr: Vec<i8>,
+    /// Per output channel.
+    scale: Vec<f32>,
+    bias: Vec<f32>,
+    /// Quantised, padded input: `[ci / 2][(hw + 2)²]` words of two i16 (channel 2k low).
+    q: Vec<i32>,
+}
+
+impl IntConv {
+    fn pitch(&self) -> usize {
+        self.hw + 2
+    }
+
+    /// Quantises `x` (c, hw, hw) into `self.q`; returns the activation scale.
+    fn quantise(&mut self, x: &[f32]) -> f32 {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: AVX2 is available (checked just now).
+            return unsafe { x86::quantise(self, x) };
+        }
+        self.quantise_plain(x)
+    }
+
+    /// The activation scale: max |x| ↦ 32767.
+    fn act_scale(m: f32) -> f32 {
+        if m > 0.0 {
+            m / 32767.0
+        } else {
+            1.0
+        }
+    }
+
+    /// [`IntConv::quantise`] in plain code (rounding to nearest, ties away from zero, where
+    /// the AVX2 code rounds ties to even: the two differ only on exact ties).
+    fn quantise_plain(&mut self, x: &[f32]) -> f32 {
+        let (c, hw, pitch) = (self.c, self.hw, self.pitch());
+        let sx = Self::act_scale(x.iter().fold(0.0f32, |m, v| m.max(v.abs())));
+        let inv = 1.0 / sx;
+        let plane = pitch * pitch;
+        for (k, qk) in self.q.chunks_exact_mut(plane).enumerate() {
+            for y in 0..hw {
+                let row = &mut qk[(y + 1) * pitch + 1..(y + 1) * pitch + 1 + hw];
+                let x0 = &x[(2 * k * hw + y) * hw..][..hw];
+                let lo = |i: usize| (x0[i] * inv).round() as i16 as u16 as u32;
+                if 2 * k + 1 < c {
+                    let x1 = &x[((2 * k + 1) * hw + y) * hw..][..hw];
+                    for (i, o) in row.iter_mut().enumerate() {
+                        let hi = (x1[i] * inv).round() as i16 as u16 as u32;
+                        *o = (lo(i) | hi << 16) as i32;
+                    }
+                } else {
+                    for (i, o) in row.iter_mut().enumerate() {
+                        *o = lo(i) as i32;
+                    }
+                }
+            }
+        }
+        sx
+    }
+
+    /// The whole convolution into `y` (c, hw, hw), from `self.q` with activation scale `sx`;
+    /// `paired`: from the weights in pairs of input channels (`w`), else from the runtime's
+    /// layout (`wr`), interleaved per tap in registers.
+    fn run(&self, sx: f32, paired: bool, y: &mut [f32]) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: AVX2 is available (checked just now).
+            return unsafe {
+                if paired {
+                    x86::conv::<true>(self, sx, y)
+                } else {
+                    x86::conv::<false>(self, sx, y)
+                }
+            };
+        }
+        let _ = paired;
+        self.run_scalar(sx, y)
+    }
+
+    /// The same sums in plain code, exactly, in i64 (the check).
+    fn sums_exact(&self) -> Vec<i64> {
+        let (c, hw, pitch) = (self.c, self.hw, self.pitch());
+        let pairs = c.div_ceil(2);
+        let plane = pitch * pitch;
+        let mut out = vec![0i64; c * hw * hw];
+        for co in 0..c {
+            let (p, l) = (co / 16, co % 16);
+            for oy in 0..hw {
+                for ox in 0..hw {
+                    let mut s = 0i64;
+                    for k in 0..pairs {
+                        for tap in 0..9 {
+                            let (ky, kx) = (tap / 3, tap % 3);
+                            let word = self.q[k * plane + (oy + ky) * pitch + ox + kx];
+                            let w = &self.w[((p * pairs + k) * 9 + tap) * 32 + 2 * l..][..2];
+                            s += w[0] as i64 * (word as i16) as i64
+                                + w[1] as i64 * (word >> 16) as i64;
+                        }
+                    }
+                    out[(co * hw + oy) * hw + ox] = s;
+                }
+            }
+        }
+        out
+    }
+
+    fn run_scalar(&self, sx: f32, y: &mut [f32]) {
+        for (i, s) in self.sums_exact().into_iter().enumerate() {
+            let co = i / (self.hw * self.hw);
+            y[i] = s as f32 * (self.scale[co] * sx) + self.bias[co];
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    use super::{IntConv, FLUSH_PAIRS};
+    use std::arch::x86_64::*;
+
+    /// See [`IntConv::quantise`]. Safety: AVX2 must be available.
+    #[target_feature(enable = "avx2,fma")]
+    pub unsafe fn quantise(k: &mut IntConv, x: &[f32]) -> f32 {
+        let (c, hw, pitch) = (k.c, k.hw, k.pitch());
+        assert!(x.len() == c * hw * hw && k.q.len() == c.div_ceil(2) * pitch * pitch);
+        let abs = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fff_ffff));
+        let mut m = _mm256_setzero_ps();
+        let mut chunks = x.chunks_exact(8);
+        for ch in &mut chunks {
+            m = _mm256_max_ps(m, _mm256_and_ps(_mm256_loadu_ps(ch.as_ptr()), abs));
+        }
+        let mut lanes = [0.0f32; 8];
+        _mm256_storeu_ps(lanes.as_mut_ptr(), m);
+        let mx = chunks
+            .remainder()
+            .iter()
+            .chain(&lanes)
+            .fold(0.0f32, |a, v| a.max(v.abs()));
+        let sx = IntConv::act_scale(mx);
+        let invs = 1.0 / sx;
+        let inv = _mm256_set1_ps(invs);
+        let plane = pitch * pitch;
+        let low = _mm256_set1_epi32(0xffff);
+        for kp in 0..c.div_ceil(2) {
+            let c1 = (2 * kp + 1).min(c - 1);
+            // an odd last channel pairs with zeros
+            let odd = 2 * kp + 1 == c;
+            for y in 0..hw {
+                let x0 = &x[(2 * kp * hw + y) * hw..][..hw];
+                let x1 = &x[(c1 * hw + y) * hw..][..hw];
+                let row = &mut k.q[kp * plane + (y + 1) * pitch + 1..][..hw];
+                let mut i = 0;
+                while i + 8 <= hw {
+                    // SAFETY: i + 8 ≤ hw = the length of x0, x1 and row.
+                    let a =
+                        _mm256_cvtps_epi32(_mm256_mul_ps(_mm256_loadu_ps(x0.as_ptr().add(i)), inv));
+                    let b = if odd {
+                        _mm256_setzero_si256()
+                    } else {
+                        _mm256_cvtps_epi32(_mm256_mul_ps(_mm256_loadu_ps(x1.as_ptr().add(i)), inv))
+                    };
+                    let wv = _mm256_or_si256(_mm256_and_si256(a, low), _mm256_slli_epi32(b, 16));
+                    _mm256_storeu_si256(row.as_mut_ptr().add(i) as *mut __m256i, wv);
+                    i += 8;
+                }
+                for j in i..hw {
+                    let a = (x0[j] * invs).round_ties_even() as i16 as u16 as u32;
+                    let b = if odd {
+                        0
+                    } else {
+                        (x1[j] * invs).round_ties_even() as i16 as u16 as u32
+                    };
+                    row[j] = (a | b << 16) as i32;
+                }
+            }
+        }
+        sx
+    }
+
+    /// See [`IntConv::run`]. Safety: AVX2 must be available.
+    #[target_feature(enable = "avx2,fma")]
+    pub unsafe fn conv<const PAIRED: bool>(k: &IntConv, sx: f32, y: &mut [f32]) {
+        let hw = k.hw;
+        // runs of at most 6 positions per output row (12 accumulators of 8 lanes)
+        let runs = hw.div_ceil(6);
+        let len = hw.div_ceil(runs);
+        for p in 0..k.c.div_ceil(16) {
+            for oy in 0..hw {
+                let mut ox = 0;
+                while ox < hw {
+                    let n = (hw - ox).min(len);
+                    match n {
+                        6 => tile::<6, PAIRED>(k, sx, p, oy, ox, y),
+                        5 => tile::<5, PAIRED>(k, sx, p, oy, ox, y),
+                        4 => tile::<4, PAIRED>(k, sx, p, oy, ox, y),
+                        3 => tile::<3, PAIRED>(k, sx, p, oy, ox, y),
+                        2 => tile::<2, PAIRED>(k, sx, p, oy, ox, y),
+                        _ => tile::<1, PAIRED>(k, sx, p, oy, ox, y),
+                    }
+                    ox += n;
+                }
+            }
+        }
+    }
+
+    /// Output row `oy`, positions ox..ox+P, of panel `p`.
+    #[target_feature(enable = "avx2,fma")]
+    #[inline(never)]
+    #[allow(clippy::needless_range_loop)]
+    unsafe fn tile<const P: usize, const PAIRED: bool>(
+        k: &IntConv,
+        sx: f32,
+        p: usize,
+        oy: usize,
+        ox: usize,
+        y: &mut [f32],
+    ) {
+        let (c, hw, pitch) = (k.c, k.hw, k.pitch());
+        let pairs = c.div_ceil(2);
+        let plane = pitch * pitch;
+        // both layouts hold a panel in pairs·9·32 bytes (c even for the runtime's)
+        let wp = if PAIRED { &k.w } else { &k.wr };
+        assert!(
+            PAIRED || c % 2 == 0,
+            "the runtime layout's tile takes an even c"
+        );
+        let wp = &wp[p * pairs * 9 * 32..(p + 1) * pairs * 9 * 32];
+        // the farthest input read: pair pairs − 1, tap (2, 2), position P − 1
+        let last = (pairs - 1) * plane + (oy + 2) * pitch + ox + 2 + P - 1;
+        assert!(last < k.q.len() && ox + P <= hw && oy < hw, "tile bounds");
+        let (qp, wptr) = (k.q.as_ptr(), wp.as_ptr());
+        let mut lo = [_mm256_setzero_si256(); P];
+        let mut hi = [_mm256_setzero_si256(); P];
+        // the f32 sums wait in memory between flushes (the registers hold the i32 ones)
+        let mut sums = [[0.0f32; 16]; P];
+        let per_flush = (FLUSH_PAIRS / 9).max(1);
+        for kp in 0..pairs {
+            for tap in 0..9 {
+                let (ky, kx) = (tap / 3, tap % 3);
+                // SAFETY: every weight read ends by pairs·9·32 = wp.len(); every q index ≤
+                // last < q.len() (checked above).
+                let (w0, w1) = if PAIRED {
+                    let wi = (kp * 9 + tap) * 32;
+                    (
+                        _mm256_cvtepi8_epi16(_mm_loadu_si128(wptr.add(wi) as *const __m128i)),
+                        _mm256_cvtepi8_epi16(_mm_loadu_si128(wptr.add(wi + 16) as *const __m128i)),
+                    )
+                } else {
+                    // channels 2kp and 2kp + 1 at this tap, 16 lanes each, byte-interleaved
+                    let wi = (2 * kp * 9 + tap) * 16;
+                    let a = _mm_loadu_si128(wptr.add(wi) as *const __m128i);
+                    let b = _mm_loadu_si128(wptr.add(wi + 9 * 16) as *const __m128i);
+                    (
+                        _mm256_cvtepi8_epi16(_mm_unpacklo_epi8(a, b)),
+                        _mm256_cvtepi8_epi16(_mm_unpackhi_epi8(a, b)),
+                    )
+                };
+                let xr = qp.add(kp * plane + (oy + ky) * pitch + ox + kx);
+                for j in 0..P {
+                    let xb = _mm256_set1_epi32(*xr.add(j));
+                    lo[j] = _mm256_add_epi32(lo[j], _mm256_madd_epi16(w0, xb));
+                    hi[j] = _mm256_add_epi32(hi[j], _mm256_madd_epi16(w1, xb));
+                }
+            }
+            if (kp + 1) % per_flush == 0 || kp + 1 == pairs {
+                for j in 0..P {
+                    let (a, b) = (sums[j].as_mut_ptr(), sums[j].as_mut_ptr().add(8));
+                    _mm256_storeu_ps(
+                        a,
+                        _mm256_add_ps(_mm256_loadu_ps(a), _mm256_cvtepi32_ps(lo[j])),
+                    );
+                    _mm256_storeu_ps(
+                        b,
+                        _mm256_add_ps(_mm256_loadu_ps(b), _mm256_cvtepi32_ps(hi[j])),
+                    );
+                    lo[j] = _mm256_setzero_si256();
+                    hi[j] = _mm256_setzero_si256();
+                }
+            }
+        }
+        for l in 0..16.min(c - p * 16) {
+            let co = p * 16 + l;
+            let (m, b) = (k.scale[co] * sx, k.bias[co]);
+            for (j, s) in sums.iter().enumerate() {
+                y[(co * hw + oy) * hw + ox + j] = s[l] * m + b;
+            }
+        }
+    }
+}
+
+fn main() {
+    wrist_benches::kernel_path_from_env();
+    let runs: usize = std::env::var("RUNS")
+        .ok()
+        .and_then(|r| r.parse().ok())
+        .unwrap_or(100);
+    #[cfg(target_arch = "x86_64")]
+    let avx2 = std::arch::is_x86_feature_detected!("avx2");
+    #[cfg(not(target_arch = "x86_64"))]
+    let avx2 = false;
+    println!(
+        "runtime kernel path {:?}; integer tile on {}; fastest of {runs} calls, µs",
+        path(),
+        if avx2 { "AVX2" } else { "plain code (no AVX2)" }
+    );
+    println!("| channels, map | runtime f32 | runtime i8 (f32 activations) | integer tile, paired weights | integer tile, runtime layout | quantisation alone | runtime i8 ÷ integer (paired) | runtime f32 ÷ integer (paired) | integer vs runtime i8, max |Δ| / max |y| |");
+    println!("|---|---|---|---|---|---|---|---|---|");
+    for (c, hw) in [(64usize, 21usize), (128, 11), (256, 6), (512, 3)] {
+        let s = Conv2dShape {
+            cin: c,
+            h: hw,
+            w: hw,
+            cout: c,
+            k: 3,
+            stride: 1,
+            pad: 1,
+        };
+        let x: Vec<f32> = (0..c * hw * hw)
+            .map(|i| ((i * 7919) % 1000) as f32 / 1000.0 - 0.5)
+            .collect();
+        // runtime layout [panel][ci][tap][lane]; the integer one [panel][ci / 2][tap][lane][2]
+        let wv = |co: usize, ci: usize, tap: usize| {
+            (((co * 31 + ci * 17 + tap * 7) * 104729) % 255) as i32 - 127
+        };
+        let panels = c.div_ceil(16);
+        let pairs = c.div_ceil(2);
+        let mut w8 = vec![0i8; panels * c * 9 * 16];
+        let mut wi = vec![0i8; panels * pairs * 9 * 32];
+        for co in 0..c {
+            let (p, l) = (co / 16, co % 16);
+            for ci in 0..c {
+                for tap in 0..9 {
+                    let v = wv(co, ci, tap) as i8;
+                    w8[((p * c + ci) * 9 + tap) * 16 + l] = v;
+                    wi[((p * pairs + ci / 2) * 9 + tap) * 32 + 2 * l + ci % 2] = v;
+                }
+            }
+        }
+        let scale: Vec<f32> = (0..panels * 16)
+            .map(|i| 1e-3 * (1 + i % 5) as f32)
+            .collect();
+        let bias: Vec<f32> = (0..c).map(|i| 0.01 * (i % 7) as f32).collect();
+        let mut k = IntConv {
+            c,
+            hw,
+            w: wi,
+            wr: w8.clone(),
+            scale: scale.clone(),
+            bias: bias.clone(),
+            q: vec![0; pairs * (hw + 2) * (hw + 2)],
+        };
+        // the check: with unit scales and no bias the tile returns its sums, which must be the
+        // exact integer sums up to the f32 rounding of at most 2·⌈pairs / 28⌉ conversions and
+        // additions (each within 2^-24 of the largest sum)
+        k.quantise(&x);
+        let exact = k.sums_exact();
+        let unit = IntConv {
+            c,
+            hw,
+            w: k.w.clone(),
+            wr: k.wr.clone(),
+            scale: vec![1.0; c],
+            bias: vec![0.0; c],
+            q: k.q.clone(),
+        };
+        let mut yi = vec![0.0f32; c * hw * hw];
+        let emax = exact.iter().fold(0i64, |m, e| m.max(e.abs())) as f64;
+        let tol = 4.0 * pairs.div_ceil(FLUSH_PAIRS / 9) as f64 * emax / (1u64 << 24) as f64 + 1.0;
+        for paired in [true, false] {
+            unit.run(1.0, paired, &mut yi);
+            for (i, (g, e)) in yi.iter().zip(&exact).enumerate() {
+                assert!(
+                    (*g as f64 - *e as f64).abs() <= tol,
+                    "{c} ch {hw}×{hw}, paired {paired}: integer sum {i}: {g} vs exact {e}"
+                );
+            }
+        }
+        let mut yr = vec![0.0f32; c * hw * hw];
+        let mut sd = vec![0.0f32; conv2d_scratch_len(&s)];
+        let wt = Weights::I8 {
+            q: &w8,
+            scale: &scale,
+        };
+        // the same weights as f32 (their values times the scales), for the f32 column
+        let wf: Vec<f32> = w8
+            .iter()
+            .enumerate()
+            .map(|(i, &v)| v as f32 * scale[(i / (c * 9 * 16)) * 16 + i % 16])
+            .collect();
+        let wft = Weights::F32(&wf);
+        let mut yf = vec![0.0f32; c * hw * hw];
+        let mut best = [f64::INFINITY; 5];
+        for round in 0..runs + 5 {
+            let tf = time(|| conv2d_padded(&x, s, &wft, Some(&bias), &mut sd, &mut yf));
+            let tr = time(|| conv2d_padded(&x, s, &wt, Some(&bias), &mut sd, &mut yr));
+            let ti = time(|| {
+                let sx = k.quantise(&x);
+                k.run(sx, true, &mut yi)
+            });
+            let tu = time(|| {
+                let sx = k.quantise(&x);
+                k.run(sx, false, &mut yi)
+            });
+            let tq = time(|| {
+                k.quantise(&x);
+            });
+            if round >= 5 {
+                best = [
+                    best[0].min(tr),
+                    best[1].min(ti),
+                    best[2].min(tq),
+                    best[3].min(tf),
+                    best[4].min(tu),
+                ];
+            }
+        }
+        let ymax = yr.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        let dmax = yr
+            .iter()
+            .zip(&yi)
+            .fold(0.0f32, |m, (a, b)| m.max((a - b).abs()));
+        println!(
+            "| {c}, {hw}×{hw} | {:.0} | {:.0} | {:.0} | {:.0} | {:.1} | {:.2}× | {:.2}× | {:.1e} |",
+            best[3],
+            best[0],
+            best[1],
+            best[4],
+            best[2],
+            best[0] / best[1],
+            best[3] / best[1],
+            dmax / ymax
+        );
+    }
+}
