@@ -1,22 +1,24 @@
-//! An experiment, not a runtime kernel: how fast an integer i8 convolution tile runs on this
-//! core's AVX2, next to the runtime's own AVX2 i8 convolution (which widens the weights to f32
-//! and multiplies f32 activations with FMA), on the trunk's 3×3 stride-1 shapes.
+//! An experiment, not a runtime kernel: how fast integer i8 convolution tiles run on this CPU,
+//! next to the runtime's own f32 and i8 convolutions (the runtime's i8 path widens the weights
+//! to f32 and multiplies f32 activations), on the trunk's 3×3 stride-1 shapes.
 //!
-//! The integer tile: activations quantised per call to i16 with one scale for the whole input
-//! (max |x| ↦ 32767) and stored as pairs of input channels in one 32-bit word; i8 weights laid
-//! out as pairs of input channels, `[panel][ci / 2][tap][lane][2]` (what a converter would
-//! store), sign-extended to i16 with `vpmovsxbw`; `vpmaddwd` against the broadcast activation
-//! pair gives two multiply-adds per 32-bit lane, 16 per instruction where an FMA gives 8. The i32
-//! sums are moved into f32 every 252 pairs (|w| ≤ 127, |q| ≤ 32767: 258 pairs cannot overflow).
-//! The epilogue is sum · (weight scale · activation scale) + bias.
+//! The integer tiles: activations quantised per call to i16 with one scale for the whole input
+//! (max |x| ↦ 32767) and stored as pairs of input channels in one 32-bit word; i8 weights
+//! sign-extended to i16 (`vpmovsxbw`), either stored in pairs of input channels,
+//! `[panel][ci / 2][tap][lane][2]` (what a converter would write), or read in the runtime's
+//! layout, `[panel][ci][tap][lane]`, and interleaved per tap (`vpunpck[lh]bw`). On AVX2,
+//! `vpmaddwd` against the broadcast activation pair gives two multiply-adds per 32-bit lane, 16
+//! per instruction where an f32 FMA gives 8, and `vpaddd` accumulates; with AVX-512 VNNI,
+//! `vpdpwssd` does both for 16 lanes × 2, 32 per instruction where an FMA gives 16. The i32
+//! sums move into f32 every 252 pairs (|w| ≤ 127, |q| ≤ 32767: 258 pairs cannot overflow). The
+//! epilogue is sum · (weight scale · activation scale) + bias.
 //!
 //! Prints, per shape: the fastest of `RUNS` calls (default 100, in rounds) of the runtime's
 //! f32 and i8 convs (the same weight values) on the current path (`WRIST_KERNEL_PATH=avx2`
-//! forces AVX2 on an AVX-512 machine), of the integer tile (from weights stored in pairs of
-//! input channels, and from the runtime's layout, interleaved per tap with `vpunpck[lh]bw`),
-//! each including its per-call activation quantisation, and of the quantisation alone, in µs; and the integer result's largest
-//! difference from the runtime's i8 result, relative to the largest output. Before timing, the
-//! integer tile's sums are checked against exact i64 sums.
+//! forces AVX2 on an AVX-512 machine), of each integer tile this CPU has, each including its
+//! per-call activation quantisation, and of the quantisation alone, in µs; and the integer
+//! results' largest difference from the runtime's i8 result, relative to the largest output.
+//! Before timing, every integer tile's sums are checked against exact i64 sums.
 //!
 //! ```sh
 //! WRIST_KERNEL_PATH=avx2 cargo run --release -p wrist-benches --example int8_tile
@@ -36,6 +38,46 @@ fn time(f: impl FnOnce()) -> f64 {
 /// Pairs of input positions the i32 sums take before they move into f32 (each pair adds at
 /// most 2 · 127 · 32767 < 2^23.1; 252 of them stay below 2^31).
 const FLUSH_PAIRS: usize = 252;
+
+/// The integer tile's instruction set and weight layout.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Kind {
+    /// AVX2 `vpmaddwd`, weights stored in pairs of input channels.
+    Avx2Paired,
+    /// AVX2 `vpmaddwd`, the runtime's weight layout interleaved per tap.
+    Avx2Runtime,
+    /// AVX-512 VNNI `vpdpwssd`, weights in pairs.
+    VnniPaired,
+    /// AVX-512 VNNI `vpdpwssd`, the runtime's layout interleaved per tap.
+    VnniRuntime,
+}
+
+impl Kind {
+    const ALL: [Kind; 4] = [
+        Kind::Avx2Paired,
+        Kind::Avx2Runtime,
+        Kind::VnniPaired,
+        Kind::VnniRuntime,
+    ];
+
+    fn available(self) -> bool {
+        #[cfg(target_arch = "x86_64")]
+        {
+            use std::arch::is_x86_feature_detected as has;
+            match self {
+                Kind::Avx2Paired | Kind::Avx2Runtime => has!("avx2") && has!("fma"),
+                Kind::VnniPaired | Kind::VnniRuntime => {
+                    has!("avx512f") && has!("avx512bw") && has!("avx512vnni")
+                }
+            }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            let _ = self;
+            false
+        }
+    }
+}
 
 /// The integer convolution of one call: 3×3, stride 1, padding 1, c → c channels on hw×hw.
 struct IntConv {
@@ -104,23 +146,20 @@ impl IntConv {
         sx
     }
 
-    /// The whole convolution into `y` (c, hw, hw), from `self.q` with activation scale `sx`;
-    /// `paired`: from the weights in pairs of input channels (`w`), else from the runtime's
-    /// layout (`wr`), interleaved per tap in registers.
-    fn run(&self, sx: f32, paired: bool, y: &mut [f32]) {
+    /// The whole convolution into `y` (c, hw, hw), from `self.q` with activation scale `sx`,
+    /// by the tile `kind` (which must be [`Kind::available`]).
+    fn run(&self, sx: f32, kind: Kind, y: &mut [f32]) {
+        assert!(kind.available(), "{kind:?} is not available here");
         #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: AVX2 is available (checked just now).
-            return unsafe {
-                if paired {
-                    x86::conv::<true>(self, sx, y)
-                } else {
-                    x86::conv::<false>(self, sx, y)
-                }
-            };
+        // SAFETY: the instruction sets each kind uses are available (asserted above).
+        unsafe {
+            match kind {
+                Kind::Avx2Paired => x86::conv::<true>(self, sx, y),
+                Kind::Avx2Runtime => x86::conv::<false>(self, sx, y),
+                Kind::VnniPaired => x86::conv_vnni::<true>(self, sx, y),
+                Kind::VnniRuntime => x86::conv_vnni::<false>(self, sx, y),
+            }
         }
-        let _ = paired;
-        self.run_scalar(sx, y)
     }
 
     /// The same sums in plain code, exactly, in i64 (the check).
@@ -148,13 +187,6 @@ impl IntConv {
             }
         }
         out
-    }
-
-    fn run_scalar(&self, sx: f32, y: &mut [f32]) {
-        for (i, s) in self.sums_exact().into_iter().enumerate() {
-            let co = i / (self.hw * self.hw);
-            y[i] = s as f32 * (self.scale[co] * sx) + self.bias[co];
-        }
     }
 }
 
@@ -331,6 +363,126 @@ mod x86 {
             }
         }
     }
+
+    /// [`conv`] with AVX-512 VNNI: 16 lanes in one register, `vpdpwssd` (the two products and
+    /// the add in one instruction), tiles of R rows of P positions (P·R ≤ 12). Safety:
+    /// AVX-512F, BW and VNNI must be available.
+    #[target_feature(enable = "avx512f,avx512bw,avx512vnni")]
+    pub unsafe fn conv_vnni<const PAIRED: bool>(k: &IntConv, sx: f32, y: &mut [f32]) {
+        let hw = k.hw;
+        let runs = hw.div_ceil(12);
+        let len = hw.div_ceil(runs);
+        // short rows: several per tile
+        let rows = if runs == 1 {
+            (12 / len).clamp(1, hw)
+        } else {
+            1
+        };
+        for p in 0..k.c.div_ceil(16) {
+            let mut oy = 0;
+            while oy < hw {
+                let nr = (hw - oy).min(rows);
+                let mut ox = 0;
+                while ox < hw {
+                    let n = (hw - ox).min(len);
+                    match (n, nr) {
+                        (11, 1) => tile_vnni::<11, 1, PAIRED>(k, sx, p, oy, ox, y),
+                        (10, 1) => tile_vnni::<10, 1, PAIRED>(k, sx, p, oy, ox, y),
+                        (6, 2) => tile_vnni::<6, 2, PAIRED>(k, sx, p, oy, ox, y),
+                        (3, 3) => tile_vnni::<3, 3, PAIRED>(k, sx, p, oy, ox, y),
+                        (n, nr) => {
+                            for r in 0..nr {
+                                for j in 0..n {
+                                    tile_vnni::<1, 1, PAIRED>(k, sx, p, oy + r, ox + j, y);
+                                }
+                            }
+                        }
+                    }
+                    ox += n;
+                }
+                oy += nr;
+            }
+        }
+    }
+
+    /// Output rows oy..oy+R, positions ox..ox+P, of panel `p`, with VNNI.
+    #[target_feature(enable = "avx512f,avx512bw,avx512vnni")]
+    #[inline(never)]
+    #[allow(clippy::needless_range_loop)]
+    unsafe fn tile_vnni<const P: usize, const R: usize, const PAIRED: bool>(
+        k: &IntConv,
+        sx: f32,
+        p: usize,
+        oy: usize,
+        ox: usize,
+        y: &mut [f32],
+    ) {
+        let (c, hw, pitch) = (k.c, k.hw, k.pitch());
+        let pairs = c.div_ceil(2);
+        let plane = pitch * pitch;
+        let wp = if PAIRED { &k.w } else { &k.wr };
+        assert!(
+            PAIRED || c % 2 == 0,
+            "the runtime layout's tile takes an even c"
+        );
+        let wp = &wp[p * pairs * 9 * 32..(p + 1) * pairs * 9 * 32];
+        let last = (pairs - 1) * plane + (oy + R - 1 + 2) * pitch + ox + 2 + P - 1;
+        assert!(
+            last < k.q.len() && ox + P <= hw && oy + R <= hw,
+            "tile bounds"
+        );
+        let (qp, wptr) = (k.q.as_ptr(), wp.as_ptr());
+        let mut acc = [[_mm512_setzero_si512(); P]; R];
+        let mut sums = [[[0.0f32; 16]; P]; R];
+        let per_flush = (FLUSH_PAIRS / 9).max(1);
+        for kp in 0..pairs {
+            for tap in 0..9 {
+                let (ky, kx) = (tap / 3, tap % 3);
+                // SAFETY: every weight read ends by pairs·9·32 = wp.len(); every q index ≤
+                // last < q.len() (checked above).
+                let wv = if PAIRED {
+                    let wi = (kp * 9 + tap) * 32;
+                    _mm512_cvtepi8_epi16(_mm256_loadu_si256(wptr.add(wi) as *const __m256i))
+                } else {
+                    let wi = (2 * kp * 9 + tap) * 16;
+                    let a = _mm_loadu_si128(wptr.add(wi) as *const __m128i);
+                    let b = _mm_loadu_si128(wptr.add(wi + 9 * 16) as *const __m128i);
+                    _mm512_cvtepi8_epi16(_mm256_set_m128i(
+                        _mm_unpackhi_epi8(a, b),
+                        _mm_unpacklo_epi8(a, b),
+                    ))
+                };
+                for r in 0..R {
+                    let xr = qp.add(kp * plane + (oy + r + ky) * pitch + ox + kx);
+                    for j in 0..P {
+                        let xb = _mm512_set1_epi32(*xr.add(j));
+                        acc[r][j] = _mm512_dpwssd_epi32(acc[r][j], wv, xb);
+                    }
+                }
+            }
+            if (kp + 1) % per_flush == 0 || kp + 1 == pairs {
+                for r in 0..R {
+                    for j in 0..P {
+                        let a = sums[r][j].as_mut_ptr();
+                        _mm512_storeu_ps(
+                            a,
+                            _mm512_add_ps(_mm512_loadu_ps(a), _mm512_cvtepi32_ps(acc[r][j])),
+                        );
+                        acc[r][j] = _mm512_setzero_si512();
+                    }
+                }
+            }
+        }
+        for l in 0..16.min(c - p * 16) {
+            let co = p * 16 + l;
+            let (m, b) = (k.scale[co] * sx, k.bias[co]);
+            for (r, row) in sums.iter().enumerate() {
+                for (j, s) in row.iter().enumerate() {
+                    y[(co * hw + oy + r) * hw + ox + j] = s[l] * m + b;
+                }
+            }
+        }
+    }
 }
 
 fn main() {
@@ -339,17 +491,21 @@ fn main() {
         .ok()
         .and_then(|r| r.parse().ok())
         .unwrap_or(100);
-    #[cfg(target_arch = "x86_64")]
-    let avx2 = std::arch::is_x86_feature_detected!("avx2");
-    #[cfg(not(target_arch = "x86_64"))]
-    let avx2 = false;
+    let kinds: Vec<Kind> = Kind::ALL.into_iter().filter(|k| k.available()).collect();
     println!(
-        "runtime kernel path {:?}; integer tile on {}; fastest of {runs} calls, µs",
-        path(),
-        if avx2 { "AVX2" } else { "plain code (no AVX2)" }
+        "runtime kernel path {:?}; integer tiles here: {kinds:?}; fastest of {runs} calls, µs",
+        path()
     );
-    println!("| channels, map | runtime f32 | runtime i8 (f32 activations) | integer tile, paired weights | integer tile, runtime layout | quantisation alone | runtime i8 ÷ integer (paired) | runtime f32 ÷ integer (paired) | integer vs runtime i8, max |Δ| / max |y| |");
-    println!("|---|---|---|---|---|---|---|---|---|");
+    if kinds.is_empty() {
+        println!("no integer tile runs on this CPU (they need AVX2 or AVX-512 VNNI)");
+        return;
+    }
+    let names: Vec<String> = kinds.iter().map(|k| format!("{k:?}")).collect();
+    println!(
+        "| channels, map | runtime f32 | runtime i8 | {} | quantisation alone | runtime i8 ÷ fastest integer | integer vs runtime i8, max |Δ| / max |y| |",
+        names.join(" | ")
+    );
+    println!("|---|---|---|{}---|---|---|", "---|".repeat(kinds.len()));
     for (c, hw) in [(64usize, 21usize), (128, 11), (256, 6), (512, 3)] {
         let s = Conv2dShape {
             cin: c,
@@ -411,12 +567,12 @@ fn main() {
         let mut yi = vec![0.0f32; c * hw * hw];
         let emax = exact.iter().fold(0i64, |m, e| m.max(e.abs())) as f64;
         let tol = 4.0 * pairs.div_ceil(FLUSH_PAIRS / 9) as f64 * emax / (1u64 << 24) as f64 + 1.0;
-        for paired in [true, false] {
-            unit.run(1.0, paired, &mut yi);
+        for &kind in &kinds {
+            unit.run(1.0, kind, &mut yi);
             for (i, (g, e)) in yi.iter().zip(&exact).enumerate() {
                 assert!(
                     (*g as f64 - *e as f64).abs() <= tol,
-                    "{c} ch {hw}×{hw}, paired {paired}: integer sum {i}: {g} vs exact {e}"
+                    "{c} ch {hw}×{hw}, {kind:?}: integer sum {i}: {g} vs exact {e}"
                 );
             }
         }
@@ -434,45 +590,46 @@ fn main() {
             .collect();
         let wft = Weights::F32(&wf);
         let mut yf = vec![0.0f32; c * hw * hw];
-        let mut best = [f64::INFINITY; 5];
+        // [runtime f32, runtime i8, quantisation, each integer kind]
+        let mut best = vec![f64::INFINITY; 3 + kinds.len()];
+        let mut dmax = 0.0f32;
         for round in 0..runs + 5 {
-            let tf = time(|| conv2d_padded(&x, s, &wft, Some(&bias), &mut sd, &mut yf));
-            let tr = time(|| conv2d_padded(&x, s, &wt, Some(&bias), &mut sd, &mut yr));
-            let ti = time(|| {
-                let sx = k.quantise(&x);
-                k.run(sx, true, &mut yi)
-            });
-            let tu = time(|| {
-                let sx = k.quantise(&x);
-                k.run(sx, false, &mut yi)
-            });
-            let tq = time(|| {
-                k.quantise(&x);
-            });
+            let mut t = vec![
+                time(|| conv2d_padded(&x, s, &wft, Some(&bias), &mut sd, &mut yf)),
+                time(|| conv2d_padded(&x, s, &wt, Some(&bias), &mut sd, &mut yr)),
+                time(|| {
+                    k.quantise(&x);
+                }),
+            ];
+            for &kind in &kinds {
+                t.push(time(|| {
+                    let sx = k.quantise(&x);
+                    k.run(sx, kind, &mut yi)
+                }));
+                if round == 0 {
+                    let d = yr
+                        .iter()
+                        .zip(&yi)
+                        .fold(0.0f32, |m, (a, b)| m.max((a - b).abs()));
+                    dmax = dmax.max(d);
+                }
+            }
             if round >= 5 {
-                best = [
-                    best[0].min(tr),
-                    best[1].min(ti),
-                    best[2].min(tq),
-                    best[3].min(tf),
-                    best[4].min(tu),
-                ];
+                for (b, t) in best.iter_mut().zip(&t) {
+                    *b = b.min(*t);
+                }
             }
         }
         let ymax = yr.iter().fold(0.0f32, |m, v| m.max(v.abs()));
-        let dmax = yr
-            .iter()
-            .zip(&yi)
-            .fold(0.0f32, |m, (a, b)| m.max((a - b).abs()));
+        let ints: Vec<String> = best[3..].iter().map(|t| format!("{t:.0}")).collect();
+        let fastest = best[3..].iter().fold(f64::INFINITY, |a, &b| a.min(b));
         println!(
-            "| {c}, {hw}×{hw} | {:.0} | {:.0} | {:.0} | {:.0} | {:.1} | {:.2}× | {:.2}× | {:.1e} |",
-            best[3],
+            "| {c}, {hw}×{hw} | {:.0} | {:.0} | {} | {:.1} | {:.2}× | {:.1e} |",
             best[0],
             best[1],
-            best[4],
+            ints.join(" | "),
             best[2],
-            best[0] / best[1],
-            best[3] / best[1],
+            best[1] / fastest,
             dmax / ymax
         );
     }
