@@ -23,17 +23,10 @@
 //! ```sh
 //! WRIST_KERNEL_PATH=avx2 cargo run --release -p wrist-benches --example int8_tile
 //! ```
-use std::time::Instant;
+use wrist_benches::{time_us, trunk_conv, TRUNK_3X3};
 use wrist_runtime::kernels::{conv2d_padded, path};
-use wrist_runtime::layout::{conv2d_scratch_len, Conv2dShape};
+use wrist_runtime::layout::conv2d_scratch_len;
 use wrist_runtime::weights::Weights;
-
-/// One call's time, µs.
-fn time(f: impl FnOnce()) -> f64 {
-    let t = Instant::now();
-    f();
-    t.elapsed().as_secs_f64() * 1e6
-}
 
 /// Pairs of input positions the i32 sums take before they move into f32 (each pair adds at
 /// most 2 · 127 · 32767 < 2^23.1; 252 of them stay below 2^31).
@@ -97,6 +90,18 @@ struct IntConv {
 impl IntConv {
     fn pitch(&self) -> usize {
         self.hw + 2
+    }
+
+    /// Panel `p`'s weights, `pairs·9·32` bytes in either layout (`paired`: `w`, else `wr`,
+    /// which needs an even c).
+    fn panel(&self, p: usize, paired: bool) -> &[i8] {
+        assert!(
+            paired || self.c.is_multiple_of(2),
+            "the runtime layout's tile takes an even c"
+        );
+        let n = self.c.div_ceil(2) * 9 * 32;
+        let w = if paired { &self.w } else { &self.wr };
+        &w[p * n..(p + 1) * n]
     }
 
     /// Quantises `x` (c, hw, hw) into `self.q`; returns the activation scale.
@@ -295,13 +300,7 @@ mod x86 {
         let (c, hw, pitch) = (k.c, k.hw, k.pitch());
         let pairs = c.div_ceil(2);
         let plane = pitch * pitch;
-        // both layouts hold a panel in pairs·9·32 bytes (c even for the runtime's)
-        let wp = if PAIRED { &k.w } else { &k.wr };
-        assert!(
-            PAIRED || c % 2 == 0,
-            "the runtime layout's tile takes an even c"
-        );
-        let wp = &wp[p * pairs * 9 * 32..(p + 1) * pairs * 9 * 32];
+        let wp = k.panel(p, PAIRED);
         // the farthest input read: pair pairs − 1, tap (2, 2), position P − 1
         let last = (pairs - 1) * plane + (oy + 2) * pitch + ox + 2 + P - 1;
         assert!(last < k.q.len() && ox + P <= hw && oy < hw, "tile bounds");
@@ -420,12 +419,7 @@ mod x86 {
         let (c, hw, pitch) = (k.c, k.hw, k.pitch());
         let pairs = c.div_ceil(2);
         let plane = pitch * pitch;
-        let wp = if PAIRED { &k.w } else { &k.wr };
-        assert!(
-            PAIRED || c % 2 == 0,
-            "the runtime layout's tile takes an even c"
-        );
-        let wp = &wp[p * pairs * 9 * 32..(p + 1) * pairs * 9 * 32];
+        let wp = k.panel(p, PAIRED);
         let last = (pairs - 1) * plane + (oy + R - 1 + 2) * pitch + ox + 2 + P - 1;
         assert!(
             last < k.q.len() && ox + P <= hw && oy + R <= hw,
@@ -506,19 +500,8 @@ fn main() {
         names.join(" | ")
     );
     println!("|---|---|---|{}---|---|---|", "---|".repeat(kinds.len()));
-    for (c, hw) in [(64usize, 21usize), (128, 11), (256, 6), (512, 3)] {
-        let s = Conv2dShape {
-            cin: c,
-            h: hw,
-            w: hw,
-            cout: c,
-            k: 3,
-            stride: 1,
-            pad: 1,
-        };
-        let x: Vec<f32> = (0..c * hw * hw)
-            .map(|i| ((i * 7919) % 1000) as f32 / 1000.0 - 0.5)
-            .collect();
+    for (c, hw) in TRUNK_3X3 {
+        let (s, x) = trunk_conv(c, hw);
         // runtime layout [panel][ci][tap][lane]; the integer one [panel][ci / 2][tap][lane][2]
         let wv = |co: usize, ci: usize, tap: usize| {
             (((co * 31 + ci * 17 + tap * 7) * 104729) % 255) as i32 - 127
@@ -595,14 +578,14 @@ fn main() {
         let mut dmax = 0.0f32;
         for round in 0..runs + 5 {
             let mut t = vec![
-                time(|| conv2d_padded(&x, s, &wft, Some(&bias), &mut sd, &mut yf)),
-                time(|| conv2d_padded(&x, s, &wt, Some(&bias), &mut sd, &mut yr)),
-                time(|| {
+                time_us(|| conv2d_padded(&x, s, &wft, Some(&bias), &mut sd, &mut yf)),
+                time_us(|| conv2d_padded(&x, s, &wt, Some(&bias), &mut sd, &mut yr)),
+                time_us(|| {
                     k.quantise(&x);
                 }),
             ];
             for &kind in &kinds {
-                t.push(time(|| {
+                t.push(time_us(|| {
                     let sx = k.quantise(&x);
                     k.run(sx, kind, &mut yi)
                 }));

@@ -8,17 +8,10 @@
 //! ```sh
 //! cargo run --release -p wrist-benches --example trunk_convs
 //! ```
-use std::time::Instant;
+use wrist_benches::{time_us, trunk_conv, TRUNK_3X3};
 use wrist_runtime::kernels::{conv2d_padded, conv3x3_winograd, path};
-use wrist_runtime::layout::{conv2d_scratch_len, winograd_scratch_len, Conv2dShape};
+use wrist_runtime::layout::{conv2d_scratch_len, winograd_scratch_len};
 use wrist_runtime::weights::Weights;
-
-/// One call's time, µs.
-fn time(f: impl FnOnce()) -> f64 {
-    let t = Instant::now();
-    f();
-    t.elapsed().as_secs_f64() * 1e6
-}
 
 fn main() {
     wrist_benches::kernel_path_from_env();
@@ -31,19 +24,8 @@ fn main() {
         "| channels, map | weights | direct | Winograd | direct ÷ Winograd | direct GFLOP/s |"
     );
     println!("|---|---|---|---|---|---|");
-    for (c, hw) in [(64usize, 21usize), (128, 11), (256, 6), (512, 3)] {
-        let s = Conv2dShape {
-            cin: c,
-            h: hw,
-            w: hw,
-            cout: c,
-            k: 3,
-            stride: 1,
-            pad: 1,
-        };
-        let x: Vec<f32> = (0..c * hw * hw)
-            .map(|i| ((i * 7919) % 1000) as f32 / 1000.0 - 0.5)
-            .collect();
+    for (c, hw) in TRUNK_3X3 {
+        let (s, x) = trunk_conv(c, hw);
         // the values do not change the time; the lengths are the packed weights'
         let w: Vec<f32> = (0..c * c * 9)
             .map(|i| ((i * 104729) % 1000) as f32 / 1e5)
@@ -88,9 +70,9 @@ fn main() {
         let mut best = [[f64::INFINITY; 2]; 3];
         for round in 0..runs + 5 {
             for (t, (_, wd, wu)) in types.iter().enumerate() {
-                let td = time(|| conv2d_padded(&x, s, wd, Some(&b), &mut sd, &mut y));
+                let td = time_us(|| conv2d_padded(&x, s, wd, Some(&b), &mut sd, &mut y));
                 let tw =
-                    time(|| conv3x3_winograd(&x, (c, hw, hw), wu, c, Some(&b), &mut sw, &mut y));
+                    time_us(|| conv3x3_winograd(&x, (c, hw, hw), wu, c, Some(&b), &mut sw, &mut y));
                 if round >= 5 {
                     best[t] = [best[t][0].min(td), best[t][1].min(tw)];
                 }
