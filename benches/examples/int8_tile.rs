@@ -10,8 +10,8 @@
 //! `vpmaddwd` against the broadcast activation pair gives two multiply-adds per 32-bit lane, 16
 //! per instruction where an f32 FMA gives 8, and `vpaddd` accumulates; with AVX-512 VNNI,
 //! `vpdpwssd` does both for 16 lanes × 2, 32 per instruction where an FMA gives 16. The i32
-//! sums move into f32 every 252 pairs (|w| ≤ 127, |q| ≤ 32767: 258 pairs cannot overflow). The
-//! epilogue is sum · (weight scale · activation scale) + bias.
+//! sums move into f32 every 28 channel pairs, 252 product pairs (|w| ≤ 127, |q| ≤ 32767: 258
+//! cannot overflow). The epilogue is sum · (weight scale · activation scale) + bias.
 //!
 //! Prints, per shape: the fastest of `RUNS` calls (default 100, in rounds) of the runtime's
 //! f32 and i8 convs (the same weight values) on the current path (`WRIST_KERNEL_PATH=avx2`
@@ -28,9 +28,10 @@ use wrist_runtime::kernels::{conv2d_padded, path};
 use wrist_runtime::layout::conv2d_scratch_len;
 use wrist_runtime::weights::Weights;
 
-/// Pairs of input positions the i32 sums take before they move into f32 (each pair adds at
-/// most 2 · 127 · 32767 < 2^23.1; 252 of them stay below 2^31).
-const FLUSH_PAIRS: usize = 252;
+/// Pairs of input channels (each 9 taps, so 252 `vpmaddwd` pairs) the i32 sums take before
+/// they move into f32: a pair of products adds at most 2 · 127 · 32767 < 2^23.1, and 252 of
+/// them stay below 2^31.
+const FLUSH_CHANNEL_PAIRS: usize = 28;
 
 /// The integer tile's instruction set and weight layout.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -104,57 +105,31 @@ impl IntConv {
         &w[p * n..(p + 1) * n]
     }
 
-    /// Quantises `x` (c, hw, hw) into `self.q`; returns the activation scale.
+    /// Quantises `x` (c, hw, hw) into `self.q`; returns the activation scale. Needs AVX2
+    /// (every CPU with one of the tiles has it).
     fn quantise(&mut self, x: &[f32]) -> f32 {
         #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: AVX2 is available (checked just now).
-            return unsafe { x86::quantise(self, x) };
+        {
+            assert!(
+                std::arch::is_x86_feature_detected!("avx2"),
+                "quantise needs AVX2"
+            );
+            // SAFETY: AVX2 is available (asserted just now).
+            unsafe { x86::quantise(self, x) }
         }
-        self.quantise_plain(x)
-    }
-
-    /// The activation scale: max |x| ↦ 32767.
-    fn act_scale(m: f32) -> f32 {
-        if m > 0.0 {
-            m / 32767.0
-        } else {
-            1.0
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            let _ = x;
+            unreachable!("no integer tile off x86_64")
         }
-    }
-
-    /// [`IntConv::quantise`] in plain code (rounding to nearest, ties away from zero, where
-    /// the AVX2 code rounds ties to even: the two differ only on exact ties).
-    fn quantise_plain(&mut self, x: &[f32]) -> f32 {
-        let (c, hw, pitch) = (self.c, self.hw, self.pitch());
-        let sx = Self::act_scale(x.iter().fold(0.0f32, |m, v| m.max(v.abs())));
-        let inv = 1.0 / sx;
-        let plane = pitch * pitch;
-        for (k, qk) in self.q.chunks_exact_mut(plane).enumerate() {
-            for y in 0..hw {
-                let row = &mut qk[(y + 1) * pitch + 1..(y + 1) * pitch + 1 + hw];
-                let x0 = &x[(2 * k * hw + y) * hw..][..hw];
-                let lo = |i: usize| (x0[i] * inv).round() as i16 as u16 as u32;
-                if 2 * k + 1 < c {
-                    let x1 = &x[((2 * k + 1) * hw + y) * hw..][..hw];
-                    for (i, o) in row.iter_mut().enumerate() {
-                        let hi = (x1[i] * inv).round() as i16 as u16 as u32;
-                        *o = (lo(i) | hi << 16) as i32;
-                    }
-                } else {
-                    for (i, o) in row.iter_mut().enumerate() {
-                        *o = lo(i) as i32;
-                    }
-                }
-            }
-        }
-        sx
     }
 
     /// The whole convolution into `y` (c, hw, hw), from `self.q` with activation scale `sx`,
     /// by the tile `kind` (which must be [`Kind::available`]).
     fn run(&self, sx: f32, kind: Kind, y: &mut [f32]) {
         assert!(kind.available(), "{kind:?} is not available here");
+        #[cfg(not(target_arch = "x86_64"))]
+        let _ = (sx, y);
         #[cfg(target_arch = "x86_64")]
         // SAFETY: the instruction sets each kind uses are available (asserted above).
         unsafe {
@@ -197,7 +172,7 @@ impl IntConv {
 
 #[cfg(target_arch = "x86_64")]
 mod x86 {
-    use super::{IntConv, FLUSH_PAIRS};
+    use super::{IntConv, FLUSH_CHANNEL_PAIRS};
     use std::arch::x86_64::*;
 
     /// See [`IntConv::quantise`]. Safety: AVX2 must be available.
@@ -218,7 +193,8 @@ mod x86 {
             .iter()
             .chain(&lanes)
             .fold(0.0f32, |a, v| a.max(v.abs()));
-        let sx = IntConv::act_scale(mx);
+        // the activation scale: max |x| ↦ 32767
+        let sx = if mx > 0.0 { mx / 32767.0 } else { 1.0 };
         let invs = 1.0 / sx;
         let inv = _mm256_set1_ps(invs);
         let plane = pitch * pitch;
@@ -309,7 +285,6 @@ mod x86 {
         let mut hi = [_mm256_setzero_si256(); P];
         // the f32 sums wait in memory between flushes (the registers hold the i32 ones)
         let mut sums = [[0.0f32; 16]; P];
-        let per_flush = (FLUSH_PAIRS / 9).max(1);
         for kp in 0..pairs {
             for tap in 0..9 {
                 let (ky, kx) = (tap / 3, tap % 3);
@@ -338,7 +313,7 @@ mod x86 {
                     hi[j] = _mm256_add_epi32(hi[j], _mm256_madd_epi16(w1, xb));
                 }
             }
-            if (kp + 1) % per_flush == 0 || kp + 1 == pairs {
+            if (kp + 1) % FLUSH_CHANNEL_PAIRS == 0 || kp + 1 == pairs {
                 for j in 0..P {
                     let (a, b) = (sums[j].as_mut_ptr(), sums[j].as_mut_ptr().add(8));
                     _mm256_storeu_ps(
@@ -428,7 +403,6 @@ mod x86 {
         let (qp, wptr) = (k.q.as_ptr(), wp.as_ptr());
         let mut acc = [[_mm512_setzero_si512(); P]; R];
         let mut sums = [[[0.0f32; 16]; P]; R];
-        let per_flush = (FLUSH_PAIRS / 9).max(1);
         for kp in 0..pairs {
             for tap in 0..9 {
                 let (ky, kx) = (tap / 3, tap % 3);
@@ -454,7 +428,7 @@ mod x86 {
                     }
                 }
             }
-            if (kp + 1) % per_flush == 0 || kp + 1 == pairs {
+            if (kp + 1) % FLUSH_CHANNEL_PAIRS == 0 || kp + 1 == pairs {
                 for r in 0..R {
                     for j in 0..P {
                         let a = sums[r][j].as_mut_ptr();
@@ -524,34 +498,27 @@ fn main() {
             .map(|i| 1e-3 * (1 + i % 5) as f32)
             .collect();
         let bias: Vec<f32> = (0..c).map(|i| 0.01 * (i % 7) as f32).collect();
+        // first with unit scales and no bias, for the check
         let mut k = IntConv {
             c,
             hw,
             w: wi,
             wr: w8.clone(),
-            scale: scale.clone(),
-            bias: bias.clone(),
+            scale: vec![1.0; c],
+            bias: vec![0.0; c],
             q: vec![0; pairs * (hw + 2) * (hw + 2)],
         };
         // the check: with unit scales and no bias the tile returns its sums, which must be the
-        // exact integer sums up to the f32 rounding of at most 2·⌈pairs / 28⌉ conversions and
-        // additions (each within 2^-24 of the largest sum)
+        // exact integer sums up to f32 rounding: per flush one conversion and one addition,
+        // each within 2^-24 of the largest sum; the bound allows twice that, plus 1
         k.quantise(&x);
         let exact = k.sums_exact();
-        let unit = IntConv {
-            c,
-            hw,
-            w: k.w.clone(),
-            wr: k.wr.clone(),
-            scale: vec![1.0; c],
-            bias: vec![0.0; c],
-            q: k.q.clone(),
-        };
         let mut yi = vec![0.0f32; c * hw * hw];
         let emax = exact.iter().fold(0i64, |m, e| m.max(e.abs())) as f64;
-        let tol = 4.0 * pairs.div_ceil(FLUSH_PAIRS / 9) as f64 * emax / (1u64 << 24) as f64 + 1.0;
+        let flushes = pairs.div_ceil(FLUSH_CHANNEL_PAIRS) as f64;
+        let tol = 2.0 * 2.0 * flushes * emax / (1u64 << 24) as f64 + 1.0;
         for &kind in &kinds {
-            unit.run(1.0, kind, &mut yi);
+            k.run(1.0, kind, &mut yi);
             for (i, (g, e)) in yi.iter().zip(&exact).enumerate() {
                 assert!(
                     (*g as f64 - *e as f64).abs() <= tol,
@@ -559,6 +526,7 @@ fn main() {
                 );
             }
         }
+        (k.scale, k.bias) = (scale.clone(), bias.clone());
         let mut yr = vec![0.0f32; c * hw * hw];
         let mut sd = vec![0.0f32; conv2d_scratch_len(&s)];
         let wt = Weights::I8 {

@@ -220,10 +220,10 @@ fn padded_tile_impl<W: RawElem, const P: usize, const ST: usize>(
         let xc = base + ci * g.plane;
         for &off in offs {
             let o = xc + off;
-            // SAFETY: AVX2/FMA/F16C are available; wi + 16 ≤ cin·taps·16 ≤ w.len() (wi counts the
-            // cin·taps rows of 16), and o + j·ST < xp.len() (`tile_offs` checked the farthest
-            // read; `off` ≤ offs[taps − 1]). A prefetch never faults; `wrapping_add` keeps the
-            // address computation defined past the end of the slice.
+            // SAFETY: AVX2/FMA/F16C are available; wi + 16 ≤ cin·taps·16 ≤ w.len() (wi counts
+            // the cin·taps rows of 16), and o + j·ST < xp.len() (`tile_offs` checked the
+            // farthest read; `off` ≤ offs[taps − 1]). A prefetch never faults; `wrapping_add`
+            // keeps the address computation defined past the end of the slice.
             unsafe {
                 _mm_prefetch::<_MM_HINT_T0>(wp.wrapping_add(wi + ahead) as *const i8);
                 let (w0, w1) = W::ld(wp.add(wi));

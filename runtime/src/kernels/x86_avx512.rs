@@ -193,8 +193,8 @@ fn padded_tile_impl<
         let xc = base + ci * g.plane;
         for &off in offs {
             let o = xc + off;
-            // SAFETY: AVX-512F is available; wi + 16 ≤ cin·taps·16 ≤ the length of every panel slice
-            // (wi counts the cin·taps vectors), and o + r·ST·pitch + j·ST < xp.len()
+            // SAFETY: AVX-512F is available; wi + 16 ≤ cin·taps·16 ≤ the length of every panel
+            // slice (wi counts the cin·taps vectors), and o + r·ST·pitch + j·ST < xp.len()
             // (`tile_offs` checked the farthest read; `off` ≤ offs[taps − 1]).
             unsafe {
                 // The weights stream from beyond the L2 (each is used by ≤ 16 positions, the
