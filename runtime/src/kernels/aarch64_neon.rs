@@ -47,7 +47,7 @@ impl Neon {
         b: Option<&[f32]>,
         y: &mut [f32],
     ) {
-        conv_padded_any::<Neon>(self, xp, g, w, b, y)
+        conv_padded_any::<Neon>(self, xp, g, w, b, None, y)
     }
 
     /// One Winograd transform (see [`super::winograd`]).

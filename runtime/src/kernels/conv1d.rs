@@ -2,7 +2,7 @@
 //! ConvTranspose1d(k 4, s 2, p 1), run by the padded kernel ([`super::padded`]) through an
 //! op-local scratch the memory plan provides ([`conv1d_scratch`] elements).
 
-use super::dispatch::run_padded;
+use super::dispatch::run_padded_scratch;
 use super::gemm::Out;
 use super::padded::{pad_into, PGeom};
 use crate::layout::{conv1d_scratch, LANES, MAX_TAPS};
@@ -54,7 +54,7 @@ pub fn conv1d(
             step: 1,
         },
     };
-    run_padded(xp, &g, w, b, y)
+    run_padded_scratch(xp, &[g], w, b, y)
 }
 
 /// ConvTranspose1d(c_in → c_out, kernel 4, stride 2, padding 1): y (c_out, 2t),
@@ -79,35 +79,146 @@ pub fn conv_transpose1d_k4s2p1(
     debug_assert_eq!(y.len(), cout * 2 * t);
     let xp = &mut scratch[..conv1d_scratch(cin, t, 1)];
     pad_into(&x[..cin * t], cin, 1, t, 0, 1, xp);
-    for phase in 0..2 {
-        let g = PGeom {
-            cin,
-            plane: t + 2,
-            pitch: t + 2,
-            kh: 1,
-            kw: 2,
-            stride: 1,
-            ho: 1,
-            wo: t,
-            cout,
-            x0: phase,
-            wbase: phase * cin * 2 * LANES,
-            panel_stride: cin * 4 * LANES,
-            out: Out {
-                off: phase,
-                cstride: 2 * t,
-                step: 2,
-            },
-        };
-        run_padded(xp, &g, w, Some(b), y);
-    }
+    let phases: [PGeom; 2] = core::array::from_fn(|phase| PGeom {
+        cin,
+        plane: t + 2,
+        pitch: t + 2,
+        kh: 1,
+        kw: 2,
+        stride: 1,
+        ho: 1,
+        wo: t,
+        cout,
+        x0: phase,
+        wbase: phase * cin * 2 * LANES,
+        panel_stride: cin * 4 * LANES,
+        out: Out {
+            off: phase,
+            cstride: 2 * t,
+            step: 2,
+        },
+    });
+    run_padded_scratch(xp, &phases, w, Some(b), y);
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::kernels::testutil::each_variant;
+    use crate::kernels::testutil::{each_integer_path, each_variant};
     use std::vec::Vec;
+
+    /// Textbook conv1d in f64.
+    #[allow(clippy::too_many_arguments)]
+    fn naive1d(
+        x: &[f32],
+        wl: &[f32],
+        b: &[f32],
+        (cin, t, cout): (usize, usize, usize),
+        (k, stride, pad): (usize, usize, usize),
+    ) -> Vec<f32> {
+        let t_out = (t + 2 * pad - k) / stride + 1;
+        let mut want = std::vec![0.0; cout * t_out];
+        for o in 0..cout {
+            for j in 0..t_out {
+                let mut acc = b[o] as f64;
+                for i in 0..cin {
+                    for kk in 0..k {
+                        let p = (j * stride + kk) as isize - pad as isize;
+                        if p >= 0 && (p as usize) < t {
+                            acc += wl[(o * cin + i) * k + kk] as f64 * x[i * t + p as usize] as f64;
+                        }
+                    }
+                }
+                want[o * t_out + j] = acc as f32;
+            }
+        }
+        want
+    }
+
+    /// The transposed conv (k 4, stride 2, pad 1) by its definition, in f64.
+    fn naive_transposed(
+        x: &[f32],
+        wl: &[f32],
+        b: &[f32],
+        (cin, t, cout): (usize, usize, usize),
+    ) -> Vec<f32> {
+        let mut want = std::vec![0.0; cout * 2 * t];
+        for o in 0..cout {
+            for j in 0..2 * t {
+                let mut acc = b[o] as f64;
+                for i in 0..cin {
+                    for n in 0..t {
+                        for kk in 0..4 {
+                            if 2 * n + kk == j + 1 {
+                                acc += x[i * t + n] as f64 * wl[(i * cout + o) * 4 + kk] as f64;
+                            }
+                        }
+                    }
+                }
+                want[o * 2 * t + j] = acc as f32;
+            }
+        }
+        want
+    }
+
+    #[test]
+    fn integer_tiles_match_naive_conv1d_and_transposed() {
+        // the UNet's kinds (k 5 and k 3 "same", k 3 stride 2, k 1, the transposed k 4) at its
+        // T = 16, 8, 4, 2, odd and even cin; 120 channels at k 5: 60 pairs against the 51 an
+        // i32 sum takes
+        for (cin, t, cout) in [
+            (3usize, 8usize, 4usize),
+            (7, 16, 33),
+            (20, 4, 48),
+            (6, 16, 64),
+            (17, 2, 32),
+            (120, 4, 16),
+        ] {
+            let x: Vec<f32> = (0..cin * t)
+                .map(|i| ((i * 7 % 13) as f32 - 6.0) * 0.1)
+                .collect();
+            let b: Vec<f32> = (0..cout).map(|i| i as f32 * 0.25 - 0.5).collect();
+            for (k, stride, pad) in [(5, 1, 2), (3, 1, 1), (3, 2, 1), (1, 1, 0)] {
+                let t_out = (t + 2 * pad - k) / stride + 1;
+                let w: Vec<f32> = (0..cout * cin * k)
+                    .map(|i| ((i * 5 % 9) as f32 - 4.0) * 0.1)
+                    .collect();
+                each_integer_path(
+                    &std::format!("integer conv1d cin {cin} t {t} cout {cout} k{k} s{stride}"),
+                    &w,
+                    &[cout, cin, k],
+                    0,
+                    &x,
+                    &x,
+                    |wv, x| {
+                        let mut sc = std::vec![f32::NAN; conv1d_scratch(cin, t, pad)];
+                        let mut y = std::vec![f32::NAN; cout * t_out];
+                        conv1d(x, cin, t, wv, Some(&b), k, stride, pad, &mut sc, &mut y);
+                        y
+                    },
+                    |x, wl| naive1d(x, wl, &b, (cin, t, cout), (k, stride, pad)),
+                );
+            }
+            let w: Vec<f32> = (0..cin * cout * 4)
+                .map(|i| ((i * 7 % 11) as f32 - 5.0) * 0.1)
+                .collect();
+            each_integer_path(
+                &std::format!("integer convT cin {cin} t {t} cout {cout}"),
+                &w,
+                &[cin, cout, 4],
+                1,
+                &x,
+                &x,
+                |wv, x| {
+                    let mut sc = std::vec![f32::NAN; conv1d_scratch(cin, t, 1)];
+                    let mut y = std::vec![f32::NAN; cout * 2 * t];
+                    conv_transpose1d_k4s2p1(x, cin, t, wv, &b, &mut sc, &mut y);
+                    y
+                },
+                |x, wl| naive_transposed(x, wl, &b, (cin, t, cout)),
+            );
+        }
+    }
 
     #[test]
     fn conv1d_every_path_and_type_matches_naive() {
@@ -141,22 +252,7 @@ mod tests {
                     let mut sc = std::vec![f32::NAN; conv1d_scratch(cin, t, pad)];
                     let mut y = std::vec![f32::NAN; cout * t_out];
                     conv1d(&x, cin, t, wv, Some(&b), k, stride, pad, &mut sc, &mut y);
-                    let mut want = std::vec![0.0; cout * t_out];
-                    for o in 0..cout {
-                        for j in 0..t_out {
-                            let mut acc = b[o] as f64;
-                            for i in 0..cin {
-                                for kk in 0..k {
-                                    let p = (j * stride + kk) as isize - pad as isize;
-                                    if p >= 0 && (p as usize) < t {
-                                        acc += wl[(o * cin + i) * k + kk] as f64
-                                            * x[i * t + p as usize] as f64;
-                                    }
-                                }
-                            }
-                            want[o * t_out + j] = acc as f32;
-                        }
-                    }
+                    let want = naive1d(&x, wl, &b, (cin, t, cout), (k, stride, pad));
                     (y, want)
                 });
             }
@@ -183,22 +279,7 @@ mod tests {
                 let mut sc = std::vec![f32::NAN; conv1d_scratch(cin, t, 1)];
                 let mut y = std::vec![f32::NAN; cout * 2 * t];
                 conv_transpose1d_k4s2p1(&x, cin, t, wv, &b, &mut sc, &mut y);
-                let mut want = std::vec![0.0; cout * 2 * t];
-                for o in 0..cout {
-                    for j in 0..2 * t {
-                        let mut acc = b[o] as f64;
-                        for i in 0..cin {
-                            for n in 0..t {
-                                for kk in 0..4 {
-                                    if 2 * n + kk == j + 1 {
-                                        acc += (x[i * t + n] * wl[(i * cout + o) * 4 + kk]) as f64;
-                                    }
-                                }
-                            }
-                        }
-                        want[o * 2 * t + j] = acc as f32;
-                    }
-                }
+                let want = naive_transposed(&x, wl, &b, (cin, t, cout));
                 (y, want)
             });
         }

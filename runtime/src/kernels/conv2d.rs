@@ -1,7 +1,7 @@
 //! 2-D convolution (direct), for the ResNet18 trunk: 7×7/2, 3×3/1, 3×3/2, 1×1/2 and the 1×1
 //! keypoint conv.
 
-use super::dispatch::{run, run_padded};
+use super::dispatch::{run, run_padded, run_padded_scratch};
 use super::gemm::{Call, Geom, Out};
 use super::padded::{pad_into, PGeom};
 use crate::layout::{conv2d_scratch_len, gathers, handles, padded_len, Conv2dShape, LANES};
@@ -47,7 +47,8 @@ pub fn conv2d(x: &[f32], s: Conv2dShape, wt: &Weights<'_>, b: Option<&[f32]>, y:
 }
 
 /// y = conv2d(x, w) + b for a shape [`handles`] accepts, through `scratch` (at least
-/// [`conv2d_scratch_len`] elements; its contents on entry do not matter). Same result as
+/// [`conv2d_scratch_len`] elements; its contents on entry do not matter, and on return it holds
+/// the padded input, quantised where i8 weights ran the integer tiles). Same result as
 /// [`conv2d`] up to f32 summation order (the same order, in fact: ci, ky, kx).
 pub fn conv2d_padded(
     x: &[f32],
@@ -74,10 +75,17 @@ pub fn conv2d_padded(
         }
         xp[s.cin * ho * wo..].fill(0.0);
         let g = PGeom::image(s.cin, ho, wo, 0, 1, 1, ho, wo, s.cout);
-        return run_padded(xp, &g, wt, b, y);
+        return run_padded_scratch(xp, &[g], wt, b, y);
     }
     pad_into(x, s.cin, s.h, s.w, s.pad, s.pad, xp);
-    conv2d_prepadded(xp, s, wt, b, y)
+    let g = PGeom::image(s.cin, s.h, s.w, s.pad, s.k, s.stride, ho, wo, s.cout);
+    run_padded_scratch(
+        &mut xp[..padded_len(s.cin, s.h, s.w, s.pad)],
+        &[g],
+        wt,
+        b,
+        y,
+    )
 }
 
 /// [`conv2d_padded`] on an input that is already padded: `xp` holds (cin, h + 2·pad,

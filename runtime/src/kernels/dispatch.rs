@@ -157,41 +157,133 @@ fn padded_view<'c>(xp: &'c [f32], g: &PGeom, wt: &Weights<'c>, b: Option<&'c [f3
 
 /// Runs one padded convolution on the current path (reported to the calibration probe first,
 /// as the valid convolution of the padded input that it is; see [`super::probe`]), on the
-/// threads [`super::threads::set_threads`] chose (`std` only; one by default).
+/// threads [`super::threads::set_threads`] chose (`std` only; one by default), with f32
+/// activations (an input the caller keeps: the stem's).
 pub fn run_padded(xp: &[f32], g: &PGeom, wt: &Weights<'_>, b: Option<&[f32]>, y: &mut [f32]) {
     probe::report(&padded_view(xp, g, wt, b));
+    run_reported(xp, g, wt, b, None, y)
+}
+
+/// Runs the padded convolutions `gs` (one, or the two phases of a transposed conv; all of the
+/// same `cin` and `plane`) over a padded copy in the caller's scratch, as [`run_padded`] does,
+/// except that with i8 weights on a path with integer tiles ([`i8_integer`]) the copy is
+/// quantised in place first (see [`super::padded`]) and the integer tiles run: `xp` then no
+/// longer holds the f32 input. Every geometry is reported to the probe before that.
+pub fn run_padded_scratch(
+    xp: &mut [f32],
+    gs: &[PGeom],
+    wt: &Weights<'_>,
+    b: Option<&[f32]>,
+    y: &mut [f32],
+) {
+    for g in gs {
+        probe::report(&padded_view(xp, g, wt, b));
+    }
+    let Some(g0) = gs.first() else {
+        return;
+    };
+    assert!(
+        gs.iter().all(|g| g.cin == g0.cin && g.plane == g0.plane),
+        "padded convs over one input: cin and plane"
+    );
+    let act = match wt {
+        Weights::I8 { .. } if i8_integer() => Some(quantise(xp, g0.cin, g0.plane)),
+        _ => None,
+    };
+    for g in gs {
+        run_reported(xp, g, wt, b, act, y)
+    }
+}
+
+/// [`super::padded::quantise_pairs`], vectorised for AVX2 where the integer tiles run.
+fn quantise(xp: &mut [f32], cin: usize, plane: usize) -> f32 {
+    #[cfg(all(target_arch = "x86_64", any(test, wrist_avx2)))]
+    if let Some(t) = x86_avx2::Avx2::new() {
+        return t.quantise_pairs(xp, cin, plane);
+    }
+    super::padded::quantise_pairs(xp, cin, plane)
+}
+
+#[cfg(any(test, feature = "std"))]
+static I8_INTEGER: core::sync::atomic::AtomicBool = core::sync::atomic::AtomicBool::new(true);
+
+/// Turns the integer i8 tiles on (the default) or off (i8 weights then multiply f32
+/// activations, widened in registers, as on the paths without integer tiles); returns the
+/// previous setting. For tests and benches, like [`set_path`].
+#[cfg(any(test, feature = "std"))]
+pub fn set_i8_integer(on: bool) -> bool {
+    I8_INTEGER.swap(on, core::sync::atomic::Ordering::Relaxed)
+}
+
+/// Whether convolutions with i8 weights now run the integer tiles: on the AVX2 path, and on the
+/// AVX-512 path where the CPU has AVX-512 VNNI and BW (without them, AVX-512 keeps its f32
+/// tiles), unless [`set_i8_integer`] turned them off. The portable and NEON paths have none.
+pub fn i8_integer() -> bool {
+    #[cfg(any(test, feature = "std"))]
+    if !I8_INTEGER.load(core::sync::atomic::Ordering::Relaxed) {
+        return false;
+    }
+    match path() {
+        #[cfg(all(target_arch = "x86_64", any(test, wrist_avx512)))]
+        Path::Avx512 => x86_avx512::Avx512::new().is_some_and(|t| t.vnni()),
+        #[cfg(all(target_arch = "x86_64", any(test, wrist_avx2)))]
+        Path::Avx2 => x86_avx2::Avx2::new().is_some(),
+        _ => false,
+    }
+}
+
+/// A reported padded convolution, split over the threads or on this one; `act` as in
+/// [`super::padded::conv_padded_any`].
+fn run_reported(
+    xp: &[f32],
+    g: &PGeom,
+    wt: &Weights<'_>,
+    b: Option<&[f32]>,
+    act: Option<f32>,
+    y: &mut [f32],
+) {
     #[cfg(any(test, feature = "std"))]
     if let Some((pool, n)) = super::threads::active() {
-        if run_padded_split(pool, n, xp, g, wt, b, y) {
+        if run_padded_split(pool, n, xp, g, wt, b, act, y) {
             return;
         }
     }
-    padded_on_path(xp, g, wt, b, y)
+    padded_on_path(xp, g, wt, b, act, y)
 }
 
-/// One padded convolution on the current path, on this thread.
-fn padded_on_path(xp: &[f32], g: &PGeom, wt: &Weights<'_>, b: Option<&[f32]>, y: &mut [f32]) {
+/// One padded convolution on the current path, on this thread (`act`: only where
+/// [`i8_integer`] holds, so only on a path with integer tiles).
+fn padded_on_path(
+    xp: &[f32],
+    g: &PGeom,
+    wt: &Weights<'_>,
+    b: Option<&[f32]>,
+    act: Option<f32>,
+    y: &mut [f32],
+) {
     match path() {
         #[cfg(all(target_arch = "x86_64", any(test, wrist_avx512)))]
         Path::Avx512 => {
             if let Some(t) = x86_avx512::Avx512::new() {
-                return t.conv_padded(xp, g, wt, b, y);
+                return t.conv_padded(xp, g, wt, b, act, y);
             }
         }
         #[cfg(all(target_arch = "x86_64", any(test, wrist_avx2)))]
         Path::Avx2 => {
             if let Some(t) = x86_avx2::Avx2::new() {
-                return t.conv_padded(xp, g, wt, b, y);
+                return t.conv_padded(xp, g, wt, b, act, y);
             }
         }
         #[cfg(all(target_arch = "aarch64", target_feature = "neon"))]
         Path::Neon => {
             if let Some(t) = aarch64_neon::Neon::new() {
+                assert!(act.is_none(), "integer tiles on a path without them");
                 return t.conv_padded(xp, g, wt, b, y);
             }
         }
         _ => {}
     }
+    assert!(act.is_none(), "integer tiles on a path without them");
     // Other paths: the general kernel on that view.
     run_unprobed(&padded_view(xp, g, wt, b), y);
 }
@@ -219,6 +311,7 @@ fn run_padded_split(
     g: &PGeom,
     wt: &Weights<'_>,
     b: Option<&[f32]>,
+    act: Option<f32>,
     y: &mut [f32],
 ) -> bool {
     use super::simd::LANES;
@@ -278,7 +371,7 @@ fn run_padded_split(
             },
             w => w,
         };
-        padded_on_path(xp, &sub, &wk, b.map(|b| &b[c0..]), yk);
+        padded_on_path(xp, &sub, &wk, b.map(|b| &b[c0..]), act, yk);
     };
     pool.run(&task);
     true
@@ -374,7 +467,7 @@ fn products_on_path(
     for xi in xis {
         let mut g = product_geom(cin, cout, nt, xi);
         g.out.off -= skip;
-        padded_on_path(v, &g, &point_weights(u, cout, cin, xi), None, m);
+        padded_on_path(v, &g, &point_weights(u, cout, cin, xi), None, None, m);
     }
 }
 

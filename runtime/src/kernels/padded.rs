@@ -31,6 +31,18 @@
 //! loads after one bounds check per tile); the portable path runs [`super::gemm`]'s kernel on the
 //! same padded buffer (a valid convolution, so it never takes its edge path). Like every kernel
 //! here, the work is a function of the shapes only.
+//!
+//! **Integer i8 tiles.** With i8 weights, on AVX2 and on AVX-512 with VNNI, the padded copy is
+//! quantised in place ([`quantise_pairs`]) into 16-bit integers, one scale for the whole input
+//! (its largest |x| ↦ 32767), two input channels per 32-bit word, and the tiles multiply them by
+//! the i8 weights in integers: `vpmaddwd` (AVX2: 16 multiply-adds per instruction where an f32
+//! FMA does 8) or `vpdpwssd` (VNNI: 32 per instruction where an FMA does 16), the sums in i32
+//! lanes, moved into f32 every [`flush_pairs`] channel pairs before they could overflow. The
+//! tiles keep the f32 tiles' shapes, menus and epilogue; the result is
+//! `sum · activation scale · weight scale + bias`. Rounding the activations adds at most
+//! `Σ|w| · scale / 2` to an output (about 1/258 of what rounding the weights to i8 adds). The
+//! calibration probe sees the f32 input (it reports before the copy is quantised), and
+//! [`super::dispatch::set_i8_integer`] turns the integer tiles off (std).
 #![forbid(unsafe_code)]
 
 use super::gemm::Out;
@@ -61,6 +73,116 @@ pub(crate) fn pad_into(
             stage(&mut xp[d..d + w], &x[(c * h + r) * w..(c * h + r + 1) * w]);
         }
     }
+}
+
+/// The most pair products (`w₀·x₀ + w₁·x₁`, |w| ≤ 128, |x| ≤ 32767, so each at most
+/// 2·128·32767 in magnitude) an i32 sum of the integer tiles can take without overflowing.
+pub const MAX_PAIR_PRODUCTS: usize = i32::MAX as usize / (2 * 128 * 32767);
+
+/// Channel pairs an integer tile accumulates in i32 before it moves the sums into f32: each pair
+/// adds one pair product per tap (9 taps: 28 pairs; 5: 51; 1: 256).
+pub const fn flush_pairs(taps: usize) -> usize {
+    MAX_PAIR_PRODUCTS / taps
+}
+
+/// The activation scale of the integer tiles for an input whose largest |x| has the bits
+/// `max_bits` (an f32 with the sign bit clear): max ↦ 32767; 1 for an all-zero input; NaN where
+/// the input holds a NaN or an infinity, so that every output is NaN, as the f32 path's would
+/// be (an f32 `max` would drop a NaN; the bits of a non-negative f32 order as integers, NaN and
+/// infinity above every finite value).
+pub fn act_scale(max_bits: u32) -> f32 {
+    if max_bits >= f32::INFINITY.to_bits() {
+        f32::NAN
+    } else if max_bits == 0 {
+        1.0
+    } else {
+        f32::from_bits(max_bits) / 32767.0
+    }
+}
+
+/// `v / scale` rounded to the nearest integer, ties to even (`inv` = 1 / scale; |v·inv| ≤
+/// 32767.5 by the choice of scale, NaN where the scale is): adding and subtracting 1.5·2²³ rounds
+/// an f32 below 2²² in magnitude to an integer in the current (nearest-even) rounding mode; NaN
+/// converts to 0.
+#[inline(always)]
+pub fn quantise_one(v: f32, inv: f32) -> i32 {
+    const MAGIC: f32 = 12_582_912.0;
+    ((v * inv + MAGIC) - MAGIC) as i32
+}
+
+/// Two quantised activations in one word: channel 2k in the low half, 2k + 1 in the high.
+#[inline(always)]
+fn pair_word(a: f32, b: f32, inv: f32) -> f32 {
+    let lo = quantise_one(a, inv) as u32 & 0xffff;
+    let hi = (quantise_one(b, inv) as u32) << 16;
+    f32::from_bits(lo | hi)
+}
+
+/// Quantises the first `cin` planes of `plane` elements of the padded copy `xp` in place for the
+/// integer tiles and returns the activation scale ([`act_scale`]): afterwards word
+/// `k·plane + i` (read as an i32) holds channels 2k and 2k + 1 at element `i`, an odd last
+/// channel paired with 0. Words from `⌈cin/2⌉·plane` on keep what they held (the tail's zeros;
+/// between the two, f32 bits that only positions the tiles drop ever read).
+///
+/// In place is safe in order: pair k writes plane k, which (for k ≥ 1) lies below the planes 2k
+/// and 2k + 1 it reads and above every plane an earlier pair read; pair 0 reads each element of
+/// plane 0 before it writes it.
+#[inline(always)]
+pub fn quantise_pairs(xp: &mut [f32], cin: usize, plane: usize) -> f32 {
+    let xs = &mut xp[..cin * plane];
+    let max_bits = xs
+        .iter()
+        .map(|v| v.to_bits() & 0x7fff_ffff)
+        .fold(0u32, u32::max);
+    let sx = act_scale(max_bits);
+    let inv = 1.0 / sx;
+    for k in 0..cin.div_ceil(2) {
+        let odd = 2 * k + 1 == cin;
+        if k == 0 {
+            let (c0, rest) = xs.split_at_mut(plane);
+            if odd {
+                c0.iter_mut().for_each(|d| *d = pair_word(*d, 0.0, inv));
+            } else {
+                for (d, &b) in c0.iter_mut().zip(&rest[..plane]) {
+                    *d = pair_word(*d, b, inv);
+                }
+            }
+            continue;
+        }
+        let (dst, src) = xs.split_at_mut(2 * k * plane);
+        let dst = &mut dst[k * plane..(k + 1) * plane];
+        let a = &src[..plane];
+        if odd {
+            for (d, &a) in dst.iter_mut().zip(a) {
+                *d = pair_word(a, 0.0, inv);
+            }
+        } else {
+            for ((d, &a), &b) in dst.iter_mut().zip(a).zip(&src[plane..2 * plane]) {
+                *d = pair_word(a, b, inv);
+            }
+        }
+    }
+    sx
+}
+
+/// Zero weights standing in for the missing partner of an odd last input channel (one row of
+/// 16 per tap), so that the integer tiles' inner loop has no branch for it.
+static ZERO_ROWS: [i8; MAX_TAPS * LANES] = [0; MAX_TAPS * LANES];
+
+/// Where the integer tiles read channel pair `kp`'s weights in a panel of the runtime's layout,
+/// `[ci][tap][16]`: channel 2kp's rows, and channel 2kp + 1's (or [`ZERO_ROWS`] where 2kp + 1
+/// = cin); `taps` rows of 16 from each. `None` past the panel (never, for kp < ⌈cin/2⌉ and a
+/// panel of cin·taps·16 weights).
+#[inline(always)]
+pub fn pair_rows(w: &[i8], cin: usize, taps: usize, kp: usize) -> Option<(&[i8], &[i8])> {
+    let row = taps * LANES;
+    let a = w.get(2 * kp * row..(2 * kp + 1) * row)?;
+    let b = if 2 * kp + 1 < cin {
+        w.get((2 * kp + 1) * row..(2 * kp + 2) * row)?
+    } else {
+        ZERO_ROWS.get(..row)?
+    };
+    Some((a, b))
 }
 
 /// Geometry of a padded convolution.
@@ -282,7 +404,8 @@ macro_rules! one_panel_tiles {
 pub(crate) use one_panel_tiles;
 
 /// The padded convolution on one instruction set (called from the `#[target_feature]`
-/// wrappers).
+/// wrappers). `act`: the activation scale where `xp` was quantised by [`quantise_pairs`] (i8
+/// weights only; the instruction set's tiles then take their integer form).
 #[inline(always)]
 pub fn conv_padded_any<S: Tiles>(
     s: S,
@@ -290,12 +413,13 @@ pub fn conv_padded_any<S: Tiles>(
     g: &PGeom,
     wt: &Weights<'_>,
     bias: Option<&[f32]>,
+    act: Option<f32>,
     y: &mut [f32],
 ) {
     match *wt {
-        Weights::F32(w) => conv_padded::<S, f32>(s, xp, g, w, None, bias, y),
-        Weights::F16(w) => conv_padded::<S, u16>(s, xp, g, w, None, bias, y),
-        Weights::I8 { q, scale } => conv_padded::<S, i8>(s, xp, g, q, Some(scale), bias, y),
+        Weights::F32(w) => conv_padded::<S, f32>(s, xp, g, w, None, bias, None, y),
+        Weights::F16(w) => conv_padded::<S, u16>(s, xp, g, w, None, bias, None, y),
+        Weights::I8 { q, scale } => conv_padded::<S, i8>(s, xp, g, q, Some(scale), bias, act, y),
     }
 }
 
@@ -314,6 +438,7 @@ pub struct Line {
 }
 
 #[inline(always)]
+#[allow(clippy::too_many_arguments)]
 fn conv_padded<S: Tiles, E: Elem>(
     s: S,
     xp: &[f32],
@@ -321,6 +446,7 @@ fn conv_padded<S: Tiles, E: Elem>(
     w: &[E],
     scale: Option<&[f32]>,
     bias: Option<&[f32]>,
+    act: Option<f32>,
     y: &mut [f32],
 ) {
     let taps = g.taps();
@@ -345,6 +471,7 @@ fn conv_padded<S: Tiles, E: Elem>(
         offs,
         scale,
         bias,
+        act,
     };
     let panel = |q: usize| {
         let a = g.wbase + q * g.panel_stride;
@@ -424,6 +551,9 @@ pub struct Ctx<'c, S> {
     pub scale: Option<&'c [f32]>,
     /// Bias.
     pub bias: Option<&'c [f32]>,
+    /// The activation scale where `xp` holds the input quantised into channel pairs
+    /// ([`quantise_pairs`]; i8 weights): the integer tiles run.
+    pub act: Option<f32>,
 }
 
 impl<S> Ctx<'_, S> {
@@ -519,7 +649,9 @@ impl<S: Simd> Ctx<'_, S> {
 mod tests {
     use super::*;
     use crate::kernels::conv2d::{conv2d_padded, conv2d_prepadded};
-    use crate::kernels::testutil::{each_variant, naive_conv2d, test_input, test_weights};
+    use crate::kernels::dispatch::{set_path, Path};
+    use crate::kernels::testutil::{each_integer_path, each_variant, i8_weights, naive_conv2d};
+    use crate::kernels::testutil::{test_input, test_weights};
     use crate::layout::{conv2d_scratch_len, gathers, handles, padded_len, Conv2dShape};
 
     // the AVX-512 menus (x86_avx512.rs)
@@ -643,6 +775,229 @@ mod tests {
                 (one, naive_conv2d(&x, s, wl, Some(&b)))
             });
         }
+    }
+
+    /// conv2d_padded on fresh NaN scratch and output.
+    fn run_conv(x: &[f32], s: Conv2dShape, wt: &Weights<'_>, b: &[f32]) -> std::vec::Vec<f32> {
+        let mut scratch = std::vec![f32::NAN; conv2d_scratch_len(&s)];
+        let mut y = std::vec![f32::NAN; s.out_len()];
+        conv2d_padded(x, s, wt, Some(b), &mut scratch, &mut y);
+        y
+    }
+
+    /// The elements a conv reads (the gathered ones for a 1×1 stride-2 conv).
+    fn seen(x: &[f32], s: &Conv2dShape) -> std::vec::Vec<f32> {
+        if !gathers(s) {
+            return x.to_vec();
+        }
+        let (ho, wo) = s.out_hw();
+        let mut v = std::vec::Vec::new();
+        for c in 0..s.cin {
+            for oy in 0..ho {
+                for ox in 0..wo {
+                    v.push(x[(c * s.h + 2 * oy) * s.w + 2 * ox]);
+                }
+            }
+        }
+        v
+    }
+
+    /// The integer tiles on one shape; returns the paths that ran them.
+    fn integer_case(s: Conv2dShape, x: &[f32], w: &[f32], what: &str) -> usize {
+        let b: std::vec::Vec<f32> = (0..s.cout).map(|i| i as f32 * 0.1 - 0.2).collect();
+        each_integer_path(
+            what,
+            w,
+            &[s.cout, s.cin, s.k, s.k],
+            0,
+            x,
+            &seen(x, &s),
+            |wt, x| run_conv(x, s, wt, &b),
+            |x, wl| naive_conv2d(x, s, wl, Some(&b)),
+        )
+    }
+
+    #[test]
+    fn integer_tiles_match_naive_on_their_rounded_input() {
+        // the shapes of `every_path_and_type_matches_naive`: odd and even cin (an odd last
+        // channel pairs with zeros), every kernel, stride and padding, 3×3 maps
+        let mut ran = 0;
+        for (cin, h, w, cout) in [
+            (3, 9, 11, 3),
+            (5, 13, 7, 21),
+            (2, 20, 23, 48),
+            (4, 3, 3, 33),
+            (6, 1, 1, 32),
+            (1, 6, 6, 16),
+            (7, 21, 21, 64),
+            (3, 6, 6, 48),
+            (3, 17, 14, 64),
+        ] {
+            for (k, stride, pad) in [(3, 1, 1), (3, 2, 1), (7, 2, 3), (1, 2, 0), (1, 1, 0)] {
+                let s = Conv2dShape {
+                    cin,
+                    h,
+                    w,
+                    cout,
+                    k,
+                    stride,
+                    pad,
+                };
+                if !handles(&s) {
+                    continue;
+                }
+                let x = test_input(cin * h * w);
+                let wt = test_weights(cout * cin * k * k);
+                ran += integer_case(s, &x, &wt, &std::format!("integer conv2d {s:?}"));
+            }
+        }
+        std::println!("integer conv2d: {ran} shape × path runs");
+    }
+
+    #[test]
+    fn integer_sums_move_to_f32_before_they_overflow() {
+        // every activation and weight at its largest magnitude, one sign: each pair adds
+        // 2·127·32767 to an i32 sum. 1×1: 300 pairs against the 256 an i32 holds; 3×3: 32
+        // pairs (a 5×5 map, a 3×3 map, stride 2) against 28; 7×7: 8 against 5.
+        for (cin, h, k, stride, pad) in [
+            (600, 2, 1, 1, 0),
+            (64, 5, 3, 1, 1),
+            (64, 3, 3, 1, 1),
+            (64, 5, 3, 2, 1),
+            (16, 9, 7, 2, 3),
+        ] {
+            let s = Conv2dShape {
+                cin,
+                h,
+                w: h,
+                cout: 16,
+                k,
+                stride,
+                pad,
+            };
+            let x = std::vec![-0.8f32; cin * h * h];
+            let w = std::vec![0.25f32; 16 * cin * k * k];
+            let what = std::format!("integer flush {s:?}");
+            integer_case(s, &x, &w, &what);
+        }
+    }
+
+    #[test]
+    fn integer_tiles_round_an_outlier_s_neighbours_to_zero() {
+        // one scale for the whole input: next to one value of 1000, the others (≤ 0.008 here)
+        // round to 0; the integer result matches naive on that rounded input (checked by
+        // `each_integer_path`), so it is not the f32-activation result
+        let s = Conv2dShape {
+            cin: 4,
+            h: 6,
+            w: 6,
+            cout: 16,
+            k: 3,
+            stride: 1,
+            pad: 1,
+        };
+        let mut x: std::vec::Vec<f32> = test_input(4 * 36).iter().map(|v| v * 0.01).collect();
+        x[0] = 1000.0;
+        let w = test_weights(16 * 4 * 9);
+        if integer_case(s, &x, &w, "integer conv2d with an outlier") == 0 {
+            return;
+        }
+        let _g = crate::kernels::testutil::LOCK
+            .lock()
+            .unwrap_or_else(|e| e.into_inner());
+        let (q, scale, _) = i8_weights(&w, &[16, 4, 3, 3], 0);
+        let wt = Weights::I8 {
+            q: &q,
+            scale: &scale,
+        };
+        let b = [0.0f32; 16];
+        let yi = run_conv(&x, s, &wt, &b);
+        let was = crate::kernels::set_i8_integer(false);
+        let yf = run_conv(&x, s, &wt, &b);
+        crate::kernels::set_i8_integer(was);
+        let far = yi
+            .iter()
+            .zip(&yf)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f32::max);
+        assert!(
+            far > 1e-3,
+            "the integer tiles did not run: largest difference {far}"
+        );
+    }
+
+    #[test]
+    fn integer_tiles_turn_a_nan_or_infinity_into_nan_outputs() {
+        let s = Conv2dShape {
+            cin: 5,
+            h: 7,
+            w: 7,
+            cout: 20,
+            k: 3,
+            stride: 1,
+            pad: 1,
+        };
+        let w = test_weights(20 * 5 * 9);
+        let (q, scale, _) = i8_weights(&w, &[20, 5, 3, 3], 0);
+        let wt = Weights::I8 {
+            q: &q,
+            scale: &scale,
+        };
+        let b = [0.5f32; 20];
+        let _g = crate::kernels::testutil::LOCK
+            .lock()
+            .unwrap_or_else(|e| e.into_inner());
+        for p in [Path::Avx2, Path::Avx512] {
+            if !set_path(p) || !crate::kernels::i8_integer() {
+                continue;
+            }
+            for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
+                let mut x = test_input(5 * 49);
+                x[100] = bad;
+                let y = run_conv(&x, s, &wt, &b);
+                assert!(y.iter().all(|v| v.is_nan()), "{p:?}, input {bad}: {y:?}");
+            }
+        }
+        crate::kernels::testutil::best_path();
+    }
+
+    #[test]
+    fn quantise_pairs_packs_two_channels_per_word_in_place() {
+        // 3 channels of a 2×2 plane (odd: the last pairs with 0), then a tail
+        let mut xp: std::vec::Vec<f32> = std::vec![
+            1.0, -2.0, 0.5, 0.0, //
+            4.0, -4.0, 0.25, 3.0, //
+            -1.0, 2.0, 0.0, -0.5, //
+            0.0, 0.0,
+        ];
+        let sx = quantise_pairs(&mut xp, 3, 4);
+        assert_eq!(sx, 4.0 / 32767.0);
+        let q = |v: f32| (v / sx).round() as i32;
+        let word = |lo: f32, hi: f32| ((q(lo) as u32 & 0xffff) | ((q(hi) as u32) << 16)) as i32;
+        let words: std::vec::Vec<i32> = xp.iter().map(|v| v.to_bits() as i32).collect();
+        assert_eq!(
+            &words[..8],
+            &[
+                word(1.0, 4.0),
+                word(-2.0, -4.0),
+                word(0.5, 0.25),
+                word(0.0, 3.0),
+                word(-1.0, 0.0),
+                word(2.0, 0.0),
+                word(0.0, 0.0),
+                word(-0.5, 0.0),
+            ]
+        );
+        assert_eq!(words[0] as i16, 8192);
+        assert_eq!(words[1] >> 16, -32767);
+        // the third plane keeps its f32 values; the tail its zeros
+        assert_eq!(&xp[8..], &[-1.0, 2.0, 0.0, -0.5, 0.0, 0.0]);
+        assert_eq!(act_scale(0), 1.0);
+        assert!(act_scale(f32::NAN.to_bits()).is_nan());
+        assert!(act_scale(f32::INFINITY.to_bits()).is_nan());
+        // ties to even, and NaN to 0
+        assert_eq!([quantise_one(2.5, 1.0), quantise_one(-3.5, 1.0)], [2, -4]);
+        assert_eq!(quantise_one(1.0, f32::NAN), 0);
     }
 
     #[test]

@@ -10,7 +10,7 @@
 #![allow(unsafe_code)]
 
 use super::gemm::{conv_any, Call};
-use super::padded::{conv_padded_any, Ctx, Line, PGeom};
+use super::padded::{conv_padded_any, flush_pairs, pair_rows, quantise_pairs, Ctx, Line, PGeom};
 use super::simd::{Elem, Simd, Typed3, LANES};
 use super::winograd::{transform_on, Transform};
 use crate::weights::Weights;
@@ -69,17 +69,25 @@ impl Avx2 {
         unsafe { conv_impl(self, c, y) }
     }
 
-    /// A convolution over a padded input (see [`super::padded`]).
+    /// A convolution over a padded input (see [`super::padded`]); `act` as in
+    /// [`conv_padded_any`].
     pub fn conv_padded(
         self,
         xp: &[f32],
         g: &PGeom,
         w: &Weights<'_>,
         b: Option<&[f32]>,
+        act: Option<f32>,
         y: &mut [f32],
     ) {
         // SAFETY: as in `conv`.
-        unsafe { padded_impl(self, xp, g, w, b, y) }
+        unsafe { padded_impl(self, xp, g, w, b, act, y) }
+    }
+
+    /// [`quantise_pairs`], compiled for AVX2.
+    pub fn quantise_pairs(self, xp: &mut [f32], cin: usize, plane: usize) -> f32 {
+        // SAFETY: as in `conv`.
+        unsafe { quantise_impl(xp, cin, plane) }
     }
 
     /// One Winograd transform (see [`super::winograd`]).
@@ -126,8 +134,21 @@ fn conv_impl(t: Avx2, c: &Call<'_>, y: &mut [f32]) {
 }
 
 #[target_feature(enable = "avx2,fma,f16c")]
-fn padded_impl(t: Avx2, xp: &[f32], g: &PGeom, w: &Weights<'_>, b: Option<&[f32]>, y: &mut [f32]) {
-    conv_padded_any::<Avx2>(t, xp, g, w, b, y)
+fn padded_impl(
+    t: Avx2,
+    xp: &[f32],
+    g: &PGeom,
+    w: &Weights<'_>,
+    b: Option<&[f32]>,
+    act: Option<f32>,
+    y: &mut [f32],
+) {
+    conv_padded_any::<Avx2>(t, xp, g, w, b, act, y)
+}
+
+#[target_feature(enable = "avx2,fma,f16c")]
+fn quantise_impl(xp: &mut [f32], cin: usize, plane: usize) -> f32 {
+    quantise_pairs(xp, cin, plane)
 }
 
 #[target_feature(enable = "avx2,fma,f16c")]
@@ -186,7 +207,10 @@ fn padded_tile<E: Elem, const P: usize, const ST: usize>(
         match E::typed(w) {
             Typed3::F32(w) => padded_tile_impl::<f32, P, ST>(ctx, w[0], p, line, j0, y),
             Typed3::F16(w) => padded_tile_impl::<u16, P, ST>(ctx, w[0], p, line, j0, y),
-            Typed3::I8(w) => padded_tile_impl::<i8, P, ST>(ctx, w[0], p, line, j0, y),
+            Typed3::I8(w) => match ctx.act {
+                Some(sx) => int_tile_impl::<P, ST>(ctx, w[0], sx, p, line, j0, y),
+                None => padded_tile_impl::<i8, P, ST>(ctx, w[0], p, line, j0, y),
+            },
         }
     }
 }
@@ -278,10 +302,16 @@ fn map3_tile<E: Elem, const ST: usize>(
                 map3_half_impl::<u16, 0, ST>(ctx, w[0], line, &mut sums);
                 map3_half_impl::<u16, 1, ST>(ctx, w[0], line, &mut sums);
             }
-            Typed3::I8(w) => {
-                map3_half_impl::<i8, 0, ST>(ctx, w[0], line, &mut sums);
-                map3_half_impl::<i8, 1, ST>(ctx, w[0], line, &mut sums);
-            }
+            Typed3::I8(w) => match ctx.act {
+                Some(sx) => {
+                    int_map3_half_impl::<0, ST>(ctx, w[0], sx, line, &mut sums);
+                    int_map3_half_impl::<1, ST>(ctx, w[0], sx, line, &mut sums);
+                }
+                None => {
+                    map3_half_impl::<i8, 0, ST>(ctx, w[0], line, &mut sums);
+                    map3_half_impl::<i8, 1, ST>(ctx, w[0], line, &mut sums);
+                }
+            },
         }
     }
     ctx.finish::<3, 3, 1>(&sums, p, line, 0, y)
@@ -338,6 +368,166 @@ fn map3_half_impl<W: RawElem, const H: usize, const ST: usize>(
             // SAFETY: AVX is available; lanes 8·H..8·H + 8 of a 16-lane row are writable.
             unsafe {
                 _mm256_storeu_ps(sums[0][r][j].as_mut_ptr().add(8 * H), acc[r * 3 + j]);
+            }
+        }
+    }
+}
+
+/// Lanes 0..8 and 8..16 of a pair's weights at one tap as pairs of i16 (`a` = channel 2kp's 16
+/// bytes, `b` = channel 2kp + 1's): lane l holds (a_l, b_l), which `vpmaddwd` multiplies by the
+/// activation word (x_2kp, x_2kp+1).
+///
+/// # Safety
+/// AVX2 is available and `a`, `b` point at 16 readable bytes each.
+#[inline(always)]
+unsafe fn pair_weights(a: *const i8, b: *const i8) -> (__m256i, __m256i) {
+    // SAFETY: per the contract (unaligned loads).
+    unsafe {
+        let a = _mm_loadu_si128(a as *const __m128i);
+        let b = _mm_loadu_si128(b as *const __m128i);
+        (
+            _mm256_cvtepi8_epi16(_mm_unpacklo_epi8(a, b)),
+            _mm256_cvtepi8_epi16(_mm_unpackhi_epi8(a, b)),
+        )
+    }
+}
+
+/// The integer form of [`padded_tile_impl`] (see [`super::padded`]): `xp` holds the input as
+/// channel pairs of i16, `vpmaddwd` multiplies them by the panel's i8 weights widened to i16,
+/// `vpaddd` accumulates in i32 (the two 8-lane halves: 2·P accumulators, as the f32 tile), and
+/// every [`flush_pairs`] pairs the sums move into f32, times the activation scale `sx`.
+#[target_feature(enable = "avx2,fma,f16c")]
+#[inline(never)]
+#[allow(clippy::needless_range_loop)]
+fn int_tile_impl<const P: usize, const ST: usize>(
+    ctx: &Ctx<'_, Avx2>,
+    w: &[i8],
+    sx: f32,
+    p: usize,
+    line: &Line,
+    j0: usize,
+    y: &mut [f32],
+) {
+    let g = ctx.g;
+    let base = line.base + j0 * ST;
+    // every weight and input read lies inside `w` and `xp` (checked here): pair kp reads the
+    // words of plane kp ≤ cin − 1
+    let offs = ctx.tile_offs(base, (P - 1) * ST + 1, w.len());
+    let taps = offs.len();
+    let xq = ctx.xp.as_ptr() as *const i32;
+    let mut lo = [_mm256_setzero_si256(); P];
+    let mut hi = [_mm256_setzero_si256(); P];
+    let mut sums = [[[[0.0f32; LANES]; P]; 1]; 1];
+    let sxv = _mm256_set1_ps(sx);
+    let (pairs, flush) = (g.cin.div_ceil(2), flush_pairs(taps));
+    let mut left = flush;
+    for kp in 0..pairs {
+        let Some((wa, wb)) = pair_rows(w, g.cin, taps, kp) else {
+            unreachable!("integer tile: pair weights inside the panel")
+        };
+        let (wa, wb) = (wa.as_ptr(), wb.as_ptr());
+        let xc = base + kp * g.plane;
+        for (t, &off) in offs.iter().enumerate() {
+            // SAFETY: AVX2 is available; `wa` and `wb` hold taps rows of 16 (`pair_rows`), and
+            // xc + off + j·ST < xp.len() (`tile_offs` checked the farthest read of plane
+            // cin − 1 ≥ kp; `off` ≤ offs[taps − 1]); f32 and i32 have one size and alignment.
+            // A prefetch never faults; `wrapping_add` keeps its address computation defined.
+            unsafe {
+                _mm_prefetch::<_MM_HINT_T0>(wa.wrapping_add(t * LANES + PREFETCH_BYTES));
+                _mm_prefetch::<_MM_HINT_T0>(wb.wrapping_add(t * LANES + PREFETCH_BYTES));
+                let (w0, w1) = pair_weights(wa.add(t * LANES), wb.add(t * LANES));
+                let xr = xq.add(xc + off);
+                for j in 0..P {
+                    let xb = _mm256_set1_epi32(*xr.add(j * ST));
+                    lo[j] = _mm256_add_epi32(lo[j], _mm256_madd_epi16(w0, xb));
+                    hi[j] = _mm256_add_epi32(hi[j], _mm256_madd_epi16(w1, xb));
+                }
+            }
+        }
+        left -= 1;
+        if left == 0 || kp + 1 == pairs {
+            left = flush;
+            for j in 0..P {
+                let s = sums[0][0][j].as_mut_ptr();
+                // SAFETY: AVX2/FMA are available; `s` is 16 writable f32.
+                unsafe {
+                    let (a, b) = (s, s.add(8));
+                    let fa = _mm256_fmadd_ps(_mm256_cvtepi32_ps(lo[j]), sxv, _mm256_loadu_ps(a));
+                    let fb = _mm256_fmadd_ps(_mm256_cvtepi32_ps(hi[j]), sxv, _mm256_loadu_ps(b));
+                    _mm256_storeu_ps(a, fa);
+                    _mm256_storeu_ps(b, fb);
+                }
+                lo[j] = _mm256_setzero_si256();
+                hi[j] = _mm256_setzero_si256();
+            }
+        }
+    }
+    ctx.finish::<1, P, 1>(&sums, p, line, j0, y)
+}
+
+/// The integer form of [`map3_half_impl`]: lanes 8·H..8·H + 8 of a 3×3 map's sums, 9 i32
+/// accumulators, flushed as in [`int_tile_impl`].
+#[target_feature(enable = "avx2,fma,f16c")]
+#[inline(never)]
+#[allow(clippy::needless_range_loop)]
+fn int_map3_half_impl<const H: usize, const ST: usize>(
+    ctx: &Ctx<'_, Avx2>,
+    w: &[i8],
+    sx: f32,
+    line: &Line,
+    sums: &mut Map3Sums,
+) {
+    let g = ctx.g;
+    let base = line.base;
+    let offs = ctx.tile_offs(base, 2 * ST * g.pitch + 2 * ST + 1, w.len());
+    let taps = offs.len();
+    let xq = ctx.xp.as_ptr() as *const i32;
+    let mut acc = [_mm256_setzero_si256(); 9];
+    let sxv = _mm256_set1_ps(sx);
+    let (pairs, flush) = (g.cin.div_ceil(2), flush_pairs(taps));
+    let mut left = flush;
+    for kp in 0..pairs {
+        let Some((wa, wb)) = pair_rows(w, g.cin, taps, kp) else {
+            unreachable!("integer tile: pair weights inside the panel")
+        };
+        let (wa, wb) = (wa.as_ptr(), wb.as_ptr());
+        let xc = base + kp * g.plane;
+        for (t, &off) in offs.iter().enumerate() {
+            // SAFETY: as in `int_tile_impl`, for r, j < 3 (`tile_offs` checked the farthest
+            // read).
+            unsafe {
+                if H == 0 {
+                    _mm_prefetch::<_MM_HINT_T0>(wa.wrapping_add(t * LANES + PREFETCH_BYTES));
+                    _mm_prefetch::<_MM_HINT_T0>(wb.wrapping_add(t * LANES + PREFETCH_BYTES));
+                }
+                // the unused half's widening is dead code
+                let (w0, w1) = pair_weights(wa.add(t * LANES), wb.add(t * LANES));
+                let wv = if H == 0 { w0 } else { w1 };
+                for r in 0..3 {
+                    let xr = xq.add(xc + off + r * ST * g.pitch);
+                    for j in 0..3 {
+                        let xb = _mm256_set1_epi32(*xr.add(j * ST));
+                        acc[r * 3 + j] =
+                            _mm256_add_epi32(acc[r * 3 + j], _mm256_madd_epi16(wv, xb));
+                    }
+                }
+            }
+        }
+        left -= 1;
+        if left == 0 || kp + 1 == pairs {
+            left = flush;
+            for r in 0..3 {
+                for j in 0..3 {
+                    let s = sums[0][r][j].as_mut_ptr();
+                    // SAFETY: AVX2/FMA are available; lanes 8·H..8·H + 8 of a 16-lane row are
+                    // writable.
+                    unsafe {
+                        let s = s.add(8 * H);
+                        let f = _mm256_cvtepi32_ps(acc[r * 3 + j]);
+                        _mm256_storeu_ps(s, _mm256_fmadd_ps(f, sxv, _mm256_loadu_ps(s)));
+                    }
+                    acc[r * 3 + j] = _mm256_setzero_si256();
+                }
             }
         }
     }

@@ -6,7 +6,7 @@
 #![allow(unsafe_code)]
 
 use super::gemm::{conv_any, Call};
-use super::padded::{conv_padded_any, Ctx, Line, PGeom, Tiles};
+use super::padded::{conv_padded_any, flush_pairs, pair_rows, Ctx, Line, PGeom, Tiles};
 use super::simd::{Elem, Simd, Typed3, LANES};
 use super::winograd::{transform_on, Transform};
 use crate::weights::Weights;
@@ -44,17 +44,47 @@ impl Avx512 {
         unsafe { conv_impl(self, c, y) }
     }
 
-    /// A convolution over a padded input (see [`super::padded`]).
+    /// Whether the CPU also has AVX-512 BW and VNNI, which the integer i8 tiles need.
+    #[inline]
+    pub fn vnni(self) -> bool {
+        #[cfg(all(target_feature = "avx512bw", target_feature = "avx512vnni"))]
+        {
+            true
+        }
+        #[cfg(all(
+            not(all(target_feature = "avx512bw", target_feature = "avx512vnni")),
+            any(test, feature = "std")
+        ))]
+        {
+            std::is_x86_feature_detected!("avx512bw") && std::is_x86_feature_detected!("avx512vnni")
+        }
+        #[cfg(all(
+            not(all(target_feature = "avx512bw", target_feature = "avx512vnni")),
+            not(any(test, feature = "std"))
+        ))]
+        {
+            false
+        }
+    }
+
+    /// A convolution over a padded input (see [`super::padded`]); `act` as in
+    /// [`conv_padded_any`] (needs [`Avx512::vnni`]: checked here).
     pub fn conv_padded(
         self,
         xp: &[f32],
         g: &PGeom,
         w: &Weights<'_>,
         b: Option<&[f32]>,
+        act: Option<f32>,
         y: &mut [f32],
     ) {
+        // the integer tiles' target features (`padded_tile` relies on this check)
+        assert!(
+            act.is_none() || self.vnni(),
+            "integer i8 tiles need AVX-512 BW and VNNI"
+        );
         // SAFETY: as in `conv`.
-        unsafe { padded_impl(self, xp, g, w, b, y) }
+        unsafe { padded_impl(self, xp, g, w, b, act, y) }
     }
 
     /// One Winograd transform (see [`super::winograd`]).
@@ -107,9 +137,10 @@ fn padded_impl(
     g: &PGeom,
     w: &Weights<'_>,
     b: Option<&[f32]>,
+    act: Option<f32>,
     y: &mut [f32],
 ) {
-    conv_padded_any::<Avx512>(t, xp, g, w, b, y)
+    conv_padded_any::<Avx512>(t, xp, g, w, b, act, y)
 }
 
 #[target_feature(enable = "avx512f")]
@@ -299,9 +330,102 @@ fn padded_tile<E: Elem, const R: usize, const P: usize, const NP: usize, const S
         match E::typed(w) {
             Typed3::F32(w) => padded_tile_impl::<f32, R, P, NP, ST>(ctx, w, p, line, j0, y),
             Typed3::F16(w) => padded_tile_impl::<u16, R, P, NP, ST>(ctx, w, p, line, j0, y),
-            Typed3::I8(w) => padded_tile_impl::<i8, R, P, NP, ST>(ctx, w, p, line, j0, y),
+            // `ctx.act` is set only past `Avx512::conv_padded`'s VNNI check
+            Typed3::I8(w) => match ctx.act {
+                Some(sx) => int_tile_impl::<R, P, NP, ST>(ctx, w, sx, p, line, j0, y),
+                None => padded_tile_impl::<i8, R, P, NP, ST>(ctx, w, p, line, j0, y),
+            },
         }
     }
+}
+
+/// The integer form of [`padded_tile_impl`] (see [`super::padded`]), with AVX-512 VNNI: `xp`
+/// holds the input as channel pairs of i16, and `vpdpwssd` multiplies each by the panel's two
+/// channels' i8 weights widened to i16 (lane l: (w_2kp,l, w_2kp+1,l)) and adds both products
+/// to the i32 accumulator; every [`flush_pairs`] pairs the sums move into f32, times the
+/// activation scale `sx`. The same R × P × NP shapes as the f32 tile (one zmm accumulator per
+/// position and panel).
+#[target_feature(enable = "avx512f,avx512bw,avx512vnni")]
+#[inline(never)]
+#[allow(clippy::needless_range_loop)]
+fn int_tile_impl<const R: usize, const P: usize, const NP: usize, const ST: usize>(
+    ctx: &Ctx<'_, Avx512>,
+    w: [&[i8]; 3],
+    sx: f32,
+    p: usize,
+    line: &Line,
+    j0: usize,
+    y: &mut [f32],
+) {
+    let g = ctx.g;
+    let base = line.base + j0 * ST;
+    // every weight read lies inside each of the NP panels, every input read inside `xp`
+    // (checked here: pair kp reads the words of plane kp ≤ cin − 1)
+    let wlen = w[..NP].iter().map(|wk| wk.len()).min().unwrap_or(0);
+    let offs = ctx.tile_offs(base, (R - 1) * ST * g.pitch + (P - 1) * ST + 1, wlen);
+    let taps = offs.len();
+    let xq = ctx.xp.as_ptr() as *const i32;
+    let mut acc = [[[_mm512_setzero_si512(); P]; R]; NP];
+    let mut sums = [[[[0.0f32; LANES]; P]; R]; NP];
+    let sxv = _mm512_set1_ps(sx);
+    let (pairs, flush) = (g.cin.div_ceil(2), flush_pairs(taps));
+    let mut left = flush;
+    for kp in 0..pairs {
+        let rows: [(*const i8, *const i8); NP] = core::array::from_fn(|k| {
+            let Some((a, b)) = pair_rows(w[k], g.cin, taps, kp) else {
+                unreachable!("integer tile: pair weights inside the panel")
+            };
+            (a.as_ptr(), b.as_ptr())
+        });
+        let xc = base + kp * g.plane;
+        for (t, &off) in offs.iter().enumerate() {
+            // SAFETY: AVX-512F/BW/VNNI are available (`Avx512::conv_padded` checked VNNI before
+            // `ctx.act` could reach here); each row pointer holds taps rows of 16 (`pair_rows`),
+            // and xc + off + r·ST·pitch + j·ST < xp.len() (`tile_offs` checked the farthest read
+            // of plane cin − 1 ≥ kp); f32 and i32 have one size and alignment. A prefetch never
+            // faults; `wrapping_add` keeps its address computation defined.
+            unsafe {
+                let wv: [__m512i; NP] = core::array::from_fn(|k| {
+                    let (a, b) = (rows[k].0.add(t * LANES), rows[k].1.add(t * LANES));
+                    _mm_prefetch::<_MM_HINT_T0>(a.wrapping_add(PREFETCH_BYTES));
+                    _mm_prefetch::<_MM_HINT_T0>(b.wrapping_add(PREFETCH_BYTES));
+                    let a = _mm_loadu_si128(a as *const __m128i);
+                    let b = _mm_loadu_si128(b as *const __m128i);
+                    _mm512_cvtepi8_epi16(_mm256_set_m128i(
+                        _mm_unpackhi_epi8(a, b),
+                        _mm_unpacklo_epi8(a, b),
+                    ))
+                });
+                for r in 0..R {
+                    let xr = xq.add(xc + off + r * ST * g.pitch);
+                    for j in 0..P {
+                        let xb = _mm512_set1_epi32(*xr.add(j * ST));
+                        for k in 0..NP {
+                            acc[k][r][j] = _mm512_dpwssd_epi32(acc[k][r][j], wv[k], xb);
+                        }
+                    }
+                }
+            }
+        }
+        left -= 1;
+        if left == 0 || kp + 1 == pairs {
+            left = flush;
+            for k in 0..NP {
+                for r in 0..R {
+                    for j in 0..P {
+                        let s = sums[k][r][j].as_mut_ptr();
+                        // SAFETY: AVX-512F is available; `s` is 16 writable f32.
+                        unsafe {
+                            let f = _mm512_cvtepi32_ps(acc[k][r][j]);
+                            _mm512_storeu_ps(s, _mm512_fmadd_ps(f, sxv, _mm512_loadu_ps(s)));
+                        }
+                        acc[k][r][j] = _mm512_setzero_si512();
+                    }
+                }
+            }
+        }
+    }
+    ctx.finish::<R, P, NP>(&sums, p, line, j0, y)
 }
 
 #[target_feature(enable = "avx512f")]
