@@ -1,6 +1,7 @@
-//! An experiment, not a runtime kernel: how fast integer i8 convolution tiles run on this CPU,
-//! next to the runtime's own f32 and i8 convolutions (the runtime's i8 path widens the weights
-//! to f32 and multiplies f32 activations), on the trunk's 3×3 stride-1 shapes.
+//! The experiment the runtime's integer i8 tiles ([`wrist_runtime::kernels::padded`]) came
+//! from, kept as a yardstick: how fast stand-alone integer i8 convolution tiles run on this
+//! CPU, next to the runtime's own f32 convs, its i8 convs with f32 activations (the weights
+//! widened to f32 in registers) and its integer i8 convs, on the trunk's 3×3 stride-1 shapes.
 //!
 //! The integer tiles: activations quantised per call to i16 with one scale for the whole input
 //! (max |x| ↦ 32767) and stored as pairs of input channels in one 32-bit word; i8 weights
@@ -14,17 +15,18 @@
 //! cannot overflow). The epilogue is sum · (weight scale · activation scale) + bias.
 //!
 //! Prints, per shape: the fastest of `RUNS` calls (default 100, in rounds) of the runtime's
-//! f32 and i8 convs (the same weight values) on the current path (`WRIST_KERNEL_PATH=avx2`
+//! f32, i8 (f32 activations) and integer i8 convs (the same weight values) on the current path (`WRIST_KERNEL_PATH=avx2`
 //! forces AVX2 on an AVX-512 machine), of each integer tile this CPU has, each including its
 //! per-call activation quantisation, and of the quantisation alone, in µs; and the integer
-//! results' largest difference from the runtime's i8 result, relative to the largest output.
+//! results' largest difference from the runtime's f32-activation i8 result, relative to the
+//! largest output.
 //! Before timing, every integer tile's sums are checked against exact i64 sums.
 //!
 //! ```sh
 //! WRIST_KERNEL_PATH=avx2 cargo run --release -p wrist-benches --example int8_tile
 //! ```
 use wrist_benches::{time_us, trunk_conv, TRUNK_3X3};
-use wrist_runtime::kernels::{conv2d_padded, path};
+use wrist_runtime::kernels::{conv2d_padded, path, set_i8_integer};
 use wrist_runtime::layout::conv2d_scratch_len;
 use wrist_runtime::weights::Weights;
 
@@ -470,10 +472,13 @@ fn main() {
     }
     let names: Vec<String> = kinds.iter().map(|k| format!("{k:?}")).collect();
     println!(
-        "| channels, map | runtime f32 | runtime i8 | {} | quantisation alone | runtime i8 ÷ fastest integer | integer vs runtime i8, max |Δ| / max |y| |",
+        "| channels, map | runtime f32 | runtime i8 (f32 activations) | runtime integer i8 (`i8_integer_for`) | {} | quantisation alone | runtime i8 ÷ fastest integer | integer vs runtime i8, max |Δ| / max |y| |",
         names.join(" | ")
     );
-    println!("|---|---|---|{}---|---|---|", "---|".repeat(kinds.len()));
+    println!(
+        "|---|---|---|---|{}---|---|---|",
+        "---|".repeat(kinds.len())
+    );
     for (c, hw) in TRUNK_3X3 {
         let (s, x) = trunk_conv(c, hw);
         // runtime layout [panel][ci][tap][lane]; the integer one [panel][ci / 2][tap][lane][2]
@@ -542,9 +547,10 @@ fn main() {
         let wft = Weights::F32(&wf);
         let mut yf = vec![0.0f32; c * hw * hw];
         // [runtime f32, runtime i8, quantisation, each integer kind]
-        let mut best = vec![f64::INFINITY; 3 + kinds.len()];
+        let mut best = vec![f64::INFINITY; 4 + kinds.len()];
         let mut dmax = 0.0f32;
         for round in 0..runs + 5 {
+            set_i8_integer(false);
             let mut t = vec![
                 time_us(|| conv2d_padded(&x, s, &wft, Some(&bias), &mut sd, &mut yf)),
                 time_us(|| conv2d_padded(&x, s, &wt, Some(&bias), &mut sd, &mut yr)),
@@ -552,6 +558,11 @@ fn main() {
                     k.quantise(&x);
                 }),
             ];
+            set_i8_integer(true);
+            let mut yn = vec![0.0f32; c * hw * hw];
+            t.push(time_us(|| {
+                conv2d_padded(&x, s, &wt, Some(&bias), &mut sd, &mut yn)
+            }));
             for &kind in &kinds {
                 t.push(time_us(|| {
                     let sx = k.quantise(&x);
@@ -572,12 +583,13 @@ fn main() {
             }
         }
         let ymax = yr.iter().fold(0.0f32, |m, v| m.max(v.abs()));
-        let ints: Vec<String> = best[3..].iter().map(|t| format!("{t:.0}")).collect();
-        let fastest = best[3..].iter().fold(f64::INFINITY, |a, &b| a.min(b));
+        let ints: Vec<String> = best[4..].iter().map(|t| format!("{t:.0}")).collect();
+        let fastest = best[4..].iter().fold(f64::INFINITY, |a, &b| a.min(b));
         println!(
-            "| {c}, {hw}×{hw} | {:.0} | {:.0} | {} | {:.1} | {:.2}× | {:.1e} |",
+            "| {c}, {hw}×{hw} | {:.0} | {:.0} | {:.0} | {} | {:.1} | {:.2}× | {:.1e} |",
             best[0],
             best[1],
+            best[3],
             ints.join(" | "),
             best[2],
             best[1] / fastest,

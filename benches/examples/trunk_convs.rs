@@ -9,7 +9,7 @@
 //! cargo run --release -p wrist-benches --example trunk_convs
 //! ```
 use wrist_benches::{time_us, trunk_conv, TRUNK_3X3};
-use wrist_runtime::kernels::{conv2d_padded, conv3x3_winograd, path};
+use wrist_runtime::kernels::{conv2d_padded, conv3x3_winograd, path, set_i8_integer};
 use wrist_runtime::layout::{conv2d_scratch_len, winograd_scratch_len};
 use wrist_runtime::weights::Weights;
 
@@ -50,26 +50,28 @@ fn main() {
         let mut y = vec![0.0f32; c * hw * hw];
         let mut sd = vec![0.0f32; conv2d_scratch_len(&s)];
         let mut sw = vec![0.0f32; winograd_scratch_len(c, c, hw.div_ceil(4), hw)];
+        let i8w = Weights::I8 {
+            q: &w8,
+            scale: &scale,
+        };
+        let i8u = Weights::I8 {
+            q: &u8,
+            scale: &uscale,
+        };
+        // "i8 f32-act": the same i8 weights times f32 activations (the integer tiles off; the
+        // same as "i8" on a path without integer tiles)
         let types = [
             ("f32", Weights::F32(&w), Weights::F32(&u)),
             ("f16", Weights::F16(&w16), Weights::F16(&u16)),
-            (
-                "i8",
-                Weights::I8 {
-                    q: &w8,
-                    scale: &scale,
-                },
-                Weights::I8 {
-                    q: &u8,
-                    scale: &uscale,
-                },
-            ),
+            ("i8", i8w, i8u),
+            ("i8 f32-act", i8w, i8u),
         ];
         // the six calls in rounds (each once per round), so a slow stretch of a shared machine
         // falls on all of them alike
-        let mut best = [[f64::INFINITY; 2]; 3];
+        let mut best = [[f64::INFINITY; 2]; 4];
         for round in 0..runs + 5 {
-            for (t, (_, wd, wu)) in types.iter().enumerate() {
+            for (t, (name, wd, wu)) in types.iter().enumerate() {
+                set_i8_integer(*name != "i8 f32-act");
                 let td = time_us(|| conv2d_padded(&x, s, wd, Some(&b), &mut sd, &mut y));
                 let tw =
                     time_us(|| conv3x3_winograd(&x, (c, hw, hw), wu, c, Some(&b), &mut sw, &mut y));

@@ -37,6 +37,9 @@ fn main() {
     println!("| cin→cout | T | weights | median ms | fastest ms | GMAC/s (median) | weight GB/s (median) |");
     println!("|---|---|---|---|---|---|---|");
     const COPIES: usize = 4;
+    // "i8 f32-act": the same i8 weights times f32 activations (the integer tiles off), on a
+    // path that has integer tiles
+    let integer = wrist_runtime::kernels::i8_integer_for(1);
     for (c, t) in levels {
         let k = 5;
         let shape = [c, c, k];
@@ -60,8 +63,9 @@ fn main() {
         let copies_f32: Vec<Vec<f32>> = (0..COPIES).map(|_| pf.clone()).collect();
         let copies_f16: Vec<Vec<u16>> = (0..COPIES).map(|_| ph.clone()).collect();
         let copies_i8: Vec<Vec<i8>> = (0..COPIES).map(|_| pq.clone()).collect();
-        let types = [("f32", 4usize), ("f16", 2), ("i8", 1)];
-        let mut times = [(); 3].map(|_| Vec::with_capacity(runs));
+        let all = [("f32", 4usize), ("f16", 2), ("i8", 1), ("i8 f32-act", 1)];
+        let types = &all[..if integer { 4 } else { 3 }];
+        let mut times = [(); 4].map(|_| Vec::with_capacity(runs));
         for r in 0..runs + 3 {
             let i = r % COPIES;
             for (j, (name, _)) in types.iter().enumerate() {
@@ -73,6 +77,7 @@ fn main() {
                         scale: &scale,
                     },
                 };
+                wrist_runtime::kernels::set_i8_integer(*name != "i8 f32-act");
                 let t0 = Instant::now();
                 conv1d(black_box(&x), c, t, &w, Some(&b), k, 1, 2, &mut sc, &mut y);
                 black_box(&y);

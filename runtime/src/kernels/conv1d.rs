@@ -185,6 +185,7 @@ mod tests {
                     .collect();
                 each_integer_path(
                     &std::format!("integer conv1d cin {cin} t {t} cout {cout} k{k} s{stride}"),
+                    1,
                     &w,
                     &[cout, cin, k],
                     0,
@@ -204,6 +205,7 @@ mod tests {
                 .collect();
             each_integer_path(
                 &std::format!("integer convT cin {cin} t {t} cout {cout}"),
+                1,
                 &w,
                 &[cin, cout, 4],
                 1,

@@ -100,21 +100,23 @@ pub fn act_scale(max_bits: u32) -> f32 {
     }
 }
 
+/// 1.5·2²³: adding it to an f32 below 2²² in magnitude rounds that to an integer n (ties to
+/// even, in the default rounding mode), and the sum's bits are then `MAGIC.to_bits() + n`: the
+/// low 16 bits are n as an i16. No float-to-int conversion, so the quantiser vectorises.
+const MAGIC: f32 = 12_582_912.0;
+
 /// `v / scale` rounded to the nearest integer, ties to even (`inv` = 1 / scale; |v·inv| ≤
-/// 32767.5 by the choice of scale, NaN where the scale is): adding and subtracting 1.5·2²³ rounds
-/// an f32 below 2²² in magnitude to an integer in the current (nearest-even) rounding mode; NaN
-/// converts to 0.
+/// 32767.5 by the choice of scale). Unspecified where `inv` is NaN (the outputs are NaN then).
 #[inline(always)]
 pub fn quantise_one(v: f32, inv: f32) -> i32 {
-    const MAGIC: f32 = 12_582_912.0;
-    ((v * inv + MAGIC) - MAGIC) as i32
+    ((v * inv + MAGIC).to_bits() as i32).wrapping_sub(MAGIC.to_bits() as i32)
 }
 
 /// Two quantised activations in one word: channel 2k in the low half, 2k + 1 in the high.
 #[inline(always)]
 fn pair_word(a: f32, b: f32, inv: f32) -> f32 {
-    let lo = quantise_one(a, inv) as u32 & 0xffff;
-    let hi = (quantise_one(b, inv) as u32) << 16;
+    let lo = (a * inv + MAGIC).to_bits() & 0xffff;
+    let hi = (b * inv + MAGIC).to_bits() << 16;
     f32::from_bits(lo | hi)
 }
 
@@ -807,6 +809,7 @@ mod tests {
         let b: std::vec::Vec<f32> = (0..s.cout).map(|i| i as f32 * 0.1 - 0.2).collect();
         each_integer_path(
             what,
+            s.out_hw().0,
             w,
             &[s.cout, s.cin, s.k, s.k],
             0,
@@ -948,7 +951,7 @@ mod tests {
             .lock()
             .unwrap_or_else(|e| e.into_inner());
         for p in [Path::Avx2, Path::Avx512] {
-            if !set_path(p) || !crate::kernels::i8_integer() {
+            if !set_path(p) || !crate::kernels::i8_integer_for(7) {
                 continue;
             }
             for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
@@ -995,9 +998,11 @@ mod tests {
         assert_eq!(act_scale(0), 1.0);
         assert!(act_scale(f32::NAN.to_bits()).is_nan());
         assert!(act_scale(f32::INFINITY.to_bits()).is_nan());
-        // ties to even, and NaN to 0
-        assert_eq!([quantise_one(2.5, 1.0), quantise_one(-3.5, 1.0)], [2, -4]);
-        assert_eq!(quantise_one(1.0, f32::NAN), 0);
+        // ties to even
+        assert_eq!(
+            [2.5, -3.5, -0.5, 32767.0, -32767.0].map(|v| quantise_one(v, 1.0)),
+            [2, -4, 0, 32767, -32767]
+        );
     }
 
     #[test]

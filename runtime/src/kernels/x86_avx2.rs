@@ -392,6 +392,21 @@ unsafe fn pair_weights(a: *const i8, b: *const i8) -> (__m256i, __m256i) {
     }
 }
 
+/// Asks for a channel pair's weights [`PREFETCH_BYTES`] ahead, once per cache line: the
+/// pair's two channels' rows are contiguous (`2·taps·16` bytes from `a`; past the panel's end
+/// for an odd last channel, where nothing is read). One prefetch per tap and channel, as the
+/// f32 tile does, slowed a trunk conv whose weights sit in the L2 by a third (AVX-512, Zen 4).
+#[inline(always)]
+pub(crate) fn prefetch_pair(a: *const i8, taps: usize) {
+    let mut o = 0;
+    while o < 2 * taps * LANES {
+        // SAFETY: SSE is part of x86_64; a prefetch never faults, and `wrapping_add` keeps the
+        // address computation defined.
+        unsafe { _mm_prefetch::<_MM_HINT_T0>(a.wrapping_add(PREFETCH_BYTES + o)) };
+        o += 64;
+    }
+}
+
 /// The integer form of [`padded_tile_impl`] (see [`super::padded`]): `xp` holds the input as
 /// channel pairs of i16, `vpmaddwd` multiplies them by the panel's i8 weights widened to i16,
 /// `vpaddd` accumulates in i32 (the two 8-lane halves: 2·P accumulators, as the f32 tile), and
@@ -426,15 +441,13 @@ fn int_tile_impl<const P: usize, const ST: usize>(
             unreachable!("integer tile: pair weights inside the panel")
         };
         let (wa, wb) = (wa.as_ptr(), wb.as_ptr());
+        prefetch_pair(wa, taps);
         let xc = base + kp * g.plane;
         for (t, &off) in offs.iter().enumerate() {
             // SAFETY: AVX2 is available; `wa` and `wb` hold taps rows of 16 (`pair_rows`), and
             // xc + off + j·ST < xp.len() (`tile_offs` checked the farthest read of plane
             // cin − 1 ≥ kp; `off` ≤ offs[taps − 1]); f32 and i32 have one size and alignment.
-            // A prefetch never faults; `wrapping_add` keeps its address computation defined.
             unsafe {
-                _mm_prefetch::<_MM_HINT_T0>(wa.wrapping_add(t * LANES + PREFETCH_BYTES));
-                _mm_prefetch::<_MM_HINT_T0>(wb.wrapping_add(t * LANES + PREFETCH_BYTES));
                 let (w0, w1) = pair_weights(wa.add(t * LANES), wb.add(t * LANES));
                 let xr = xq.add(xc + off);
                 for j in 0..P {
@@ -491,15 +504,14 @@ fn int_map3_half_impl<const H: usize, const ST: usize>(
             unreachable!("integer tile: pair weights inside the panel")
         };
         let (wa, wb) = (wa.as_ptr(), wb.as_ptr());
+        if H == 0 {
+            prefetch_pair(wa, taps);
+        }
         let xc = base + kp * g.plane;
         for (t, &off) in offs.iter().enumerate() {
             // SAFETY: as in `int_tile_impl`, for r, j < 3 (`tile_offs` checked the farthest
             // read).
             unsafe {
-                if H == 0 {
-                    _mm_prefetch::<_MM_HINT_T0>(wa.wrapping_add(t * LANES + PREFETCH_BYTES));
-                    _mm_prefetch::<_MM_HINT_T0>(wb.wrapping_add(t * LANES + PREFETCH_BYTES));
-                }
                 // the unused half's widening is dead code
                 let (w0, w1) = pair_weights(wa.add(t * LANES), wb.add(t * LANES));
                 let wv = if H == 0 { w0 } else { w1 };

@@ -9,6 +9,7 @@ use super::gemm::{conv_any, Call};
 use super::padded::{conv_padded_any, flush_pairs, pair_rows, Ctx, Line, PGeom, Tiles};
 use super::simd::{Elem, Simd, Typed3, LANES};
 use super::winograd::{transform_on, Transform};
+use super::x86_avx2::prefetch_pair;
 use crate::weights::Weights;
 use core::arch::x86_64::*;
 
@@ -377,18 +378,18 @@ fn int_tile_impl<const R: usize, const P: usize, const NP: usize, const ST: usiz
             };
             (a.as_ptr(), b.as_ptr())
         });
+        for r in &rows {
+            prefetch_pair(r.0, taps);
+        }
         let xc = base + kp * g.plane;
         for (t, &off) in offs.iter().enumerate() {
             // SAFETY: AVX-512F/BW/VNNI are available (`Avx512::conv_padded` checked VNNI before
             // `ctx.act` could reach here); each row pointer holds taps rows of 16 (`pair_rows`),
             // and xc + off + r·ST·pitch + j·ST < xp.len() (`tile_offs` checked the farthest read
-            // of plane cin − 1 ≥ kp); f32 and i32 have one size and alignment. A prefetch never
-            // faults; `wrapping_add` keeps its address computation defined.
+            // of plane cin − 1 ≥ kp); f32 and i32 have one size and alignment.
             unsafe {
                 let wv: [__m512i; NP] = core::array::from_fn(|k| {
                     let (a, b) = (rows[k].0.add(t * LANES), rows[k].1.add(t * LANES));
-                    _mm_prefetch::<_MM_HINT_T0>(a.wrapping_add(PREFETCH_BYTES));
-                    _mm_prefetch::<_MM_HINT_T0>(b.wrapping_add(PREFETCH_BYTES));
                     let a = _mm_loadu_si128(a as *const __m128i);
                     let b = _mm_loadu_si128(b as *const __m128i);
                     _mm512_cvtepi8_epi16(_mm256_set_m128i(
