@@ -102,10 +102,13 @@ fn quantised_kernels_equal_dequantised_f32_and_sizes() {
                     assert_eq!(e.dtype, DType::F32, "{}", e.name);
                 }
             }
+            // The f32-activation kernels: the same values as the dequantised f32 blob, in a
+            // different summation order (scale applied after the dot product): the differences
+            // are rounding-level in one call; the chunk (10 chained calls) stays close.
+            let integer = wrist_runtime::kernels::set_i8_integer(false);
             let (fq, eq, cq) = outputs(&q);
+            wrist_runtime::kernels::set_i8_integer(integer);
             let (fd, ed, cd) = outputs(&dequantize_blob(&q).unwrap());
-            // Same values, different summation order (scale applied after the dot product): the
-            // differences are rounding-level in one call; the chunk (10 chained calls) stays close.
             assert!(
                 rel_err(&fq, &fd) < 1e-5,
                 "{w:?} features {}",
@@ -121,6 +124,32 @@ fn quantised_kernels_equal_dequantised_f32_and_sizes() {
                 "{w:?} chunk {}",
                 rel_err(&cq, &cd)
             );
+            // The integer i8 tiles (on each path of this CPU that has them) also round each
+            // conv's input to 16 bits (max |x| ↦ 32767), about 1.5e-5 of its largest value per
+            // layer. Measured on pusht-small, AMD EPYC Zen 4, 2026-12-21, against the
+            // dequantised blob (without and with Winograd weights): AVX-512 features 6.5e-5 and
+            // 7.0e-5, UNet step 3.9e-5 and 3.4e-5 (its 1-D convs keep f32 activations there),
+            // chunk 1.9e-5 and 2.8e-5; AVX2 features 6.5e-5 and 7.0e-5, UNet step 7.1e-5 and
+            // 1.4e-4, chunk 2.2e-4 and 2.5e-4. The bounds allow about 3× the largest (the
+            // chunk's is the f32-activation kernels' own).
+            if w == WeightType::I8 {
+                use wrist_runtime::kernels::{i8_integer_for, path, set_path, Path};
+                let best = path();
+                for p in [Path::Avx512, Path::Avx2] {
+                    if !set_path(p) || !i8_integer_for(2) {
+                        continue;
+                    }
+                    let (fi, ei, ci) = outputs(&q);
+                    let (df, de, dc) = (rel_err(&fi, &fd), rel_err(&ei, &ed), rel_err(&ci, &cd));
+                    println!(
+                        "integer i8 tiles on {p:?}: features {df:.2e}, unet step {de:.2e}, chunk {dc:.2e}"
+                    );
+                    assert!(df < 2e-4, "{p:?}: integer features {df}");
+                    assert!(de < 4e-4, "{p:?}: integer unet step {de}");
+                    assert!(dc < 1e-3, "{p:?}: integer chunk {dc}");
+                }
+                set_path(best);
+            }
             // and the quantised path differs from f32 by far more than that: the weights really are quantised
             let (ff, _, _) = outputs(&f32b);
             assert!(rel_err(&fq, &ff) > 1e-5, "{w:?}");
