@@ -41,8 +41,11 @@
 //! tiles keep the f32 tiles' shapes, menus and epilogue; the result is
 //! `sum · activation scale · weight scale + bias`. Rounding the activations adds at most
 //! `Σ|w| · scale / 2` to an output (about 1/258 of what rounding the weights to i8 adds). The
-//! calibration probe sees the f32 input (it reports before the copy is quantised), and
-//! [`super::dispatch::set_i8_integer`] turns the integer tiles off (std).
+//! calibration probe sees the f32 input (it reports before the copy is quantised). The stem
+//! (its input padded by the encoder's crop step, which the caller keeps) and the Winograd
+//! products keep f32 activations; so do the 1-D convs on AVX-512, where the integer tiles
+//! measured slower ([`super::dispatch::i8_integer_for`]). [`super::dispatch::set_i8_integer`]
+//! turns the integer tiles off (std).
 #![forbid(unsafe_code)]
 
 use super::gemm::Out;
