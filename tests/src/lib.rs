@@ -61,7 +61,29 @@ impl Case {
 
 /// Rebuilds fixture `name` of `tests/fixtures/policy`.
 pub fn materialize(name: &str) -> Result<Case> {
+    kernel_path_from_env();
     materialize_from(&policy_fixtures(), name)
+}
+
+/// `WRIST_KERNEL_PATH=portable|avx2|avx512|neon` runs the golden tests (every test that
+/// materialises a case, from then on) on that kernel path, as the benches do; unset, the
+/// best path this CPU has. A path this machine lacks fails the test that asked.
+pub fn kernel_path_from_env() {
+    use wrist_runtime::kernels::{set_path, Path};
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        let Ok(want) = std::env::var("WRIST_KERNEL_PATH") else {
+            return;
+        };
+        let p = match want.as_str() {
+            "portable" => Path::Portable,
+            "avx2" => Path::Avx2,
+            "avx512" => Path::Avx512,
+            "neon" => Path::Neon,
+            other => panic!("WRIST_KERNEL_PATH={other}: expected portable, avx2, avx512 or neon"),
+        };
+        assert!(set_path(p), "this machine lacks the {p:?} kernel path");
+    });
 }
 
 /// Rebuilds fixture `name` of the fixture root `root` (e.g. [`release_fixtures`]`("0.7.1")`).
