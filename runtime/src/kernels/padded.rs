@@ -175,7 +175,7 @@ pub fn quantise_pairs(xp: &mut [f32], cin: usize, plane: usize) -> f32 {
 static ZERO_ROWS: [i8; MAX_TAPS * LANES] = [0; MAX_TAPS * LANES];
 
 /// Where the integer tiles read channel pair `kp`'s weights in a panel of the runtime's layout,
-/// `[ci][tap][16]`: channel 2kp's rows, and channel 2kp + 1's (or [`ZERO_ROWS`] where 2kp + 1
+/// `[ci][tap][16]`: channel 2kp's rows, and channel 2kp + 1's (or zero rows where 2kp + 1
 /// = cin); `taps` rows of 16 from each. `None` past the panel (never, for kp < ⌈cin/2⌉ and a
 /// panel of cin·taps·16 weights).
 #[inline(always)]
