@@ -10,15 +10,9 @@ pub fn kernel_path_from_env() {
     let Ok(want) = std::env::var("WRIST_KERNEL_PATH") else {
         return;
     };
-    let p = match want.as_str() {
-        "portable" => Path::Portable,
-        "avx2" => Path::Avx2,
-        "avx512" => Path::Avx512,
-        "neon" => Path::Neon,
-        other => {
-            eprintln!("WRIST_KERNEL_PATH={other}: expected portable, avx2, avx512 or neon");
-            std::process::exit(2);
-        }
+    let Some(p) = Path::from_name(&want) else {
+        eprintln!("WRIST_KERNEL_PATH={want}: expected portable, avx2, avx512 or neon");
+        std::process::exit(2);
     };
     if !set_path(p) {
         eprintln!("this machine lacks the {p:?} kernel path");

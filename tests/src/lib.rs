@@ -75,12 +75,8 @@ pub fn kernel_path_from_env() {
         let Ok(want) = std::env::var("WRIST_KERNEL_PATH") else {
             return;
         };
-        let p = match want.as_str() {
-            "portable" => Path::Portable,
-            "avx2" => Path::Avx2,
-            "avx512" => Path::Avx512,
-            "neon" => Path::Neon,
-            other => panic!("WRIST_KERNEL_PATH={other}: expected portable, avx2, avx512 or neon"),
+        let Some(p) = Path::from_name(&want) else {
+            panic!("WRIST_KERNEL_PATH={want}: expected portable, avx2, avx512 or neon")
         };
         assert!(set_path(p), "this machine lacks the {p:?} kernel path");
     });

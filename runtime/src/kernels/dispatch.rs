@@ -30,6 +30,18 @@ pub enum Path {
 }
 
 impl Path {
+    /// The path named `portable`, `avx2`, `avx512` or `neon` (as `WRIST_KERNEL_PATH` names them
+    /// for the benches and tests).
+    pub fn from_name(name: &str) -> Option<Path> {
+        match name {
+            "portable" => Some(Path::Portable),
+            "avx2" => Some(Path::Avx2),
+            "avx512" => Some(Path::Avx512),
+            "neon" => Some(Path::Neon),
+            _ => None,
+        }
+    }
+
     /// Whether this machine (and build) can run the path.
     pub fn available(self) -> bool {
         match self {

@@ -682,10 +682,11 @@ mod tests {
         assert_eq!(fit(&MENU1, 9), 12);
     }
 
-    #[test]
-    fn every_path_and_type_matches_naive() {
-        // odd sizes, cout not a multiple of 16 (odd and even panel counts), every kernel,
-        // stride and padding of the trunk, 3×3 output maps (the block tile)
+    /// The trunk's conv kinds on small maps that `conv2d_padded` handles: odd sizes, cout not a
+    /// multiple of 16 (odd and even panel counts), odd and even cin, every kernel, stride and
+    /// padding of the trunk, 3×3 output maps (the block tile).
+    fn trunk_test_shapes() -> std::vec::Vec<Conv2dShape> {
+        let mut v = std::vec::Vec::new();
         for (cin, h, w, cout) in [
             (3, 9, 11, 3),
             (5, 13, 7, 21),
@@ -693,6 +694,7 @@ mod tests {
             (4, 3, 3, 33),
             (6, 1, 1, 32),
             (3, 2, 5, 16),
+            (1, 6, 6, 16),
             (7, 21, 21, 64),
             (3, 6, 6, 48),
             (2, 5, 6, 17),
@@ -708,30 +710,46 @@ mod tests {
                     stride,
                     pad,
                 };
-                if !handles(&s) {
-                    continue;
+                if handles(&s) {
+                    v.push(s);
                 }
-                let x = test_input(cin * h * w);
-                let wt = test_weights(cout * cin * k * k);
-                let b: std::vec::Vec<f32> = (0..cout).map(|i| i as f32 * 0.1 - 0.2).collect();
-                let what = std::format!("conv2d_padded {s:?}");
-                each_variant(&what, &wt, &[cout, cin, k, k], 0, |wv, wl| {
-                    // NaN-filled scratch and output: every element must be written
-                    let mut scratch = std::vec![f32::NAN; conv2d_scratch_len(&s)];
-                    let mut y = std::vec![f32::NAN; s.out_len()];
-                    conv2d_padded(&x, s, wv, Some(&b), &mut scratch, &mut y);
-                    let want = naive_conv2d(&x, s, wl, Some(&b));
-                    if !gathers(&s) {
-                        // the same input, padded by the caller
-                        let mut xp = std::vec![f32::NAN; padded_len(cin, h, w, pad)];
-                        pad_into(&x, cin, h, w, pad, pad, &mut xp);
-                        let mut y2 = std::vec![f32::NAN; s.out_len()];
-                        conv2d_prepadded(&xp, s, wv, Some(&b), &mut y2);
-                        assert_eq!(y, y2, "{what}: prepadded input");
-                    }
-                    (y, want)
-                });
             }
+        }
+        v
+    }
+
+    #[test]
+    fn every_path_and_type_matches_naive() {
+        for s in trunk_test_shapes() {
+            let Conv2dShape {
+                cin,
+                h,
+                w,
+                cout,
+                k,
+                pad,
+                ..
+            } = s;
+            let x = test_input(cin * h * w);
+            let wt = test_weights(cout * cin * k * k);
+            let b: std::vec::Vec<f32> = (0..cout).map(|i| i as f32 * 0.1 - 0.2).collect();
+            let what = std::format!("conv2d_padded {s:?}");
+            each_variant(&what, &wt, &[cout, cin, k, k], 0, |wv, wl| {
+                // NaN-filled scratch and output: every element must be written
+                let mut scratch = std::vec![f32::NAN; conv2d_scratch_len(&s)];
+                let mut y = std::vec![f32::NAN; s.out_len()];
+                conv2d_padded(&x, s, wv, Some(&b), &mut scratch, &mut y);
+                let want = naive_conv2d(&x, s, wl, Some(&b));
+                if !gathers(&s) {
+                    // the same input, padded by the caller
+                    let mut xp = std::vec![f32::NAN; padded_len(cin, h, w, pad)];
+                    pad_into(&x, cin, h, w, pad, pad, &mut xp);
+                    let mut y2 = std::vec![f32::NAN; s.out_len()];
+                    conv2d_prepadded(&xp, s, wv, Some(&b), &mut y2);
+                    assert_eq!(y, y2, "{what}: prepadded input");
+                }
+                (y, want)
+            });
         }
     }
 
@@ -825,37 +843,11 @@ mod tests {
 
     #[test]
     fn integer_tiles_match_naive_on_their_rounded_input() {
-        // the shapes of `every_path_and_type_matches_naive`: odd and even cin (an odd last
-        // channel pairs with zeros), every kernel, stride and padding, 3×3 maps
         let mut ran = 0;
-        for (cin, h, w, cout) in [
-            (3, 9, 11, 3),
-            (5, 13, 7, 21),
-            (2, 20, 23, 48),
-            (4, 3, 3, 33),
-            (6, 1, 1, 32),
-            (1, 6, 6, 16),
-            (7, 21, 21, 64),
-            (3, 6, 6, 48),
-            (3, 17, 14, 64),
-        ] {
-            for (k, stride, pad) in [(3, 1, 1), (3, 2, 1), (7, 2, 3), (1, 2, 0), (1, 1, 0)] {
-                let s = Conv2dShape {
-                    cin,
-                    h,
-                    w,
-                    cout,
-                    k,
-                    stride,
-                    pad,
-                };
-                if !handles(&s) {
-                    continue;
-                }
-                let x = test_input(cin * h * w);
-                let wt = test_weights(cout * cin * k * k);
-                ran += integer_case(s, &x, &wt, &std::format!("integer conv2d {s:?}"));
-            }
+        for s in trunk_test_shapes() {
+            let x = test_input(s.cin * s.h * s.w);
+            let wt = test_weights(s.cout * s.cin * s.k * s.k);
+            ran += integer_case(s, &x, &wt, &std::format!("integer conv2d {s:?}"));
         }
         std::println!("integer conv2d: {ran} shape × path runs");
     }
