@@ -173,7 +173,7 @@ fn padded_view<'c>(xp: &'c [f32], g: &PGeom, wt: &Weights<'c>, b: Option<&'c [f3
 /// activations (an input the caller keeps: the stem's).
 pub fn run_padded(xp: &[f32], g: &PGeom, wt: &Weights<'_>, b: Option<&[f32]>, y: &mut [f32]) {
     probe::report(&padded_view(xp, g, wt, b));
-    run_reported(xp, g, wt, b, None, y)
+    run_reported(path(), xp, g, wt, b, None, y)
 }
 
 /// Runs the padded convolutions `gs` (one, or the two phases of a transposed conv; all of the
@@ -198,12 +198,15 @@ pub fn run_padded_scratch(
         gs.iter().all(|g| g.cin == g0.cin && g.plane == g0.plane),
         "padded convs over one input: cin and plane"
     );
+    // one path for the whole call: the quantised copy needs the integer tiles to the end, even
+    // if another thread changes the path meanwhile (tests do)
+    let p = path();
     let act = match wt {
-        Weights::I8 { .. } if i8_integer_for(g0.ho) => Some(quantise(xp, g0.cin, g0.plane)),
+        Weights::I8 { .. } if integer_on(p, g0.ho) => Some(quantise(xp, g0.cin, g0.plane)),
         _ => None,
     };
     for g in gs {
-        run_reported(xp, g, wt, b, act, y)
+        run_reported(p, xp, g, wt, b, act, y)
     }
 }
 
@@ -231,11 +234,16 @@ pub fn set_i8_integer(on: bool) -> bool {
 /// AVX-512 path where the CPU has AVX-512 VNNI and BW (without them, AVX-512 keeps its f32
 /// tiles), unless [`set_i8_integer`] turned them off. The portable and NEON paths have none.
 pub fn i8_integer() -> bool {
+    integer_tiles(path())
+}
+
+/// [`i8_integer`] on path `p`.
+fn integer_tiles(p: Path) -> bool {
     #[cfg(any(test, feature = "std"))]
     if !I8_INTEGER.load(core::sync::atomic::Ordering::Relaxed) {
         return false;
     }
-    match path() {
+    match p {
         #[cfg(all(target_arch = "x86_64", any(test, wrist_avx512)))]
         Path::Avx512 => x86_avx512::Avx512::new().is_some_and(|t| t.vnni()),
         #[cfg(all(target_arch = "x86_64", any(test, wrist_avx2)))]
@@ -252,12 +260,18 @@ pub fn i8_integer() -> bool {
 /// positions to repay its interleave into pairs, and the f32 tiles' weight stream from DRAM is
 /// prefetched closer. On AVX2 both kinds run faster on the integer tiles.
 pub fn i8_integer_for(rows: usize) -> bool {
-    i8_integer() && (rows > 1 || path() == Path::Avx2)
+    integer_on(path(), rows)
 }
 
-/// A reported padded convolution, split over the threads or on this one; `act` as in
-/// [`super::padded::conv_padded_any`].
+/// [`i8_integer_for`] on path `p`.
+fn integer_on(p: Path, rows: usize) -> bool {
+    integer_tiles(p) && (rows > 1 || p == Path::Avx2)
+}
+
+/// A reported padded convolution on path `p`, split over the threads or on this one; `act` as
+/// in [`super::padded::conv_padded_any`].
 fn run_reported(
+    p: Path,
     xp: &[f32],
     g: &PGeom,
     wt: &Weights<'_>,
@@ -267,16 +281,17 @@ fn run_reported(
 ) {
     #[cfg(any(test, feature = "std"))]
     if let Some((pool, n)) = super::threads::active() {
-        if run_padded_split(pool, n, xp, g, wt, b, act, y) {
+        if run_padded_split(pool, n, p, xp, g, wt, b, act, y) {
             return;
         }
     }
-    padded_on_path(xp, g, wt, b, act, y)
+    padded_on_path(p, xp, g, wt, b, act, y)
 }
 
-/// One padded convolution on the current path, on this thread (`act`: only where
-/// [`i8_integer`] holds, so only on a path with integer tiles).
+/// One padded convolution on path `p`, on this thread (`act`: only where [`i8_integer`] holds
+/// on `p`, so only on a path with integer tiles).
 fn padded_on_path(
+    p: Path,
     xp: &[f32],
     g: &PGeom,
     wt: &Weights<'_>,
@@ -284,7 +299,7 @@ fn padded_on_path(
     act: Option<f32>,
     y: &mut [f32],
 ) {
-    match path() {
+    match p {
         #[cfg(all(target_arch = "x86_64", any(test, wrist_avx512)))]
         Path::Avx512 => {
             if let Some(t) = x86_avx512::Avx512::new() {
@@ -330,6 +345,7 @@ const MIN_SPLIT_MACS: usize = 0;
 fn run_padded_split(
     pool: &super::threads::Pool,
     n: usize,
+    p: Path,
     xp: &[f32],
     g: &PGeom,
     wt: &Weights<'_>,
@@ -394,7 +410,7 @@ fn run_padded_split(
             },
             w => w,
         };
-        padded_on_path(xp, &sub, &wk, b.map(|b| &b[c0..]), act, yk);
+        padded_on_path(p, xp, &sub, &wk, b.map(|b| &b[c0..]), act, yk);
     };
     pool.run(&task);
     true
@@ -487,10 +503,12 @@ fn products_on_path(
 ) {
     use super::winograd::{point_weights, product_geom};
     let skip = xis.start * nt * cout;
+    let p = path();
     for xi in xis {
         let mut g = product_geom(cin, cout, nt, xi);
         g.out.off -= skip;
-        padded_on_path(v, &g, &point_weights(u, cout, cin, xi), None, None, m);
+        let w = point_weights(u, cout, cin, xi);
+        padded_on_path(p, v, &g, &w, None, None, m);
     }
 }
 
