@@ -10,7 +10,8 @@ use crate::weights::Weights;
 
 /// y = conv1d(x, w) + b with x (cin, t), w the packed (cout, cin, k) weight, y (cout, t_out),
 /// t_out = ⌊(t + 2p − k)/s⌋ + 1, stride 1 or 2; `scratch` has at least
-/// [`conv1d_scratch`]`(cin, t, pad)` elements (contents on entry do not matter).
+/// [`conv1d_scratch`]`(cin, t, pad)` elements (contents on entry do not matter; on
+/// return it holds the padded input, quantised where i8 weights ran the integer tiles).
 #[allow(clippy::too_many_arguments)]
 pub fn conv1d(
     x: &[f32],
