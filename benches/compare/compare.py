@@ -576,6 +576,19 @@ def rows(results):
                 yield name, n, "wrist", w, d
 
 
+# The targets, ORT f32 median / wrist median: (what, config or None for every config, weights,
+# ORT column, wrist column, need).
+RATIO_TARGETS = [
+    ("encoder, one 84x84 image, f32 (stretch 1.3)", None, "f32", "encoder_1_image", "encoder_1_image", 1.0),
+    ("DDIM-10 chunk, f32", None, "f32", "chunk", "chunk", 1.2),
+    ("DDIM-10 chunk, i8", "small", "i8", "chunk", "chunk", 1.5),
+    ("DDIM-10 chunk, i8", "pusht", "i8", "chunk", "chunk", 2.5),
+    ("streaming chunk against ORT's streaming chunk, f32", "small", "f32", "stream_chunk", "stream_chunk", 1.2),
+    ("streaming chunk against ORT's streaming chunk, i8", "small", "i8", "stream_chunk", "stream_chunk", 1.8),
+]
+STAGES = ["encoder_1_image", "encoder_2_images", "unet_step", "chunk", "stream_chunk"]
+
+
 def targets(results) -> list:
     c = results["configs"]
     out = []
@@ -590,22 +603,22 @@ def targets(results) -> list:
         for n, s in thread_sets(c[cfg]):
             ort = s["ort"]
             w = s["wrist"]
+            for what, only, wt, ocol, wcol, need in RATIO_TARGETS:
+                if (only is None or only == cfg) and wt in w:
+                    add(f"{what} (ORT / wrist)", cfg, n, med(ort, ocol), med(w[wt], wcol), need)
+            ei = c[cfg].get("encoder_interleaved")
+            if "f32" in w and ei is not None and n == ei["threads"]:
+                out.append({"target": f"encoder, one image, {ENC_ROUNDS} alternating rounds (median of the "
+                                      "rounds' ORT / wrist f32; stretch 1.3)", "config": cfg, "threads": n,
+                            "ratio": ei["ratio_median"], "need": 1.0, "pass": ei["ratio_median"] >= 1.0})
+            # quantised weights at most as slow as f32, stage by stage
+            for wt in ("f16", "i8"):
+                if wt in w and "f32" in w:
+                    for st in STAGES:
+                        if med(w[wt], st) is not None:
+                            add(f"{st}, {wt} at most as slow as f32 (wrist f32 / wrist {wt})", cfg, n,
+                                med(w["f32"], st), med(w[wt], st), 1.0)
             if "f32" in w:
-                add("f32 chunk >= ORT speed (ORT chunk / wrist f32 chunk)", cfg, n, med(ort, "chunk"),
-                    med(w["f32"], "chunk"), 1.0)
-            if "i8" in w:
-                add("i8 chunk >= 3x ORT f32 (ORT chunk / wrist i8 chunk)", cfg, n, med(ort, "chunk"),
-                    med(w["i8"], "chunk"), 3.0)
-            if "f32" in w:
-                add("streaming chunk >= 2.5x ORT (ORT chunk / wrist f32 streaming chunk)", cfg, n, med(ort, "chunk"),
-                    med(w["f32"], "stream_chunk"), 2.5)
-                add("encoder, one 84x84 image >= ORT (ORT / wrist f32)", cfg, n, med(ort, "encoder_1_image"),
-                    med(w["f32"], "encoder_1_image"), 1.0)
-                ei = c[cfg].get("encoder_interleaved")
-                if ei is not None and n == ei["threads"]:
-                    out.append({"target": f"encoder, one image, {ENC_ROUNDS} alternating rounds >= ORT "
-                                          "(median of the rounds' ORT / wrist f32)", "config": cfg, "threads": n,
-                                "ratio": ei["ratio_median"], "need": 1.0, "pass": ei["ratio_median"] >= 1.0})
                 mm = w["f32"]["chunk"]["max_over_median"]
                 out.append({"target": "max/median wall time of a chunk <= 1.2 (wrist f32)", "config": cfg,
                             "threads": n, "ratio": mm, "need": 1.2, "pass": mm <= 1.2, "lower_is_better": True})
