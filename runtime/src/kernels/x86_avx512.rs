@@ -342,9 +342,12 @@ fn padded_tile<E: Elem, const R: usize, const P: usize, const NP: usize, const S
         match E::typed(w) {
             Typed3::F32(w) => padded_tile_impl::<f32, R, P, NP, ST>(ctx, w, p, line, j0, y),
             Typed3::F16(w) => padded_tile_impl::<u16, R, P, NP, ST>(ctx, w, p, line, j0, y),
-            // `ctx.act` is set only past `Avx512::conv_padded`'s VNNI check
+            // `ctx.act` is set only past `Avx512::conv_padded`'s VNNI check, and the integer
+            // tiles take one panel (`INT_MAX_NP`, `INT_MAP3_NP`): no integer tile of more
+            // panels is compiled
             Typed3::I8(w) => match ctx.act {
-                Some(sx) => int_tile_impl::<R, P, NP, ST>(ctx, w, sx, p, line, j0, y),
+                Some(sx) if NP == 1 => int_tile_impl::<R, P, ST>(ctx, w[0], sx, p, line, j0, y),
+                Some(_) => unreachable!("an integer tile of {NP} panels"),
                 None => padded_tile_impl::<i8, R, P, NP, ST>(ctx, w, p, line, j0, y),
             },
         }
@@ -365,9 +368,9 @@ fn int_only<E: Elem, const P: usize>(
         // SAFETY: as in `padded_tile` (`ctx.act` is set only past the VNNI check)
         (Typed3::I8(w), Some(sx)) => unsafe {
             if ctx.g.stride == 1 {
-                int_tile_impl::<1, P, 1, 1>(ctx, w, sx, p, line, j0, y)
+                int_tile_impl::<1, P, 1>(ctx, w[0], sx, p, line, j0, y)
             } else {
-                int_tile_impl::<1, P, 1, 2>(ctx, w, sx, p, line, j0, y)
+                int_tile_impl::<1, P, 2>(ctx, w[0], sx, p, line, j0, y)
             }
         },
         _ => unreachable!("an integer tile shape without the integer tiles"),
@@ -378,14 +381,14 @@ fn int_only<E: Elem, const P: usize>(
 /// holds the input as channel pairs of i16, and `vpdpwssd` multiplies each by the panel's two
 /// channels' i8 weights widened to i16 (lane l: (w_2kp,l, w_2kp+1,l)) and adds both products
 /// to the i32 accumulator; every [`flush_pairs`] pairs the sums move into f32, times the
-/// activation scale `sx`. One zmm accumulator per position and panel; the conv runs it on one
-/// panel ([`Tiles::INT_MAX_NP`]): runs of [`INT_MENU1`] and the 3×3 map (R = 3, P = 3).
+/// activation scale `sx`. One panel ([`Tiles::INT_MAX_NP`]), one zmm accumulator per position:
+/// runs of [`INT_MENU1`] and the 3×3 map (R = 3, P = 3).
 #[target_feature(enable = "avx512f,avx512bw,avx512vnni")]
 #[inline(never)]
 #[allow(clippy::needless_range_loop)]
-fn int_tile_impl<const R: usize, const P: usize, const NP: usize, const ST: usize>(
+fn int_tile_impl<const R: usize, const P: usize, const ST: usize>(
     ctx: &Ctx<'_, Avx512>,
-    w: [&[i8]; 3],
+    w: &[i8],
     sx: f32,
     p: usize,
     line: &Line,
@@ -394,51 +397,38 @@ fn int_tile_impl<const R: usize, const P: usize, const NP: usize, const ST: usiz
 ) {
     let g = ctx.g;
     let base = line.base + j0 * ST;
-    // every weight read lies inside each of the NP panels, every input read inside `xp`
-    // (checked here: pair kp reads the words of plane kp ≤ cin − 1)
-    let wlen = w[..NP].iter().map(|wk| wk.len()).min().unwrap_or(0);
-    let offs = ctx.tile_offs(base, (R - 1) * ST * g.pitch + (P - 1) * ST + 1, wlen);
+    // every weight read lies inside the panel, every input read inside `xp` (checked here:
+    // pair kp reads the words of plane kp ≤ cin − 1)
+    let offs = ctx.tile_offs(base, (R - 1) * ST * g.pitch + (P - 1) * ST + 1, w.len());
     let taps = offs.len();
     let xq = ctx.xp.as_ptr() as *const i32;
-    let mut acc = [[[_mm512_setzero_si512(); P]; R]; NP];
-    let mut sums = [[[[0.0f32; LANES]; P]; R]; NP];
+    let mut acc = [[_mm512_setzero_si512(); P]; R];
+    let mut sums = [[[[0.0f32; LANES]; P]; R]; 1];
     let sxv = _mm512_set1_ps(sx);
     let (pairs, flush) = (g.cin.div_ceil(2), flush_pairs(taps));
     let mut left = flush;
     for kp in 0..pairs {
-        // a loop, not `array::from_fn`: that stayed a call, and the accumulators went through
-        // the stack around it once per pair
-        let mut rows = [(core::ptr::null::<i8>(), core::ptr::null::<i8>()); NP];
-        for (k, r) in rows.iter_mut().enumerate() {
-            let (a, b) = pair_rows(w[k], g.cin, taps, kp);
-            *r = (a.as_ptr(), b.as_ptr());
-        }
-        for r in &rows {
-            prefetch_pair(r.0, taps);
-        }
+        let (wa, wb) = pair_rows(w, g.cin, taps, kp);
+        let (wa, wb) = (wa.as_ptr(), wb.as_ptr());
+        prefetch_pair(wa, taps);
         let xc = base + kp * g.plane;
         for (t, &off) in offs.iter().enumerate() {
             // SAFETY: AVX-512F/BW/VNNI are available (`Avx512::conv_padded` checked VNNI before
-            // `ctx.act` could reach here); each row pointer holds taps rows of 16 (`pair_rows`),
+            // `ctx.act` could reach here); `wa` and `wb` hold taps rows of 16 (`pair_rows`),
             // and xc + off + r·ST·pitch + j·ST < xp.len() (`tile_offs` checked the farthest read
             // of plane cin − 1 ≥ kp); f32 and i32 have one size and alignment.
             unsafe {
-                let wv: [__m512i; NP] = core::array::from_fn(|k| {
-                    let (a, b) = (rows[k].0.add(t * LANES), rows[k].1.add(t * LANES));
-                    let a = _mm_loadu_si128(a as *const __m128i);
-                    let b = _mm_loadu_si128(b as *const __m128i);
-                    _mm512_cvtepi8_epi16(_mm256_set_m128i(
-                        _mm_unpackhi_epi8(a, b),
-                        _mm_unpacklo_epi8(a, b),
-                    ))
-                });
+                let a = _mm_loadu_si128(wa.add(t * LANES) as *const __m128i);
+                let b = _mm_loadu_si128(wb.add(t * LANES) as *const __m128i);
+                let wv = _mm512_cvtepi8_epi16(_mm256_set_m128i(
+                    _mm_unpackhi_epi8(a, b),
+                    _mm_unpacklo_epi8(a, b),
+                ));
                 for r in 0..R {
                     let xr = xq.add(xc + off + r * ST * g.pitch);
                     for j in 0..P {
                         let xb = _mm512_set1_epi32(*xr.add(j * ST));
-                        for k in 0..NP {
-                            acc[k][r][j] = _mm512_dpwssd_epi32(acc[k][r][j], wv[k], xb);
-                        }
+                        acc[r][j] = _mm512_dpwssd_epi32(acc[r][j], wv, xb);
                     }
                 }
             }
@@ -446,22 +436,20 @@ fn int_tile_impl<const R: usize, const P: usize, const NP: usize, const ST: usiz
         left -= 1;
         if left == 0 || kp + 1 == pairs {
             left = flush;
-            for k in 0..NP {
-                for r in 0..R {
-                    for j in 0..P {
-                        let s = sums[k][r][j].as_mut_ptr();
-                        // SAFETY: AVX-512F is available; `s` is 16 writable f32.
-                        unsafe {
-                            let f = _mm512_cvtepi32_ps(acc[k][r][j]);
-                            _mm512_storeu_ps(s, _mm512_fmadd_ps(f, sxv, _mm512_loadu_ps(s)));
-                        }
-                        acc[k][r][j] = _mm512_setzero_si512();
+            for r in 0..R {
+                for j in 0..P {
+                    let s = sums[0][r][j].as_mut_ptr();
+                    // SAFETY: AVX-512F is available; `s` is 16 writable f32.
+                    unsafe {
+                        let f = _mm512_cvtepi32_ps(acc[r][j]);
+                        _mm512_storeu_ps(s, _mm512_fmadd_ps(f, sxv, _mm512_loadu_ps(s)));
                     }
+                    acc[r][j] = _mm512_setzero_si512();
                 }
             }
         }
     }
-    ctx.finish::<R, P, NP>(&sums, p, line, j0, y)
+    ctx.finish::<R, P, 1>(&sums, p, line, j0, y)
 }
 
 #[target_feature(enable = "avx512f")]
