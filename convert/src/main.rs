@@ -70,6 +70,11 @@ enum Cmd {
         /// them (GPTQ-style error feedback) instead of plainly; scales and blob size are the same.
         #[arg(long)]
         calibrate: Option<PathBuf>,
+        /// With `--weights i8` and no `--calibrate`: round the i8 weights plainly anyway. Without
+        /// this flag such a conversion is refused: plain rounding moved a trained Push-T
+        /// policy's actions by 37 px (docs/quantisation.md).
+        #[arg(long)]
+        uncalibrated: bool,
         /// Trunk layers whose 3×3 stride-1 convolutions are stored as Winograd F(4×4, 3×3)
         /// weights (comma-separated layer numbers 1-4, or `none`; default 1,2): faster on
         /// every kernel path, 4× the bytes for those convs (+1.8 M elements with the default).
@@ -218,10 +223,18 @@ fn main() -> Result<()> {
             keep_f16,
             i8_min_elements,
             calibrate,
+            uncalibrated,
             winograd,
             sign,
         } => {
             let t = Instant::now();
+            if matches!(weights, Weights::I8) && calibrate.is_none() && !uncalibrated {
+                anyhow::bail!(
+                    "--weights i8 needs calibration frames: give --calibrate <LeRobot dataset folder or frames.safetensors> \
+                     (frames from the deployment camera or, for an environment-state policy, states from the task), \
+                     or --uncalibrated to round plainly (up to 37 px of action error on a trained Push-T policy; docs/quantisation.md)"
+                );
+            }
             let key = sign
                 .map(|p| wrist_convert::sign::SigningKey::read(&p))
                 .transpose()?;

@@ -49,6 +49,30 @@ fn convert_inspect_run() {
         "10",
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // plain i8 only when asked for by name
+    let i8_blob = tmp.path().join("p-i8.blob");
+    let plain = |extra: &[&str]| {
+        let mut a = vec![
+            "convert",
+            model.to_str().unwrap(),
+            "-o",
+            i8_blob.to_str().unwrap(),
+            "--weights",
+            "i8",
+        ];
+        a.extend_from_slice(extra);
+        wrist(&a)
+    };
+    let o = plain(&[]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("--calibrate") && err.contains("--uncalibrated"),
+        "{err}"
+    );
+    assert!(!i8_blob.exists(), "a refused conversion writes nothing");
+    let o = plain(&["--uncalibrated"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("rounded to i8 plainly"));
     let o = wrist(&["inspect", blob.to_str().unwrap()]);
     let text = String::from_utf8_lossy(&o.stdout);
     assert!(o.status.success());

@@ -1027,6 +1027,10 @@ pub struct RecordArgs {
     /// layout), for policies that take an environment state.
     #[arg(long)]
     pub env_state: bool,
+    /// Record the expert's demonstration mode ([`ExpertConfig::demo`]): targets that move at
+    /// most 20 px per step and stay within 50 px of the pusher, which a policy can imitate.
+    #[arg(long)]
+    pub demo: bool,
 }
 
 /// Records `episodes` expert episodes from `seed` into `out`; returns the episode index and the
@@ -1085,7 +1089,11 @@ pub fn record_with_progress(
 
 /// Runs `firmware-sim record`.
 pub fn run_cli(a: &RecordArgs) -> Result<()> {
-    let cfg = ExpertConfig::default();
+    let cfg = if a.demo {
+        ExpertConfig::demo()
+    } else {
+        ExpertConfig::default()
+    };
     let seeds: Vec<u64> = (0..a.episodes as u64).map(|i| a.seed + i).collect();
     let t = std::time::Instant::now();
     let (idx, eps) = record_with_progress(
@@ -1121,5 +1129,16 @@ pub fn run_cli(a: &RecordArgs) -> Result<()> {
             if a.keep_failures { "kept" } else { "skipped" }
         );
     }
+    let st = expert::action_stats(&eps);
+    println!(
+        "demonstrator: success {}/{}; target to pusher mean {:.1} px (p90 {:.1}), change per step mean {:.1} px (p90 {:.1}), mean episode {:.1} steps",
+        eps.len() - failed.len(),
+        eps.len(),
+        st.lead_mean,
+        st.lead_p90,
+        st.step_mean,
+        st.step_p90,
+        st.mean_steps
+    );
     Ok(())
 }

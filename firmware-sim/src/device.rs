@@ -9,7 +9,7 @@
 //! [`CountingAlloc`] (installed by the `firmware-sim` binary) and must stay 0.
 
 use crate::env::PushT;
-use crate::render::{Frame512, Obs96};
+use crate::render::{Frame512, Obs96, OBS};
 pub use crate::scripted::scripted_action;
 use indicatif::ProgressBar;
 use serde::Serialize;
@@ -298,6 +298,55 @@ impl Default for Rig {
     }
 }
 
+/// Whether a policy's inputs and outputs are what this simulator gives and takes: a 2-D agent
+/// position as the state, a 2-D absolute pusher target as the action, gym-pusht's 16 block
+/// keypoint coordinates as the environment state (or none), and 96×96 frames from at most four
+/// cameras. The error names the mismatch and what the simulator has instead, so that a policy
+/// trained on another task or observation type is refused before its first step.
+pub fn check_policy_fits(m: &wrist_runtime::config::ModelConfig) -> Result<(), String> {
+    use crate::dataset::ENV_STATE_DIM;
+    let mut bad = Vec::new();
+    if m.state_dim != 2 {
+        bad.push(format!(
+            "its state has {} values, the simulator's agent position 2",
+            m.state_dim
+        ));
+    }
+    if m.action_dim != 2 {
+        bad.push(format!(
+            "its action has {} values, the simulator takes a 2-D pusher target",
+            m.action_dim
+        ));
+    }
+    if m.env_state_dim != 0 && m.env_state_dim as usize != ENV_STATE_DIM {
+        bad.push(format!(
+            "its environment state has {} values, the simulator's (gym-pusht's \
+             environment_state_agent_pos keypoints) {ENV_STATE_DIM}",
+            m.env_state_dim
+        ));
+    }
+    if m.n_cameras > 0 && (m.image.height as usize, m.image.width as usize) != (OBS, OBS) {
+        bad.push(format!(
+            "its cameras give {}×{} frames, the simulator renders {OBS}×{OBS}",
+            m.image.height, m.image.width
+        ));
+    }
+    if m.n_cameras > 4 {
+        bad.push(format!(
+            "it has {} cameras, the simulator renders at most 4",
+            m.n_cameras
+        ));
+    }
+    if bad.is_empty() {
+        Ok(())
+    } else {
+        Err(format!(
+            "the policy does not fit the Push-T simulator: {}",
+            bad.join("; ")
+        ))
+    }
+}
+
 /// [`run_with_progress`] on a given [`Rig`].
 pub fn run_on(
     rig: &mut Rig,
@@ -525,12 +574,26 @@ fn ms(us: u32) -> String {
     format!("{:.2} ms", us as f64 / 1000.0)
 }
 
-/// The human summary.
-pub fn format_summary(s: &Summary) -> String {
+/// The Wilson score interval (95 %, z = 1.959964) of `k` successes in `n` trials, as fractions
+/// ((0, 1) for no trials).
+pub fn wilson95(k: usize, n: usize) -> (f64, f64) {
+    if n == 0 {
+        return (0.0, 1.0);
+    }
+    let z = 1.959_963_984_540_054_f64;
+    let (n, p) = (n as f64, k as f64 / n as f64);
+    let d = 1.0 + z * z / n;
+    let c = (p + z * z / (2.0 * n)) / d;
+    let h = z * (p * (1.0 - p) / n + z * z / (4.0 * n * n)).sqrt() / d;
+    ((c - h).max(0.0), (c + h).min(1.0))
+}
+
+/// The human summary (without a line per episode where `quiet`).
+pub fn format_summary(s: &Summary, quiet: bool) -> String {
     use std::fmt::Write;
     let mut o = String::new();
     let _ = writeln!(o, "driver: {}", s.driver);
-    for e in &s.episodes {
+    for e in s.episodes.iter().filter(|_| !quiet) {
         let _ = writeln!(
             o,
             "  episode seed {:>6}: {:>3} steps, final coverage {:.3}, max {:.3}, success {}, deadline misses {}",
@@ -539,12 +602,15 @@ pub fn format_summary(s: &Summary) -> String {
     }
     let n = s.episodes.len().max(1) as f64;
     let succ = s.episodes.iter().filter(|e| e.success).count();
+    let (lo, hi) = wilson95(succ, s.episodes.len());
     let _ = writeln!(
         o,
-        "  success {}/{} ({:.0}%), mean final coverage {:.3}, mean max coverage {:.3}",
+        "  success {}/{} ({:.1}%, Wilson 95% {:.1}–{:.1}%), mean final coverage {:.3}, mean max coverage {:.3}",
         succ,
         s.episodes.len(),
         100.0 * succ as f64 / n,
+        100.0 * lo,
+        100.0 * hi,
         s.episodes.iter().map(|e| e.final_coverage).sum::<f64>() / n,
         s.episodes.iter().map(|e| e.max_coverage).sum::<f64>() / n
     );

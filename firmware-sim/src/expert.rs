@@ -21,6 +21,14 @@
 //!
 //! The sampler is a SplitMix64 generator with Box–Muller normals seeded from the episode seed, so
 //! an episode is a pure function of its seed and the [`ExpertConfig`].
+//!
+//! **Demonstration mode** ([`ExpertConfig::demo`], `--demo`): the same planner with the action
+//! interface of a teleoperator, so that a policy can imitate it. Every target of a plan (sampled,
+//! guide or carried) is projected, inside its rollout, to move at most
+//! [`ExpertConfig::max_step_px`] from the previous target and to stay within
+//! [`ExpertConfig::max_lead_px`] of the pusher, and a cost on the target's acceleration keeps the
+//! path smooth: the commanded target then moves like a mouse cursor that the pusher follows,
+//! where the default mode jumps across the table between steps.
 
 use crate::env::PushT;
 use crate::geom::{keypoints, BLOCK_SHAPES, GOAL_POSE};
@@ -56,6 +64,14 @@ pub struct ExpertConfig {
     pub w_travel: f64,
     /// Bonus for success, per remaining step of the horizon.
     pub success_bonus: f64,
+    /// Demonstration mode: the most a target moves from the previous one, px (`INFINITY`: no
+    /// bound).
+    pub max_step_px: f64,
+    /// Demonstration mode: the most a target lies from the pusher's centre, px (`INFINITY`: no
+    /// bound).
+    pub max_lead_px: f64,
+    /// Weight of the target's mean acceleration (second difference), per px.
+    pub w_accel: f64,
 }
 
 impl Default for ExpertConfig {
@@ -73,7 +89,49 @@ impl Default for ExpertConfig {
             w_contact: 0.05,
             w_travel: 0.01,
             success_bonus: 20.0,
+            max_step_px: f64::INFINITY,
+            max_lead_px: f64::INFINITY,
+            w_accel: 0.0,
         }
+    }
+}
+
+impl ExpertConfig {
+    /// The demonstration mode: targets move at most 20 px per control step and stay within 50 px
+    /// of the pusher, plans are 24 steps long (a bounded target needs longer to reach the
+    /// block), and acceleration and the pusher's distance to the block cost more (see the module
+    /// documentation).
+    pub fn demo() -> Self {
+        ExpertConfig {
+            horizon: 24,
+            w_contact: 0.5,
+            max_step_px: 20.0,
+            max_lead_px: 50.0,
+            w_accel: 0.3,
+            ..ExpertConfig::default()
+        }
+    }
+
+    /// Whether targets are projected (a step or lead bound is set).
+    pub fn bounded(&self) -> bool {
+        self.max_step_px.is_finite() || self.max_lead_px.is_finite()
+    }
+
+    /// `target` moved at most `max_step_px` from `prev`, then at most `max_lead_px` from the
+    /// pusher at `agent` (both bounds by scaling the offset; the result is clipped to the window).
+    pub fn project(&self, target: [f64; 2], prev: [f64; 2], agent: [f64; 2]) -> [f64; 2] {
+        fn pull(p: [f64; 2], from: [f64; 2], r: f64) -> [f64; 2] {
+            let (dx, dy) = (p[0] - from[0], p[1] - from[1]);
+            let d = (dx * dx + dy * dy).sqrt();
+            if d > r {
+                [from[0] + dx * r / d, from[1] + dy * r / d]
+            } else {
+                p
+            }
+        }
+        let a = pull(target, prev, self.max_step_px);
+        let a = pull(a, agent, self.max_lead_px);
+        [a[0].clamp(LO, HI), a[1].clamp(LO, HI)]
     }
 }
 
@@ -177,6 +235,8 @@ pub struct Expert {
     cand: Vec<Vec<[f64; 2]>>,
     costs: Vec<(f64, usize, bool)>,
     noise: Vec<[f64; 2]>,
+    /// The last target commanded (demonstration mode's step bound starts from it).
+    prev: Option<[f64; 2]>,
 }
 
 const LO: f64 = 0.0;
@@ -196,6 +256,7 @@ impl Expert {
             cand: vec![vec![[0.0; 2]; h]; cfg.samples + 3],
             costs: Vec::with_capacity(cfg.samples + 3),
             noise: vec![[0.0; 2]; cfg.knots.max(1) + 1],
+            prev: None,
         }
     }
 
@@ -208,25 +269,52 @@ impl Expert {
     pub fn reset(&mut self, seed: u64) {
         self.rng = SplitMix64::new(seed ^ 0x5EED_E8E7_0000_0007);
         self.best.clear();
+        self.prev = None;
+    }
+
+    /// Sets the target commanded last, from which the demonstration mode's step bound starts
+    /// (the expert's own last decision otherwise; a relabelling loop that commands another
+    /// driver's action sets it, [`crate::dagger`]).
+    pub fn set_prev(&mut self, target: [f64; 2]) {
+        self.prev = Some(target);
     }
 
     /// The cost of following `plan` from `env` (lower is better), and whether it succeeds.
-    pub fn rollout_cost(cfg: &ExpertConfig, env: &PushT, plan: &[[f64; 2]]) -> (f64, bool) {
+    /// With a step or lead bound ([`ExpertConfig::bounded`]) each target is first projected
+    /// ([`ExpertConfig::project`], from `prev`, the last target commanded) and written back, so
+    /// that `plan` is what would be commanded.
+    pub fn rollout_cost(
+        cfg: &ExpertConfig,
+        env: &PushT,
+        plan: &mut [[f64; 2]],
+        prev: [f64; 2],
+    ) -> (f64, bool) {
         let mut e = env.clone();
         let h = plan.len();
         let mut sum = 0.0;
         let mut travel = 0.0;
-        let mut prev = e.agent_pos();
-        for (t, a) in plan.iter().enumerate() {
-            let info = e.step(*a);
+        let mut accel = 0.0;
+        let mut prev_pos = e.agent_pos();
+        let (mut p1, mut p2) = (prev, prev);
+        for (t, pt) in plan.iter_mut().enumerate() {
+            if cfg.bounded() {
+                *pt = cfg.project(*pt, p1, e.agent_pos());
+            }
+            let a = *pt;
+            accel += ((a[0] - 2.0 * p1[0] + p2[0]).powi(2) + (a[1] - 2.0 * p1[1] + p2[1]).powi(2))
+                .sqrt();
+            (p2, p1) = (p1, a);
+            let info = e.step(a);
             let p = e.agent_pos();
-            travel += ((p[0] - prev[0]).powi(2) + (p[1] - prev[1]).powi(2)).sqrt();
-            prev = p;
+            travel += ((p[0] - prev_pos[0]).powi(2) + (p[1] - prev_pos[1]).powi(2)).sqrt();
+            prev_pos = p;
             if info.terminated {
-                // Success ends the episode: the remaining steps count as solved.
+                // Success ends the episode: the remaining steps count as solved (and the rest of
+                // the plan is never commanded).
                 let left = (h - t - 1) as f64;
                 let c = (sum + keypoint_error(&e)) / h as f64 - cfg.success_bonus * (1.0 + left)
-                    + cfg.w_travel * travel / h as f64;
+                    + cfg.w_travel * travel / h as f64
+                    + cfg.w_accel * accel / h as f64;
                 return (c, true);
             }
             sum += keypoint_error(&e);
@@ -236,16 +324,25 @@ impl Expert {
             + cfg.w_terminal * kp
             + cfg.w_coverage * (1.0 - e.coverage())
             + cfg.w_contact * pusher_block_distance(&e)
-            + cfg.w_travel * travel / h as f64;
+            + cfg.w_travel * travel / h as f64
+            + cfg.w_accel * accel / h as f64;
         (c, false)
     }
 
-    /// The guide plan of the scripted mover (closed loop for the horizon).
-    fn scripted_plan(env: &PushT, h: usize, out: &mut [[f64; 2]]) {
+    /// The guide plan of the scripted mover (closed loop for the horizon, projected as
+    /// [`Expert::rollout_cost`] projects).
+    fn scripted_plan(cfg: &ExpertConfig, env: &PushT, prev: [f64; 2], out: &mut [[f64; 2]]) {
         let mut e = env.clone();
-        for o in out.iter_mut().take(h) {
+        let mut p = prev;
+        for o in out.iter_mut() {
             let a = scripted_action(&e);
-            *o = [a[0].clamp(LO, HI), a[1].clamp(LO, HI)];
+            let a = [a[0].clamp(LO, HI), a[1].clamp(LO, HI)];
+            *o = if cfg.bounded() {
+                cfg.project(a, p, e.agent_pos())
+            } else {
+                a
+            };
+            p = *o;
             e.step(*o);
         }
     }
@@ -260,6 +357,7 @@ impl Expert {
         let cfg = self.cfg;
         let h = cfg.horizon;
         let agent = env.agent_pos();
+        let prev = self.prev.unwrap_or(agent);
         // Warm start: the best plan shifted by one step (its last target repeated).
         if self.best.len() == h {
             self.best.remove(0);
@@ -273,12 +371,12 @@ impl Expert {
         for s in self.std.iter_mut() {
             *s = [cfg.init_std; 2];
         }
-        let (mut best_cost, mut best_ok) = Self::rollout_cost(&cfg, env, &self.best);
+        let (mut best_cost, mut best_ok) = Self::rollout_cost(&cfg, env, &mut self.best, prev);
         let mut rollouts = 1;
         // Guides: hold still, scripted mover.
         {
-            let hold = vec![agent; h];
-            let (c, ok) = Self::rollout_cost(&cfg, env, &hold);
+            let mut hold = vec![agent; h];
+            let (c, ok) = Self::rollout_cost(&cfg, env, &mut hold, prev);
             rollouts += 1;
             if c < best_cost {
                 best_cost = c;
@@ -286,8 +384,8 @@ impl Expert {
                 self.best.copy_from_slice(&hold);
             }
             let mut sp = vec![[0.0; 2]; h];
-            Self::scripted_plan(env, h, &mut sp);
-            let (c, ok) = Self::rollout_cost(&cfg, env, &sp);
+            Self::scripted_plan(&cfg, env, prev, &mut sp);
+            let (c, ok) = Self::rollout_cost(&cfg, env, &mut sp, prev);
             rollouts += 1;
             if c < best_cost {
                 best_cost = c;
@@ -318,7 +416,7 @@ impl Expert {
                         *cd = (m[d] + sd[d] * z).clamp(LO, HI);
                     }
                 }
-                let (cost, ok) = Self::rollout_cost(&cfg, env, c);
+                let (cost, ok) = Self::rollout_cost(&cfg, env, c, prev);
                 rollouts += 1;
                 self.costs.push((cost, k, ok));
             }
@@ -349,6 +447,7 @@ impl Expert {
                 }
             }
         }
+        self.prev = Some(self.best[0]);
         Decision {
             action: self.best[0],
             cost: best_cost,
@@ -375,6 +474,8 @@ pub struct ExpertEpisode {
     pub decision_us: Vec<u32>,
     /// The actions taken.
     pub actions: Vec<[f64; 2]>,
+    /// The pusher's position when each action was chosen.
+    pub agent: Vec<[f64; 2]>,
 }
 
 /// Runs one episode of at most `max_steps` with a fresh expert seeded by `seed`.
@@ -391,12 +492,14 @@ pub fn run_episode(cfg: &ExpertConfig, seed: u64, max_steps: u32) -> ExpertEpiso
         success: false,
         decision_us: Vec::new(),
         actions: Vec::new(),
+        agent: Vec::new(),
     };
     for _ in 0..max_steps {
         let t = std::time::Instant::now();
         let a = ex.act(&env);
         ep.decision_us.push(t.elapsed().as_micros() as u32);
         ep.actions.push(a);
+        ep.agent.push(env.agent_pos());
         let info = env.step(a);
         ep.steps += 1;
         ep.final_coverage = info.coverage;
@@ -448,11 +551,50 @@ pub fn run_episodes_with_progress(
 }
 
 /// Nearest-rank percentile of sorted samples.
-fn pct(sorted: &[u32], p: f64) -> u32 {
+fn pct<T: Copy + Default>(sorted: &[T], p: f64) -> T {
     if sorted.is_empty() {
-        return 0;
+        return T::default();
     }
     sorted[((p * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len()) - 1]
+}
+
+/// How a demonstrator's actions move: the target's distance to the pusher and its change
+/// between consecutive steps (px), over every step of `eps`.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ActionStats {
+    /// Mean and 90th percentile of |target − pusher|.
+    pub lead_mean: f64,
+    pub lead_p90: f64,
+    /// Mean and 90th percentile of |target(t) − target(t−1)| (steps after the first).
+    pub step_mean: f64,
+    pub step_p90: f64,
+    /// Mean steps per episode.
+    pub mean_steps: f64,
+}
+
+/// [`ActionStats`] of `eps`.
+pub fn action_stats(eps: &[ExpertEpisode]) -> ActionStats {
+    let d = |a: [f64; 2], b: [f64; 2]| ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt();
+    let mut lead: Vec<f64> = eps
+        .iter()
+        .flat_map(|e| e.actions.iter().zip(&e.agent).map(|(a, p)| d(*a, *p)))
+        .collect();
+    let mut step: Vec<f64> = eps
+        .iter()
+        .flat_map(|e| e.actions.windows(2).map(|w| d(w[1], w[0])))
+        .collect();
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+    let p90 = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        pct(v, 0.9)
+    };
+    ActionStats {
+        lead_mean: mean(&lead),
+        lead_p90: p90(&mut lead),
+        step_mean: mean(&step),
+        step_p90: p90(&mut step),
+        mean_steps: eps.iter().map(|e| e.steps as f64).sum::<f64>() / eps.len().max(1) as f64,
+    }
 }
 
 /// `firmware-sim expert`: runs seeded episodes and prints the figures.
@@ -482,12 +624,31 @@ pub struct ExpertArgs {
     /// Print one line per episode.
     #[arg(long)]
     pub verbose: bool,
+    /// Demonstration mode ([`ExpertConfig::demo`]): bounded, smooth targets a policy can imitate.
+    #[arg(long)]
+    pub demo: bool,
+    /// Bound on the target's move per step, px (overrides the mode's).
+    #[arg(long)]
+    pub max_step_px: Option<f64>,
+    /// Bound on the target's distance to the pusher, px (overrides the mode's).
+    #[arg(long)]
+    pub max_lead_px: Option<f64>,
+    /// Weight of the target's acceleration (overrides the mode's).
+    #[arg(long)]
+    pub w_accel: Option<f64>,
+    /// Weight of the pusher's distance to the block (overrides the mode's).
+    #[arg(long)]
+    pub w_contact: Option<f64>,
 }
 
 impl ExpertArgs {
     /// The expert configuration these arguments select.
     pub fn config(&self) -> ExpertConfig {
-        let mut c = ExpertConfig::default();
+        let mut c = if self.demo {
+            ExpertConfig::demo()
+        } else {
+            ExpertConfig::default()
+        };
         if let Some(h) = self.horizon {
             c.horizon = h;
         }
@@ -496,6 +657,18 @@ impl ExpertArgs {
         }
         if let Some(i) = self.iterations {
             c.iterations = i;
+        }
+        if let Some(v) = self.max_step_px {
+            c.max_step_px = v;
+        }
+        if let Some(v) = self.max_lead_px {
+            c.max_lead_px = v;
+        }
+        if let Some(v) = self.w_accel {
+            c.w_accel = v;
+        }
+        if let Some(v) = self.w_contact {
+            c.w_contact = v;
         }
         c
     }
@@ -551,6 +724,12 @@ pub fn format_report(cfg: &ExpertConfig, eps: &[ExpertEpisode], verbose: bool) -
     if !failed.is_empty() {
         let _ = writeln!(o, "failed seeds (max coverage): {}", failed.join(", "));
     }
+    let st = action_stats(eps);
+    let _ = writeln!(
+        o,
+        "actions: target to pusher mean {:.1} px (p90 {:.1}), change per step mean {:.1} px (p90 {:.1}), mean episode {:.1} steps",
+        st.lead_mean, st.lead_p90, st.step_mean, st.step_p90, st.mean_steps
+    );
     let mut d: Vec<u32> = eps
         .iter()
         .flat_map(|e| e.decision_us.iter().copied())

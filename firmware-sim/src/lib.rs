@@ -13,8 +13,10 @@
 //! * [`media`]: GIF of an episode, PNG plots.
 //! * [`expert`]: the sampling-based MPC expert (cross-entropy method on the simulator itself).
 //! * [`dataset`]: LeRobot v3.0 demonstration datasets (parquet, PNG image features).
+//! * [`dagger`]: DAgger-style datasets: a policy acts, the expert labels the states it visits.
 //! * [`golden`]: reading the gym-pusht golden data and checking against it (`check-golden`).
 
+pub mod dagger;
 pub mod dataset;
 pub mod device;
 pub mod env;

@@ -40,6 +40,9 @@ enum Cmd {
     Expert(firmware_sim::expert::ExpertArgs),
     /// Record expert demonstrations as a LeRobot v3.0 dataset (parquet, PNG image features).
     Record(firmware_sim::dataset::RecordArgs),
+    /// DAgger: a policy acts, the expert (demonstration mode) labels every state it visits; a
+    /// LeRobot v3.0 dataset with the layout of `record --env-state`.
+    Dagger(firmware_sim::dagger::DaggerArgs),
     /// Closed loop with two blobs of the same policy on the same seeds: per seed, the first step
     /// at which the block positions differ by more than --tol-px, and the final coverages.
     CompareBlobs(CompareBlobsArgs),
@@ -177,6 +180,30 @@ fn describe(s: Schedule, kind: ScheduleKind) -> String {
     }
 }
 
+/// The policy that drives the loop when no --blob is given.
+#[derive(Clone, Copy, PartialEq, ValueEnum)]
+enum PolicyKind {
+    /// The trained environment-state Push-T policy of `models/pusht-state/` (LeRobot 0.7.1,
+    /// keypoints + agent position, no camera), converted at start with --weights.
+    Trained,
+    /// An UNTRAINED image policy (ResNet18 + UNet, random weights from the deterministic
+    /// generator, --policy-size): the latency and memory of the vision path; its coverage means
+    /// nothing.
+    Untrained,
+}
+
+/// How the trained policy is converted.
+#[derive(Clone, Copy, PartialEq, ValueEnum)]
+enum TrainedWeights {
+    /// f32 weights.
+    F32,
+    /// The f16 preset (`--weights f16 --keep-f32 unet.down_modules`).
+    F16,
+    /// i8 weights calibrated on the committed demonstration states
+    /// (`tests/fixtures/calib/pusht-state-demo128.safetensors`).
+    I8,
+}
+
 #[derive(Clone, Copy, ValueEnum)]
 enum Size {
     /// down_dims (64, 128, 256): 16.1 M parameters.
@@ -187,9 +214,18 @@ enum Size {
 
 #[derive(clap::Args, Clone)]
 struct RunArgs {
-    /// Policy blob (default: the untrained default policy, generated on first run).
+    /// Policy blob (default: --policy).
     #[arg(long)]
     blob: Option<PathBuf>,
+    /// Without --blob: the trained environment-state policy, or the untrained image policy.
+    #[arg(long, value_enum, default_value_t = PolicyKind::Trained)]
+    policy: PolicyKind,
+    /// The trained policy's checkpoint folder (LeRobot's `pretrained_model/`).
+    #[arg(long, default_value = TRAINED_CHECKPOINT)]
+    checkpoint: PathBuf,
+    /// The trained policy's weights.
+    #[arg(long, value_enum, default_value_t = TrainedWeights::F32)]
+    weights: TrainedWeights,
     /// Episodes.
     #[arg(long, default_value_t = 3)]
     episodes: usize,
@@ -205,9 +241,12 @@ struct RunArgs {
     /// Who acts.
     #[arg(long, value_enum, default_value_t = DriverKind::Policy)]
     driver: DriverKind,
-    /// Size of the default policy.
+    /// Size of the untrained policy (`--policy untrained`).
     #[arg(long, value_enum, default_value_t = Size::Small)]
     policy_size: Size,
+    /// Print only the summary, not a line per episode.
+    #[arg(long)]
+    quiet: bool,
     /// Write the summary and every latency sample as JSON.
     #[arg(long)]
     report: Option<PathBuf>,
@@ -324,6 +363,10 @@ fn run_loop(driver: Driver<'_, '_>, cfg: &LoopConfig, what: &str) -> Result<devi
 /// The blob at `path` and a zeroed arena of the size `schedule` needs.
 fn load_blob(path: &Path, schedule: &Schedule) -> Result<(AlignedBytes, AlignedBytes)> {
     let bytes = AlignedBytes::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let parsed = wrist_runtime::blob::Blob::parse(bytes.as_slice())
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    device::check_policy_fits(&parsed.header.model)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     let need = Policy::arena_bytes_for(bytes.as_slice(), schedule)
         .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     Ok((bytes, AlignedBytes::zeroed(need)))
@@ -432,6 +475,61 @@ fn compare_blobs(a: CompareBlobsArgs) -> Result<()> {
         dcov.iter().cloned().fold(0.0, f64::max)
     );
     Ok(())
+}
+
+/// The trained policy's checkpoint in this repository.
+const TRAINED_CHECKPOINT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/pusht-state");
+/// Calibration states for the trained policy's i8 blob: 128 frames of its demonstrations.
+const TRAINED_CALIBRATION: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/../tests/fixtures/calib/pusht-state-demo128.safetensors"
+);
+
+/// The trained policy, converted from `dir` with `weights` (and DDIM `ddim` steps where given).
+fn trained_blob(dir: &Path, weights: TrainedWeights, ddim: Option<usize>) -> Result<Vec<u8>> {
+    use wrist_convert::quant::WeightType;
+    let t = std::time::Instant::now();
+    let mut o = ConvertOptions {
+        ddim_steps: ddim,
+        ..Default::default()
+    };
+    match weights {
+        TrainedWeights::F32 => {}
+        TrainedWeights::F16 => {
+            o.weights = WeightType::F16;
+            o.keep_f32 = vec!["unet.down_modules".into()];
+        }
+        TrainedWeights::I8 => {
+            o.weights = WeightType::I8;
+            o.calibrate = Some(wrist_convert::calibrate::read_calibration(Path::new(
+                TRAINED_CALIBRATION,
+            ))?);
+        }
+    }
+    let c = convert_dir(dir, &o).with_context(|| format!("converting {}", dir.display()))?;
+    if c.config.model.env_state_dim == 0 {
+        bail!(
+            "{}: the policy takes no environment state, but --policy trained runs the environment-state \
+             loop (gym-pusht's environment_state_agent_pos: 16 block keypoint coordinates + the agent \
+             position); convert an image policy with `wrist convert` and pass it with --blob",
+            dir.display()
+        );
+    }
+    for w in &c.warnings {
+        eprintln!("warning: {w}");
+    }
+    eprintln!(
+        "converted {} ({} weights, {} bytes) in {:.1} s",
+        dir.display(),
+        match weights {
+            TrainedWeights::F32 => "f32",
+            TrainedWeights::F16 => "f16 preset",
+            TrainedWeights::I8 => "calibrated i8",
+        },
+        c.blob.len(),
+        t.elapsed().as_secs_f64()
+    );
+    Ok(c.blob)
 }
 
 /// The default policy: an untrained Push-T checkpoint from the weight generator, converted once
@@ -548,15 +646,32 @@ fn run(a: RunArgs) -> Result<()> {
             run_loop(Driver::Expert(&mut x), &cfg, "episodes")?
         }
         DriverKind::Policy => {
-            let (path, untrained) = match &a.blob {
-                Some(p) => (p.clone(), false),
-                None => (
-                    default_blob(a.policy_size, a.ddim_steps.unwrap_or(10))?,
-                    true,
+            let (path, untrained, bytes) = match (&a.blob, a.policy) {
+                (Some(p), _) => (
+                    p.clone(),
+                    false,
+                    AlignedBytes::read(p).with_context(|| format!("reading {}", p.display()))?,
                 ),
+                (None, PolicyKind::Trained) => (
+                    a.checkpoint.clone(),
+                    false,
+                    AlignedBytes::from_slice(&trained_blob(
+                        &a.checkpoint,
+                        a.weights,
+                        a.ddim_steps,
+                    )?),
+                ),
+                (None, PolicyKind::Untrained) => {
+                    let p = default_blob(a.policy_size, a.ddim_steps.unwrap_or(10))?;
+                    let b = AlignedBytes::read(&p)
+                        .with_context(|| format!("reading {}", p.display()))?;
+                    (p, true, b)
+                }
             };
-            let bytes =
-                AlignedBytes::read(&path).with_context(|| format!("reading {}", path.display()))?;
+            let parsed = wrist_runtime::blob::Blob::parse(bytes.as_slice())
+                .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+            device::check_policy_fits(&parsed.header.model)
+                .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
             // --auto-budget always plans with UNet-op pauses
             let pauses = if a.auto_budget {
                 wrist_runtime::arena::Pauses::Ops
@@ -621,7 +736,7 @@ fn run(a: RunArgs) -> Result<()> {
             s
         }
     };
-    print!("{}", device::format_summary(&summary));
+    print!("{}", device::format_summary(&summary, a.quiet));
     if !a.no_expert_comparison && !matches!(a.driver, DriverKind::Expert) {
         // What success looks like in this simulator: the expert on the same seeds.
         let ecfg = LoopConfig {
@@ -687,6 +802,10 @@ fn soak(a: SoakArgs) -> Result<()> {
         None => default_blob(Size::Small, 10)?,
     };
     let bytes = AlignedBytes::read(&path).with_context(|| format!("reading {}", path.display()))?;
+    let parsed = wrist_runtime::blob::Blob::parse(bytes.as_slice())
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    device::check_policy_fits(&parsed.header.model)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     println!(
         "soak: {} ({} bytes), {} episodes from seed {}, deadline {} ms; one process, one policy, one arena",
         path.display(),
@@ -747,6 +866,7 @@ fn main() -> ExitCode {
         Some(Cmd::NcReport(a)) => report(firmware_sim::nc_report::run_cli(&a)),
         Some(Cmd::Expert(a)) => report(firmware_sim::expert::run_cli(&a)),
         Some(Cmd::Record(a)) => report(firmware_sim::dataset::run_cli(&a)),
+        Some(Cmd::Dagger(a)) => report(firmware_sim::dagger::run_cli(&a)),
         None => report(run(cli.run)),
     }
 }

@@ -131,7 +131,7 @@ fn scripted_mover_is_deterministic_and_moves_the_block() {
     // the block is pushed: coverage changes over the episode
     let cov = &a.episodes[0].coverage;
     assert!(cov.iter().any(|&v| (v - cov[0]).abs() > 1e-3));
-    let text = device::format_summary(&a);
+    let text = device::format_summary(&a, false);
     assert!(text.contains("heap allocations during control: 0"));
 }
 

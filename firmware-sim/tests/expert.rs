@@ -93,3 +93,67 @@ fn drives_the_device_loop() {
     }
     assert_eq!(s.latencies.control_step_us.len(), s.control_steps as usize);
 }
+
+/// The demonstration mode: every commanded target moves at most `max_step_px` from the previous
+/// one (the first from the pusher's start) and lies within `max_lead_px` of the pusher when it
+/// is chosen, and the mode still solves (the seeds are ones it solves within the step limit).
+#[test]
+fn demo_mode_bounds_every_target_and_still_solves() {
+    let cfg = ExpertConfig::demo();
+    assert!(cfg.bounded() && cfg.max_step_px < 30.0 && cfg.max_lead_px < 60.0);
+    let d = |a: [f64; 2], b: [f64; 2]| ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt();
+    for seed in [1_000_000u64, 100_000] {
+        let ep = run_episode(&cfg, seed, 300);
+        assert!(
+            ep.success,
+            "seed {seed}: max coverage {:.3}",
+            ep.max_coverage
+        );
+        assert_eq!(ep.actions.len(), ep.agent.len());
+        let mut prev = ep.agent[0];
+        for (a, p) in ep.actions.iter().zip(&ep.agent) {
+            assert!(
+                d(*a, prev) <= cfg.max_step_px + 1e-9,
+                "step {:.3}",
+                d(*a, prev)
+            );
+            assert!(d(*a, *p) <= cfg.max_lead_px + 1e-9, "lead {:.3}", d(*a, *p));
+            prev = *a;
+        }
+        // far gentler than the default mode's targets (mean lead 105 px, change 74 px per step)
+        let s = firmware_sim::expert::action_stats(std::slice::from_ref(&ep));
+        assert!(s.lead_mean < 40.0 && s.step_mean < 20.0, "{s:?}");
+    }
+}
+
+/// The projection: a step bound, then a lead bound, then the window.
+#[test]
+fn projection_scales_offsets_to_the_bounds() {
+    let cfg = ExpertConfig {
+        max_step_px: 10.0,
+        max_lead_px: 30.0,
+        ..ExpertConfig::default()
+    };
+    // inside both bounds: unchanged
+    assert_eq!(
+        cfg.project([105.0, 100.0], [100.0, 100.0], [100.0, 100.0]),
+        [105.0, 100.0]
+    );
+    // too far from the previous target: 10 px towards it
+    assert_eq!(
+        cfg.project([200.0, 100.0], [100.0, 100.0], [100.0, 100.0]),
+        [110.0, 100.0]
+    );
+    // within the step but too far ahead of the pusher: pulled to 30 px of it
+    assert_eq!(
+        cfg.project([140.0, 100.0], [135.0, 100.0], [100.0, 100.0]),
+        [130.0, 100.0]
+    );
+    // clipped to the window
+    assert_eq!(
+        cfg.project([-5.0, 3.0], [-1.0, 3.0], [5.0, 3.0]),
+        [0.0, 3.0]
+    );
+    // the default mode projects nothing
+    assert!(!ExpertConfig::default().bounded());
+}

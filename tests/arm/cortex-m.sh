@@ -33,7 +33,7 @@ echo "cortex-m: host: building wrist and the reference (portable path)"
 wrist=$repo/target/release/wrist
 rm -rf "$out/checkpoint"
 "$wrist" synth --out "$out/checkpoint" --down-dims 8,16 --seed 3 >/dev/null
-"$wrist" convert "$out/checkpoint" -o "$out/unsigned.blob" --ddim-steps 4 --weights i8 --winograd none >/dev/null
+"$wrist" convert "$out/checkpoint" -o "$out/unsigned.blob" --ddim-steps 4 --weights i8 --uncalibrated --winograd none >/dev/null
 cp "$out/unsigned.blob" "$out/policy.blob"
 "$wrist" sign "$out/policy.blob" --key "$repo/firmware-sim/image/test.key" >/dev/null
 "$wrist" inspect "$out/policy.blob" --trust "$repo/firmware-sim/image/trusted.pub" >"$out/inspect.txt"
