@@ -360,13 +360,19 @@ fn run_loop(driver: Driver<'_, '_>, cfg: &LoopConfig, what: &str) -> Result<devi
     Ok(s?)
 }
 
-/// The blob at `path` and a zeroed arena of the size `schedule` needs.
-fn load_blob(path: &Path, schedule: &Schedule) -> Result<(AlignedBytes, AlignedBytes)> {
-    let bytes = AlignedBytes::read(path).with_context(|| format!("reading {}", path.display()))?;
+/// Refuses (naming `path` and the mismatch) a blob that does not parse or whose policy does not
+/// fit the simulator ([`device::check_policy_fits`]).
+fn check_fits(path: &Path, bytes: &AlignedBytes) -> Result<()> {
     let parsed = wrist_runtime::blob::Blob::parse(bytes.as_slice())
         .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     device::check_policy_fits(&parsed.header.model)
-        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+}
+
+/// The blob at `path` and a zeroed arena of the size `schedule` needs.
+fn load_blob(path: &Path, schedule: &Schedule) -> Result<(AlignedBytes, AlignedBytes)> {
+    let bytes = AlignedBytes::read(path).with_context(|| format!("reading {}", path.display()))?;
+    check_fits(path, &bytes)?;
     let need = Policy::arena_bytes_for(bytes.as_slice(), schedule)
         .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     Ok((bytes, AlignedBytes::zeroed(need)))
@@ -668,10 +674,7 @@ fn run(a: RunArgs) -> Result<()> {
                     (p, true, b)
                 }
             };
-            let parsed = wrist_runtime::blob::Blob::parse(bytes.as_slice())
-                .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-            device::check_policy_fits(&parsed.header.model)
-                .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+            check_fits(&path, &bytes)?;
             // --auto-budget always plans with UNet-op pauses
             let pauses = if a.auto_budget {
                 wrist_runtime::arena::Pauses::Ops
@@ -802,10 +805,7 @@ fn soak(a: SoakArgs) -> Result<()> {
         None => default_blob(Size::Small, 10)?,
     };
     let bytes = AlignedBytes::read(&path).with_context(|| format!("reading {}", path.display()))?;
-    let parsed = wrist_runtime::blob::Blob::parse(bytes.as_slice())
-        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-    device::check_policy_fits(&parsed.header.model)
-        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    check_fits(&path, &bytes)?;
     println!(
         "soak: {} ({} bytes), {} episodes from seed {}, deadline {} ms; one process, one policy, one arena",
         path.display(),
