@@ -7,7 +7,7 @@ root=$(cd "$(dirname "$0")/.." && pwd)
 wrist="$root/target/release/wrist"
 [ -x "$wrist" ] || cargo build --release -q -p wrist-convert --manifest-path "$root/Cargo.toml"
 c="$root/fuzz/corpus"
-mkdir -p "$c/blob_header" "$c/policy_inference" "$c/config_json" "$c/safetensors_parse" "$c/signed_blob" "$c/policy_schedule" "$c/mp4_video"
+mkdir -p "$c/blob_header" "$c/policy_inference" "$c/config_json" "$c/safetensors_parse" "$c/signed_blob" "$c/policy_schedule" "$c/mp4_video" "$c/guard_faults"
 tmp=$(mktemp -d); trap 'rm -rf "$tmp"' EXIT
 header() { # blob → its postcard header + tensor table
   local n; n=$(od -An -tu4 -j12 -N4 "$1" | tr -d ' ')
@@ -35,6 +35,9 @@ done
 # run and a UNet step between the calls
 printf '\x03\x00\x03\x01\x03\x02\x00\x01\x04\x00\x00\x00\x10\x00\x03\x00\x03\x01\x03\x02\x03\x00\x03\x01' >"$c/policy_schedule/seed_ahead_macs"
 printf '\x04\x00\x05\x01\x00\x00\x20\x00\x07\x01\x05\x01\x00\x00\x20\x00\x06\x00\x05\x04' >"$c/policy_schedule/seed_piecewise"
+# control-step sequences for the guard (settings bytes, then op/argument pairs; see
+# fuzz_targets/guard_faults.rs): valid steps with a missing, a stale, a blank and a NaN step between
+printf '\x03\x01\x01\x00\x00\x00\x00\x01\x01\x00\x02\x00\x00\x02\x03\x07\x05\x01\x00\x03\x00\x04' >"$c/guard_faults/seed_mixed"
 # the LeRobot-written fixture videos (AV1 in MP4, 7–8 KB each)
 for f in "$root"/tests/fixtures/video-dataset*/dataset/videos/*/chunk-000/file-000.mp4; do
   cp "$f" "$c/mp4_video/$(basename "$(dirname "$(dirname "$(dirname "$(dirname "$(dirname "$f")")")")")")_$(basename "$(dirname "$(dirname "$f")")").mp4"

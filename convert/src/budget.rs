@@ -89,8 +89,10 @@ pub fn measure(blob: &AlignedBytes, reps: u32, threads: usize) -> Result<CostFil
     let img = vec![128u8; cfg.image.frame_bytes()];
     let state = vec![0.0f32; cfg.state_dim as usize];
     let env_state = vec![0.0f32; cfg.env_state_dim as usize];
+    // one frame per camera (none for an environment-state policy)
+    let frames: Vec<&[u8]> = (0..cfg.n_cameras).map(|_| &img[..]).collect();
     let obs = Observation {
-        images: &[&img],
+        images: &frames,
         state: &state,
         env_state: &env_state,
     };

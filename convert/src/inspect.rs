@@ -182,14 +182,26 @@ pub fn signature_line(blob: &Blob<'_>, bytes: &[u8]) -> String {
             .to_string(),
         Some(sec) => {
             let ok = wrist_runtime::signature::verify(&bytes[..blob.total_len()], sec);
+            let id = if sec.policy_id == [0; wrist_runtime::signature::POLICY_ID_LEN] {
+                "none".to_string()
+            } else {
+                match wrist_runtime::signature::policy_id_str(&sec.policy_id) {
+                    Some(n) => format!("{n:?}"),
+                    None => crate::sign::hex(&sec.policy_id),
+                }
+            };
             format!(
-                "signature   Ed25519 over SHA-512 by key {} (id {:016x}): {}",
+                "signature   Ed25519 over SHA-512 by key {} (id {:016x}): {}\n\
+                 counter     {} (anti-rollback: devices whose minimum is above it refuse the blob)\n\
+                 policy id   {}",
                 crate::sign::hex(&sec.signer),
                 wrist_runtime::signature::key_id(&sec.signer),
                 match ok {
                     Ok(()) => "verifies".to_string(),
                     Err(e) => format!("DOES NOT VERIFY ({e})"),
-                }
+                },
+                sec.security_counter,
+                id
             )
         }
     }
@@ -206,7 +218,7 @@ pub fn report(blob: &Blob<'_>) -> String {
         wrist_runtime::blob::FORMAT_VERSION,
         fmt_int(blob.total_len() as u64),
         if blob.signature().is_some() {
-            " + 108-byte signature section"
+            " + 128-byte signature section"
         } else {
             ""
         }

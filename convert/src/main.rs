@@ -83,8 +83,17 @@ enum Cmd {
         winograd: Option<u8>,
         /// Sign the blob with this secret key file (`wrist keygen`): devices that trust the
         /// key's public half load it with `Policy::new_trusted`.
-        #[arg(long)]
+        #[arg(long, requires = "counter")]
         sign: Option<PathBuf>,
+        /// With `--sign`: the security counter signed into the blob (anti-rollback: devices
+        /// refuse blobs whose counter is below the minimum they store; raise it with every
+        /// release that must replace the previous one).
+        #[arg(long, requires = "sign")]
+        counter: Option<u32>,
+        /// With `--sign`: the policy identity signed into the blob (1 to 16 bytes, e.g.
+        /// `pusht-state`; devices that expect one refuse other policies).
+        #[arg(long, requires = "sign")]
+        policy_id: Option<String>,
     },
     /// Make an Ed25519 key pair for signing blobs: OUT.key (secret, mode 0600) and OUT.pub
     /// (the public key a firmware embeds).
@@ -100,6 +109,15 @@ enum Cmd {
         /// Secret key file from `wrist keygen`.
         #[arg(long)]
         key: PathBuf,
+        /// The security counter signed into the blob (anti-rollback: devices refuse blobs whose
+        /// counter is below the minimum they store; raise it with every release that must
+        /// replace the previous one).
+        #[arg(long)]
+        counter: u32,
+        /// The policy identity signed into the blob (1 to 16 bytes, e.g. `pusht-state`;
+        /// devices that expect one refuse other policies).
+        #[arg(long)]
+        policy_id: Option<String>,
         /// Where to write the signed blob (default: in place).
         #[arg(short, long)]
         out: Option<PathBuf>,
@@ -125,6 +143,15 @@ enum Cmd {
         /// signed by one of them and verifies).
         #[arg(long, value_delimiter = ',')]
         trust: Vec<PathBuf>,
+        /// With `--trust`: public key files of revoked keys (refused even when trusted).
+        #[arg(long, value_delimiter = ',', requires = "trust")]
+        revoked: Vec<PathBuf>,
+        /// With `--trust`: the device's minimum security counter (older blobs are refused).
+        #[arg(long, default_value_t = 0, requires = "trust")]
+        min_counter: u32,
+        /// With `--trust`: the policy identity the device expects.
+        #[arg(long, requires = "trust")]
+        policy_id: Option<String>,
     },
     /// The budget planner: for a control period, the chunk-ahead work per control step, the
     /// threshold and the slowest step that fit, from the blob's per-op costs measured on this
@@ -151,6 +178,11 @@ enum Cmd {
         /// Repetitions of each measured piece.
         #[arg(long)]
         reps: Option<u32>,
+        /// Bytes of the blob the integrity re-check (`wrist_runtime::integrity`) covers per
+        /// control step: prints the control steps per full cycle and the cost per step
+        /// measured here (0: skip).
+        #[arg(long, default_value_t = 65536)]
+        scrub_bytes: usize,
     },
     /// Run the golden closed rollout on io.safetensors inputs and write the outputs.
     Run {
@@ -226,6 +258,8 @@ fn main() -> Result<()> {
             uncalibrated,
             winograd,
             sign,
+            counter,
+            policy_id,
         } => {
             let t = Instant::now();
             if matches!(weights, Weights::I8) && calibrate.is_none() && !uncalibrated {
@@ -257,8 +291,10 @@ fn main() -> Result<()> {
             for w in &c.warnings {
                 eprintln!("warning: {w}");
             }
+            let meta =
+                wrist_convert::sign::SignMeta::new(counter.unwrap_or(0), policy_id.as_deref())?;
             let blob_bytes = match &key {
-                Some(k) => wrist_convert::sign::sign_blob(&c.blob, k)?,
+                Some(k) => wrist_convert::sign::sign_blob(&c.blob, k, &meta)?,
                 None => c.blob.clone(),
             };
             std::fs::write(&out, &blob_bytes)
@@ -274,8 +310,12 @@ fn main() -> Result<()> {
                 } else {
                     String::new()
                 },
-                key.map(|k| format!(", signed by key {}", wrist_convert::sign::hex(&k.public())))
-                    .unwrap_or_default(),
+                key.map(|k| format!(
+                    ", signed by key {} with security counter {}",
+                    wrist_convert::sign::hex(&k.public()),
+                    meta.security_counter
+                ))
+                .unwrap_or_default(),
                 t.elapsed().as_secs_f64()
             );
         }
@@ -288,19 +328,30 @@ fn main() -> Result<()> {
             println!("to trust it in a firmware, embed the .pub file or this constant:");
             print!("{}", wrist_convert::sign::rust_const(&k.public()));
         }
-        Cmd::Sign { blob, key, out } => {
+        Cmd::Sign {
+            blob,
+            key,
+            counter,
+            policy_id,
+            out,
+        } => {
             let k = wrist_convert::sign::SigningKey::read(&key)?;
+            let meta = wrist_convert::sign::SignMeta::new(counter, policy_id.as_deref())?;
             let bytes =
                 std::fs::read(&blob).with_context(|| format!("reading {}", blob.display()))?;
-            let signed = wrist_convert::sign::sign_blob(&bytes, &k)
+            let signed = wrist_convert::sign::sign_blob(&bytes, &k, &meta)
                 .map_err(|e| anyhow!("{}: {e}", blob.display()))?;
             let out = out.unwrap_or(blob);
             std::fs::write(&out, &signed).with_context(|| format!("writing {}", out.display()))?;
             println!(
-                "signed {} ({} bytes) with key {}",
+                "signed {} ({} bytes) with key {}, security counter {}{}",
                 out.display(),
                 signed.len(),
-                wrist_convert::sign::hex(&k.public())
+                wrist_convert::sign::hex(&k.public()),
+                counter,
+                policy_id
+                    .map(|p| format!(", policy id {p:?}"))
+                    .unwrap_or_default()
             );
         }
         Cmd::Verify {
@@ -334,7 +385,13 @@ fn main() -> Result<()> {
                 std::process::exit(1);
             }
         }
-        Cmd::Inspect { blob, trust } => {
+        Cmd::Inspect {
+            blob,
+            trust,
+            revoked,
+            min_counter,
+            policy_id,
+        } => {
             let bytes = load(&blob)?;
             let b =
                 Blob::parse(bytes.as_slice()).map_err(|e| anyhow!("{}: {e}", blob.display()))?;
@@ -345,10 +402,25 @@ fn main() -> Result<()> {
                     .iter()
                     .map(|p| wrist_convert::sign::read_public_key(p))
                     .collect::<Result<Vec<_>, _>>()?;
-                match wrist_runtime::blob::verify_trusted(bytes.as_slice(), &keys) {
-                    Ok(k) => println!(
-                        "trusted     yes: signed by {} and every byte verifies",
-                        wrist_convert::sign::hex(&k)
+                let revoked = revoked
+                    .iter()
+                    .map(|p| wrist_convert::sign::read_public_key(p))
+                    .collect::<Result<Vec<_>, _>>()?;
+                let mut t = wrist_runtime::blob::Trust::keys(&keys)
+                    .revoked(&revoked)
+                    .min_counter(min_counter);
+                if let Some(n) = &policy_id {
+                    t = t.policy(
+                        wrist_runtime::signature::policy_id(n)
+                            .ok_or_else(|| anyhow!("--policy-id {n:?}: 1 to 16 bytes, no NUL"))?,
+                    );
+                }
+                match wrist_runtime::blob::verify_trusted(bytes.as_slice(), &t) {
+                    Ok(sec) => println!(
+                        "trusted     yes: signed by {}, every byte verifies, counter {} ≥ minimum {}",
+                        wrist_convert::sign::hex(&sec.signer),
+                        sec.security_counter,
+                        min_counter
                     ),
                     Err(e) => {
                         println!("trusted     NO: {e}");
@@ -365,6 +437,7 @@ fn main() -> Result<()> {
             save_costs,
             threads,
             reps,
+            scrub_bytes,
         } => {
             if !(period_ms > 0.0 && (0.0..=1.0).contains(&budget_share) && budget_share > 0.0) {
                 bail!("--period-ms must be positive and --budget-share in (0, 1]");
@@ -394,6 +467,9 @@ fn main() -> Result<()> {
                 wrist_convert::budget::report(&bytes, &file, period_ms, budget_share)
                     .map_err(|e| anyhow!("{}: {e}", blob.display()))?;
             print!("{text}");
+            if scrub_bytes > 0 {
+                println!("{}", scrub_line(bytes.as_slice(), scrub_bytes, period_ms)?);
+            }
             if plan.is_none() {
                 std::process::exit(1);
             }
@@ -540,4 +616,29 @@ fn parse_winograd(s: &str) -> Result<u8, String> {
         }
     }
     Ok(mask)
+}
+
+/// `wrist plan`'s integrity line: segments per cycle, and one re-check step's cost measured
+/// here (median over two full cycles, at least 64 steps).
+fn scrub_line(blob: &[u8], seg: usize, period_ms: f64) -> Result<String> {
+    use wrist_runtime::integrity::{table_len, Scrubber};
+    let mut table = vec![0u32; table_len(blob.len(), seg)];
+    let mut s = Scrubber::new(blob, seg, &mut table).map_err(|e| anyhow!("{e}"))?;
+    let k = s.segments();
+    let mut us = Vec::new();
+    for _ in 0..(2 * k).max(64) {
+        let t = Instant::now();
+        s.tick(std::hint::black_box(blob))
+            .map_err(|e| anyhow!("{e}"))?;
+        us.push(t.elapsed().as_secs_f64() * 1e6);
+    }
+    us.sort_by(f64::total_cmp);
+    let p50 = us[us.len() / 2];
+    let max = us[us.len() - 1];
+    Ok(format!(
+        "integrity re-check: {seg} bytes per control step, the whole blob ({} bytes) every {k} control steps ({:.1} s at {period_ms} ms); {p50:.1} µs per step here (max {max:.1} µs, {:.2} % of the period)",
+        s.signed_len(),
+        k as f64 * period_ms / 1000.0,
+        100.0 * p50 / (period_ms * 1000.0)
+    ))
 }

@@ -77,6 +77,9 @@ pub enum KeyError {
         /// The OS error.
         why: String,
     },
+    /// A policy identity that is not 1 to 16 bytes without zero bytes.
+    #[error("policy identity {0:?}: give a name of 1 to 16 bytes (no NUL)")]
+    PolicyId(String),
     /// What was to be signed is not a valid blob.
     #[error("not a valid wrist blob, refusing to sign it: {0}")]
     NotABlob(wrist_runtime::Error),
@@ -179,16 +182,20 @@ impl SigningKey {
         Self::from_file_bytes(&b, &path.display().to_string())
     }
 
-    /// The signature section for `signed` (a blob up to and including its CRC).
-    pub fn sign_section(&self, signed: &[u8]) -> SignatureSection {
+    /// The signature section for `signed` (a blob up to and including its CRC), carrying
+    /// `meta`'s security counter and policy identity.
+    pub fn sign_section(&self, signed: &[u8], meta: &SignMeta) -> SignatureSection {
         // `from_seed` checked the seed, so this cannot fail; Ed25519 signing is deterministic
-        // (no noise), so the same key and blob give the same bytes.
+        // (no noise), so the same key, blob and meta give the same bytes.
         let kp = KeyPair::from_seed(Seed::new(self.seed));
+        let msg = signature::signed_message(signed, meta.security_counter, &meta.policy_id);
         SignatureSection {
             signature_alg: SIG_ALG_ED25519,
             hash_alg: HASH_ALG_SHA512,
+            security_counter: meta.security_counter,
+            policy_id: meta.policy_id,
             signer: self.public,
-            signature: *kp.sk.sign(signature::signed_message(signed), None),
+            signature: *kp.sk.sign(msg, None),
         }
     }
 }
@@ -250,16 +257,64 @@ pub fn write_key_pair(k: &SigningKey, prefix: &Path) -> Result<(String, String),
     Ok((sec.display().to_string(), public.display().to_string()))
 }
 
+/// What a signature carries besides the blob: the anti-rollback security counter and the
+/// policy identity (both signed).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SignMeta {
+    /// Security counter (a device refuses blobs below its stored minimum).
+    pub security_counter: u32,
+    /// Policy identity (all zero: none).
+    pub policy_id: signature::PolicyId,
+}
+
+impl SignMeta {
+    /// Counter and identity from the command line's values (`policy_id` a name of 1 to 16
+    /// bytes, without zero bytes).
+    pub fn new(security_counter: u32, policy_id: Option<&str>) -> Result<Self, KeyError> {
+        let policy_id = match policy_id {
+            None => [0; signature::POLICY_ID_LEN],
+            Some(n) => signature::policy_id(n).ok_or_else(|| KeyError::PolicyId(n.to_string()))?,
+        };
+        Ok(SignMeta {
+            security_counter,
+            policy_id,
+        })
+    }
+}
+
 /// Signs a blob: checks that it is a valid blob ([`Blob::parse`]: CRC, header, tensor table),
-/// drops a signature section it may already carry, and appends a new one.
-pub fn sign_blob(bytes: &[u8], key: &SigningKey) -> Result<Vec<u8>, KeyError> {
-    let a = AlignedBytes::from_slice(bytes);
-    let parsed = Blob::parse(a.as_slice()).map_err(KeyError::NotABlob)?;
-    let signed = &a.as_slice()[..parsed.total_len()];
+/// drops a signature section it may already carry, and appends a new one with `meta`'s
+/// counter and identity.
+pub fn sign_blob(bytes: &[u8], key: &SigningKey, meta: &SignMeta) -> Result<Vec<u8>, KeyError> {
+    let signed = signed_part(bytes)?;
     let mut out = Vec::with_capacity(signed.len() + signature::SIG_SECTION_LEN);
-    out.extend_from_slice(signed);
-    out.extend_from_slice(&key.sign_section(signed).to_bytes());
+    out.extend_from_slice(&signed);
+    out.extend_from_slice(&key.sign_section(&signed, meta).to_bytes());
     Ok(out)
+}
+
+/// The part of a valid blob a signature covers (up to and including the CRC), with any
+/// signature section dropped; what is not a valid blob is refused.
+fn signed_part(bytes: &[u8]) -> Result<Vec<u8>, KeyError> {
+    // A blob with a first-layout (108-byte) signature section: drop it by the preamble's
+    // lengths, then parse the rest.
+    let fr_len = match wrist_runtime::blob::framing(bytes) {
+        Err(wrist_runtime::Error::SignatureSection { .. }) if bytes.len() >= 32 => {
+            let wo = u64::from_le_bytes(bytes[16..24].try_into().unwrap_or([0; 8]));
+            let wl = u64::from_le_bytes(bytes[24..32].try_into().unwrap_or([0; 8]));
+            wo.checked_add(wl)
+                .and_then(|v| v.checked_add(4))
+                .map(|n| n as usize)
+        }
+        _ => None,
+    };
+    let body = match fr_len {
+        Some(n) if n <= bytes.len() => &bytes[..n],
+        _ => bytes,
+    };
+    let a = AlignedBytes::from_slice(body);
+    let parsed = Blob::parse(a.as_slice()).map_err(KeyError::NotABlob)?;
+    Ok(a.as_slice()[..parsed.total_len()].to_vec())
 }
 
 /// A Rust snippet that embeds `k` as a trusted key in a firmware.
@@ -326,7 +381,7 @@ mod tests {
     fn refuses_to_sign_garbage() {
         let k = SigningKey::from_seed([3; 32], "t").unwrap();
         assert!(matches!(
-            sign_blob(b"not a blob at all, just bytes", &k),
+            sign_blob(b"not a blob at all, just bytes", &k, &SignMeta::default()),
             Err(KeyError::NotABlob(_))
         ));
     }

@@ -227,3 +227,142 @@ fn convert_inspect_run() {
         String::from_utf8_lossy(&o.stderr)
     );
 }
+
+#[test]
+fn sign_with_counter_and_policy_id_then_inspect_trust() {
+    let tmp = tempfile::tempdir().unwrap();
+    let p = |n: &str| tmp.path().join(n).to_str().unwrap().to_string();
+    let ok = |o: std::process::Output| {
+        assert!(
+            o.status.success(),
+            "{}{}",
+            String::from_utf8_lossy(&o.stdout),
+            String::from_utf8_lossy(&o.stderr)
+        );
+        String::from_utf8_lossy(&o.stdout).to_string()
+    };
+    ok(wrist(&["synth", "-o", &p("ckpt"), "--down-dims", "8,16"]));
+    ok(wrist(&["convert", &p("ckpt"), "-o", &p("b.blob")]));
+    ok(wrist(&["keygen", "-o", &p("owner")]));
+    ok(wrist(&["keygen", "-o", &p("other")]));
+    // --counter is required: a signature without a counter is never made by accident
+    let o = wrist(&["sign", &p("b.blob"), "--key", &p("owner.key")]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--counter"));
+    let o = wrist(&[
+        "sign",
+        &p("b.blob"),
+        "--key",
+        &p("owner.key"),
+        "--counter",
+        "2",
+        "--policy-id",
+        "0123456789abcdefg",
+    ]);
+    assert!(!o.status.success(), "a 17-byte identity is refused");
+    let out = ok(wrist(&[
+        "sign",
+        &p("b.blob"),
+        "--key",
+        &p("owner.key"),
+        "--counter",
+        "2",
+        "--policy-id",
+        "tiny",
+    ]));
+    assert!(out.contains("security counter 2"), "{out}");
+    let out = ok(wrist(&["inspect", &p("b.blob")]));
+    assert!(out.contains("counter     2"), "{out}");
+    assert!(out.contains("policy id   \"tiny\""), "{out}");
+    assert!(out.contains("128-byte signature section"), "{out}");
+    let trust = |extra: &[&str]| {
+        let mut a = vec![
+            "inspect".to_string(),
+            p("b.blob"),
+            "--trust".into(),
+            p("owner.pub"),
+        ];
+        a.extend(extra.iter().map(|s| s.to_string()));
+        let a: Vec<&str> = a.iter().map(|s| s.as_str()).collect();
+        wrist(&a)
+    };
+    let out = ok(trust(&["--min-counter", "2", "--policy-id", "tiny"]));
+    assert!(out.contains("trusted     yes"), "{out}");
+    for (extra, want) in [
+        (vec!["--min-counter", "3"], "below this device's minimum 3"),
+        (vec!["--revoked", &p("owner.pub")], "revoked"),
+        (vec!["--policy-id", "pusht"], "another policy identity"),
+    ] {
+        let o = trust(&extra);
+        let text = String::from_utf8_lossy(&o.stdout);
+        assert_eq!(o.status.code(), Some(1), "{extra:?}: {text}");
+        assert!(
+            text.contains("trusted     NO") && text.contains(want),
+            "{extra:?}: {text}"
+        );
+    }
+    // convert --sign takes the counter too (and needs it)
+    let o = wrist(&[
+        "convert",
+        &p("ckpt"),
+        "-o",
+        &p("c.blob"),
+        "--sign",
+        &p("owner.key"),
+    ]);
+    assert!(!o.status.success());
+    ok(wrist(&[
+        "convert",
+        &p("ckpt"),
+        "-o",
+        &p("c.blob"),
+        "--sign",
+        &p("owner.key"),
+        "--counter",
+        "5",
+    ]));
+    let o = wrist(&["inspect", &p("c.blob"), "--trust", &p("other.pub")]);
+    assert_eq!(o.status.code(), Some(1));
+    let out = ok(wrist(&[
+        "inspect",
+        &p("c.blob"),
+        "--trust",
+        &p("owner.pub"),
+        "--min-counter",
+        "5",
+    ]));
+    assert!(out.contains("counter 5 ≥ minimum 5"), "{out}");
+}
+
+#[test]
+fn plan_takes_a_policy_without_a_camera_and_prints_the_integrity_cycle() {
+    let tmp = tempfile::tempdir().unwrap();
+    let blob = tmp.path().join("state.blob");
+    let ckpt = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/pusht-state");
+    let o = wrist(&[
+        "convert",
+        ckpt.to_str().unwrap(),
+        "-o",
+        blob.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = wrist(&[
+        "plan",
+        blob.to_str().unwrap(),
+        "--reps",
+        "1",
+        "--scrub-bytes",
+        "65536",
+    ]);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{out}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    // 17,670,924 bytes in 64 KiB segments
+    assert!(
+        out.contains("integrity re-check: 65536 bytes per control step, the whole blob (17670924 bytes) every 270 control steps"),
+        "{out}"
+    );
+}

@@ -9,12 +9,15 @@
 //! [`CountingAlloc`] (installed by the `firmware-sim` binary) and must stay 0.
 
 use crate::env::PushT;
+use crate::faults::{FaultCounts, FaultRates, Injected, Injector, JumpClock};
 use crate::render::{Frame512, Obs96, OBS};
 pub use crate::scripted::scripted_action;
 use indicatif::ProgressBar;
 use serde::Serialize;
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use wrist_runtime::guard::{Fault, Guard, GuardConfig, Input, Source};
+use wrist_runtime::integrity::{table_len, Scrubber};
 use wrist_runtime::platform::Clock;
 use wrist_runtime::{Observation, Policy};
 
@@ -116,6 +119,31 @@ pub struct Episode {
     pub deadline_misses: u32,
     /// Block pose after every step: origin x, y (px) and raw angle (rad).
     pub block_pose: Vec<[f64; 3]>,
+    /// Faults injected and what the guard did (all zero without fault injection).
+    pub faults: FaultCounts,
+}
+
+/// Faults to inject and how the guard in front of the policy is set up.
+#[derive(Clone, Debug)]
+pub struct FaultSetup {
+    /// Injection rates (all 0: none).
+    pub rates: FaultRates,
+    /// The guard's settings (the default: transparent while nothing is faulty).
+    pub guard: GuardConfig,
+    /// Bytes of the blob re-checked per control step (0: no integrity re-check).
+    pub scrub_bytes: usize,
+}
+
+impl Default for FaultSetup {
+    /// No faults, no re-check, and a guard that passes every action through: no range, blank
+    /// frame or deadline checks ([`GuardConfig::pass_through`]).
+    fn default() -> Self {
+        FaultSetup {
+            rates: FaultRates::default(),
+            guard: GuardConfig::pass_through(),
+            scrub_bytes: 0,
+        }
+    }
 }
 
 /// Latency samples, microseconds.
@@ -350,11 +378,29 @@ pub fn check_policy_fits(m: &wrist_runtime::config::ModelConfig) -> Result<(), S
 /// [`run_with_progress`] on a given [`Rig`].
 pub fn run_on(
     rig: &mut Rig,
-    mut driver: Driver<'_, '_>,
+    driver: Driver<'_, '_>,
     cfg: &LoopConfig,
     progress: &ProgressBar,
 ) -> Result<Summary, wrist_runtime::Error> {
+    run_on_faults(rig, driver, cfg, &FaultSetup::default(), progress)
+}
+
+/// [`run_on`] with faults injected as `setup` says: a policy runs behind the runtime's guard
+/// (always: without faults it passes every action through unchanged), the injected faults and
+/// the guard's verdicts are counted per episode ([`Episode::faults`]).
+pub fn run_on_faults(
+    rig: &mut Rig,
+    driver: Driver<'_, '_>,
+    cfg: &LoopConfig,
+    setup: &FaultSetup,
+    progress: &ProgressBar,
+) -> Result<Summary, wrist_runtime::Error> {
     let clock = StdClock::default();
+    // an injected overrun: the guard's step timer reads a step longer than the deadline
+    let jclock = JumpClock::new(
+        &clock,
+        setup.guard.deadline_us.unwrap_or(cfg.deadline_us) + 1,
+    );
     let Rig {
         env,
         frame,
@@ -383,16 +429,43 @@ pub fn run_on(
     };
     let mut act = [0.0f32; 2];
     let views_of = camera_views(&driver);
+    let is_policy = matches!(driver, Driver::Policy(_));
     let mut control_allocs = 0u64;
     let mut digest = Fnv1a::new();
+    // the integrity re-check's table, allocated once before any control step
+    let n = setup.scrub_bytes;
+    let blob = match &driver {
+        Driver::Policy(p) if n > 0 => Some(p.blob()),
+        _ => None,
+    };
+    let mut table = vec![0u32; blob.map_or(0, |b| table_len(b.len(), n))];
+    let mut scrub = match blob {
+        Some(b) => Some(Scrubber::new(b, n, &mut table)?),
+        None => None,
+    };
+    let (mut guard, mut other) = match driver {
+        Driver::Policy(p) => {
+            let g = Guard::new(p, setup.guard.clone())?;
+            (
+                Some(match scrub.as_mut() {
+                    Some(s) => g.with_scrubber(s),
+                    None => g,
+                }),
+                None,
+            )
+        }
+        d => (None, Some(d)),
+    };
+    let zero_frame = vec![0u8; 96 * 96 * 3];
     for e in 0..cfg.episodes {
         let seed = cfg.seed + e as u64;
         env.reset(Some(seed));
-        if let Driver::Policy(p) = &mut driver {
-            p.reset();
-            p.set_seed(seed);
+        let mut injector = Injector::new(&setup.rates, seed);
+        if let Some(g) = guard.as_mut() {
+            g.reset();
+            g.policy_mut().set_seed(seed);
         }
-        if let Driver::Expert(x) = &mut driver {
+        if let Some(Driver::Expert(x)) = &mut other {
             x.reset(seed);
         }
         let mut ep = Episode {
@@ -404,68 +477,108 @@ pub fn run_on(
             coverage: Vec::new(),
             deadline_misses: 0,
             block_pose: Vec::new(),
+            faults: FaultCounts::default(),
         };
         for k in 0..cfg.max_steps {
             let waits = k == 0 && cfg.first_action_waits;
             let t = clock.now_us();
             let agent = env.pixels_agent_pos(frame, obs);
-            let cameras = match &driver {
-                Driver::Policy(p) => p.config().n_cameras as usize,
-                _ => 1,
+            let cameras = match &guard {
+                Some(g) => g.policy().config().n_cameras as usize,
+                None => 1,
             };
             if views_of[..cameras].contains(&View::Pusher) {
                 env.pusher_view(frame, near);
             }
             lat.render_us.push((clock.now_us() - t) as u32);
-            let target = match &mut driver {
-                Driver::Policy(p) => {
-                    let state = [agent[0] as f32, agent[1] as f32];
+            let target = match (&mut guard, &mut other) {
+                (Some(g), _) => {
+                    let (state_dim, env_dim) = {
+                        let c = g.policy().config();
+                        (c.state_dim as usize, c.env_state_dim as usize)
+                    };
+                    let mut state = [agent[0] as f32, agent[1] as f32];
                     // each camera's view ([`camera_views`])
-                    let views: [&[u8]; 4] = views_of.map(|v| match v {
+                    let mut views: [&[u8]; 4] = views_of.map(|v| match v {
                         View::Scene => &obs[..],
                         View::Pusher => &near[..],
                     });
                     // a policy with an environment state gets gym-pusht's (the 16 block
                     // keypoint coordinates, `obs_type="environment_state_agent_pos"`); one of
-                    // another size is refused by the policy as an input-size error
-                    let keypoints = env.env_state_obs().environment_state.map(|v| v as f32);
-                    let env_state: &[f32] = if p.config().env_state_dim > 0 {
-                        &keypoints
-                    } else {
-                        &[]
+                    // another size is refused by the guard as a wrong-size input
+                    let mut keypoints = env.env_state_obs().environment_state.map(|v| v as f32);
+                    let inj = injector.draw(state_dim + env_dim);
+                    match inj {
+                        Injected::Zero if cameras > 0 => {
+                            views = [&zero_frame[..]; 4];
+                        }
+                        Injected::Zero => {
+                            state = [0.0; 2];
+                            keypoints = [0.0; 16];
+                        }
+                        Injected::Corrupt if cameras > 0 => {
+                            views[0] = &views[0][..views[0].len() - 96 * 3];
+                        }
+                        Injected::Corrupt => state[0] = 1e6,
+                        Injected::Nan(i) if i < state_dim => state[i.min(1)] = f32::NAN,
+                        Injected::Nan(i) => keypoints[(i - state_dim).min(15)] = f32::NAN,
+                        Injected::Overrun => jclock.arm(true),
+                        _ => {}
+                    }
+                    let env_state: &[f32] = if env_dim > 0 { &keypoints } else { &[] };
+                    let input = match inj {
+                        Injected::Drop => Input::Missing,
+                        Injected::Delay => Input::Stale,
+                        _ => Input::Fresh(Observation {
+                            images: &views[..cameras],
+                            state: &state,
+                            env_state,
+                        }),
                     };
                     let t0 = clock.now_us();
-                    let (r, n) = count_allocations(|| {
-                        p.select_action_timed(
-                            &Observation {
-                                images: &views[..cameras],
-                                state: &state,
-                                env_state,
-                            },
-                            None,
-                            &mut act,
-                            &clock,
-                        )
-                    });
+                    let (v, n) = count_allocations(|| g.tick(input, None, &mut act, &jclock));
+                    jclock.arm(false);
                     control_allocs += n;
-                    let info = r?;
                     let dt = clock.now_us() - t0;
                     if waits {
                         lat.first_action_us.push(dt as u32);
                     } else {
                         lat.control_step_us.push(dt as u32);
                     }
-                    lat.encoder_us.extend_from_slice(&info.encode_us);
-                    lat.denoise_step_us.extend_from_slice(&info.step_us);
-                    if info.chunk_computed {
-                        lat.chunk_us.push(info.chunk_us);
+                    if let Some(info) = &v.info {
+                        lat.encoder_us.extend_from_slice(&info.encode_us);
+                        lat.denoise_step_us.extend_from_slice(&info.step_us);
+                        if info.chunk_computed {
+                            lat.chunk_us.push(info.chunk_us);
+                        }
                     }
                     if dt > cfg.deadline_us && !waits {
                         ep.deadline_misses += 1;
                     }
-                    [act[0] as f64, act[1] as f64]
+                    ep.faults.injected += (inj != Injected::None) as u32;
+                    ep.faults.add(&v);
+                    // without injected faults, a policy that does not fit the loop (a state of
+                    // another size) or fails is the run's error, as without the guard
+                    if let (false, Some(Fault::BadShape(e) | Fault::Policy(e))) =
+                        (setup.rates.any(), v.fault)
+                    {
+                        return Err(e);
+                    }
+                    match v.source {
+                        Source::None => [agent[0], agent[1]],
+                        _ => {
+                            let (lo, hi) = g.bounds();
+                            let ok = act
+                                .iter()
+                                .zip(lo.iter().zip(hi))
+                                .all(|(a, (l, h))| a.is_finite() && l <= a && a <= h);
+                            ep.faults.unsafe_actions += (!ok) as u32;
+                            [act[0] as f64, act[1] as f64]
+                        }
+                    }
                 }
-                Driver::Scripted => {
+                (None, Some(Driver::Policy(_))) | (None, None) => [agent[0], agent[1]],
+                (None, Some(Driver::Scripted)) => {
                     let t0 = clock.now_us();
                     let a = scripted_action(env);
                     let dt = clock.now_us() - t0;
@@ -475,7 +588,7 @@ pub fn run_on(
                     }
                     a
                 }
-                Driver::Expert(x) => {
+                (None, Some(Driver::Expert(x))) => {
                     let t0 = clock.now_us();
                     let a = x.act(env);
                     let dt = clock.now_us() - t0;
@@ -514,7 +627,7 @@ pub fn run_on(
     }
     let misses = episodes.iter().map(|e| e.deadline_misses).sum();
     let steps: u32 = episodes.iter().map(|e| e.steps).sum();
-    let exempt = if cfg.first_action_waits && matches!(driver, Driver::Policy(_)) {
+    let exempt = if cfg.first_action_waits && is_policy {
         episodes.iter().filter(|e| e.steps > 0).count() as u32
     } else {
         0
@@ -668,4 +781,43 @@ pub fn format_summary(s: &Summary, quiet: bool) -> String {
         s.heap_allocations_during_control
     );
     o
+}
+
+/// The fault lines of a run's summary: what was injected, what the guard saw and did, and the
+/// outcome (the summary's own lines give latency and memory).
+pub fn format_fault_counts(s: &Summary) -> String {
+    let t = FaultCounts::total(s.episodes.iter().map(|e| &e.faults));
+    let n = s.episodes.len();
+    let ok = s.episodes.iter().filter(|e| e.success).count();
+    let mean =
+        |f: &dyn Fn(&Episode) -> f64| s.episodes.iter().map(f).sum::<f64>() / n.max(1) as f64;
+    let (lo, hi) = wilson95(ok, n);
+    format!(
+        "  success {ok}/{n} ({:.1} %, Wilson 95 % {:.1}–{:.1} %), mean final coverage {:.3}, mean max coverage {:.3}\n\
+         \x20 faults injected in {} of {} control steps; the guard saw: missing {}, stale {}, wrong size {}, blank {}, NaN {}, out of range {}, overrun {}, non-finite action {}, policy error {}, integrity {}\n\
+         \x20 actions: from a repeated observation {}, last action held {}, safe action {}, none (arm held still) {}, clamped {}; non-finite or out-of-bounds actions sent: {}\n",
+        100.0 * ok as f64 / n.max(1) as f64,
+        100.0 * lo,
+        100.0 * hi,
+        mean(&|e| e.final_coverage),
+        mean(&|e| e.max_coverage),
+        t.injected,
+        s.control_steps,
+        t.missing,
+        t.stale,
+        t.bad_shape,
+        t.blank,
+        t.non_finite,
+        t.out_of_range,
+        t.overrun,
+        t.non_finite_action,
+        t.policy_error,
+        t.integrity,
+        t.repeated,
+        t.held,
+        t.safe,
+        t.no_action,
+        t.clamped,
+        t.unsafe_actions,
+    )
 }

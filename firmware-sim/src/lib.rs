@@ -13,6 +13,8 @@
 //! * [`media`]: GIF of an episode, PNG plots.
 //! * [`expert`]: the sampling-based MPC expert (cross-entropy method on the simulator itself).
 //! * [`dataset`]: LeRobot v3.0 demonstration datasets (parquet, PNG image features).
+//! * [`faults`]: fault injection in the device loop (dropped, stale, zeroed, corrupted frames,
+//!   NaN states, overruns) and what the runtime's guard did about them.
 //! * [`dagger`]: DAgger-style datasets: a policy acts, the expert labels the states it visits.
 //! * [`golden`]: reading the gym-pusht golden data and checking against it (`check-golden`).
 
@@ -21,6 +23,7 @@ pub mod dataset;
 pub mod device;
 pub mod env;
 pub mod expert;
+pub mod faults;
 pub mod geom;
 pub mod golden;
 pub mod media;

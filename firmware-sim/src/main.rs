@@ -280,6 +280,76 @@ struct RunArgs {
     /// deadline; its compute is reported as "first action"), as LeRobot's async client does.
     #[arg(long)]
     first_action_waits: bool,
+    #[command(flatten)]
+    faults: FaultArgs,
+}
+
+/// Fault injection (each a per-step probability; at most one fault per step). With any of
+/// them, the episodes run twice on the same seeds: without faults, then with them.
+#[derive(clap::Args, Clone, Debug)]
+struct FaultArgs {
+    /// The observation does not arrive.
+    #[arg(long, default_value_t = 0.0)]
+    fault_drop: f64,
+    /// The sensor delivers the previous observation again (stale).
+    #[arg(long, default_value_t = 0.0)]
+    fault_delay: f64,
+    /// The frames are all zeros (a policy without a camera: the states are zeros).
+    #[arg(long, default_value_t = 0.0)]
+    fault_zero: f64,
+    /// A frame arrives one row short (a policy without a camera: a state value is 1e6).
+    #[arg(long, default_value_t = 0.0)]
+    fault_corrupt: f64,
+    /// A state or environment-state value is NaN.
+    #[arg(long, default_value_t = 0.0)]
+    fault_nan: f64,
+    /// The control step overruns its deadline.
+    #[arg(long, default_value_t = 0.0)]
+    fault_overrun: f64,
+    /// Seed of the fault generator.
+    #[arg(long, default_value_t = 39)]
+    fault_seed: u64,
+    /// Steps the last valid observation may stand in for a faulty one before the guard holds
+    /// the last action.
+    #[arg(long, default_value_t = 3)]
+    max_repeats: u32,
+    /// Re-check this many bytes of the blob per control step (integrity in flight; 0: off).
+    #[arg(long, default_value_t = 0)]
+    scrub_bytes: usize,
+}
+
+impl FaultArgs {
+    fn rates(&self) -> firmware_sim::faults::FaultRates {
+        firmware_sim::faults::FaultRates {
+            drop: self.fault_drop,
+            delay: self.fault_delay,
+            zero: self.fault_zero,
+            corrupt: self.fault_corrupt,
+            nan: self.fault_nan,
+            overrun: self.fault_overrun,
+            seed: self.fault_seed,
+        }
+    }
+    fn check(&self) -> Result<()> {
+        let r = self.rates();
+        let all = [r.drop, r.delay, r.zero, r.corrupt, r.nan, r.overrun];
+        if all.iter().any(|p| !(0.0..=1.0).contains(p)) || all.iter().sum::<f64>() > 1.0 {
+            bail!("fault rates must be probabilities in [0, 1] summing to at most 1");
+        }
+        Ok(())
+    }
+    /// The setup of the faulty run: the guard with its checks on, the loop's deadline.
+    fn setup(&self, deadline_us: u64) -> device::FaultSetup {
+        device::FaultSetup {
+            rates: self.rates(),
+            guard: wrist_runtime::guard::GuardConfig {
+                max_repeats: self.max_repeats,
+                deadline_us: Some(deadline_us),
+                ..Default::default()
+            },
+            scrub_bytes: self.scrub_bytes,
+        }
+    }
 }
 
 #[derive(clap::Args, Clone)]
@@ -354,8 +424,18 @@ fn episodes_bar(n: usize, what: &str) -> ProgressBar {
 
 /// The device loop with a progress bar over its episodes ([`episodes_bar`]).
 fn run_loop(driver: Driver<'_, '_>, cfg: &LoopConfig, what: &str) -> Result<device::Summary> {
+    run_loop_faults(driver, cfg, &device::FaultSetup::default(), what)
+}
+
+/// [`run_loop`] with faults injected.
+fn run_loop_faults(
+    driver: Driver<'_, '_>,
+    cfg: &LoopConfig,
+    setup: &device::FaultSetup,
+    what: &str,
+) -> Result<device::Summary> {
     let bar = episodes_bar(cfg.episodes, what);
-    let s = device::run_with_progress(driver, cfg, &bar);
+    let s = device::run_on_faults(&mut device::Rig::new(), driver, cfg, setup, &bar);
     bar.finish_and_clear();
     Ok(s?)
 }
@@ -645,6 +725,7 @@ fn run(a: RunArgs) -> Result<()> {
         record_first_episode: a.gif.is_some(),
         first_action_waits: a.first_action_waits,
     };
+    let mut baseline = None;
     let mut summary = match a.driver {
         DriverKind::Scripted => run_loop(Driver::Scripted, &cfg, "episodes")?,
         DriverKind::Expert => {
@@ -734,12 +815,54 @@ fn run(a: RunArgs) -> Result<()> {
                     }
                 );
             }
-            let mut s = run_loop(Driver::Policy(&mut p), &cfg, "episodes")?;
+            let faulty = a.faults.rates().any() || a.faults.scrub_bytes > 0;
+            if faulty {
+                a.faults.check()?;
+                let mut clean = run_loop(Driver::Policy(&mut p), &cfg, "episodes without faults")?;
+                clean.blob_bytes = bytes.as_slice().len();
+                baseline = Some(clean);
+            }
+            let setup = if faulty {
+                a.faults.setup(cfg.deadline_us)
+            } else {
+                device::FaultSetup::default()
+            };
+            if setup.scrub_bytes > 0 {
+                let n = wrist_runtime::integrity::table_len(
+                    wrist_runtime::blob::signed_part(bytes.as_slice())
+                        .map_err(|e| anyhow::anyhow!("{e}"))?
+                        .len(),
+                    setup.scrub_bytes,
+                );
+                println!(
+                    "integrity re-check: {} bytes per control step, the whole blob every {n} control steps ({:.1} s at 10 Hz)",
+                    setup.scrub_bytes,
+                    n as f64 / 10.0
+                );
+            }
+            let what = if faulty {
+                "episodes with faults"
+            } else {
+                "episodes"
+            };
+            let mut s = run_loop_faults(Driver::Policy(&mut p), &cfg, &setup, what)?;
             s.blob_bytes = bytes.as_slice().len();
             s
         }
     };
+    if let Some(b) = &baseline {
+        println!("== without faults (the same seeds) ==");
+        print!("{}", device::format_summary(b, true));
+        let r = a.faults.rates();
+        println!(
+            "== with faults: per step drop {}, delay {}, zero {}, corrupt {}, NaN {}, overrun {} (seed {}); at most {} repeats ==",
+            r.drop, r.delay, r.zero, r.corrupt, r.nan, r.overrun, r.seed, a.faults.max_repeats
+        );
+    }
     print!("{}", device::format_summary(&summary, a.quiet));
+    if baseline.is_some() {
+        print!("{}", device::format_fault_counts(&summary));
+    }
     if !a.no_expert_comparison && !matches!(a.driver, DriverKind::Expert) {
         // What success looks like in this simulator: the expert on the same seeds.
         let ecfg = LoopConfig {
@@ -766,7 +889,17 @@ fn run(a: RunArgs) -> Result<()> {
         );
     }
     if let Some(r) = &a.report {
-        std::fs::write(r, serde_json::to_string_pretty(&summary)?)?;
+        let json = match &baseline {
+            Some(b) => serde_json::to_string_pretty(&serde_json::json!({
+                "fault_rates": a.faults.rates(),
+                "max_repeats": a.faults.max_repeats,
+                "scrub_bytes": a.faults.scrub_bytes,
+                "without_faults": b,
+                "with_faults": &summary,
+            }))?,
+            None => serde_json::to_string_pretty(&summary)?,
+        };
+        std::fs::write(r, json)?;
         println!("report → {}", r.display());
     }
     if let Some(g) = &a.gif {

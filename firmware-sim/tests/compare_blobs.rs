@@ -15,6 +15,7 @@ fn episode(poses: &[[f64; 3]]) -> Episode {
         coverage: vec![0.0; poses.len()],
         deadline_misses: 0,
         block_pose: poses.to_vec(),
+        faults: Default::default(),
     }
 }
 

@@ -4,7 +4,7 @@
 //! (Ed25519 as used here is not malleable).
 #![no_main]
 use libfuzzer_sys::fuzz_target;
-use wrist_runtime::blob::{framing, verify_trusted, Blob};
+use wrist_runtime::blob::{framing, verify_trusted, Blob, Trust};
 
 fuzz_target!(|data: &[u8]| {
     let good = wrist_fuzz::small_signed_blob();
@@ -34,8 +34,8 @@ fuzz_target!(|data: &[u8]| {
         }
         v
     };
-    if let Ok(k) = verify_trusted(&cand, &[key]) {
-        assert_eq!(k, key);
+    if let Ok(k) = verify_trusted(&cand, &Trust::keys(&[key])) {
+        assert_eq!(k.signer, key);
         assert_eq!(cand.len(), good.len(), "only the original verifies");
         assert_eq!(&cand[..], good, "only the original verifies");
     }

@@ -81,7 +81,9 @@ pub fn small_signed_blob() -> &'static [u8] {
         let unsigned = as_bytes_mut(&mut words)[..n].to_vec();
         let signed = wrist_runtime::blob::signed_part(&unsigned).expect("framing").to_vec();
         let mut out = signed.clone();
-        out.extend_from_slice(&fuzz_key().sign_section(&signed).to_bytes());
+        out.extend_from_slice(&fuzz_key()
+                .sign_section(&signed, &wrist_convert::sign::SignMeta::default())
+                .to_bytes());
         out
     })
 }

@@ -461,24 +461,85 @@ pub fn framing(bytes: &[u8]) -> Result<Framing, Error> {
     })
 }
 
-/// Checks that `bytes` is a blob signed by one of `trusted`, and that no byte of it changed
-/// since it was signed. Refuses an unsigned blob ([`Error::Unsigned`]), a blob signed by another
-/// key ([`Error::UntrustedSigner`]) and any altered byte ([`Error::BadSignature`]); a malformed
-/// preamble or signature section gets the error [`framing`] gives. Returns the signer's key.
+/// What a device trusts: the keys whose blobs it runs, the keys it has revoked, the lowest
+/// security counter it accepts, and optionally the one policy identity it runs. A device stores
+/// `min_counter` in memory an update cannot lower (OTP fuses, a monotonic counter, a TPM NV
+/// index) and raises it when it commits to a newer blob: see docs/signing.md.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Trust<'k> {
+    /// The trusted signers.
+    pub keys: &'k [PublicKey],
+    /// Signers refused even when listed in `keys` (a key that leaked, say).
+    pub revoked: &'k [PublicKey],
+    /// Blobs whose signed security counter is below this are refused ([`Error::Rollback`]).
+    pub min_counter: u32,
+    /// When set, blobs signed for another policy identity are refused ([`Error::WrongPolicy`]).
+    pub policy_id: Option<signature::PolicyId>,
+}
+
+impl<'k> Trust<'k> {
+    /// Trust in `keys`, none revoked, any counter, any policy identity.
+    pub const fn keys(keys: &'k [PublicKey]) -> Self {
+        Trust {
+            keys,
+            revoked: &[],
+            min_counter: 0,
+            policy_id: None,
+        }
+    }
+    /// The same trust with a minimum security counter.
+    pub const fn min_counter(mut self, min_counter: u32) -> Self {
+        self.min_counter = min_counter;
+        self
+    }
+    /// The same trust with revoked keys.
+    pub const fn revoked(mut self, revoked: &'k [PublicKey]) -> Self {
+        self.revoked = revoked;
+        self
+    }
+    /// The same trust, for one policy identity only.
+    pub const fn policy(mut self, id: signature::PolicyId) -> Self {
+        self.policy_id = Some(id);
+        self
+    }
+}
+
+/// Checks that `bytes` is a blob signed by a key of `trust` that is not revoked, that no byte
+/// of it changed since it was signed, that its signed security counter is at least the
+/// device's minimum and (when `trust` names one) that it is signed for the device's policy
+/// identity. Refuses an unsigned blob ([`Error::Unsigned`]), a revoked signer
+/// ([`Error::RevokedSigner`]), a blob signed by another key ([`Error::UntrustedSigner`]), any
+/// altered byte ([`Error::BadSignature`]), an older blob ([`Error::Rollback`]) and another
+/// policy ([`Error::WrongPolicy`]); a malformed preamble or signature section gets the error
+/// [`framing`] gives. The counter and identity are read only after the signature verified.
+/// Returns the verified signature section.
 ///
 /// Reads the blob once, in place (SHA-512 over every byte before the signature section, then one
 /// Ed25519 verification): no memory beyond a few hundred bytes of stack. Checks no CRC or header
 /// field; [`Blob::parse`] does (`crate::Policy::new_trusted` runs both).
-pub fn verify_trusted(bytes: &[u8], trusted: &[PublicKey]) -> Result<PublicKey, Error> {
+pub fn verify_trusted(bytes: &[u8], trust: &Trust<'_>) -> Result<SignatureSection, Error> {
     let fr = framing(bytes)?;
     let section = fr.signature.ok_or(Error::Unsigned)?;
-    if !trusted.contains(&section.signer) {
-        return Err(Error::UntrustedSigner {
-            key_id: signature::key_id(&section.signer),
-        });
+    let key_id = signature::key_id(&section.signer);
+    if trust.revoked.contains(&section.signer) {
+        return Err(Error::RevokedSigner { key_id });
+    }
+    if !trust.keys.contains(&section.signer) {
+        return Err(Error::UntrustedSigner { key_id });
     }
     signature::verify(&bytes[..fr.signed_len], &section)?;
-    Ok(section.signer)
+    if section.security_counter < trust.min_counter {
+        return Err(Error::Rollback {
+            counter: section.security_counter,
+            minimum: trust.min_counter,
+        });
+    }
+    if let Some(id) = trust.policy_id {
+        if section.policy_id != id {
+            return Err(Error::WrongPolicy);
+        }
+    }
+    Ok(section)
 }
 
 /// Bytes of `bytes` that a signature section would follow: the blob up to and including its CRC

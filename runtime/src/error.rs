@@ -119,6 +119,8 @@ pub enum Error {
     /// `advance_chunk` was called with no chunk in progress (none begun, or the one begun was
     /// replaced by a synchronous chunk of `select_action`).
     NoChunkInProgress,
+    /// [`crate::Policy::select_action_repeat`] with no observation queued (after a reset).
+    NoObservation,
     /// The caller requires a signed blob and this one has no signature section.
     Unsigned,
     /// The blob is signed, by a key the caller does not trust.
@@ -140,6 +142,29 @@ pub enum Error {
         signature_alg: u8,
         /// Hash algorithm id (1 = SHA-512).
         hash_alg: u8,
+    },
+    /// The blob is signed by a key the device has revoked ([`crate::blob::Trust::revoked`]).
+    RevokedSigner {
+        /// The signer's key id (its first 8 bytes, big-endian).
+        key_id: u64,
+    },
+    /// The blob's signed security counter is below the device's minimum: an older blob
+    /// (anti-rollback).
+    Rollback {
+        /// The blob's security counter.
+        counter: u32,
+        /// The device's minimum.
+        minimum: u32,
+    },
+    /// The blob's signed policy identity is not the one the device expects.
+    WrongPolicy,
+    /// The integrity re-check found a byte of the blob changed since it was loaded
+    /// ([`crate::integrity::Scrubber`]): a flipped bit in the memory the weights are read from.
+    WeightsCorrupted {
+        /// First byte offset (in the blob) of the segment whose checksum changed.
+        offset: u64,
+        /// Length of that segment.
+        len: u32,
     },
 }
 
@@ -207,6 +232,10 @@ impl fmt::Display for Error {
                 f,
                 "no chunk in progress: call begin_chunk first (a synchronous select_action chunk replaces one in progress)"
             ),
+            Error::NoObservation => write!(
+                f,
+                "no observation to repeat: none arrived since the last reset"
+            ),
             Error::Unsigned => write!(
                 f,
                 "blob is not signed, and this loader accepts only blobs signed by a trusted key (`wrist sign`)"
@@ -228,6 +257,23 @@ impl fmt::Display for Error {
             } => write!(
                 f,
                 "blob signature uses signature algorithm {signature_alg} with hash algorithm {hash_alg}; this runtime verifies only Ed25519 (1) over SHA-512 (1)"
+            ),
+            Error::RevokedSigner { key_id } => write!(
+                f,
+                "blob is signed by key {key_id:016x}…, which this device has revoked"
+            ),
+            Error::Rollback { counter, minimum } => write!(
+                f,
+                "blob security counter {counter} is below this device's minimum {minimum}: an older blob is refused (anti-rollback)"
+            ),
+            Error::WrongPolicy => write!(
+                f,
+                "blob is signed for another policy identity than the one this device runs"
+            ),
+            Error::WeightsCorrupted { offset, len } => write!(
+                f,
+                "blob bytes {offset}..{} changed since load (integrity re-check): stop the arm and reload the blob",
+                offset + len as u64
             ),
         }
     }
@@ -291,6 +337,7 @@ impl defmt::Format for Error {
             }
             Error::NoChunkInProgress => defmt::write!(f, "NoChunkInProgress"),
             Error::UnknownCamera => defmt::write!(f, "UnknownCamera"),
+            Error::NoObservation => defmt::write!(f, "NoObservation"),
             Error::Unsigned => defmt::write!(f, "Unsigned"),
             Error::UntrustedSigner { key_id } => {
                 defmt::write!(f, "UntrustedSigner({=u64:x})", key_id)
@@ -308,6 +355,16 @@ impl defmt::Format for Error {
                 signature_alg,
                 hash_alg
             ),
+            Error::RevokedSigner { key_id } => {
+                defmt::write!(f, "RevokedSigner({=u64:x})", key_id)
+            }
+            Error::Rollback { counter, minimum } => {
+                defmt::write!(f, "Rollback({=u32}, {=u32})", counter, minimum)
+            }
+            Error::WrongPolicy => defmt::write!(f, "WrongPolicy"),
+            Error::WeightsCorrupted { offset, len } => {
+                defmt::write!(f, "WeightsCorrupted({=u64}, {=u32})", offset, len)
+            }
         }
     }
 }

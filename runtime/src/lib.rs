@@ -17,6 +17,10 @@
 //!   ties them together in a caller-provided arena. [`schedule`]: when chunks are computed
 //!   (synchronous, chunk-ahead by DDIM steps or by UNet-op MAC budgets) and the budget planner. [`arena`]: the memory plan, built by the
 //!   liveness-based [`planner`].
+//! - [`guard`]: what the controller sends when an observation is missing, stale or malformed, a
+//!   state is not finite or out of range, a step overran or the weights changed (a defined
+//!   fallback, never an error; every action finite and inside the bounds); [`integrity`]: the
+//!   re-check of the blob's bytes in flight, a bounded number per control step.
 //! - [`rng`]: the documented portable noise generator. [`platform`]: clock/camera/actuator seams.
 #![no_std]
 #![deny(missing_docs)]
@@ -35,6 +39,8 @@ pub mod crc;
 pub mod ddim;
 pub mod encoder;
 pub mod error;
+pub mod guard;
+pub mod integrity;
 pub mod kernels;
 pub mod layout;
 pub mod nc;

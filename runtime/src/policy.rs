@@ -169,9 +169,11 @@ fn encode_camera<const B: usize>(
 /// `B` bounds the trunk blocks each encoder holds (the default, [`MAX_BLOCKS`], fits every
 /// torchvision ResNet; [`Backbone::blocks`](crate::config::Backbone::blocks) gives a trunk's
 /// count): a firmware that runs ResNet18 policies only can hold a `Policy<'_, 8>`
-/// ([`Policy::new_bounded`]; 33,600 bytes on x86_64 against 87,360) and is refused blobs with
+/// ([`Policy::new_bounded`]; 33,624 bytes on x86_64 against 87,384) and is refused blobs with
 /// deeper trunks.
 pub struct Policy<'a, const B: usize = MAX_BLOCKS> {
+    /// The blob, as given (the weights are read from it in place).
+    blob: &'a [u8],
     header: Header,
     encoders: Encoders<'a, B>,
     unet: Unet<'a>,
@@ -182,6 +184,8 @@ pub struct Policy<'a, const B: usize = MAX_BLOCKS> {
     actions: ActionQueue,
     rng: NoiseRng,
     next_frame: u32,
+    /// `select_action` calls so far (the chunk-ahead schedule's clock).
+    calls: u32,
     cache_features: bool,
     /// The chunk in progress: DDIM steps already applied to the chunk region (conditioned on
     /// the cond region) and UNet ops of the next step run, `None` when there is none.
@@ -285,16 +289,17 @@ impl<'a> Policy<'a> {
         Self::new_bounded(blob, arena)
     }
 
-    /// Like [`Policy::new`], for a blob that must be signed by one of `trusted` (keys compiled
-    /// into the firmware, say): the signature is checked first ([`crate::blob::verify_trusted`]:
-    /// `Unsigned`, `UntrustedSigner` or `BadSignature` for a blob that is not, and the arena is
-    /// not touched), then everything [`Policy::new`] checks.
+    /// Like [`Policy::new`], for a blob that must be signed by a key `trust` holds (keys compiled
+    /// into the firmware, say), with a security counter at least the device's minimum: the
+    /// signature is checked first ([`crate::blob::verify_trusted`]: `Unsigned`,
+    /// `RevokedSigner`, `UntrustedSigner`, `BadSignature`, `Rollback` or `WrongPolicy` for a
+    /// blob that is not, and the arena is not touched), then everything [`Policy::new`] checks.
     pub fn new_trusted(
         blob: &'a [u8],
         arena: &'a mut [u8],
-        trusted: &[crate::signature::PublicKey],
+        trust: &crate::blob::Trust<'_>,
     ) -> Result<Self, Error> {
-        Self::new_trusted_bounded(blob, arena, trusted)
+        Self::new_trusted_bounded(blob, arena, trust)
     }
 
     /// Arena bytes a blob needs (from its header, after full validation: it equals the memory
@@ -352,6 +357,7 @@ impl<'a, const B: usize> Policy<'a, B> {
         let obs = ObsQueue::new(cfg.n_obs_steps as usize);
         let actions = ActionQueue::new(cfg.n_action_steps as usize);
         Ok(Policy {
+            blob,
             header: parsed.header,
             encoders,
             unet,
@@ -362,6 +368,7 @@ impl<'a, const B: usize> Policy<'a, B> {
             actions,
             rng: NoiseRng::new(0),
             next_frame: 0,
+            calls: 0,
             cache_features: true,
             job: None,
             job_tick: None,
@@ -373,9 +380,9 @@ impl<'a, const B: usize> Policy<'a, B> {
     pub fn new_trusted_bounded(
         blob: &'a [u8],
         arena: &'a mut [u8],
-        trusted: &[crate::signature::PublicKey],
+        trust: &crate::blob::Trust<'_>,
     ) -> Result<Self, Error> {
-        crate::blob::verify_trusted(blob, trusted)?;
+        crate::blob::verify_trusted(blob, trust)?;
         Self::new_bounded(blob, arena)
     }
 
@@ -402,6 +409,12 @@ impl<'a, const B: usize> Policy<'a, B> {
     pub fn config(&self) -> &ModelConfig {
         &self.header.model
     }
+    /// The blob this policy reads its weights from (the slice it was built on): what an
+    /// integrity re-check ([`crate::integrity::Scrubber`]) checks.
+    pub fn blob(&self) -> &'a [u8] {
+        self.blob
+    }
+
     /// The memory plan in use.
     pub fn plan(&self) -> &Plan {
         &self.plan
@@ -531,6 +544,31 @@ impl<'a, const B: usize> Policy<'a, B> {
         action: &mut [f32],
         clock: &C,
     ) -> Result<StepInfo, Error> {
+        self.select_inner(Some(obs), noise, action, clock)
+    }
+
+    /// `select_action` on a copy of the newest queued observation, for a control step whose
+    /// observation is missing or bad (see [`crate::guard`]): the queues advance exactly as if
+    /// that observation had arrived again (its frames are not encoded again: their features
+    /// are reused). [`Error::NoObservation`] after [`reset`](Policy::reset), before any
+    /// observation; nothing changes on error.
+    pub fn select_action_repeat<C: Clock>(
+        &mut self,
+        noise: Option<&[f32]>,
+        action: &mut [f32],
+        clock: &C,
+    ) -> Result<StepInfo, Error> {
+        self.select_inner(None, noise, action, clock)
+    }
+
+    /// `select_action` on `obs`, or (None) on the newest queued observation again.
+    fn select_inner<C: Clock>(
+        &mut self,
+        obs: Option<&Observation<'_>>,
+        noise: Option<&[f32]>,
+        action: &mut [f32],
+        clock: &C,
+    ) -> Result<StepInfo, Error> {
         let cfg = &self.header.model;
         let (low, a_dim) = (cfg.low_dim(), cfg.action_dim as usize);
         let (chunk_len, n_obs, n_act) = (
@@ -538,7 +576,11 @@ impl<'a, const B: usize> Policy<'a, B> {
             cfg.n_obs_steps as usize,
             cfg.n_action_steps as usize,
         );
-        check_obs(cfg, self.plan.frame_len, obs)?;
+        match obs {
+            Some(o) => check_obs(cfg, self.plan.frame_len, o)?,
+            None if !self.obs.is_full() => return Err(Error::NoObservation),
+            None => {}
+        }
         check_len("action output", a_dim, action.len())?;
         if let Some(n) = noise {
             check_len("noise", chunk_len, n.len())?;
@@ -546,21 +588,41 @@ impl<'a, const B: usize> Policy<'a, B> {
         }
 
         // populate_queues
-        let id = self.next_frame;
-        self.next_frame = self.next_frame.wrapping_add(1);
-        let push = self.obs.push(id);
-        let r = regions(self.mem, &self.plan);
+        let id = self.calls;
+        self.calls = self.calls.wrapping_add(1);
         let cap = self.obs.capacity();
+        let newest = self.obs.slot(cap - 1);
+        let frame_id = match obs {
+            Some(_) => {
+                let f = self.next_frame;
+                self.next_frame = self.next_frame.wrapping_add(1);
+                f
+            }
+            // the same frame id: the copy's features are the newest slot's (no encoder run)
+            None => self.obs.frame_id(newest),
+        };
+        let push = self.obs.push(frame_id);
+        let r = regions(self.mem, &self.plan);
         let (fl, nc) = (self.plan.frame_len, cfg.n_cameras as usize);
         for j in 0..push.count {
             let p = (push.first + j) % cap;
-            for (c, im) in obs.images.iter().enumerate() {
-                let at = (p * nc + c) * fl;
-                self.frames[at..at + fl].copy_from_slice(im);
+            match obs {
+                Some(obs) => {
+                    for (c, im) in obs.images.iter().enumerate() {
+                        let at = (p * nc + c) * fl;
+                        self.frames[at..at + fl].copy_from_slice(im);
+                    }
+                    let (state, env) =
+                        r.states[p * low..(p + 1) * low].split_at_mut(cfg.state_dim as usize);
+                    normalize_low_dim(&self.header.norm, obs, state, env);
+                }
+                None => {
+                    let f = nc * fl;
+                    self.frames.copy_within(newest * f..(newest + 1) * f, p * f);
+                    r.states
+                        .copy_within(newest * low..(newest + 1) * low, p * low);
+                }
             }
-            let (state, env) =
-                r.states[p * low..(p + 1) * low].split_at_mut(cfg.state_dim as usize);
-            normalize_low_dim(&self.header.norm, obs, state, env);
         }
 
         let mut info = StepInfo::default();

@@ -2,17 +2,26 @@
 //!
 //! ```text
 //! offset  size  field (the section starts right after the blob's CRC-32)
-//! 0       8     magic b"WRISTSIG"
+//! 0       8     magic b"WRISTSG2"
 //! 8       1     signature algorithm (1 = Ed25519, RFC 8032)
 //! 9       1     hash algorithm (1 = SHA-512)
 //! 10      2     reserved, zero
-//! 12      32    the signer's Ed25519 public key
-//! 44      64    the Ed25519 signature
+//! 12      4     security counter, u32 LE (anti-rollback: a device refuses a blob whose counter
+//!               is below the minimum it stores)
+//! 16      16    policy identity (a name of at most 16 bytes, zero-padded; all zero: none)
+//! 32      32    the signer's Ed25519 public key
+//! 64      64    the Ed25519 signature
 //! ```
-//! The signature is over the message `DOMAIN || sig_alg || hash_alg || SHA-512(blob[..s])`, where
-//! `s` is the offset of the section: every byte of the blob (preamble, header, weights, CRC) goes
-//! through the hash. Hashing reads the blob in place, block by block, so verifying needs no memory
-//! beyond the hash state (a few hundred bytes of stack), whatever the blob's size.
+//! The signature is over the message
+//! `DOMAIN || sig_alg || hash_alg || counter (4 bytes LE) || policy identity (16) || SHA-512(blob[..s])`,
+//! where `s` is the offset of the section: every byte of the blob (preamble, header, weights,
+//! CRC) and the counter and identity go through the signature, so neither can be changed
+//! without the signer's key. Hashing reads the blob in place, block by block, so verifying needs
+//! no memory beyond the hash state (a few hundred bytes of stack), whatever the blob's size.
+//!
+//! The first section layout (magic `b"WRISTSIG"`, 108 bytes, no counter) is refused with
+//! [`Error::SignatureSection`]: such a blob carries no counter a device could check, so it must be
+//! signed again (`wrist sign`).
 //!
 //! The cryptography is `ed25519-compact` (no_std, no heap, default features off): its Ed25519
 //! verification and its SHA-512. Nothing here implements either.
@@ -21,21 +30,45 @@
 use crate::error::Error;
 
 /// First 8 bytes of the signature section.
-pub const SIG_MAGIC: [u8; 8] = *b"WRISTSIG";
+pub const SIG_MAGIC: [u8; 8] = *b"WRISTSG2";
+/// Magic of the first section layout (no security counter), refused.
+pub const SIG_MAGIC_V1: [u8; 8] = *b"WRISTSIG";
 /// Length of the signature section.
-pub const SIG_SECTION_LEN: usize = 108;
+pub const SIG_SECTION_LEN: usize = 128;
 /// Signature algorithm id of Ed25519.
 pub const SIG_ALG_ED25519: u8 = 1;
 /// Hash algorithm id of SHA-512.
 pub const HASH_ALG_SHA512: u8 = 1;
 /// Domain separation prefix of the signed message (so a blob signature cannot be replayed as a
 /// signature over anything else the same key signs).
-pub const DOMAIN: [u8; 24] = *b"wrist-blob-signature-v1\0";
+pub const DOMAIN: [u8; 24] = *b"wrist-blob-signature-v2\0";
 /// Length of the signed message.
-pub const MESSAGE_LEN: usize = DOMAIN.len() + 2 + 64;
+pub const MESSAGE_LEN: usize = DOMAIN.len() + 2 + 4 + POLICY_ID_LEN + 64;
+/// Bytes of a policy identity.
+pub const POLICY_ID_LEN: usize = 16;
 
 /// An Ed25519 public key (the 32 bytes of RFC 8032).
 pub type PublicKey = [u8; 32];
+
+/// A policy identity: a name of at most [`POLICY_ID_LEN`] bytes, zero-padded (all zero: none).
+pub type PolicyId = [u8; POLICY_ID_LEN];
+
+/// The identity for a name; `None` when it is empty, longer than 16 bytes or holds a zero byte.
+pub fn policy_id(name: &str) -> Option<PolicyId> {
+    let b = name.as_bytes();
+    if b.is_empty() || b.len() > POLICY_ID_LEN || b.contains(&0) {
+        return None;
+    }
+    let mut id = [0u8; POLICY_ID_LEN];
+    id[..b.len()].copy_from_slice(b);
+    Some(id)
+}
+
+/// The name an identity holds (up to its first zero byte); `None` when it is not UTF-8.
+pub fn policy_id_str(id: &PolicyId) -> Option<&str> {
+    let n = id.iter().position(|&b| b == 0).unwrap_or(POLICY_ID_LEN);
+    core::str::from_utf8(&id[..n]).ok()
+}
 
 /// A decoded signature section.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -44,6 +77,10 @@ pub struct SignatureSection {
     pub signature_alg: u8,
     /// Hash algorithm id ([`HASH_ALG_SHA512`]).
     pub hash_alg: u8,
+    /// The anti-rollback security counter (signed).
+    pub security_counter: u32,
+    /// The policy identity (signed; all zero when the signer gave none).
+    pub policy_id: PolicyId,
     /// The signer's public key.
     pub signer: PublicKey,
     /// The signature.
@@ -54,14 +91,19 @@ impl SignatureSection {
     /// Decodes a section (exactly [`SIG_SECTION_LEN`] bytes). Checks the framing and the
     /// algorithm ids; the signature itself is checked by [`verify`].
     pub fn parse(b: &[u8]) -> Result<Self, Error> {
+        if b.len() >= 8 && b[..8] == SIG_MAGIC_V1 {
+            return Err(Error::SignatureSection {
+                reason: "a first-layout signature (no security counter): sign the blob again with `wrist sign`",
+            });
+        }
         if b.len() != SIG_SECTION_LEN {
             return Err(Error::SignatureSection {
-                reason: "the bytes after the checksum are not one 108-byte signature section",
+                reason: "the bytes after the checksum are not one 128-byte signature section",
             });
         }
         if b[..8] != SIG_MAGIC {
             return Err(Error::SignatureSection {
-                reason: "bad magic (expected \"WRISTSIG\")",
+                reason: "bad magic (expected \"WRISTSG2\")",
             });
         }
         let (signature_alg, hash_alg) = (b[8], b[9]);
@@ -76,13 +118,18 @@ impl SignatureSection {
                 reason: "reserved bytes are not zero",
             });
         }
+        let security_counter = u32::from_le_bytes([b[12], b[13], b[14], b[15]]);
+        let mut policy_id = [0u8; POLICY_ID_LEN];
+        policy_id.copy_from_slice(&b[16..32]);
         let mut signer = [0u8; 32];
-        signer.copy_from_slice(&b[12..44]);
+        signer.copy_from_slice(&b[32..64]);
         let mut signature = [0u8; 64];
-        signature.copy_from_slice(&b[44..108]);
+        signature.copy_from_slice(&b[64..128]);
         Ok(SignatureSection {
             signature_alg,
             hash_alg,
+            security_counter,
+            policy_id,
             signer,
             signature,
         })
@@ -94,8 +141,10 @@ impl SignatureSection {
         b[..8].copy_from_slice(&SIG_MAGIC);
         b[8] = self.signature_alg;
         b[9] = self.hash_alg;
-        b[12..44].copy_from_slice(&self.signer);
-        b[44..].copy_from_slice(&self.signature);
+        b[12..16].copy_from_slice(&self.security_counter.to_le_bytes());
+        b[16..32].copy_from_slice(&self.policy_id);
+        b[32..64].copy_from_slice(&self.signer);
+        b[64..].copy_from_slice(&self.signature);
         b
     }
 }
@@ -108,16 +157,20 @@ pub fn key_id(k: &PublicKey) -> u64 {
     u64::from_be_bytes(a)
 }
 
-/// The message an Ed25519 signature over `signed` (the blob up to its signature section) covers.
-pub fn signed_message(signed: &[u8]) -> [u8; MESSAGE_LEN] {
+/// The message an Ed25519 signature over `signed` (the blob up to its signature section) with
+/// this security counter and policy identity covers.
+pub fn signed_message(signed: &[u8], security_counter: u32, id: &PolicyId) -> [u8; MESSAGE_LEN] {
     let mut h = ed25519_compact::sha512::Hash::new();
     h.update(signed);
     let digest = h.finalize();
     let mut m = [0u8; MESSAGE_LEN];
-    m[..DOMAIN.len()].copy_from_slice(&DOMAIN);
-    m[DOMAIN.len()] = SIG_ALG_ED25519;
-    m[DOMAIN.len() + 1] = HASH_ALG_SHA512;
-    m[DOMAIN.len() + 2..].copy_from_slice(&digest);
+    let d = DOMAIN.len();
+    m[..d].copy_from_slice(&DOMAIN);
+    m[d] = SIG_ALG_ED25519;
+    m[d + 1] = HASH_ALG_SHA512;
+    m[d + 2..d + 6].copy_from_slice(&security_counter.to_le_bytes());
+    m[d + 6..d + 6 + POLICY_ID_LEN].copy_from_slice(id);
+    m[d + 6 + POLICY_ID_LEN..].copy_from_slice(&digest);
     m
 }
 
@@ -128,8 +181,11 @@ pub fn signed_message(signed: &[u8]) -> [u8; MESSAGE_LEN] {
 pub fn verify(signed: &[u8], section: &SignatureSection) -> Result<(), Error> {
     let pk = ed25519_compact::PublicKey::new(section.signer);
     let sig = ed25519_compact::Signature::new(section.signature);
-    pk.verify(signed_message(signed), &sig)
-        .map_err(|_| Error::BadSignature)
+    pk.verify(
+        signed_message(signed, section.security_counter, &section.policy_id),
+        &sig,
+    )
+    .map_err(|_| Error::BadSignature)
 }
 
 /// Decodes the public-key file `wrist keygen` writes (`b"WRISTPK1"` then the 32 key bytes),
@@ -172,8 +228,12 @@ mod tests {
         SignatureSection {
             signature_alg: SIG_ALG_ED25519,
             hash_alg: HASH_ALG_SHA512,
+            security_counter: 7,
+            policy_id: policy_id("pusht").unwrap(),
             signer: *kp.pk,
-            signature: *kp.sk.sign(signed_message(data), None),
+            signature: *kp
+                .sk
+                .sign(signed_message(data, 7, &policy_id("pusht").unwrap()), None),
         }
     }
 
@@ -193,6 +253,13 @@ mod tests {
             t.signature[i] ^= 0x10;
             assert_eq!(verify(&data, &t), Err(Error::BadSignature), "sig byte {i}");
         }
+        // The counter and the identity are signed: neither can be changed.
+        let mut older = s;
+        older.security_counter = 6;
+        assert_eq!(verify(&data, &older), Err(Error::BadSignature));
+        let mut renamed = s;
+        renamed.policy_id = policy_id("pushT").unwrap();
+        assert_eq!(verify(&data, &renamed), Err(Error::BadSignature));
         // A valid signature under another key does not verify as this key's.
         let mut other = sign(&data, 6);
         other.signer = s.signer;
@@ -207,7 +274,7 @@ mod tests {
     #[test]
     fn section_framing_errors() {
         let b = sign(b"x", 1).to_bytes();
-        for n in [0, 1, 107, 109, 300] {
+        for n in [0, 1, 107, 108, 127, 129, 300] {
             let mut v = std::vec::Vec::from(&b[..]);
             v.resize(n, 0);
             assert!(matches!(
@@ -230,6 +297,12 @@ mod tests {
                 hash_alg: 2
             })
         );
+        let mut v1 = std::vec::Vec::from(&b[..108]);
+        v1[..8].copy_from_slice(&SIG_MAGIC_V1);
+        assert!(matches!(
+            SignatureSection::parse(&v1),
+            Err(Error::SignatureSection { reason }) if reason.contains("sign the blob again")
+        ));
         let mut r = b;
         r[11] = 1;
         assert!(matches!(
@@ -248,6 +321,15 @@ mod tests {
         f[0] = 0;
         assert_eq!(public_key_from_file(&f), None);
         assert_eq!(key_id(&[0xab; 32]), 0xabab_abab_abab_abab);
+        let id = policy_id("pusht-state").unwrap();
+        assert_eq!(policy_id_str(&id), Some("pusht-state"));
+        assert_eq!(
+            policy_id_str(&policy_id("0123456789abcdef").unwrap()),
+            Some("0123456789abcdef")
+        );
+        assert_eq!(policy_id(""), None);
+        assert_eq!(policy_id("0123456789abcdefg"), None);
+        assert_eq!(policy_id("a\0b"), None);
     }
 
     #[test]

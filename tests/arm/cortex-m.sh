@@ -35,7 +35,7 @@ rm -rf "$out/checkpoint"
 "$wrist" synth --out "$out/checkpoint" --down-dims 8,16 --seed 3 >/dev/null
 "$wrist" convert "$out/checkpoint" -o "$out/unsigned.blob" --ddim-steps 4 --weights i8 --uncalibrated --winograd none >/dev/null
 cp "$out/unsigned.blob" "$out/policy.blob"
-"$wrist" sign "$out/policy.blob" --key "$repo/firmware-sim/image/test.key" >/dev/null
+"$wrist" sign "$out/policy.blob" --key "$repo/firmware-sim/image/test.key" --counter 1 >/dev/null
 "$wrist" inspect "$out/policy.blob" --trust "$repo/firmware-sim/image/trusted.pub" >"$out/inspect.txt"
 "$repo/target/release/examples/firmware_actions" "$out/policy.blob" >"$out/host-actions.txt"
 echo "cortex-m: policy $(stat -c %s "$out/policy.blob") bytes (i8, signed), $(grep -c '^action ' "$out/host-actions.txt") reference steps"

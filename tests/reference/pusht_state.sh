@@ -86,12 +86,13 @@ stage_dagger() {
 # statistics), seed 1001.
 FINETUNE_FROM=${FINETUNE_FROM:-010000}
 FINETUNE_STEPS=${FINETUNE_STEPS:-5000}
+FINETUNE_SAVE=${FINETUNE_SAVE:-$FINETUNE_STEPS}
 stage_finetune() {
   rm -rf "$work/finetune"
   OMP_NUM_THREADS=$threads MKL_NUM_THREADS=$threads "$bin/lerobot-train" \
     --policy.path="$work/train/checkpoints/$FINETUNE_FROM/pretrained_model_ema" --policy.device=cpu --policy.push_to_hub=false \
     --dataset.repo_id=local/merged --dataset.root="$work/merged" \
-    --batch_size=64 --steps=$FINETUNE_STEPS --save_freq=$FINETUNE_STEPS --log_freq=100 --seed=1001 \
+    --batch_size=64 --steps=$FINETUNE_STEPS --save_freq=$FINETUNE_SAVE --log_freq=100 --seed=1001 \
     --num_workers=0 --ema.type=warmup --trackio.enable=false \
     --output_dir="$work/finetune" 2>&1 | tee "$work/finetune.log"
 }

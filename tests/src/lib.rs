@@ -497,6 +497,13 @@ pub fn other_signing_key() -> wrist_convert::sign::SigningKey {
         .expect("non-zero seed")
 }
 
+/// A third fixed key: the one the firmware image lists as trusted and revoked
+/// (`firmware-sim/image/revoked.pub`).
+pub fn revoked_signing_key() -> wrist_convert::sign::SigningKey {
+    wrist_convert::sign::SigningKey::from_seed(*b"wrist REVOKED key: image refuses", "revoked key")
+        .expect("non-zero seed")
+}
+
 /// Re-encodes a blob after `edit` changed its header or tensor table, keeping the weight
 /// section, with a valid CRC: for hostile-header tests that must get past the checksum.
 pub fn rebuild_blob(

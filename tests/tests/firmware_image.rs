@@ -2,7 +2,8 @@
 //! heap, static arena, painted stack) is built, run on a blob, and must print exactly the
 //! actions the host runtime computes for the same blob and fixed inputs. It runs only blobs signed
 //! by the key it embeds (`firmware-sim/image/trusted.pub`, the test key): unsigned blobs, blobs
-//! signed by another key and altered bytes are refused with the runtime's typed error.
+//! signed by another key or by the key it revoked, altered bytes and blobs older than its minimum
+//! security counter are refused with the runtime's typed error.
 
 use std::io::Write;
 use std::path::Path;
@@ -53,11 +54,27 @@ fn firmware_image_matches_host_runtime() {
     .unwrap();
     assert_eq!(committed.public(), test_key.public());
     let (_tmp, unsigned) = wrist_tests::tiny_checkpoint().unwrap();
-    let blob = wrist_convert::sign::sign_blob(&unsigned, &test_key).unwrap();
+    let meta = |counter| wrist_convert::sign::SignMeta::new(counter, Some("tiny")).unwrap();
+    // The image's minimum security counter is 1.
+    let blob = wrist_convert::sign::sign_blob(&unsigned, &test_key, &meta(1)).unwrap();
+    let older = wrist_convert::sign::sign_blob(&unsigned, &test_key, &meta(0)).unwrap();
 
-    // Refused: unsigned, signed by another key, one weight byte altered (CRC fixed up).
+    // Refused: unsigned, signed by another key, one weight byte altered (CRC fixed up), an
+    // older blob (counter below the image's minimum).
     let other =
-        wrist_convert::sign::sign_blob(&unsigned, &wrist_tests::other_signing_key()).unwrap();
+        wrist_convert::sign::sign_blob(&unsigned, &wrist_tests::other_signing_key(), &meta(1))
+            .unwrap();
+    let revoked =
+        wrist_convert::sign::sign_blob(&unsigned, &wrist_tests::revoked_signing_key(), &meta(1))
+            .unwrap();
+    // the image's revoked.pub is that key's public half
+    assert_eq!(
+        std::fs::read(
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../firmware-sim/image/revoked.pub")
+        )
+        .unwrap(),
+        wrist_convert::sign::public_key_file_bytes(&wrist_tests::revoked_signing_key().public())
+    );
     let mut altered = blob.clone();
     let s = unsigned.len();
     altered[s / 2] ^= 0x08;
@@ -82,6 +99,25 @@ fn firmware_image_matches_host_runtime() {
             "altered",
             &altered,
             wrist_runtime::Error::BadSignature.to_string(),
+        ),
+        (
+            "revoked (though listed as trusted)",
+            &revoked,
+            wrist_runtime::Error::RevokedSigner {
+                key_id: wrist_runtime::signature::key_id(
+                    &wrist_tests::revoked_signing_key().public(),
+                ),
+            }
+            .to_string(),
+        ),
+        (
+            "older",
+            &older,
+            wrist_runtime::Error::Rollback {
+                counter: 0,
+                minimum: 1,
+            }
+            .to_string(),
         ),
     ] {
         let (st, text) = run_image(&exe, bad);

@@ -383,7 +383,7 @@ fn block_bounded_policy_runs_resnet18_and_refuses_deeper_trunks() {
         .predict_chunk(&window, &io.noise[..n], &mut c2)
         .unwrap();
     assert_eq!(c1, c2);
-    // 33,600 B against 87,360 B on x86_64
+    // 33,624 B against 87,384 B on x86_64
     assert!(std::mem::size_of::<Policy<'_, 8>>() * 2 < std::mem::size_of::<Policy>());
     let (deep, _) = conv("resnet34");
     let mut a3 = AlignedBytes::zeroed(Policy::arena_bytes(deep.as_slice()).unwrap());

@@ -4,16 +4,33 @@
 //! (`Policy::new`) keeps taking signed and unsigned blobs.
 
 use std::sync::OnceLock;
-use wrist_convert::sign::sign_blob;
+use wrist_convert::sign::{SignMeta, SigningKey};
 use wrist_convert::AlignedBytes;
-use wrist_runtime::blob::{framing, verify_trusted, Blob};
-use wrist_runtime::signature::{key_id, SIG_SECTION_LEN};
+use wrist_runtime::blob::{framing, verify_trusted, Blob, Trust};
+use wrist_runtime::signature::{key_id, policy_id, SIG_SECTION_LEN};
 use wrist_runtime::{Error, Observation, Policy};
 use wrist_tests::{fix_crc, other_signing_key, test_signing_key, tiny_checkpoint};
 
 fn unsigned() -> &'static [u8] {
     static B: OnceLock<Vec<u8>> = OnceLock::new();
     B.get_or_init(|| tiny_checkpoint().expect("tiny checkpoint converts").1)
+}
+
+/// The security counter of the test's signed blob.
+const COUNTER: u32 = 3;
+
+/// Signs with counter [`COUNTER`] and policy identity "tiny".
+fn sign_blob(bytes: &[u8], key: &SigningKey) -> Result<Vec<u8>, wrist_convert::sign::KeyError> {
+    sign_with(bytes, key, COUNTER, Some("tiny"))
+}
+
+fn sign_with(
+    bytes: &[u8],
+    key: &SigningKey,
+    counter: u32,
+    id: Option<&str>,
+) -> Result<Vec<u8>, wrist_convert::sign::KeyError> {
+    wrist_convert::sign::sign_blob(bytes, key, &SignMeta::new(counter, id)?)
 }
 
 fn signed() -> &'static [u8] {
@@ -28,10 +45,15 @@ fn trusted() -> [[u8; 32]; 1] {
 /// Loads with `new_trusted` into an arena filled with 0xA5; on error, checks the arena is as it
 /// was.
 fn load_trusted(bytes: &[u8], keys: &[[u8; 32]]) -> Result<(), Error> {
+    load_with(bytes, &Trust::keys(keys))
+}
+
+/// [`load_trusted`] with a whole trust policy.
+fn load_with(bytes: &[u8], trust: &Trust<'_>) -> Result<(), Error> {
     let a = AlignedBytes::from_slice(bytes);
     let mut arena = AlignedBytes::zeroed(64 << 20);
     arena.as_mut_slice().fill(0xA5);
-    let r = Policy::new_trusted(a.as_slice(), arena.as_mut_slice(), keys).map(|_| ());
+    let r = Policy::new_trusted(a.as_slice(), arena.as_mut_slice(), trust).map(|_| ());
     if r.is_err() {
         assert!(
             arena.as_slice().iter().all(|&b| b == 0xA5),
@@ -62,7 +84,7 @@ fn signed_blob_loads_and_runs_like_the_unsigned_one() {
     let re = sign_blob(signed(), &other_signing_key()).unwrap();
     assert_eq!(re.len(), signed().len());
     assert_eq!(
-        verify_trusted(&re, &[other_signing_key().public()]),
+        verify_trusted(&re, &Trust::keys(&[other_signing_key().public()])).map(|s| s.signer),
         Ok(other_signing_key().public())
     );
 
@@ -71,7 +93,8 @@ fn signed_blob_loads_and_runs_like_the_unsigned_one() {
         let a = AlignedBytes::from_slice(bytes);
         let mut arena = AlignedBytes::zeroed(Policy::arena_bytes(a.as_slice()).unwrap());
         let mut p = if trusted_load {
-            Policy::new_trusted(a.as_slice(), arena.as_mut_slice(), &trusted()).unwrap()
+            Policy::new_trusted(a.as_slice(), arena.as_mut_slice(), &Trust::keys(&trusted()))
+                .unwrap()
         } else {
             Policy::new(a.as_slice(), arena.as_mut_slice()).unwrap()
         };
@@ -103,6 +126,76 @@ fn signed_blob_loads_and_runs_like_the_unsigned_one() {
         reference,
         "Policy::new takes signed blobs"
     );
+}
+
+#[test]
+fn older_revoked_and_other_policy_blobs_are_refused() {
+    let keys = trusted();
+    let t = Trust::keys(&keys);
+    // The counter: equal and higher load, lower is refused, on every counter boundary.
+    for min in [0, 1, COUNTER - 1, COUNTER] {
+        load_with(signed(), &t.min_counter(min)).expect("counter at or above the minimum");
+    }
+    for min in [COUNTER + 1, COUNTER + 100, u32::MAX] {
+        assert_eq!(
+            load_with(signed(), &t.min_counter(min)),
+            Err(Error::Rollback {
+                counter: COUNTER,
+                minimum: min
+            })
+        );
+    }
+    // A newer release signed with a higher counter loads where the old one is refused.
+    let newer = sign_with(unsigned(), &test_signing_key(), COUNTER + 1, Some("tiny")).unwrap();
+    load_with(&newer, &t.min_counter(COUNTER + 1)).expect("newer release");
+    // The counter cannot be raised without the key: editing it breaks the signature.
+    let mut forged = signed().to_vec();
+    let c = signed_len() + 12;
+    forged[c..c + 4].copy_from_slice(&(COUNTER + 1).to_le_bytes());
+    assert_eq!(
+        load_with(&forged, &t.min_counter(COUNTER + 1)),
+        Err(Error::BadSignature)
+    );
+    // Revocation: a revoked key is refused even while it is listed as trusted; other trusted
+    // keys still load.
+    let both = [test_signing_key().public(), other_signing_key().public()];
+    let revoked = [test_signing_key().public()];
+    let tr = Trust::keys(&both).revoked(&revoked);
+    assert_eq!(
+        load_with(signed(), &tr),
+        Err(Error::RevokedSigner {
+            key_id: key_id(&test_signing_key().public())
+        })
+    );
+    let by_other = sign_blob(unsigned(), &other_signing_key()).unwrap();
+    load_with(&by_other, &tr).expect("the other key is not revoked");
+    // The policy identity: the device's own loads; another, or none, is refused.
+    load_with(signed(), &t.policy(policy_id("tiny").unwrap())).expect("same policy");
+    assert_eq!(
+        load_with(signed(), &t.policy(policy_id("pusht").unwrap())),
+        Err(Error::WrongPolicy)
+    );
+    let anonymous = sign_with(unsigned(), &test_signing_key(), COUNTER, None).unwrap();
+    assert_eq!(
+        load_with(&anonymous, &t.policy(policy_id("tiny").unwrap())),
+        Err(Error::WrongPolicy)
+    );
+    load_with(&anonymous, &t).expect("no identity required");
+    // verify_trusted returns the signed counter and identity.
+    let sec = verify_trusted(signed(), &t).unwrap();
+    assert_eq!(sec.security_counter, COUNTER);
+    assert_eq!(sec.policy_id, policy_id("tiny").unwrap());
+    // The first section layout (no counter) is refused, with a message that says what to do;
+    // `wrist sign` replaces it.
+    let mut v1 = unsigned().to_vec();
+    v1.extend_from_slice(b"WRISTSIG");
+    v1.extend_from_slice(&[1, 1, 0, 0]);
+    v1.extend_from_slice(&[0u8; 96]);
+    assert!(matches!(
+        load_with(&v1, &t),
+        Err(Error::SignatureSection { reason }) if reason.contains("sign the blob again")
+    ));
+    assert_eq!(sign_blob(&v1, &test_signing_key()).unwrap(), signed());
 }
 
 #[test]
@@ -180,24 +273,36 @@ fn every_altered_byte_is_refused() {
             }
         }
     }
-    // The signature and the signer key inside the section.
-    for off in [s + 12, s + 30, s + 43, s + 44, s + 80, s + 107] {
+    // The counter, the identity, the signer key and the signature inside the section.
+    for off in [
+        s + 12,
+        s + 15,
+        s + 16,
+        s + 31,
+        s + 32,
+        s + 50,
+        s + 63,
+        s + 64,
+        s + 100,
+        s + 127,
+    ] {
         let mut b = signed().to_vec();
         b[off] ^= 0x40;
         let r = load_trusted(&b, &trusted());
-        if off < s + 44 {
+        if (s + 32..s + 64).contains(&off) {
             // a changed signer key is no longer the trusted key
             assert!(
                 matches!(r, Err(Error::UntrustedSigner { .. })),
                 "{off}: {r:?}"
             );
         } else {
-            assert_eq!(r, Err(Error::BadSignature), "signature byte {off}");
+            // counter, identity and signature are all signed
+            assert_eq!(r, Err(Error::BadSignature), "section byte {off}");
         }
     }
     // A tamperer who also puts the trusted key into the section still fails the signature.
     let mut b = sign_blob(unsigned(), &other_signing_key()).unwrap();
-    b[s + 12..s + 44].copy_from_slice(&test_signing_key().public());
+    b[s + 32..s + 64].copy_from_slice(&test_signing_key().public());
     assert_eq!(load_trusted(&b, &trusted()), Err(Error::BadSignature));
     // Dropping the signature section makes it unsigned, which the trusted loader refuses.
     assert_eq!(
@@ -279,7 +384,7 @@ fn random_signature_sections_never_panic() {
         } else {
             b.len()
         };
-        let r = verify_trusted(&b[..cut], &trusted());
+        let r = verify_trusted(&b[..cut], &Trust::keys(&trusted()));
         if r.is_ok() {
             assert_eq!(&b[..cut], signed(), "only the signed bytes verify");
         }

@@ -15,9 +15,9 @@
 //! (the runtime has none); `verify_trusted` streams the blob through SHA-512 in place.
 
 use std::time::Instant;
-use wrist_convert::sign::{sign_blob, SigningKey};
+use wrist_convert::sign::{sign_blob, SignMeta, SigningKey};
 use wrist_convert::AlignedBytes;
-use wrist_runtime::blob::{framing, verify_trusted, Blob};
+use wrist_runtime::blob::{framing, verify_trusted, Blob, Trust};
 use wrist_runtime::Policy;
 
 fn median_ms(mut f: impl FnMut(), runs: usize) -> f64 {
@@ -54,12 +54,14 @@ fn main() {
         let raw = std::fs::read(p).unwrap_or_else(|e| panic!("{p}: {e}"));
         let signed = match framing(&raw) {
             Ok(f) if f.signature.is_some() => raw,
-            _ => sign_blob(&raw, &key).unwrap_or_else(|e| panic!("{p}: {e}")),
+            _ => sign_blob(&raw, &key, &SignMeta::new(1, None).expect("meta"))
+                .unwrap_or_else(|e| panic!("{p}: {e}")),
         };
         let b = AlignedBytes::from_slice(&signed);
         let bytes = b.as_slice();
         let signer = framing(bytes).unwrap().signature.unwrap().signer;
-        let trusted = [signer];
+        let keys = [signer];
+        let trusted = Trust::keys(&keys);
         let v = median_ms(
             || {
                 verify_trusted(std::hint::black_box(bytes), &trusted).expect("verifies");

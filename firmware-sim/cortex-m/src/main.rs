@@ -31,6 +31,16 @@ const TRUSTED_KEYS: [wrist_runtime::signature::PublicKey; 1] = [
     },
 ];
 
+/// The lowest security counter this image accepts (anti-rollback: `wrist sign --counter`). A
+/// real device keeps its minimum where an update cannot lower it (OTP fuses, a monotonic
+/// counter) and raises it when it commits to a newer blob; the image fixes it at 1, so a blob
+/// signed with counter 0 is refused as an older one.
+const MIN_SECURITY_COUNTER: u32 = 1;
+
+/// What the image trusts: the key above, no revoked key, counters from `MIN_SECURITY_COUNTER`.
+const TRUST: wrist_runtime::blob::Trust<'static> =
+    wrist_runtime::blob::Trust::keys(&TRUSTED_KEYS).min_counter(MIN_SECURITY_COUNTER);
+
 #[repr(C, align(64))]
 struct Aligned<T>(T);
 
@@ -119,7 +129,7 @@ fn run() -> Result<(), wrist_runtime::Error> {
     let blob: &'static [u8] = &POLICY.0;
     // room for ResNet18's 8 trunk blocks (a deeper trunk is refused by name): 3.9 KB per
     // encoder instead of the 16 KB that every torchvision ResNet needs
-    let mut p = Policy::<8>::new_trusted_bounded(blob, arena, &TRUSTED_KEYS)?;
+    let mut p = Policy::<8>::new_trusted_bounded(blob, arena, &TRUST)?;
     let cfg = p.config().clone();
     defmt::println!(
         "blob {=usize} bytes at {=usize:#010x} signed by trusted key {=u64:016x}, arena {=usize} of {=usize} bytes",

@@ -33,6 +33,30 @@ const TRUSTED_KEYS: [wrist_runtime::signature::PublicKey; 1] = [
     },
 ];
 
+/// The lowest security counter this image accepts (anti-rollback: `wrist sign --counter`). A
+/// real device keeps its minimum where an update cannot lower it (OTP fuses, a monotonic
+/// counter) and raises it when it commits to a newer blob; the image fixes it at 1, so a blob
+/// signed with counter 0 is refused as an older one.
+const MIN_SECURITY_COUNTER: u32 = 1;
+
+/// A key this image once trusted and has revoked (`revoked.pub`, the public half of
+/// `wrist_tests::revoked_signing_key`): it is in the trusted list too, and still refused,
+/// as a device refuses a leaked key until its firmware drops it.
+const REVOKED_KEYS: [wrist_runtime::signature::PublicKey; 1] = [
+    match wrist_runtime::signature::public_key_from_file(include_bytes!("../revoked.pub")) {
+        Some(k) => k,
+        None => panic!("revoked.pub is not a wrist public key file"),
+    },
+];
+
+const TRUST_LIST: [wrist_runtime::signature::PublicKey; 2] = [TRUSTED_KEYS[0], REVOKED_KEYS[0]];
+
+/// What the image trusts: the key above, not the revoked one, counters from
+/// `MIN_SECURITY_COUNTER`.
+const TRUST: wrist_runtime::blob::Trust<'static> = wrist_runtime::blob::Trust::keys(&TRUST_LIST)
+    .revoked(&REVOKED_KEYS)
+    .min_counter(MIN_SECURITY_COUNTER);
+
 /// Largest blob the image reads (the ResNet18 trunk alone is 45 MB of f32).
 const BLOB_CAP: usize = 96 << 20;
 /// Arena (must be at least what the blob's header asks for).
@@ -142,7 +166,7 @@ extern "C" fn run() {
         )
     };
     let mut o = Out::new();
-    let mut p = match Policy::<TRUNK_BLOCKS>::new_trusted_bounded(blob, arena, &TRUSTED_KEYS) {
+    let mut p = match Policy::<TRUNK_BLOCKS>::new_trusted_bounded(blob, arena, &TRUST) {
         Ok(p) => p,
         Err(e) => fail(&e),
     };
