@@ -665,3 +665,121 @@ fn every_fault_kind_at_once_never_sends_an_unsafe_action() {
     }
     assert_eq!(a.heap_allocations_during_control, 0);
 }
+
+/// A small untrained image policy (down_dims 8, 16; generator weights), for the frame faults.
+fn image_blob() -> &'static [u8] {
+    static B: OnceLock<AlignedBytes> = OnceLock::new();
+    B.get_or_init(|| {
+        let tmp = tempfile::tempdir().unwrap();
+        wrist_convert::wgen::synth_pusht_checkpoint(tmp.path(), &[8, 16], 3).unwrap();
+        let o = ConvertOptions {
+            ddim_steps: Some(2),
+            ..Default::default()
+        };
+        AlignedBytes::from_slice(&convert_dir(tmp.path(), &o).unwrap().blob)
+    })
+    .as_slice()
+}
+
+#[test]
+fn blank_and_short_frames_are_answered_from_the_last_valid_frame() {
+    let mut p = load(image_blob());
+    let mut twin = load(image_blob());
+    let n = p.config().image.frame_bytes();
+    let frame = |k: usize| -> Vec<u8> { (0..n).map(|i| ((i * 31 + k * 17) % 251) as u8).collect() };
+    let state = [200.0f32, 300.0];
+    let mut g = Guard::new(&mut p, guard_cfg()).unwrap();
+    let (mut a, mut b) = ([0.0f32; 2], [0.0f32; 2]);
+    let blank = vec![0u8; n];
+    let mut last = frame(0);
+    for k in 0..12 {
+        let f = frame(k);
+        let (img, want): (&[u8], Option<Fault>) = match k {
+            4 => (&blank, Some(Fault::FrameBlank { camera: 0 })),
+            7 => (&f[..n - 96 * 3], None),
+            _ => (&f, None),
+        };
+        let v = g.tick(
+            Input::Fresh(Observation {
+                images: &[img],
+                state: &state,
+                env_state: &[],
+            }),
+            None,
+            &mut a,
+            &NoClock,
+        );
+        match k {
+            4 => assert_eq!(v.fault, want),
+            7 => assert!(matches!(
+                v.fault,
+                Some(Fault::BadShape(Error::InputSize { what: "image", .. }))
+            )),
+            _ => {
+                assert_eq!((v.source, v.fault), (Source::Policy, None));
+                last = f.clone();
+            }
+        }
+        if k == 4 || k == 7 {
+            assert_eq!(v.source, Source::Repeated, "step {k}");
+        }
+        twin.select_action(
+            &Observation {
+                images: &[&last],
+                state: &state,
+                env_state: &[],
+            },
+            None,
+            &mut b,
+        )
+        .unwrap();
+        assert_eq!(a.map(f32::to_bits), b.map(f32::to_bits), "step {k}");
+    }
+    // with the check off, a blank frame is an observation like any other
+    let mut g = Guard::new(
+        &mut p,
+        GuardConfig {
+            reject_blank_frames: false,
+            ..guard_cfg()
+        },
+    )
+    .unwrap();
+    let v = g.tick(
+        Input::Fresh(Observation {
+            images: &[&blank],
+            state: &state,
+            env_state: &[],
+        }),
+        None,
+        &mut a,
+        &NoClock,
+    );
+    assert_eq!((v.source, v.fault), (Source::Policy, None));
+}
+
+#[test]
+fn frame_faults_in_the_loop_of_an_image_policy() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let rates = FaultRates {
+        zero: 0.1,
+        corrupt: 0.1,
+        drop: 0.05,
+        seed: 11,
+        ..Default::default()
+    };
+    let mut l = loop_cfg(1);
+    l.max_steps = 60;
+    let mut p = load(image_blob());
+    let s = device::run_on_faults(
+        &mut Rig::new(),
+        Driver::Policy(&mut p),
+        &l,
+        &setup(rates, 0),
+        &ProgressBar::hidden(),
+    )
+    .unwrap();
+    let t = firmware_sim::faults::FaultCounts::total(s.episodes.iter().map(|e| &e.faults));
+    assert!(t.blank > 0 && t.bad_shape > 0 && t.missing > 0, "{t:?}");
+    assert_eq!(t.blank + t.bad_shape + t.missing, t.injected);
+    assert_eq!(t.unsafe_actions, 0);
+}
