@@ -249,27 +249,23 @@ fn sign_with_counter_and_policy_id_then_inspect_trust() {
     let o = wrist(&["sign", &p("b.blob"), "--key", &p("owner.key")]);
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("--counter"));
-    let o = wrist(&[
-        "sign",
-        &p("b.blob"),
-        "--key",
-        &p("owner.key"),
-        "--counter",
-        "2",
-        "--policy-id",
-        "0123456789abcdefg",
-    ]);
-    assert!(!o.status.success(), "a 17-byte identity is refused");
-    let out = ok(wrist(&[
-        "sign",
-        &p("b.blob"),
-        "--key",
-        &p("owner.key"),
-        "--counter",
-        "2",
-        "--policy-id",
-        "tiny",
-    ]));
+    let sign = |id: &str| {
+        wrist(&[
+            "sign",
+            &p("b.blob"),
+            "--key",
+            &p("owner.key"),
+            "--counter",
+            "2",
+            "--policy-id",
+            id,
+        ])
+    };
+    assert!(
+        !sign("0123456789abcdefg").status.success(),
+        "a 17-byte identity is refused"
+    );
+    let out = ok(sign("tiny"));
     assert!(out.contains("security counter 2"), "{out}");
     let out = ok(wrist(&["inspect", &p("b.blob")]));
     assert!(out.contains("counter     2"), "{out}");

@@ -23,7 +23,11 @@ struct Jumpy<'d> {
 }
 impl Clock for Jumpy<'_> {
     fn now_us(&self) -> u64 {
-        let j = self.jumps.get(self.i.get() % self.jumps.len().max(1)).copied().unwrap_or(0);
+        let j = self
+            .jumps
+            .get(self.i.get() % self.jumps.len().max(1))
+            .copied()
+            .unwrap_or(0);
         self.i.set(self.i.get() + 1);
         self.t.set(self.t.get() + (j as u64) * 2_000);
         self.t.get()
@@ -37,16 +41,9 @@ fuzz_target!(|data: &[u8]| {
     POLICY.with(|cell| {
         let mut cell = cell.borrow_mut();
         let p = cell.get_or_insert_with(|| {
-            let blob: &'static [u8] = {
-                let b = wrist_fuzz::real_blob();
-                let words: &'static mut [u64] = vec![0u64; b.len().div_ceil(8)].leak();
-                let bytes = &mut wrist_fuzz::as_bytes_mut(words)[..b.len()];
-                bytes.copy_from_slice(b);
-                bytes
-            };
+            let blob = wrist_fuzz::leaked_copy(wrist_fuzz::real_blob());
             let need = Policy::arena_bytes(blob).expect("real blob");
-            let words: &'static mut [u64] = vec![0u64; need.div_ceil(8)].leak();
-            let arena = &mut wrist_fuzz::as_bytes_mut(words)[..need];
+            let arena = wrist_fuzz::leaked_zeroed(need);
             Policy::new(blob, arena).expect("real blob loads")
         });
         p.reset();
@@ -68,7 +65,11 @@ fuzz_target!(|data: &[u8]| {
             max_repeats: (s0 % 6) as u32,
             max_overruns: (s1 % 4) as u32,
             deadline_us: (s1 & 0x80 != 0).then_some(10_000),
-            fallback: if s2 & 1 == 0 { Fallback::HoldLast } else { Fallback::Safe },
+            fallback: if s2 & 1 == 0 {
+                Fallback::HoldLast
+            } else {
+                Fallback::Safe
+            },
             safe_action: (s2 & 3 != 0).then(|| mid.clone()),
             action_bounds: (s3 & 1 != 0).then(|| (tight(0.3), tight(0.7))),
             range_margin: (s3 >> 1) as f32 / 16.0,
@@ -95,7 +96,9 @@ fuzz_target!(|data: &[u8]| {
         for (k, op) in ops.chunks(2).take(64).enumerate() {
             let (o, arg) = (op[0], op.get(1).copied().unwrap_or(0));
             for (i, b) in frame.iter_mut().enumerate() {
-                *b = (i as u32).wrapping_mul(31).wrapping_add(k as u32 * 17 + arg as u32) as u8;
+                *b = (i as u32)
+                    .wrapping_mul(31)
+                    .wrapping_add(k as u32 * 17 + arg as u32) as u8;
             }
             for (i, s) in state.iter_mut().enumerate() {
                 *s = 100.0 + 10.0 * k as f32 + i as f32;
@@ -113,7 +116,11 @@ fuzz_target!(|data: &[u8]| {
                 }
                 _ => {}
             }
-            let short = if o % 12 == 4 { &frame[..(arg as usize) % fl] } else { &frame[..] };
+            let short = if o % 12 == 4 {
+                &frame[..(arg as usize) % fl]
+            } else {
+                &frame[..]
+            };
             let frames: Vec<&[u8]> = (0..m.n_cameras).map(|_| short).collect();
             let input = match o % 12 {
                 1 => Input::Missing,
@@ -124,15 +131,27 @@ fuzz_target!(|data: &[u8]| {
                     env_state: &env,
                 }),
             };
-            let n = if o % 12 == 9 { (arg as usize) % 5 } else { a_dim };
+            let n = if o % 12 == 9 {
+                (arg as usize) % 5
+            } else {
+                a_dim
+            };
             let mut act = vec![f32::from_bits(0x7fc0_0bad); n];
             let v = g.tick(input, None, &mut act, &clock);
             if v.source == Source::None {
-                assert!(act.iter().all(|a| a.to_bits() == 0x7fc0_0bad), "no action, buffer untouched");
+                assert!(
+                    act.iter().all(|a| a.to_bits() == 0x7fc0_0bad),
+                    "no action, buffer untouched"
+                );
             } else {
                 assert_eq!(n, a_dim);
                 for (i, a) in act.iter().enumerate() {
-                    assert!(a.is_finite() && lo[i] <= *a && *a <= hi[i], "{a} outside [{}, {}]", lo[i], hi[i]);
+                    assert!(
+                        a.is_finite() && lo[i] <= *a && *a <= hi[i],
+                        "{a} outside [{}, {}]",
+                        lo[i],
+                        hi[i]
+                    );
                 }
             }
         }

@@ -37,16 +37,9 @@ fn with_policy(f: impl FnOnce(&mut Policy<'static>)) {
     POLICY.with(|cell| {
         let mut cell = cell.borrow_mut();
         let p = cell.get_or_insert_with(|| {
-            let blob: &'static [u8] = {
-                let b = wrist_fuzz::real_blob();
-                let words: &'static mut [u64] = vec![0u64; b.len().div_ceil(8)].leak();
-                let bytes = &mut wrist_fuzz::as_bytes_mut(words)[..b.len()];
-                bytes.copy_from_slice(b);
-                bytes
-            };
+            let blob = wrist_fuzz::leaked_copy(wrist_fuzz::real_blob());
             let need = Policy::arena_bytes_with(blob, Pauses::Ops).expect("real blob");
-            let words: &'static mut [u64] = vec![0u64; need.div_ceil(8)].leak();
-            let arena = &mut wrist_fuzz::as_bytes_mut(words)[..need];
+            let arena = wrist_fuzz::leaked_zeroed(need);
             Policy::new(blob, arena).expect("real blob loads")
         });
         f(p)
@@ -88,9 +81,17 @@ fuzz_target!(|data: &[u8]| {
             let frame = &frames[arg as usize % 3];
             let bad_state = arg & 0x40 != 0;
             let state: Vec<f32> = (0..sd)
-                .map(|i| if bad_state && i == 0 { f32::NAN } else { 100.0 + i as f32 * 7.0 })
+                .map(|i| {
+                    if bad_state && i == 0 {
+                        f32::NAN
+                    } else {
+                        100.0 + i as f32 * 7.0
+                    }
+                })
                 .collect();
-            let noise: Vec<f32> = (0..n).map(|k| ((k as f32) * 0.37 + arg as f32).sin()).collect();
+            let noise: Vec<f32> = (0..n)
+                .map(|k| ((k as f32) * 0.37 + arg as f32).sin())
+                .collect();
             let obs = Observation {
                 images: &[frame],
                 state: &state,
@@ -106,7 +107,9 @@ fuzz_target!(|data: &[u8]| {
                     };
                     let aggregate = match arg & 6 {
                         0 => Aggregate::LatestOnly,
-                        2 => Aggregate::Blend { old_weight: f32::NAN },
+                        2 => Aggregate::Blend {
+                            old_weight: f32::NAN,
+                        },
                         _ => Aggregate::Blend {
                             old_weight: d.u8().unwrap_or(0) as f32 / 200.0,
                         },
@@ -118,7 +121,11 @@ fuzz_target!(|data: &[u8]| {
                     }))
                 }
                 1 => p.set_schedule(Schedule::Synchronous),
-                2 => p.set_pauses(if arg & 1 == 0 { Pauses::Steps } else { Pauses::Ops }),
+                2 => p.set_pauses(if arg & 1 == 0 {
+                    Pauses::Steps
+                } else {
+                    Pauses::Ops
+                }),
                 3 => {
                     let nz = (arg & 0x80 != 0).then_some(&noise[..]);
                     let r = p.select_action(&obs, nz, &mut act).map(|_| ());

@@ -13,7 +13,9 @@ pub fn real_blob() -> &'static [u8] {
         let c = convert_dir(
             &dir,
             &ConvertOptions {
-                ddim_steps: Some(4), ..Default::default() },
+                ddim_steps: Some(4),
+                ..Default::default()
+            },
         )
         .expect("convert");
         let _ = std::fs::remove_dir_all(&dir);
@@ -79,11 +81,29 @@ pub fn small_signed_blob() -> &'static [u8] {
         let mut words = Vec::new();
         let n = assemble(header_of(real_blob()), &[7u8; 256], &mut words);
         let unsigned = as_bytes_mut(&mut words)[..n].to_vec();
-        let signed = wrist_runtime::blob::signed_part(&unsigned).expect("framing").to_vec();
+        let signed = wrist_runtime::blob::signed_part(&unsigned)
+            .expect("framing")
+            .to_vec();
         let mut out = signed.clone();
-        out.extend_from_slice(&fuzz_key()
+        out.extend_from_slice(
+            &fuzz_key()
                 .sign_section(&signed, &wrist_convert::sign::SignMeta::default())
-                .to_bytes());
+                .to_bytes(),
+        );
         out
     })
+}
+
+/// A copy of `bytes` in leaked 8-byte-aligned memory (blobs must be 4-byte aligned), for
+/// targets that keep a policy across runs.
+pub fn leaked_copy(bytes: &[u8]) -> &'static [u8] {
+    let out = leaked_zeroed(bytes.len());
+    out.copy_from_slice(bytes);
+    out
+}
+
+/// `n` zeroed bytes of leaked 8-byte-aligned memory (an arena).
+pub fn leaked_zeroed(n: usize) -> &'static mut [u8] {
+    let words: &'static mut [u64] = vec![0u64; n.div_ceil(8)].leak();
+    &mut as_bytes_mut(words)[..n]
 }
