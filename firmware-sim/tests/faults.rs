@@ -19,8 +19,13 @@ use wrist_runtime::{Error, Observation, Policy};
 #[global_allocator]
 static A: CountingAlloc = CountingAlloc;
 
-/// The allocation counter counts every thread while armed: one loop at a time.
+/// The allocation counter counts every thread while armed: every test of this file holds this
+/// lock, so that no other test allocates while a loop counts.
 static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
 
 fn trained(weights: wrist_convert::quant::WeightType) -> &'static AlignedBytes {
     static F32: OnceLock<AlignedBytes> = OnceLock::new();
@@ -95,6 +100,7 @@ fn guard_cfg() -> GuardConfig {
 
 #[test]
 fn a_repeated_observation_is_the_last_valid_one_fed_again() {
+    let _serial = serial();
     let o = observations(30);
     let mut p = load(f32_blob());
     let mut twin = load(f32_blob());
@@ -160,6 +166,7 @@ fn a_repeated_observation_is_the_last_valid_one_fed_again() {
 
 #[test]
 fn after_max_repeats_the_guard_holds_then_resumes_from_a_reset_policy() {
+    let _serial = serial();
     let o = observations(20);
     let mut p = load(f32_blob());
     let mut fresh = load(f32_blob());
@@ -211,6 +218,7 @@ fn after_max_repeats_the_guard_holds_then_resumes_from_a_reset_policy() {
 
 #[test]
 fn nothing_to_repeat_or_hold_at_the_first_step() {
+    let _serial = serial();
     let o = observations(2);
     let mut p = load(f32_blob());
     let mut a = [123.0f32; 2];
@@ -264,6 +272,7 @@ fn nothing_to_repeat_or_hold_at_the_first_step() {
 
 #[test]
 fn wrong_sizes_are_faults_not_errors() {
+    let _serial = serial();
     let o = observations(3);
     let mut p = load(f32_blob());
     let mut g = Guard::new(&mut p, guard_cfg()).unwrap();
@@ -338,6 +347,7 @@ impl Clock for Ticking {
 
 #[test]
 fn overruns_are_flagged_then_held() {
+    let _serial = serial();
     let o = observations(12);
     let mut p = load(f32_blob());
     let mut g = Guard::new(
@@ -377,6 +387,7 @@ fn overruns_are_flagged_then_held() {
 
 #[test]
 fn actions_stay_inside_the_bounds() {
+    let _serial = serial();
     let o = observations(40);
     let mut p = load(f32_blob());
     // the blob's bounds: the action statistics' range (clip_sample ±1 under MIN_MAX)
@@ -440,6 +451,7 @@ fn actions_stay_inside_the_bounds() {
 
 #[test]
 fn an_integrity_fault_latches_the_fallback() {
+    let _serial = serial();
     let o = observations(12);
     let mut p = load(f32_blob());
     // a table made from other bytes stands for weights that changed after it was built
@@ -495,6 +507,7 @@ fn wrist_tests_fix_crc(b: &mut [u8]) {
 
 #[test]
 fn every_flipped_bit_is_found_within_one_cycle() {
+    let _serial = serial();
     // The calibrated i8 blob (4.5 MB): the policy runs on it while the re-check reads a mirror of
     // its bytes in which one bit is flipped at a time (Rust cannot soundly change bytes a live
     // `&[u8]` points to; the re-check reads the mirror exactly as it reads the policy's blob).
@@ -608,7 +621,7 @@ fn run_faults(blob: &'static [u8], s: &FaultSetup, episodes: usize) -> device::S
 
 #[test]
 fn dropped_frames_and_nan_states_in_the_loop() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _serial = serial();
     let rates = FaultRates {
         drop: 0.05,
         nan: 0.01,
@@ -640,7 +653,7 @@ fn dropped_frames_and_nan_states_in_the_loop() {
 
 #[test]
 fn every_fault_kind_at_once_never_sends_an_unsafe_action() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _serial = serial();
     let rates = FaultRates {
         drop: 0.1,
         delay: 0.1,
@@ -683,6 +696,7 @@ fn image_blob() -> &'static [u8] {
 
 #[test]
 fn blank_and_short_frames_are_answered_from_the_last_valid_frame() {
+    let _serial = serial();
     let mut p = load(image_blob());
     let mut twin = load(image_blob());
     let n = p.config().image.frame_bytes();
@@ -759,7 +773,7 @@ fn blank_and_short_frames_are_answered_from_the_last_valid_frame() {
 
 #[test]
 fn frame_faults_in_the_loop_of_an_image_policy() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _serial = serial();
     let rates = FaultRates {
         zero: 0.1,
         corrupt: 0.1,

@@ -156,6 +156,8 @@ fn floor_is_a_binomial_lower_tail() {
 
 #[test]
 fn policies_that_do_not_fit_the_simulator_are_refused_by_name() {
+    // allocates (conversions): not while a loop counts allocations
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let b = AlignedBytes::from_slice(&blob(WeightType::F32));
     let parsed = wrist_runtime::blob::Blob::parse(b.as_slice()).unwrap();
     let m = parsed.header.model.clone();
@@ -191,6 +193,8 @@ fn policies_that_do_not_fit_the_simulator_are_refused_by_name() {
 /// environment state is refused with a message that says so, before any episode.
 #[test]
 fn an_image_checkpoint_is_refused_by_the_environment_state_loop() {
+    // allocates (conversions): not while a loop counts allocations
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let tmp = tempfile::tempdir().unwrap();
     wrist_convert::wgen::synth_pusht_checkpoint(tmp.path(), &[8, 16], 3).unwrap();
     let o = std::process::Command::new(env!("CARGO_BIN_EXE_firmware-sim"))
