@@ -27,7 +27,7 @@ use crate::error::Error;
 use crate::integrity::Scrubber;
 use crate::normalize::{normalize, unnormalize};
 use crate::platform::Clock;
-use crate::policy::{Observation, Policy, StepInfo};
+use crate::policy::{check_obs, Observation, Policy, StepInfo};
 
 /// A control step's observation, as the controller's sensors delivered it.
 #[derive(Clone, Copy, Debug)]
@@ -480,63 +480,46 @@ impl<'p, 'a, 't, const B: usize> Guard<'p, 'a, 't, B> {
         }
     }
 
-    /// The first fault of an observation, if any.
+    /// The first fault of an observation, if any: sizes and finiteness as `select_action`
+    /// checks them ([`crate::policy::check_obs`]), then blank frames, then the ranges.
     fn check(&self, o: &Observation<'_>) -> Option<Fault> {
-        let m = self.policy.config();
-        let frame = self.policy.plan().frame_len;
-        let size = |what, expected: usize, got: usize| {
-            (expected != got).then_some(Fault::BadShape(Error::InputSize {
-                what,
-                expected: expected as u32,
-                got: got.min(u32::MAX as usize) as u32,
-            }))
-        };
-        if let Some(f) = size("camera frames", m.n_cameras as usize, o.images.len()) {
-            return Some(f);
-        }
-        for (c, im) in o.images.iter().enumerate() {
-            if let Some(f) = size("image", frame, im.len()) {
-                return Some(f);
+        match check_obs(self.policy.config(), self.policy.plan().frame_len, o) {
+            Ok(()) => {}
+            Err(Error::NonFiniteInput { what, index }) => {
+                return Some(Fault::NonFinite { what, index })
             }
-            if self.cfg.reject_blank_frames && im.iter().all(|&b| b == im[0]) {
+            Err(e) => return Some(Fault::BadShape(e)),
+        }
+        if self.cfg.reject_blank_frames {
+            if let Some(c) = o
+                .images
+                .iter()
+                .position(|im| im.iter().all(|&b| b == im[0]))
+            {
                 return Some(Fault::FrameBlank { camera: c as u8 });
             }
         }
-        if let Some(f) = size("state", m.state_dim as usize, o.state.len()).or_else(|| {
-            size(
-                "environment state",
-                m.env_state_dim as usize,
-                o.env_state.len(),
-            )
-        }) {
-            return Some(f);
-        }
         let norm = &self.policy.header().norm;
-        self.check_values("state", &norm.state, o.state)
-            .or_else(|| self.check_values("environment state", &norm.env_state, o.env_state))
+        self.range("state", &norm.state, o.state)
+            .or_else(|| self.range("environment state", &norm.env_state, o.env_state))
     }
 
-    fn check_values(&self, what: &'static str, n: &Norm, x: &[f32]) -> Option<Fault> {
+    /// The first value outside the training range by more than the margin (all are finite).
+    fn range(&self, what: &'static str, n: &Norm, x: &[f32]) -> Option<Fault> {
         let lim = match n {
-            Norm::Identity => f32::INFINITY,
+            Norm::Identity => return None,
             Norm::MeanStd { .. } => self.cfg.max_z,
             _ => 1.0 + self.cfg.range_margin,
         };
-        for (i, &v) in x.iter().enumerate() {
-            if !v.is_finite() {
-                return Some(Fault::NonFinite {
-                    what,
-                    index: i as u32,
-                });
-            }
-            let z = normalize(n, i, v).abs();
-            if z.is_nan() || z > lim {
-                return Some(Fault::OutOfRange {
-                    what,
-                    index: i as u32,
-                });
-            }
-        }
-        None
+        x.iter()
+            .enumerate()
+            .find(|&(i, &v)| {
+                let z = normalize(n, i, v).abs();
+                z.is_nan() || z > lim
+            })
+            .map(|(i, _)| Fault::OutOfRange {
+                what,
+                index: i as u32,
+            })
     }
 }

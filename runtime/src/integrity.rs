@@ -26,7 +26,7 @@
 #![forbid(unsafe_code)]
 
 use crate::blob::framing;
-use crate::crc::Crc32;
+use crate::crc::{crc32, Crc32};
 use crate::error::Error;
 
 /// Table entries [`Scrubber::new`] needs for a blob of `signed_len` bytes (up to and including
@@ -93,9 +93,7 @@ impl<'t> Scrubber<'t> {
             if start < body {
                 whole.update(&seg[..seg.len().min(body - start)]);
             }
-            let mut c = Crc32::new();
-            c.update(seg);
-            table[i] = c.finish();
+            table[i] = crc32(seg);
         }
         let stored = u32::from_le_bytes([
             bytes[body],
@@ -145,15 +143,14 @@ impl<'t> Scrubber<'t> {
         let i = self.next;
         let start = i * self.segment;
         let end = (start + self.segment).min(self.signed_len);
-        let mut c = Crc32::new();
-        c.update(blob.get(start..end).unwrap_or(&[]));
+        let crc = crc32(blob.get(start..end).unwrap_or(&[]));
         self.next += 1;
         let cycle_done = self.next == self.table.len();
         if cycle_done {
             self.next = 0;
             self.cycles += 1;
         }
-        if blob.len() < end || c.finish() != self.table[i] {
+        if blob.len() < end || crc != self.table[i] {
             return Err(Error::WeightsCorrupted {
                 offset: start as u64,
                 len: (end - start) as u32,
@@ -176,9 +173,7 @@ impl<'t> Scrubber<'t> {
             });
         }
         for (i, seg) in blob[..self.signed_len].chunks(self.segment).enumerate() {
-            let mut c = Crc32::new();
-            c.update(seg);
-            if c.finish() != self.table[i] {
+            if crc32(seg) != self.table[i] {
                 return Err(Error::WeightsCorrupted {
                     offset: (i * self.segment) as u64,
                     len: seg.len() as u32,

@@ -248,8 +248,13 @@ fn check_len(what: &'static str, expected: usize, got: usize) -> Result<(), Erro
     Ok(())
 }
 
-/// Checks an observation's frames, state and environment state against the config.
-fn check_obs(cfg: &ModelConfig, frame_len: usize, o: &Observation<'_>) -> Result<(), Error> {
+/// Checks an observation's frames, state and environment state against the config: the
+/// first wrong size (`InputSize`) or non-finite value (`NonFiniteInput`). The guard uses it too.
+pub(crate) fn check_obs(
+    cfg: &ModelConfig,
+    frame_len: usize,
+    o: &Observation<'_>,
+) -> Result<(), Error> {
     check_len("camera frames", cfg.n_cameras as usize, o.images.len())?;
     for im in o.images {
         check_len("image", frame_len, im.len())?;
