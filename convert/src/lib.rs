@@ -12,6 +12,7 @@ pub mod calibrate;
 pub mod dataset;
 pub mod embed;
 pub mod error;
+pub mod export;
 pub mod hessian;
 pub mod inspect;
 pub mod lerobot;

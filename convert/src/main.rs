@@ -37,6 +37,12 @@ impl From<Weights> for wrist_convert::quant::WeightType {
     }
 }
 
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum Noise {
+    Torch,
+    Wrist,
+}
+
 #[derive(Subcommand)]
 enum Cmd {
     /// Convert a LeRobot pretrained_model folder into a blob.
@@ -220,6 +226,39 @@ enum Cmd {
         /// Add `observation.environment_state` (16 values: gym-pusht's block keypoints).
         #[arg(long)]
         env_state: bool,
+    },
+    /// Write a LeRobot policy folder that runs the blob through the `lerobot_policy_wrist`
+    /// plugin: `lerobot-eval --policy.path=DIR` (config.json of policy type `wrist` and a copy
+    /// of the blob; the plugin applies no normalisation, the blob carries it).
+    ExportLerobot {
+        /// The blob.
+        blob: PathBuf,
+        /// The folder to write.
+        dir: PathBuf,
+        /// Public key files the plugin must verify the blob against (copied into the folder;
+        /// the blob must pass now).
+        #[arg(long, value_delimiter = ',')]
+        trust: Vec<PathBuf>,
+        /// With `--trust`: revoked public key files.
+        #[arg(long, value_delimiter = ',', requires = "trust")]
+        revoked: Vec<PathBuf>,
+        /// With `--trust`: the minimum security counter.
+        #[arg(long, default_value_t = 0, requires = "trust")]
+        min_counter: u32,
+        /// With `--trust`: the policy identity the signature must carry.
+        #[arg(long, requires = "trust")]
+        policy_id: Option<String>,
+        /// Each chunk's initial noise: `torch` draws it from torch's global generator as
+        /// LeRobot's diffusion policy does (a seeded lerobot-eval gives wrist PyTorch's
+        /// noise); `wrist` uses the runtime's seeded generator.
+        #[arg(long, value_enum, default_value = "torch")]
+        noise: Noise,
+        /// The runtime generator's seed (`--noise wrist`; environment b uses seed + b).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// wrist kernel threads.
+        #[arg(long, default_value_t = 1)]
+        threads: usize,
     },
     /// Build the default untrained Push-T policy and print the actions it takes (the default).
     Demo {
@@ -516,6 +555,40 @@ fn main() -> Result<()> {
                 if separate_encoders { ", one encoder each" } else { "" },
                 if env_state { "; environment state" } else { "" },
                 out.display()
+            );
+        }
+        Cmd::ExportLerobot {
+            blob,
+            dir,
+            trust,
+            revoked,
+            min_counter,
+            policy_id,
+            noise,
+            seed,
+            threads,
+        } => {
+            use wrist_convert::export::{export_lerobot, ExportOptions, NoiseSource};
+            let o = ExportOptions {
+                trust,
+                revoked,
+                min_counter,
+                policy_id,
+                noise: match noise {
+                    Noise::Torch => NoiseSource::Torch,
+                    Noise::Wrist => NoiseSource::Wrist,
+                },
+                seed,
+                threads,
+            };
+            let c = export_lerobot(&blob, &dir, &o)?;
+            println!(
+                "wrote {} (policy type wrist: {} input features, noise {}{}): lerobot-eval --policy.path={} (with lerobot_policy_wrist installed)",
+                dir.display(),
+                c["input_features"].as_object().map_or(0, |m| m.len()),
+                c["noise"].as_str().unwrap_or("?"),
+                if o.trust.is_empty() { "" } else { ", signature checked at load" },
+                dir.display()
             );
         }
         Cmd::Demo {
