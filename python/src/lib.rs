@@ -122,6 +122,67 @@ impl Drop for Buf {
     }
 }
 
+/// A blob's bytes, 64-byte aligned, immutable and shared by every `Policy` made from it.
+///
+/// `Blob(path_or_bytes)`: read (or copied) once; many policies of one blob (one per environment
+/// of a batch, say) then share these bytes instead of holding a copy each.
+#[pyclass(name = "Blob", module = "wrist", frozen)]
+struct PyBlob {
+    buf: Buf,
+}
+
+// SAFETY: the buffer is written once, in `PyBlob::from_bytes`, before the object is shared, and
+// only read afterwards.
+unsafe impl Send for PyBlob {}
+unsafe impl Sync for PyBlob {}
+
+impl PyBlob {
+    fn from_bytes(bytes: &[u8]) -> PyBlob {
+        let buf = Buf::zeroed(bytes.len());
+        // SAFETY: the only view of the fresh buffer, ended before `buf` is returned.
+        unsafe { buf.bytes_mut() }.copy_from_slice(bytes);
+        PyBlob { buf }
+    }
+    /// The bytes, for as long as the object lives.
+    ///
+    /// # Safety
+    /// The caller keeps a reference to the object (a `Py<PyBlob>`) for as long as it uses the
+    /// slice; the bytes are never written after construction.
+    unsafe fn bytes_static(&self) -> &'static [u8] {
+        // SAFETY: see above; `buf` lives (unmoved, it is a pointer) until the object is freed.
+        unsafe { self.buf.bytes_mut() }
+    }
+}
+
+fn read_blob_arg(blob: &Bound<'_, PyAny>) -> PyResult<Vec<u8>> {
+    if let Ok(b) = blob.cast::<PyBytes>() {
+        Ok(b.as_bytes().to_vec())
+    } else if let Ok(p) = blob.extract::<std::path::PathBuf>() {
+        std::fs::read(&p).map_err(|e| {
+            pyo3::exceptions::PyOSError::new_err(format!("cannot read {}: {e}", p.display()))
+        })
+    } else {
+        Err(InputError::new_err(format!(
+            "blob: expected a path, bytes or a wrist.Blob, got {}",
+            describe(blob)
+        )))
+    }
+}
+
+#[pymethods]
+impl PyBlob {
+    #[new]
+    fn new(blob: &Bound<'_, PyAny>) -> PyResult<Self> {
+        Ok(PyBlob::from_bytes(&read_blob_arg(blob)?))
+    }
+    fn __len__(&self) -> usize {
+        self.buf.len
+    }
+    fn __repr__(&self) -> String {
+        format!("wrist.Blob({} bytes)", self.buf.len)
+    }
+}
+
 /// The policy with the memory it borrows. `policy` is dropped before the buffers (see Drop).
 struct Engine {
     policy: Option<Policy<'static>>,
@@ -141,7 +202,7 @@ struct Engine {
     rng: NoiseRng,
     // kept alive (and unmoved) for the policy that borrows them
     _arena: Buf,
-    _blob: Buf,
+    _blob: Py<PyBlob>,
 }
 
 // SAFETY: the only non-Send/Sync fields are the two buffers' raw pointers, which the engine owns
@@ -160,13 +221,11 @@ impl Drop for Engine {
 }
 
 impl Engine {
-    fn new(bytes: &[u8], trust: Option<(&[PublicKey], &[PublicKey], u32, Option<PolicyId>)>) -> Result<Engine, Error> {
-        let blob = Buf::zeroed(bytes.len());
-        // SAFETY: the views end before `blob` moves into the engine, which then keeps it alive
-        // (and unmoved: Buf is a pointer) for as long as the policy that borrows it.
-        let bview: &'static mut [u8] = unsafe { blob.bytes_mut() };
-        bview.copy_from_slice(bytes);
-        let bview: &'static [u8] = bview;
+    fn new(
+        blob: Py<PyBlob>,
+        bview: &'static [u8],
+        trust: Option<(&[PublicKey], &[PublicKey], u32, Option<PolicyId>)>,
+    ) -> Result<Engine, Error> {
         let mut signer = None;
         if let Some((keys, revoked, min_counter, policy_id)) = trust {
             let t = Trust {
@@ -213,7 +272,7 @@ impl Engine {
             cameras,
             ddim_steps,
             arena_bytes,
-            blob_len: bytes.len(),
+            blob_len: bview.len(),
             signer,
             frames,
             _arena: arena,
@@ -414,7 +473,8 @@ fn keys(list: Option<&Bound<'_, PyAny>>, what: &str) -> PyResult<Vec<PublicKey>>
 /// A wrist policy: a blob, its arena and LeRobot's queues (`select_action` semantics).
 ///
 /// `Policy(blob, trusted_keys=None, revoked_keys=None, min_counter=0, policy_id=None)`:
-/// `blob` is a path (str or os.PathLike) or the blob's bytes. With `trusted_keys` (a list of
+/// `blob` is a path (str or os.PathLike), the blob's bytes, or a `wrist.Blob` (shared, not
+/// copied). With `trusted_keys` (a list of
 /// 32-byte public keys, `.pub` files' bytes or their paths) the blob must be signed by one of
 /// them, by none of `revoked_keys`, with a security counter ≥ `min_counter` and, if given, the
 /// policy identity `policy_id`; otherwise `TrustError`, as `Policy::new_trusted` refuses.
@@ -435,18 +495,12 @@ impl PyPolicy {
         min_counter: u32,
         policy_id: Option<&str>,
     ) -> PyResult<Self> {
-        let bytes: Vec<u8> = if let Ok(b) = blob.cast::<PyBytes>() {
-            b.as_bytes().to_vec()
-        } else if let Ok(p) = blob.extract::<std::path::PathBuf>() {
-            std::fs::read(&p).map_err(|e| {
-                pyo3::exceptions::PyOSError::new_err(format!("cannot read {}: {e}", p.display()))
-            })?
-        } else {
-            return Err(InputError::new_err(format!(
-                "blob: expected a path or bytes, got {}",
-                describe(blob)
-            )));
+        let shared: Py<PyBlob> = match blob.cast::<PyBlob>() {
+            Ok(b) => b.clone().unbind(),
+            Err(_) => Py::new(py, PyBlob::from_bytes(&read_blob_arg(blob)?))?,
         };
+        // SAFETY: the engine keeps `shared` for as long as its policy borrows the bytes.
+        let bview = unsafe { shared.get().bytes_static() };
         let trusted = keys(trusted_keys, "trusted_keys")?;
         let revoked = keys(revoked_keys, "revoked_keys")?;
         let id = match policy_id {
@@ -467,7 +521,7 @@ impl PyPolicy {
         let with_trust = trusted_keys.is_some();
         let e = detached(py, move || {
             let trust = with_trust.then_some((trusted.as_slice(), revoked.as_slice(), min_counter, id));
-            Engine::new(&bytes, trust)
+            Engine::new(shared, bview, trust)
         })?;
         Ok(PyPolicy { e })
     }
@@ -725,6 +779,7 @@ fn set_threads(n: usize) -> usize {
 fn _wrist(m: &Bound<'_, PyModule>) -> PyResult<()> {
     let py = m.py();
     m.add_class::<PyPolicy>()?;
+    m.add_class::<PyBlob>()?;
     m.add_function(wrap_pyfunction!(arena_bytes, m)?)?;
     m.add_function(wrap_pyfunction!(kernel_path, m)?)?;
     m.add_function(wrap_pyfunction!(set_threads, m)?)?;

@@ -154,7 +154,7 @@ def test_bad_blobs_are_refused(state_blob, work):
     flipped[len(b) // 2] ^= 0x10
     expect(wrist.BlobError, lambda: wrist.Policy(bytes(flipped)), "checksum")
     expect(wrist.BlobError, lambda: wrist.Policy(b"WRISTPOL" + bytes(64)))
-    expect(wrist.InputError, lambda: wrist.Policy(12), "path or bytes")
+    expect(wrist.InputError, lambda: wrist.Policy(12), "a path, bytes or a wrist.Blob")
     with pytest.raises(OSError):
         wrist.Policy(work / "missing.blob")
     expect(wrist.BlobError, lambda: wrist.arena_bytes(b[:40]))
@@ -224,3 +224,16 @@ def test_threads_share_nothing(state_blob, golden):
     assert not errors
     for r in results:
         assert np.array_equal(r, want)
+
+
+def test_shared_blob(state_blob, golden):
+    blob = wrist.Blob(state_blob)
+    assert len(blob) == state_blob.stat().st_size and "bytes" in repr(blob)
+    a, b = wrist.Policy(blob), wrist.Policy(blob)
+    ra, _ = rollout(a, golden)
+    rb, _ = rollout(b, golden)
+    assert np.array_equal(ra, rb)
+    del blob  # the policies keep the bytes alive
+    rc, _ = rollout(a, golden)
+    assert np.array_equal(ra, rc)
+    expect(wrist.BlobError, lambda: wrist.Policy(wrist.Blob(b"WRISTPOL")))

@@ -9,6 +9,7 @@ See docs/python.md in the repository.
 """
 
 from ._wrist import (  # noqa: F401
+    Blob,
     BlobError,
     InputError,
     Policy,
@@ -22,6 +23,7 @@ from ._wrist import (  # noqa: F401
 
 __all__ = [
     "Policy",
+    "Blob",
     "WristError",
     "BlobError",
     "TrustError",

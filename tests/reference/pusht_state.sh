@@ -4,7 +4,7 @@
 # device loop. Every command, version and seed is here; each stage can be run alone.
 #
 # usage: tests/reference/pusht_state.sh STAGE...
-#        stages, in order: data train [dagger finetune] export eval-wrist eval-lerobot results plot
+#        stages, in order: data train [dagger finetune] export eval-wrist eval-lerobot results plot [plugin]
 # env:   LEROBOT_PYTHON  the LeRobot 0.7.1 interpreter (requirements-lerobot-0.7.1.txt + gym-pusht; see
 #                        README.md beside this file; default /work/venvs/lerobot071/bin/python)
 #        WORK            scratch folder for the dataset, the training run and the blobs (default /work/pusht-state)
@@ -136,6 +136,34 @@ stage_eval_lerobot() {
 stage_results() {
   mkdir -p "$repo/models/results"
   "$py" "$here/pusht_state_results.py" --work "$work" --out "$repo/models/results/pusht-state-eval.json"
+}
+
+# wrist inside LeRobot through the lerobot_policy_wrist plugin (docs/python.md): the committed
+# checkpoint's f32 blob as a LeRobot policy folder (`wrist export-lerobot`); lerobot-eval of the
+# PyTorch checkpoint and of that folder on the same EVAL_EPISODES held-out seeds (one batch
+# each, as stage_eval_lerobot); the side-by-side run that replays LeRobot's noise into wrist on
+# PLUGIN_EPISODES seeds (first-chunk error, first divergence > 1 px, select_action latency, the
+# policy server's runner); the table (models/results/plugin-equivalence.json).
+PLUGIN_EPISODES=${PLUGIN_EPISODES:-100}
+stage_plugin() {
+  local p=$work/plugin
+  mkdir -p "$p"
+  cargo build --release -p wrist-convert --manifest-path "$repo/Cargo.toml"
+  "$bin/pip" install -q "$repo/python" "$repo/python/lerobot-policy-wrist"
+  "$repo/target/release/wrist" convert "$repo/models/pusht-state" -o "$p/pusht-state-f32.blob"
+  rm -rf "$p/policy" && "$repo/target/release/wrist" export-lerobot "$p/pusht-state-f32.blob" "$p/policy"
+  for which in torch wrist; do
+    local path=$repo/models/pusht-state
+    [[ $which == wrist ]] && path=$p/policy
+    rm -rf "$p/eval-$which"
+    OMP_NUM_THREADS=$threads taskset -c 0 "$bin/lerobot-eval" --policy.path="$path" \
+      --policy.device=cpu --env.type=pusht --env.obs_type=environment_state_agent_pos \
+      --eval.n_episodes="$episodes" --eval.batch_size="$episodes" --eval.use_async_envs=false --eval.recording=true \
+      --seed="$eval_seed" --output_dir="$p/eval-$which" 2>&1 | tee "$p/eval-$which.log" | grep -v Warning | tail -2
+  done
+  taskset -c 0 "$py" "$here/plugin_equivalence.py" --torch-policy "$repo/models/pusht-state" --wrist-policy "$p/policy" \
+    --episodes "$PLUGIN_EPISODES" --seed "$eval_seed" --out "$p/equivalence.json" | tail -3
+  "$py" "$here/plugin_results.py" --work "$p" --out "$repo/models/results/plugin-equivalence.json"
 }
 
 # The loss curve of the training log.

@@ -50,8 +50,7 @@ class WristPolicy(PreTrainedPolicy):
         self.config = config
         root = Path(config.pretrained_path) if config.pretrained_path else None
         self.blob_path = _resolve(config.blob, root)
-        with open(self.blob_path, "rb") as f:
-            self._blob = f.read()
+        self._blob = wrist.Blob(self.blob_path)  # one copy, shared by every environment's policy
         self._trust = None
         if config.trusted_keys:
             self._trust = dict(
