@@ -362,3 +362,135 @@ fn plan_takes_a_policy_without_a_camera_and_prints_the_integrity_cycle() {
         "{out}"
     );
 }
+
+/// `wrist export-lerobot`: the LeRobot policy folder of the plugin (config.json with the blob's
+/// features and shapes, a copy of the blob, the trust keys), and its refusals.
+#[test]
+fn export_lerobot_writes_a_plugin_folder_and_checks_trust() {
+    let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/pusht-state");
+    let tmp = tempfile::tempdir().unwrap();
+    let blob = tmp.path().join("p.blob");
+    let s = |p: &Path| p.to_str().unwrap().to_string();
+    let out = wrist(&["convert", &s(&model), "-o", &s(&blob)]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+
+    let dir = tmp.path().join("policy");
+    let out = wrist(&["export-lerobot", &s(&blob), &s(&dir)]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(
+        std::fs::read(dir.join("policy.blob")).unwrap(),
+        std::fs::read(&blob).unwrap()
+    );
+    let c: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("config.json")).unwrap()).unwrap();
+    assert_eq!(c["type"], "wrist");
+    assert_eq!(c["blob"], "policy.blob");
+    assert_eq!(c["noise"], "torch");
+    assert_eq!(
+        (&c["n_obs_steps"], &c["horizon"], &c["n_action_steps"]),
+        (&2.into(), &16.into(), &8.into())
+    );
+    // the features of the checkpoint the blob came from, as LeRobot wrote them
+    let orig: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(model.join("config.json")).unwrap()).unwrap();
+    assert_eq!(c["input_features"], orig["input_features"]);
+    assert_eq!(c["output_features"], orig["output_features"]);
+    assert_eq!(c["trusted_keys"], serde_json::json!([]));
+
+    // with trust: an unsigned blob is refused, a signed one exported with its key copied
+    let key = tmp.path().join("k");
+    assert!(wrist(&["keygen", "-o", &s(&key)]).status.success());
+    let pubk = key.with_extension("pub");
+    let refused = wrist(&[
+        "export-lerobot",
+        &s(&blob),
+        &s(&tmp.path().join("x")),
+        "--trust",
+        &s(&pubk),
+    ]);
+    assert!(!refused.status.success());
+    assert!(
+        String::from_utf8_lossy(&refused.stderr).contains("not signed"),
+        "{}",
+        String::from_utf8_lossy(&refused.stderr)
+    );
+    assert!(
+        !tmp.path().join("x").exists(),
+        "nothing is written for a refused blob"
+    );
+    let signed = tmp.path().join("signed.blob");
+    let out = wrist(&[
+        "sign",
+        &s(&blob),
+        "--key",
+        &s(&key.with_extension("key")),
+        "--counter",
+        "3",
+        "-o",
+        &s(&signed),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let low = wrist(&[
+        "export-lerobot",
+        &s(&signed),
+        &s(&tmp.path().join("y")),
+        "--trust",
+        &s(&pubk),
+        "--min-counter",
+        "4",
+    ]);
+    assert!(!low.status.success());
+    assert!(String::from_utf8_lossy(&low.stderr).contains("counter"));
+    let dir2 = tmp.path().join("signed-policy");
+    let out = wrist(&[
+        "export-lerobot",
+        &s(&signed),
+        &s(&dir2),
+        "--trust",
+        &s(&pubk),
+        "--min-counter",
+        "3",
+        "--noise",
+        "wrist",
+        "--seed",
+        "9",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let c: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir2.join("config.json")).unwrap()).unwrap();
+    let k0 = c["trusted_keys"][0].as_str().unwrap();
+    assert_eq!(
+        std::fs::read(dir2.join(k0)).unwrap(),
+        std::fs::read(&pubk).unwrap()
+    );
+    assert_eq!(
+        (&c["min_counter"], &c["noise"], &c["seed"]),
+        (&3.into(), &"wrist".into(), &9.into())
+    );
+    // revocation options need --trust
+    assert!(!wrist(&[
+        "export-lerobot",
+        &s(&blob),
+        &s(&tmp.path().join("z")),
+        "--min-counter",
+        "1"
+    ])
+    .status
+    .success());
+}
