@@ -17,7 +17,7 @@ use pyo3::types::{PyBytes, PyDict, PyList, PySequence};
 use wrist_runtime::blob::{Blob, Trust};
 use wrist_runtime::config::ModelConfig;
 use wrist_runtime::rng::NoiseRng;
-use wrist_runtime::signature::{self, PolicyId, PublicKey};
+use wrist_runtime::signature::{self, PublicKey};
 use wrist_runtime::{Error, Observation, Policy};
 
 create_exception!(
@@ -224,18 +224,14 @@ impl Engine {
     fn new(
         blob: Py<PyBlob>,
         bview: &'static [u8],
-        trust: Option<(&[PublicKey], &[PublicKey], u32, Option<PolicyId>)>,
+        trust: Option<&Trust<'_>>,
     ) -> Result<Engine, Error> {
         let mut signer = None;
-        if let Some((keys, revoked, min_counter, policy_id)) = trust {
-            let t = Trust {
-                keys,
-                revoked,
-                min_counter,
-                policy_id,
-            };
-            let s = wrist_runtime::blob::verify_trusted(bview, &t)?;
-            let id = signature::policy_id_str(&s.policy_id).unwrap_or("").to_string();
+        if let Some(t) = trust {
+            let s = wrist_runtime::blob::verify_trusted(bview, t)?;
+            let id = signature::policy_id_str(&s.policy_id)
+                .unwrap_or("")
+                .to_string();
             signer = Some((signature::key_id(&s.signer), s.security_counter, id));
         }
         let arena_bytes = Policy::arena_bytes(bview)?;
@@ -243,16 +239,7 @@ impl Engine {
         // SAFETY: as above; the policy is the only user of the arena.
         let aview: &'static mut [u8] = unsafe { arena.bytes_mut() };
         let policy = match trust {
-            Some((keys, revoked, min_counter, policy_id)) => Policy::new_trusted(
-                bview,
-                aview,
-                &Trust {
-                    keys,
-                    revoked,
-                    min_counter,
-                    policy_id,
-                },
-            )?,
+            Some(t) => Policy::new_trusted(bview, aview, t)?,
             None => Policy::new(bview, aview)?,
         };
         let cfg = policy.config().clone();
@@ -299,10 +286,7 @@ impl Engine {
             env_state: &self.env[..ed],
         };
         let noise = with_noise.then_some(self.noise.as_slice());
-        let p = self
-            .policy
-            .as_mut()
-            .expect("the policy lives until drop");
+        let p = self.policy.as_mut().expect("the policy lives until drop");
         let info = p.select_action(&obs, noise, &mut self.action)?;
         Ok(info.chunk_computed)
     }
@@ -323,10 +307,7 @@ impl Engine {
                 env_state: &self.env[s * ed..(s + 1) * ed],
             })
             .collect();
-        let p = self
-            .policy
-            .as_mut()
-            .expect("the policy lives until drop");
+        let p = self.policy.as_mut().expect("the policy lives until drop");
         p.predict_chunk(&window, &self.noise, &mut self.chunk)?;
         if unnormalized {
             let norm = &p.header().norm.action;
@@ -357,7 +338,11 @@ fn shape_str(shape: &[usize]) -> String {
         [n] => format!("({n},)"),
         _ => format!(
             "({})",
-            shape.iter().map(|d| d.to_string()).collect::<Vec<_>>().join(", ")
+            shape
+                .iter()
+                .map(|d| d.to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
         ),
     }
 }
@@ -378,7 +363,9 @@ fn read_f32(obj: &Bound<'_, PyAny>, what: &str, shape: &[usize], out: &mut [f32]
             shape_str(a.shape())
         )));
     }
-    let r = a.try_readonly().map_err(|e| InputError::new_err(format!("{what}: {e}")))?;
+    let r = a
+        .try_readonly()
+        .map_err(|e| InputError::new_err(format!("{what}: {e}")))?;
     for (o, v) in out.iter_mut().zip(r.as_array().iter()) {
         *o = *v;
     }
@@ -401,7 +388,9 @@ fn read_u8(obj: &Bound<'_, PyAny>, what: &str, shape: &[usize], out: &mut [u8]) 
             shape_str(a.shape())
         )));
     }
-    let r = a.try_readonly().map_err(|e| InputError::new_err(format!("{what}: {e}")))?;
+    let r = a
+        .try_readonly()
+        .map_err(|e| InputError::new_err(format!("{what}: {e}")))?;
     for (o, v) in out.iter_mut().zip(r.as_array().iter()) {
         *o = *v;
     }
@@ -438,9 +427,8 @@ fn key_bytes(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<PublicKey> {
     let bytes: Vec<u8> = if let Ok(b) = obj.cast::<PyBytes>() {
         b.as_bytes().to_vec()
     } else if let Ok(p) = obj.extract::<std::path::PathBuf>() {
-        std::fs::read(&p).map_err(|e| {
-            InputError::new_err(format!("{what}: cannot read {}: {e}", p.display()))
-        })?
+        std::fs::read(&p)
+            .map_err(|e| InputError::new_err(format!("{what}: cannot read {}: {e}", p.display())))?
     } else {
         return Err(InputError::new_err(format!(
             "{what}: expected 32 key bytes, a .pub file's bytes or a path, got {}",
@@ -520,8 +508,13 @@ impl PyPolicy {
         }
         let with_trust = trusted_keys.is_some();
         let e = detached(py, move || {
-            let trust = with_trust.then_some((trusted.as_slice(), revoked.as_slice(), min_counter, id));
-            Engine::new(shared, bview, trust)
+            let trust = Trust {
+                keys: &trusted,
+                revoked: &revoked,
+                min_counter,
+                policy_id: id,
+            };
+            Engine::new(shared, bview, with_trust.then_some(&trust))
         })?;
         Ok(PyPolicy { e })
     }
@@ -595,7 +588,8 @@ impl PyPolicy {
     /// The blob's model config (`ModelConfig`), with its cameras and DDIM step count.
     #[getter]
     fn config<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        let s = serde_json::to_string(&self.e.cfg).map_err(|e| WristError::new_err(e.to_string()))?;
+        let s =
+            serde_json::to_string(&self.e.cfg).map_err(|e| WristError::new_err(e.to_string()))?;
         let d = py.import("json")?.call_method1("loads", (s,))?;
         let d = d.cast_into::<PyDict>()?;
         d.set_item("cameras", PyList::new(py, &self.e.cameras)?)?;
@@ -693,7 +687,12 @@ impl PyPolicy {
         shape.extend([h, w, 3]);
         let mut tmp = vec![0u8; fb * n_obs];
         for (ci, im) in items.iter().enumerate() {
-            read_u8(im, &format!("images[{ci}] ({})", e.cameras[ci]), &shape, &mut tmp)?;
+            read_u8(
+                im,
+                &format!("images[{ci}] ({})", e.cameras[ci]),
+                &shape,
+                &mut tmp,
+            )?;
             for s in 0..n_obs {
                 e.frames[s * nc + ci].copy_from_slice(&tmp[s * fb..(s + 1) * fb]);
             }
