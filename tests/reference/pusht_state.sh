@@ -152,6 +152,7 @@ stage_plugin() {
   "$bin/pip" install -q "$repo/python" "$repo/python/lerobot-policy-wrist"
   "$repo/target/release/wrist" convert "$repo/models/pusht-state" -o "$p/pusht-state-f32.blob"
   rm -rf "$p/policy" && "$repo/target/release/wrist" export-lerobot "$p/pusht-state-f32.blob" "$p/policy"
+  "$py" "$here/check_plugin.py" --wrist-bin "$repo/target/release/wrist" --checkpoint "$repo/models/pusht-state" --work "$p/checks"
   for which in torch wrist; do
     local path=$repo/models/pusht-state
     [[ $which == wrist ]] && path=$p/policy
