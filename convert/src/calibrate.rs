@@ -8,7 +8,7 @@
 //! the weight's own reduction order (ci, ky, kx as PyTorch flattens a row; (ci, κ) for a
 //! ConvTranspose1d). H is kept block-diagonal: blocks of [`BLOCK`] consecutive reduction
 //! indices, so memory and time grow linearly with the reduction length (the full Push-T UNet
-//! has rows of 20,480). [`crate::quant::quantize_i8_gptq`] then rounds each row with these
+//! has rows of 20,480). [`crate::quant::quantise_i8_gptq`] then rounds each row with these
 //! statistics.
 //!
 //! The calibration frames should look like what the camera sees (e.g. frames of other

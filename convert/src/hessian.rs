@@ -1,6 +1,6 @@
 //! The block-diagonal input statistics H = Σ x·xᵀ of one layer ([`Hessian`]) and the index
 //! arithmetic shared by calibration ([`crate::calibrate`], which accumulates H) and data-aware
-//! rounding ([`crate::quant::quantize_i8_gptq`], which uses it).
+//! rounding ([`crate::quant::quantise_i8_gptq`], which uses it).
 
 /// Reduction indices per block of the block-diagonal H.
 pub const BLOCK: usize = 512;

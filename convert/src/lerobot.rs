@@ -3,7 +3,7 @@
 //! in-model normalisation buffers of ≤0.3 checkpoints.
 
 use crate::error::ConvertError;
-use crate::schedule::BetaSchedule;
+use crate::noise_schedule::BetaSchedule;
 use serde_json::Value;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};

@@ -8,7 +8,7 @@
 //!   with the error of every rounded element spread over the row's later elements, weighted by
 //!   the layer's input statistics H = Σ x·xᵀ (the optimal-brain-quantiser update, as GPTQ runs
 //!   it: Frantar et al. 2023), so that the layer's *outputs* on inputs like the calibration
-//!   ones move less than plain rounding moves them. See [`quantize_i8_gptq`].
+//!   ones move less than plain rounding moves them. See [`quantise_i8_gptq`].
 //!
 //! Activations, biases, norms and tables stay f32.
 
@@ -31,7 +31,7 @@ pub fn channel_of(shape: &[usize], axis: usize, i: usize) -> usize {
 }
 
 /// i8 quantisation along `axis`: (values, one scale per channel).
-pub fn quantize_i8(w: &[f32], shape: &[usize], axis: usize) -> (Vec<i8>, Vec<f32>) {
+pub fn quantise_i8(w: &[f32], shape: &[usize], axis: usize) -> (Vec<i8>, Vec<f32>) {
     let c = shape[axis];
     let mut maxabs = vec![0.0f32; c];
     for (i, &v) in w.iter().enumerate() {
@@ -59,7 +59,7 @@ pub const GPTQ_DAMP: f64 = 0.01;
 
 /// i8 quantisation along `axis` with error feedback from the layer's calibration statistics.
 ///
-/// Scales are those of [`quantize_i8`] (max |w| per output channel / 127). For each output
+/// Scales are those of [`quantise_i8`] (max |w| per output channel / 127). For each output
 /// channel's row w (length R, in PyTorch's flattening of the reduction index) and each block
 /// of `h` (block-diagonal, [`crate::hessian::BLOCK`] indices), with Hd = H_block + λ·I
 /// (λ = [`GPTQ_DAMP`] · mean diagonal; an input never seen gets diagonal 1) and U the upper
@@ -68,14 +68,14 @@ pub const GPTQ_DAMP: f64 = 0.01;
 /// calibration inputs X. A block whose Hd is not positive definite (cannot happen with λ > 0
 /// unless H holds non-finite values) is rounded plainly. Returns (values, scales, blocks
 /// rounded plainly).
-pub fn quantize_i8_gptq(
+pub fn quantise_i8_gptq(
     w: &[f32],
     shape: &[usize],
     axis: usize,
     h: &crate::hessian::Hessian,
 ) -> (Vec<i8>, Vec<f32>, usize) {
     use crate::hessian::{block_len, logical_index, BLOCK};
-    let (q0, scale) = quantize_i8(w, shape, axis);
+    let (q0, scale) = quantise_i8(w, shape, axis);
     let rows = shape[axis];
     let r = w.len() / rows.max(1);
     assert_eq!(h.r, r, "calibration statistics for another shape");
@@ -124,10 +124,10 @@ pub fn quantize_i8_gptq(
     (q, scale, plain)
 }
 
-/// Output channels [`quantize_i8_gptq`] rounds together.
+/// Output channels [`quantise_i8_gptq`] rounds together.
 const GPTQ_ROWS: usize = 4;
 
-/// w[j][g] −= e[g] · u[j] for the interleaved rows of a group ([`quantize_i8_gptq`]).
+/// w[j][g] −= e[g] · u[j] for the interleaved rows of a group ([`quantise_i8_gptq`]).
 fn spread_error(w: &mut [f64], u: &[f64], e: [f64; GPTQ_ROWS]) {
     #[cfg(target_arch = "x86_64")]
     // SAFETY: SSE2 is part of the x86_64 baseline, so every x86_64 CPU has the feature.
@@ -225,7 +225,7 @@ pub fn inverse_cholesky_upper(h: &[f32], l: usize) -> Option<Vec<f64>> {
 }
 
 /// The values an i8 tensor stands for.
-pub fn dequantize_i8(q: &[i8], scale: &[f32], shape: &[usize], axis: usize) -> Vec<f32> {
+pub fn dequantise_i8(q: &[i8], scale: &[f32], shape: &[usize], axis: usize) -> Vec<f32> {
     q.iter()
         .enumerate()
         .map(|(i, &v)| v as f32 * scale[channel_of(shape, axis, i)])
@@ -269,10 +269,10 @@ mod tests {
     fn i8_per_channel_roundtrip() {
         // (2, 3) along axis 0: rows scaled independently
         let w = [0.5, -1.0, 0.25, 10.0, 0.0, -5.0];
-        let (q, s) = quantize_i8(&w, &[2, 3], 0);
+        let (q, s) = quantise_i8(&w, &[2, 3], 0);
         assert_eq!(s, vec![1.0 / 127.0, 10.0 / 127.0]);
         assert_eq!(q, vec![64, -127, 32, 127, 0, -64]);
-        let d = dequantize_i8(&q, &s, &[2, 3], 0);
+        let d = dequantise_i8(&q, &s, &[2, 3], 0);
         for (a, b) in w.iter().zip(&d) {
             assert!((a - b).abs() <= s[1] / 2.0 + 1e-6);
         }
@@ -284,7 +284,7 @@ mod tests {
             vec![0, 0, 1, 1, 0, 0, 1, 1]
         );
         // an all-zero channel gets scale 1 and zeros
-        let (q, s) = quantize_i8(&[0.0, 0.0], &[1, 2], 0);
+        let (q, s) = quantise_i8(&[0.0, 0.0], &[1, 2], 0);
         assert_eq!((q, s), (vec![0, 0], vec![1.0]));
     }
     #[test]
@@ -366,8 +366,8 @@ mod tests {
         let mut wv = vec![0.0f32; 2 * r];
         rng.fill_normal(&mut wv);
         let shape = [2, r];
-        let (qr, s) = quantize_i8(&wv, &shape, 0);
-        let (qg, s2, plain) = quantize_i8_gptq(&wv, &shape, 0, &h);
+        let (qr, s) = quantise_i8(&wv, &shape, 0);
+        let (qg, s2, plain) = quantise_i8_gptq(&wv, &shape, 0, &h);
         assert_eq!((s.clone(), plain), (s2, 0));
         let out_err = |q: &[i8]| -> f64 {
             (0..n)
@@ -426,20 +426,20 @@ mod tests {
         let rows = 7;
         let mut w = vec![0.0f32; rows * r];
         rng.fill_normal(&mut w);
-        let (q, s, plain) = quantize_i8_gptq(&w, &[rows, r], 0, &h);
+        let (q, s, plain) = quantise_i8_gptq(&w, &[rows, r], 0, &h);
         assert_eq!(plain, 0);
         for o in 0..rows {
-            let (qo, so, _) = quantize_i8_gptq(&w[o * r..(o + 1) * r], &[1, r], 0, &h);
+            let (qo, so, _) = quantise_i8_gptq(&w[o * r..(o + 1) * r], &[1, r], 0, &h);
             assert_eq!((&q[o * r..(o + 1) * r], s[o]), (&qo[..], so[0]), "row {o}");
         }
         // axis 1: shape (ci, rows, k) with the reduction (ci, k), r = ci · k
         let (ci, k) = (r / 3, 3);
         assert_eq!(ci * k, r);
         let wt: Vec<f32> = (0..ci * rows * k).map(|i| w[i % w.len()]).collect();
-        let (qt, _, _) = quantize_i8_gptq(&wt, &[ci, rows, k], 1, &h);
+        let (qt, _, _) = quantise_i8_gptq(&wt, &[ci, rows, k], 1, &h);
         for o in 0..rows {
             let row: Vec<f32> = (0..r).map(|e| wt[(e / k * rows + o) * k + e % k]).collect();
-            let (qo, _, _) = quantize_i8_gptq(&row, &[1, r], 0, &h);
+            let (qo, _, _) = quantise_i8_gptq(&row, &[1, r], 0, &h);
             let got: Vec<i8> = (0..r).map(|e| qt[(e / k * rows + o) * k + e % k]).collect();
             assert_eq!(got, qo, "axis 1, row {o}");
         }

@@ -3,7 +3,7 @@
 //! closed rollout on the same inputs and noise — checked against stated bounds.
 
 use crate::aligned::AlignedBytes;
-use crate::quant::{dequantize_i8, sqnr_db, WeightType};
+use crate::quant::{dequantise_i8, sqnr_db, WeightType};
 use crate::rollout::{self, RolloutInputs, RolloutOutputs};
 use crate::write::tensor_list;
 use anyhow::{anyhow, Result};
@@ -174,7 +174,7 @@ fn logical_f32(
             if !unpack(pq, shape, axis, &mut q) {
                 return Err(anyhow!("{name}: bad packed length"));
             }
-            return Ok(dequantize_i8(&q, &scale, shape, axis));
+            return Ok(dequantise_i8(&q, &scale, shape, axis));
         }
     };
     match axis {
@@ -252,7 +252,7 @@ pub fn verify(blob: &[u8], reference: &[u8], io: &RolloutInputs) -> Result<Verif
 /// The f32 blob a quantised blob stands for: every f16/i8 weight replaced by the f32 values it
 /// encodes (scales folded in), same header. Running it must give what the quantised kernels
 /// give up to summation order; `wrist verify` and the tests use it to check the kernels.
-pub fn dequantize_blob(blob: &[u8]) -> Result<Vec<u8>> {
+pub fn dequantise_blob(blob: &[u8]) -> Result<Vec<u8>> {
     let a = AlignedBytes::from_slice(blob);
     let b = Blob::parse(a.as_slice())?;
     let v = values(&b);

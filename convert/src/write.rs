@@ -5,9 +5,9 @@
 use crate::embed::step_embedding_table;
 use crate::error::ConvertError;
 use crate::lerobot::{parse_config, read_stats, ParsedConfig, Stats, StatsSource, Tensors};
+use crate::noise_schedule::ddim_schedule;
 use crate::progress::Progress;
-use crate::quant::{quantize_i8, quantize_i8_gptq, to_f16, WeightType};
-use crate::schedule::ddim_schedule;
+use crate::quant::{quantise_i8, quantise_i8_gptq, to_f16, WeightType};
 use std::collections::BTreeSet;
 use std::path::Path;
 use wrist_runtime::arena::plan;
@@ -269,7 +269,7 @@ pub struct ConvertOptions {
     pub i8_min_elements: usize,
     /// Calibration frames for i8 weights: when given, the i8 weights are rounded with the
     /// inputs each layer sees on these frames in the f32 policy ([`crate::calibrate`],
-    /// [`crate::quant::quantize_i8_gptq`]); otherwise plainly (round to nearest). No effect on
+    /// [`crate::quant::quantise_i8_gptq`]); otherwise plainly (round to nearest). No effect on
     /// f32 and f16 weights.
     pub calibrate: Option<crate::calibrate::Frames>,
     /// Trunk layers whose 3×3 stride-1 convolutions are stored as Winograd F(4×4, 3×3) weights
@@ -584,7 +584,7 @@ pub fn convert_parts_with_progress(
                 let hess = calibration.as_ref().and_then(|c| c.hessians.get(name));
                 let (q, scale) = match hess {
                     Some(h) if h.samples > 0 => {
-                        let (q, s, plain) = quantize_i8_gptq(&data, shape, axis, h);
+                        let (q, s, plain) = quantise_i8_gptq(&data, shape, axis, h);
                         if plain > 0 {
                             warnings.push(format!("{name}: {plain} calibration blocks not positive definite, rounded plainly"));
                         }
@@ -599,7 +599,7 @@ pub fn convert_parts_with_progress(
                             ));
                         }
                         plain_i8 += 1;
-                        quantize_i8(&data, shape, axis)
+                        quantise_i8(&data, shape, axis)
                     }
                 };
                 out.push(OutTensor::packed(name, shape, axis, &Stored::I8(q)));

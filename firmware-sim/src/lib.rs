@@ -27,6 +27,7 @@ pub mod faults;
 pub mod geom;
 pub mod golden;
 pub mod media;
+pub mod nc;
 pub mod nc_report;
 pub mod physics;
 pub mod render;

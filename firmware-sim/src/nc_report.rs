@@ -5,13 +5,14 @@
 //! ([`crate::scripted::scripted_action`]) or the first blob's policy. At every `every`-th step the
 //! 96×96 observation is encoded by each blob's encoder ([`wrist_runtime::Policy::encode_frame`],
 //! the per-frame feature vector the UNet is conditioned on) and labelled goal- and action-based
-//! ([`crate::repo`]); both blobs see the same frames. The metrics ([`wrist_runtime::nc`]) are
+//! ([`crate::repo`]); both blobs see the same frames. The metrics ([`crate::nc`]) are
 //! computed per labelling and class count (8, 64, 216). `--plots` draws, per blob, labelling and
 //! class count, the centred class means projected on their top two principal components.
 
 use crate::env::PushT;
 use crate::expert::{Expert, ExpertConfig};
 use crate::media::Canvas;
+use crate::nc::{storage_len, NcAccumulator, NcError, NcMetrics, MIN_CLASS_SAMPLES};
 use crate::render::{Frame512, Obs96};
 use crate::repo::{self, Labelling, BINS_PER_AXIS};
 use crate::scripted::scripted_action;
@@ -19,7 +20,6 @@ use anyhow::{anyhow, bail, Context, Result};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use wrist_convert::{AlignedBytes, Progress};
-use wrist_runtime::nc::{storage_len, NcAccumulator, NcError, NcMetrics, MIN_CLASS_SAMPLES};
 use wrist_runtime::{Observation, Policy};
 
 /// Who drives the episodes.

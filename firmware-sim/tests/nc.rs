@@ -1,8 +1,8 @@
-//! `wrist_runtime::nc` against the numpy reference (`tests/reference/nc_reference.py`, fixture
+//! `firmware_sim::nc` against the numpy reference (`tests/reference/nc_reference.py`, fixture
 //! `tests/fixtures/nc/nc_cases.json`): equal to 1e-6 relative, 1e-9 absolute where the reference is 0.
 
+use firmware_sim::nc::{storage_len, NcAccumulator, NcMetrics};
 use serde_json::Value;
-use wrist_runtime::nc::{storage_len, NcAccumulator, NcMetrics};
 
 fn fixture() -> Value {
     let p = concat!(

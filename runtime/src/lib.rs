@@ -43,7 +43,6 @@ pub mod guard;
 pub mod integrity;
 pub mod kernels;
 pub mod layout;
-pub mod nc;
 pub mod normalize;
 pub mod planner;
 pub mod platform;

@@ -146,7 +146,7 @@ fn unsupported_settings_are_refused_by_name() {
     // linear betas need beta_start / beta_end in (0, 1)
     assert!(matches!(
         parse_config(&with("beta_schedule", json!("linear"))),
-        Ok(c) if c.scheduler.betas == wrist_convert::schedule::BetaSchedule::Linear { start: 1e-4, end: 0.02 }
+        Ok(c) if c.scheduler.betas == wrist_convert::noise_schedule::BetaSchedule::Linear { start: 1e-4, end: 0.02 }
     ));
     let mut v: serde_json::Value =
         serde_json::from_str(&with("beta_schedule", json!("linear"))).unwrap();

@@ -8,7 +8,7 @@
 //! second measured setting. pusht-full is measured by `quant_measure` (docs/quantisation.md), not here.
 
 use wrist_convert::quant::WeightType;
-use wrist_convert::verify::{dequantize_blob, weight_type};
+use wrist_convert::verify::{dequantise_blob, weight_type};
 use wrist_convert::{convert_dir, AlignedBytes, ConvertOptions};
 use wrist_runtime::blob::{Blob, DType};
 use wrist_runtime::{Observation, Policy};
@@ -108,7 +108,7 @@ fn quantised_kernels_equal_dequantised_f32_and_sizes() {
             let integer = wrist_runtime::kernels::set_i8_integer(false);
             let (fq, eq, cq) = outputs(&q);
             wrist_runtime::kernels::set_i8_integer(integer);
-            let (fd, ed, cd) = outputs(&dequantize_blob(&q).unwrap());
+            let (fd, ed, cd) = outputs(&dequantise_blob(&q).unwrap());
             assert!(
                 rel_err(&fq, &fd) < 1e-5,
                 "{w:?} features {}",

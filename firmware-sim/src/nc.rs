@@ -45,8 +45,8 @@ use core::fmt;
 
 /// Most classes an accumulator is meant for (6 bins per axis of a 3-D RePo label: 6³).
 pub const MAX_CLASSES: usize = 216;
-/// Largest feature dimension: the runtime's feature limit, 2 × [`crate::config::MAX_KEYPOINTS`].
-pub const MAX_DIM: usize = 2 * crate::config::MAX_KEYPOINTS;
+/// Largest feature dimension: the runtime's feature limit, 2 × [`wrist_runtime::config::MAX_KEYPOINTS`].
+pub const MAX_DIM: usize = 2 * wrist_runtime::config::MAX_KEYPOINTS;
 /// Classes with fewer samples than this are left out of the metrics (no within-class variance).
 pub const MIN_CLASS_SAMPLES: u64 = 2;
 /// Weight of CDNV in the NC loss.

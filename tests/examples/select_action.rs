@@ -2,8 +2,8 @@
 //! `select_action` once per control tick, as a device loop would.
 //!
 //! ```sh
-//! cargo run --release -p wrist-runtime --example select_action -- policy.blob   # your blob
-//! cargo run --release -p wrist-runtime --example select_action                  # a tiny untrained one
+//! cargo run --release -p wrist-tests --example select_action -- policy.blob   # your blob
+//! cargo run --release -p wrist-tests --example select_action                  # a tiny untrained one
 //! ```
 //!
 //! With no argument it builds a tiny untrained Push-T-shaped policy (UNet down_dims 8/16,
