@@ -22,6 +22,53 @@
 //!   fallback, never an error; every action finite and inside the bounds); [`integrity`]: the
 //!   re-check of the blob's bytes in flight, a bounded number per control step.
 //! - [`rng`]: the documented portable noise generator. [`platform`]: clock/camera/actuator seams.
+//!
+//! ## Use
+//!
+//! A device loads the blob once (in place: flash, or an aligned `static`), gives the policy an
+//! arena of [`Policy::arena_bytes`], and calls [`Policy::select_action`] once per control tick,
+//! [`Policy::reset`] at the start of an episode. Nothing allocates; every failure is an
+//! [`Error`], never a panic:
+//!
+//! ```
+//! use wrist_runtime::{Error, Observation, Policy};
+//!
+//! /// Binds a policy to its blob and arena (both 4-byte aligned; the arena is the policy's
+//! /// until it is dropped).
+//! fn load<'a>(blob: &'a [u8], arena: &'a mut [u8]) -> Result<Policy<'a>, Error> {
+//!     let needed = Policy::arena_bytes(blob)?; // validates the blob first
+//!     if arena.len() < needed {
+//!         return Err(Error::ArenaTooSmall { needed: needed as u64, got: arena.len() as u64 });
+//!     }
+//!     Policy::new(blob, arena)
+//! }
+//!
+//! /// One control tick: one camera frame (H·W·3 bytes, HWC) and the raw robot state in, the
+//! /// next unnormalised action out (a chunk is computed when the action queue is empty).
+//! fn tick(p: &mut Policy<'_>, frame: &[u8], state: &[f32], action: &mut [f32]) -> Result<(), Error> {
+//!     let obs = Observation { images: &[frame], state, env_state: &[] };
+//!     p.select_action(&obs, None, action)?;
+//!     Ok(())
+//! }
+//!
+//! // Bytes that are not a blob are refused with a typed error:
+//! #[repr(C, align(4))]
+//! struct Aligned([u8; 64]);
+//! let junk = Aligned([0x55; 64]);
+//! let mut arena = [0u8; 64];
+//! assert_eq!(Policy::arena_bytes(&junk.0), Err(Error::BadMagic));
+//! assert!(matches!(load(&junk.0, &mut arena), Err(Error::BadMagic)));
+//! # let _ = tick;
+//! ```
+//!
+//! The noise generator is fixed by its seed on every target ([`rng`]):
+//!
+//! ```
+//! let mut rng = wrist_runtime::rng::NoiseRng::new(0);
+//! let mut z = [0.0f32; 3];
+//! rng.fill_normal(&mut z);
+//! assert_eq!(z, [-0.45275763, 0.20776607, 2.650605]);
+//! ```
 #![no_std]
 #![deny(missing_docs)]
 #![deny(unsafe_code)]
