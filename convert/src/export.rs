@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{anyhow, bail, Context, Result};
 use serde_json::{json, Map, Value};
-use wrist_runtime::blob::{verify_trusted, Blob, Trust};
+use wrist_runtime::blob::{verify_trusted, Blob};
 
 /// Where each chunk's initial noise comes from in the plugin (`config.noise`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -123,26 +123,13 @@ pub fn export_lerobot(blob_path: &Path, dir: &Path, o: &ExportOptions) -> Result
         bail!("--revoked, --min-counter and --policy-id need --trust");
     }
     if !o.trust.is_empty() {
-        let keys = o
-            .trust
-            .iter()
-            .map(|p| crate::sign::read_public_key(p))
-            .collect::<Result<Vec<_>, _>>()?;
-        let revoked = o
-            .revoked
-            .iter()
-            .map(|p| crate::sign::read_public_key(p))
-            .collect::<Result<Vec<_>, _>>()?;
-        let mut t = Trust::keys(&keys)
-            .revoked(&revoked)
-            .min_counter(o.min_counter);
-        if let Some(n) = &o.policy_id {
-            t = t.policy(
-                wrist_runtime::signature::policy_id(n)
-                    .ok_or_else(|| anyhow!("--policy-id {n:?}: 1 to 16 bytes, no NUL"))?,
-            );
-        }
-        verify_trusted(bytes.as_slice(), &t)
+        let t = crate::sign::TrustFiles::read(
+            &o.trust,
+            &o.revoked,
+            o.min_counter,
+            o.policy_id.as_deref(),
+        )?;
+        verify_trusted(bytes.as_slice(), &t.trust())
             .map_err(|e| anyhow!("{source}: refused by the trust given: {e}"))?;
     }
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;

@@ -328,6 +328,58 @@ pub fn rust_const(k: &PublicKey) -> String {
     s
 }
 
+/// A device's trust as the CLI's `--trust`, `--revoked`, `--min-counter` and `--policy-id` give
+/// it: the key files read, the policy identity encoded.
+pub struct TrustFiles {
+    /// The trusted public keys.
+    pub keys: Vec<PublicKey>,
+    /// The revoked public keys.
+    pub revoked: Vec<PublicKey>,
+    /// The minimum security counter.
+    pub min_counter: u32,
+    /// The policy identity the signature must carry.
+    pub policy_id: Option<wrist_runtime::signature::PolicyId>,
+}
+
+impl TrustFiles {
+    /// Reads the key files; `policy_id` must be 1 to 16 bytes without NUL.
+    pub fn read(
+        trust: &[std::path::PathBuf],
+        revoked: &[std::path::PathBuf],
+        min_counter: u32,
+        policy_id: Option<&str>,
+    ) -> anyhow::Result<Self> {
+        let read = |ps: &[std::path::PathBuf]| {
+            ps.iter()
+                .map(|p| read_public_key(p))
+                .collect::<Result<Vec<_>, _>>()
+        };
+        let policy_id = match policy_id {
+            None => None,
+            Some(n) => Some(
+                wrist_runtime::signature::policy_id(n)
+                    .ok_or_else(|| anyhow::anyhow!("--policy-id {n:?}: 1 to 16 bytes, no NUL"))?,
+            ),
+        };
+        Ok(TrustFiles {
+            keys: read(trust)?,
+            revoked: read(revoked)?,
+            min_counter,
+            policy_id,
+        })
+    }
+
+    /// The runtime's [`Trust`](wrist_runtime::blob::Trust) over these keys.
+    pub fn trust(&self) -> wrist_runtime::blob::Trust<'_> {
+        wrist_runtime::blob::Trust {
+            keys: &self.keys,
+            revoked: &self.revoked,
+            min_counter: self.min_counter,
+            policy_id: self.policy_id,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

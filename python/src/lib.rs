@@ -347,18 +347,26 @@ fn shape_str(shape: &[usize]) -> String {
     }
 }
 
-/// Copies a float32 array of exactly `shape` into `out`.
-fn read_f32(obj: &Bound<'_, PyAny>, what: &str, shape: &[usize], out: &mut [f32]) -> PyResult<()> {
-    let Ok(a) = obj.cast::<PyArrayDyn<f32>>() else {
+/// Copies a NumPy array of element type `T` (named `dtype` in messages) and exactly `shape`
+/// into `out`; `layout` says what the trailing axes mean ("" or " (HWC RGB)").
+fn read_array<T: numpy::Element + Copy>(
+    obj: &Bound<'_, PyAny>,
+    what: &str,
+    dtype: &str,
+    layout: &str,
+    shape: &[usize],
+    out: &mut [T],
+) -> PyResult<()> {
+    let Ok(a) = obj.cast::<PyArrayDyn<T>>() else {
         return Err(InputError::new_err(format!(
-            "{what}: expected a numpy float32 array of shape {}, got {}",
+            "{what}: expected a numpy {dtype} array of shape {}{layout}, got {}",
             shape_str(shape),
             describe(obj)
         )));
     };
     if a.shape() != shape {
         return Err(InputError::new_err(format!(
-            "{what}: expected a float32 array of shape {}, got shape {}",
+            "{what}: expected a {dtype} array of shape {}{layout}, got shape {}",
             shape_str(shape),
             shape_str(a.shape())
         )));
@@ -372,29 +380,14 @@ fn read_f32(obj: &Bound<'_, PyAny>, what: &str, shape: &[usize], out: &mut [f32]
     Ok(())
 }
 
-/// Copies a uint8 array of exactly `shape` into `out`.
+/// Copies a float32 array of exactly `shape` into `out`.
+fn read_f32(obj: &Bound<'_, PyAny>, what: &str, shape: &[usize], out: &mut [f32]) -> PyResult<()> {
+    read_array(obj, what, "float32", "", shape, out)
+}
+
+/// Copies a uint8 HWC frame (or window of frames) of exactly `shape` into `out`.
 fn read_u8(obj: &Bound<'_, PyAny>, what: &str, shape: &[usize], out: &mut [u8]) -> PyResult<()> {
-    let Ok(a) = obj.cast::<PyArrayDyn<u8>>() else {
-        return Err(InputError::new_err(format!(
-            "{what}: expected a numpy uint8 array of shape {} (HWC RGB), got {}",
-            shape_str(shape),
-            describe(obj)
-        )));
-    };
-    if a.shape() != shape {
-        return Err(InputError::new_err(format!(
-            "{what}: expected a uint8 array of shape {} (HWC RGB), got shape {}",
-            shape_str(shape),
-            shape_str(a.shape())
-        )));
-    }
-    let r = a
-        .try_readonly()
-        .map_err(|e| InputError::new_err(format!("{what}: {e}")))?;
-    for (o, v) in out.iter_mut().zip(r.as_array().iter()) {
-        *o = *v;
-    }
-    Ok(())
+    read_array(obj, what, "uint8", " (HWC RGB)", shape, out)
 }
 
 /// The items of a list/tuple of per-camera inputs, checked against the camera count.

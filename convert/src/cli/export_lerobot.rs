@@ -1,6 +1,7 @@
 //! `wrist export-lerobot`: a LeRobot policy folder (policy type `wrist`) that runs the blob
 //! through the `lerobot_policy_wrist` plugin.
 
+use super::common::TrustArgs;
 use anyhow::Result;
 use std::path::PathBuf;
 use wrist_convert::export::{export_lerobot, ExportOptions, NoiseSource};
@@ -17,19 +18,8 @@ pub struct ExportLerobotArgs {
     blob: PathBuf,
     /// The folder to write.
     dir: PathBuf,
-    /// Public key files the plugin must verify the blob against (copied into the folder;
-    /// the blob must pass now).
-    #[arg(long, value_delimiter = ',')]
-    trust: Vec<PathBuf>,
-    /// With `--trust`: revoked public key files.
-    #[arg(long, value_delimiter = ',', requires = "trust")]
-    revoked: Vec<PathBuf>,
-    /// With `--trust`: the minimum security counter.
-    #[arg(long, default_value_t = 0, requires = "trust")]
-    min_counter: u32,
-    /// With `--trust`: the policy identity the signature must carry.
-    #[arg(long, requires = "trust")]
-    policy_id: Option<String>,
+    #[command(flatten)]
+    trust: TrustArgs,
     /// Each chunk's initial noise: `torch` draws it from torch's global generator as
     /// LeRobot's diffusion policy does (a seeded lerobot-eval gives wrist PyTorch's
     /// noise); `wrist` uses the runtime's seeded generator.
@@ -47,10 +37,13 @@ pub fn run(args: ExportLerobotArgs) -> Result<()> {
     let ExportLerobotArgs {
         blob,
         dir,
-        trust,
-        revoked,
-        min_counter,
-        policy_id,
+        trust:
+            TrustArgs {
+                trust,
+                revoked,
+                min_counter,
+                policy_id,
+            },
         noise,
         seed,
         threads,
