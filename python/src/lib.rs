@@ -14,7 +14,7 @@ use pyo3::create_exception;
 use pyo3::exceptions::PyException;
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict, PyList, PySequence};
-use wrist_runtime::blob::{Blob, Trust};
+use wrist_runtime::blob::Trust;
 use wrist_runtime::config::ModelConfig;
 use wrist_runtime::rng::NoiseRng;
 use wrist_runtime::signature::{self, PublicKey};
@@ -236,15 +236,14 @@ impl Engine {
         }
         let arena_bytes = Policy::arena_bytes(bview)?;
         let arena = Buf::zeroed(arena_bytes);
-        // SAFETY: as above; the policy is the only user of the arena.
+        // SAFETY: the engine keeps `arena` (unmoved: Buf is a pointer) for as long as the
+        // policy, its only user, borrows it.
         let aview: &'static mut [u8] = unsafe { arena.bytes_mut() };
-        let policy = match trust {
-            Some(t) => Policy::new_trusted(bview, aview, t)?,
-            None => Policy::new(bview, aview)?,
-        };
+        // (the signature was verified above: `Policy::new_trusted` is that check, then `new`)
+        let policy = Policy::new(bview, aview)?;
         let cfg = policy.config().clone();
         let cameras = policy.camera_keys().map(|s| s.to_string()).collect();
-        let ddim_steps = Blob::parse(bview)?.header.schedule.steps.len();
+        let ddim_steps = policy.header().schedule.steps.len();
         let n_obs = cfg.n_obs_steps as usize;
         let frames = vec![vec![0u8; cfg.image.frame_bytes()]; cfg.n_cameras as usize * n_obs];
         Ok(Engine {
@@ -567,9 +566,8 @@ impl PyPolicy {
         }
         let e = &mut self.e;
         detached(py, || e.predict(!normalized))?;
-        let a = self.e.cfg.action_dim as usize;
-        let rows: Vec<Vec<f32>> = self.e.chunk.chunks(a).map(|r| r.to_vec()).collect();
-        PyArray2::from_vec2(py, &rows).map_err(|e| WristError::new_err(e.to_string()))
+        let shape = [self.e.cfg.horizon as usize, self.e.cfg.action_dim as usize];
+        PyArray1::from_slice(py, &self.e.chunk).reshape(shape)
     }
 
     /// Actions still queued (the next `select_action` computes a chunk when this is 0).

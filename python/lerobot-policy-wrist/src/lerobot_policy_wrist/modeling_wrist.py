@@ -9,6 +9,7 @@ unnormalised, so the processors of this policy type apply no normalisation.
 from __future__ import annotations
 
 import os
+import time
 from collections import deque
 from pathlib import Path
 
@@ -72,7 +73,9 @@ class WristPolicy(PreTrainedPolicy):
         self.call_seconds: list[float] = []
 
     def _make_engine(self) -> "wrist.Policy":
-        if self._trust is not None:
+        # The signature is verified once, by the first engine: the others share the same
+        # immutable wrist.Blob, whose bytes cannot change after that check.
+        if self._trust is not None and not getattr(self, "_engines", None):
             return wrist.Policy(self._blob, **self._trust)
         return wrist.Policy(self._blob)
 
@@ -137,7 +140,7 @@ class WristPolicy(PreTrainedPolicy):
                 e.set_seed(self.config.seed + len(self._engines))
             self._engines.append(e)
 
-    def _inputs(self, batch: dict[str, Tensor], b: int, window: bool):
+    def _inputs(self, batch: dict[str, Tensor], b: int):
         """Engine b's (images, state, env_state) from a (preprocessed) LeRobot batch."""
         images = []
         for key in self._image_keys:
@@ -164,8 +167,6 @@ class WristPolicy(PreTrainedPolicy):
         ``noise`` (B, horizon, action_dim) replaces the chunk's initial noise when this call
         computes a chunk (every engine's queue is empty); otherwise it is ignored.
         """
-        import time
-
         bsz = batch[OBS_STATE].shape[0]
         self._ensure(bsz)
         self._history.append({k: v for k, v in batch.items() if isinstance(v, Tensor)})
@@ -176,7 +177,7 @@ class WristPolicy(PreTrainedPolicy):
         out = np.empty((bsz, self.config.action_feature.shape[0]), dtype=np.float32)
         t0 = time.perf_counter()
         for b, e in enumerate(engines):
-            images, state, env = self._inputs(batch, b, False)
+            images, state, env = self._inputs(batch, b)
             nb = None
             if needs_chunk and noise is not None:
                 nb = np.ascontiguousarray(noise[b].detach().cpu().numpy().astype(np.float32, copy=False))
@@ -206,7 +207,7 @@ class WristPolicy(PreTrainedPolicy):
             noise = self._chunk_noise(bsz)
         out = []
         for b, e in enumerate(self._engines[:bsz]):
-            images, st, env = self._inputs(batch, b, True)
+            images, st, env = self._inputs(batch, b)
             nb = None if noise is None else np.ascontiguousarray(noise[b].cpu().numpy().astype(np.float32))
             out.append(e.predict_chunk(images, st, env, nb))
         return torch.from_numpy(np.stack(out))
