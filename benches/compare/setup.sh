@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Creates the Python reference environment for benches/compare (LeRobot 0.6.1 + ONNX Runtime),
-# OUTSIDE the repository. Takes several minutes (torch from PyPI is the ~5 GB CUDA build; it is
+# OUTSIDE the repository. Takes several minutes (torch from the Python package index is the ~5 GB CUDA build; it is
 # only ever run on the CPU).
 #
 #   benches/compare/setup.sh                 # venv in $HOME/.cache/wrist-compare/venv

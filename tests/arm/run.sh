@@ -19,7 +19,7 @@ mountpoint -q "$root/work/wrist" || mount --bind "$repo" "$root/work/wrist"
 mountpoint -q "$root/proc" || mount -t proc proc "$root/proc"
 cleanup() { umount "$root/work/wrist" 2>/dev/null || true; umount "$root/proc" 2>/dev/null || true; }
 trap cleanup EXIT
-# cargo inside the root verifies crates.io with the host's CA bundle (the root's own does not
+# cargo inside the root verifies the Rust package registry with the host's CA bundle (the root's own does not
 # verify the registry's chain here)
 cp /etc/ssl/certs/ca-certificates.crt "$root/etc/wrist-host-ca.crt"
 t=aarch64-unknown-linux-gnu

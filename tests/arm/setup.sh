@@ -9,15 +9,30 @@
 #
 #   bash tests/arm/setup.sh            # root in $WRIST_ARM_ROOT (default ~/.cache/wrist-arm/sid)
 #
-# Needs root (debootstrap, chroot) and Debian's package mirror. The host stays untouched except
+# Needs root (debootstrap, chroot) and a Debian package mirror (the host's, see below). The host stays untouched except
 # for the debootstrap package itself.
 set -euo pipefail
 root=${WRIST_ARM_ROOT:-$HOME/.cache/wrist-arm/sid}
-mirror=${WRIST_ARM_MIRROR:-http://deb.debian.org/debian}
+# The Debian mirror: $WRIST_ARM_MIRROR, else the host's own apt configuration (the first main
+# archive URI in /etc/apt/sources.list.d/*.sources or a `deb` line of /etc/apt/sources.list*;
+# security and third-party archives skipped)
+host_mirror() {
+  local f
+  for f in /etc/apt/sources.list.d/*.sources; do
+    [ -f "$f" ] || continue
+    awk '/^URIs:/ { for (i = 2; i <= NF; i++) print $i }' "$f"
+  done
+  for f in /etc/apt/sources.list /etc/apt/sources.list.d/*.list; do
+    [ -f "$f" ] || continue
+    awk '$1 == "deb" { for (i = 2; i <= NF; i++) if ($i !~ /^\[/) { print $i; break } }' "$f"
+  done
+}
+mirror=${WRIST_ARM_MIRROR:-$(host_mirror | grep -E '/debian/?$' | head -1 || true)}
 packages="rustc cargo libstd-rust-dev:arm64 gcc-aarch64-linux-gnu libc6-dev-arm64-cross qemu-user rust-src qemu-system-arm ca-certificates binutils-arm-none-eabi"
 
 die() { echo "arm setup: $*" >&2; exit 1; }
 [ "$(id -u)" = 0 ] || die "needs root (debootstrap and chroot)"
+[ -n "$mirror" ] || die "no Debian mirror in the host's apt configuration: set WRIST_ARM_MIRROR"
 missing() { # the packages of $packages not installed in the root
   for p in $packages; do
     chroot "$root" dpkg-query -W -f='${Status}\n' "$p" 2>/dev/null | grep -q '^install ok installed$' || echo "$p"
