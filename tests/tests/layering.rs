@@ -9,6 +9,9 @@
 //! is an edge to `kernels::gemm` and `crate::kernels::mish` (a re-export) an edge to the
 //! `kernels` facade.
 //!
+//! Between crates, the same rule: each crate sits on a floor ([`CRATE_FLOORS`]) and depends —
+//! with its tests, examples and benches — only on crates on lower floors.
+//!
 //! `cargo test --release -p wrist-tests --test layering -- --nocapture` prints each crate's
 //! floors (floor 0 uses nothing of its crate; every module uses only modules on lower floors).
 
@@ -483,6 +486,125 @@ fn every_crate_is_layered_without_cycles() {
                     s += &format!("  {} → {}   ({at})\n", name(&w[0]), name(&w[1]));
                 }
                 failures.push(s);
+            }
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+/// The crates, bottom up: a crate may depend (normal, dev or build dependency, so its tests,
+/// examples and benches too) only on crates on lower floors. `(manifest folder, package name,
+/// floor)`; every workspace member and the two crates with their own workspace (`python`,
+/// `fuzz`) must be listed.
+const CRATE_FLOORS: &[(&str, &str, u32)] = &[
+    ("runtime", "wrist-runtime", 0),
+    ("benches/nostd-time", "wrist-nostd-time", 1),
+    ("convert", "wrist-convert", 1),
+    ("firmware-sim", "firmware-sim", 2),
+    ("python", "wrist-python", 2),
+    ("tests", "wrist-tests", 3),
+    ("benches", "wrist-benches", 3),
+    ("fuzz", "wrist-fuzz", 3),
+    ("capi", "wrist-capi", 4),
+];
+
+/// The package names a manifest depends on, from every `[…dependencies]` table.
+fn manifest_deps(toml: &str) -> Vec<String> {
+    let mut out = Vec::new();
+    let mut in_deps = false;
+    for line in toml.lines() {
+        let l = line.trim();
+        if l.starts_with('[') {
+            let t = l.trim_matches(|c| c == '[' || c == ']');
+            in_deps = t == "dependencies"
+                || t.ends_with(".dependencies")
+                || t.ends_with("dev-dependencies")
+                || t.ends_with("build-dependencies");
+            continue;
+        }
+        if in_deps && !l.starts_with('#') {
+            if let Some((k, v)) = l.split_once('=') {
+                let key = k.trim().split('.').next().unwrap_or("").trim_matches('"');
+                // `alias = { package = "real-name", … }` depends on real-name
+                let pkg = v
+                    .split_once("package")
+                    .and_then(|(_, r)| r.split('"').nth(1))
+                    .unwrap_or(key);
+                out.push(pkg.to_string());
+            }
+        }
+    }
+    out
+}
+
+/// `use`-able crate names (`wrist_runtime`, `firmware_sim`, …) that a source file names.
+fn crates_named(src: &str) -> BTreeSet<String> {
+    let code = strip_comments_and_strings(src);
+    CRATE_FLOORS
+        .iter()
+        .map(|&(_, n, _)| n.replace('-', "_"))
+        .filter(|n| {
+            code.match_indices(n.as_str()).any(|(i, _)| {
+                let before = code[..i].chars().next_back();
+                let after = code[i + n.len()..].chars().next();
+                !before.is_some_and(|c| c.is_alphanumeric() || c == '_')
+                    && !after.is_some_and(|c| c.is_alphanumeric() || c == '_')
+            })
+        })
+        .collect()
+}
+
+#[test]
+fn no_crate_depends_on_a_crate_above_it() {
+    let floor_of = |pkg: &str| CRATE_FLOORS.iter().find(|c| c.1 == pkg).map(|c| c.2);
+    let ws = std::fs::read_to_string(root().join("Cargo.toml")).unwrap();
+    let members = ws
+        .lines()
+        .find(|l| l.trim_start().starts_with("members"))
+        .expect("workspace members");
+    for m in members.split('"').skip(1).step_by(2) {
+        assert!(
+            CRATE_FLOORS.iter().any(|c| c.0 == m),
+            "workspace member {m} has no floor in CRATE_FLOORS"
+        );
+    }
+    let mut failures = Vec::new();
+    for &(dir, pkg, floor) in CRATE_FLOORS {
+        let manifest = root().join(dir).join("Cargo.toml");
+        let toml = std::fs::read_to_string(&manifest)
+            .unwrap_or_else(|e| panic!("{}: {e}", manifest.display()));
+        for dep in manifest_deps(&toml) {
+            if let Some(f) = floor_of(&dep) {
+                if f >= floor {
+                    failures.push(format!(
+                        "{pkg} (floor {floor}) depends on {dep} (floor {f})"
+                    ));
+                }
+            }
+        }
+        // what its examples, tests and benches name (cargo lets them use only declared
+        // dependencies, but a file can name a crate a feature or path trick smuggles in)
+        for sub in ["examples", "tests", "benches", "src"] {
+            let mut files = Vec::new();
+            let d = root().join(dir).join(sub);
+            if d.is_dir() {
+                rs_files(&d, &mut files);
+            }
+            for f in files {
+                let src = std::fs::read_to_string(&f).unwrap();
+                for c in crates_named(&src) {
+                    let named = CRATE_FLOORS
+                        .iter()
+                        .find(|x| x.1.replace('-', "_") == c)
+                        .unwrap();
+                    if named.1 != pkg && named.2 >= floor {
+                        failures.push(format!(
+                            "{} (in {pkg}, floor {floor}) names {c} (floor {})",
+                            f.display(),
+                            named.2
+                        ));
+                    }
+                }
             }
         }
     }
