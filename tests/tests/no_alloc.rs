@@ -1,39 +1,14 @@
 //! Zero heap allocations during `select_action`, `predict_chunk` and `begin_chunk` /
 //! `advance_chunk`, on one thread and on two (`kernels::set_threads`): a counting global
-//! allocator in this test binary (one test per binary, so no other thread allocates meanwhile).
+//! allocator (firmware-sim's `CountingAlloc`) in this test binary (one test per binary, so no other thread allocates meanwhile).
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use firmware_sim::device::{count_allocations, CountingAlloc};
 use wrist_convert::AlignedBytes;
 use wrist_runtime::{Observation, Policy};
 
-struct Counting;
-static ARMED: AtomicBool = AtomicBool::new(false);
-static COUNT: AtomicUsize = AtomicUsize::new(0);
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        if ARMED.load(Ordering::SeqCst) {
-            COUNT.fetch_add(1, Ordering::SeqCst);
-        }
-        // SAFETY: forwarded unchanged to the system allocator.
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        // SAFETY: forwarded unchanged to the system allocator.
-        unsafe { System.dealloc(p, l) }
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        if ARMED.load(Ordering::SeqCst) {
-            COUNT.fetch_add(1, Ordering::SeqCst);
-        }
-        // SAFETY: forwarded unchanged to the system allocator.
-        unsafe { System.realloc(p, l, n) }
-    }
-}
-
+// the device loop's counting allocator (firmware-sim), installed for this test binary
 #[global_allocator]
-static A: Counting = Counting;
+static A: CountingAlloc = CountingAlloc;
 
 /// One `select_action` per frame (the state from the frame's index; `noise` on every third
 /// call when given, else the generator's); the chunks finished.
@@ -71,8 +46,6 @@ fn select_action_allocates_nothing() {
         .collect();
     let noise = vec![0.25f32; cfg.chunk_len()];
     let mut chunk = vec![0.0f32; cfg.chunk_len()];
-    ARMED.store(true, Ordering::SeqCst);
-    let chunks = drive(&mut p, &frames, Some(&noise));
     let w = [
         Observation {
             images: &[&frames[0]],
@@ -85,18 +58,24 @@ fn select_action_allocates_nothing() {
             env_state: &[],
         },
     ];
-    p.predict_chunk(&w, &noise, &mut chunk).unwrap();
-    // a chunk denoised piecewise
-    p.begin_chunk(&w, &noise).unwrap();
-    while !p.advance_chunk(1).unwrap().is_ready() {}
-    p.reset();
-    ARMED.store(false, Ordering::SeqCst);
+    let mut allocs = 0;
+    let (chunks, n) = count_allocations(|| {
+        let chunks = drive(&mut p, &frames, Some(&noise));
+        p.predict_chunk(&w, &noise, &mut chunk).unwrap();
+        // a chunk denoised piecewise
+        p.begin_chunk(&w, &noise).unwrap();
+        while !p.advance_chunk(1).unwrap().is_ready() {}
+        p.reset();
+        chunks
+    });
+    allocs += n;
     // on two threads (the pool is created, with its threads, before control starts)
     assert_eq!(wrist_runtime::kernels::set_threads(2), 2);
-    ARMED.store(true, Ordering::SeqCst);
-    p.predict_chunk(&w, &noise, &mut chunk).unwrap();
-    drive(&mut p, &frames, None);
-    ARMED.store(false, Ordering::SeqCst);
+    allocs += count_allocations(|| {
+        p.predict_chunk(&w, &noise, &mut chunk).unwrap();
+        drive(&mut p, &frames, None);
+    })
+    .1;
     wrist_runtime::kernels::set_threads(1);
     // chunk-ahead pausing inside UNet steps, piecewise by MACs, and measuring costs
     use wrist_runtime::{Aggregate, ChunkAhead, Schedule, Work};
@@ -110,20 +89,18 @@ fn select_action_allocates_nothing() {
     let mut q = Policy::new(blob.as_slice(), arena2.as_mut_slice()).unwrap();
     q.set_schedule(sched).unwrap();
     let mut costs = wrist_runtime::schedule::OpCosts::default();
-    ARMED.store(true, Ordering::SeqCst);
-    let ahead = drive(&mut q, &frames, None);
-    q.set_schedule(Schedule::Synchronous).unwrap();
-    q.begin_chunk(&w, &noise).unwrap();
-    while !q.advance_chunk_by(Work::Macs(5_000)).unwrap().is_ready() {}
-    q.measure_costs(&wrist_runtime::platform::NoClock, &w[0], 2, &mut costs)
-        .unwrap();
-    ARMED.store(false, Ordering::SeqCst);
+    let (ahead, n) = count_allocations(|| {
+        let ahead = drive(&mut q, &frames, None);
+        q.set_schedule(Schedule::Synchronous).unwrap();
+        q.begin_chunk(&w, &noise).unwrap();
+        while !q.advance_chunk_by(Work::Macs(5_000)).unwrap().is_ready() {}
+        q.measure_costs(&wrist_runtime::platform::NoClock, &w[0], 2, &mut costs)
+            .unwrap();
+        ahead
+    });
+    allocs += n;
     assert!(ahead >= 4, "{ahead} chunks ahead");
     assert_eq!(costs.unet_ops, q.plan().unet_ops);
     assert_eq!(chunks, 3);
-    assert_eq!(
-        COUNT.load(Ordering::SeqCst),
-        0,
-        "heap allocations during control"
-    );
+    assert_eq!(allocs, 0, "heap allocations during control");
 }
