@@ -17,8 +17,7 @@ a Push-T run made separately). Files are ordered by the date and suffix letter o
 model since 2026-12-20 (one model name, "AMD EPYC", covers Zen 1 to Zen 4); the files written
 before that are named in RECORDED_CPU with the machine recorded for them when they were committed.
 
-Which files are left out, decided by their content (each is listed at the end of the tables with
-the reason):
+Which files are left out, decided by their content (`--list` names each with the reason):
 - no kernel path in wrist's rows (`kernel_path`, recorded since 2026-12-15c):
   `2026-12-15-portable-kernels*.json` and `2026-12-15b-padded-trunk-small.json` are builds of
   kernels that have since been replaced (general SIMD kernel only, portable scalar kernels, the
@@ -276,7 +275,8 @@ def table(label, path, n, by_cfg):
             files.append(dict(file=c["file"], cfgs=[c["config"]], c=c))
     same_versions = len({versions(f["c"]["data"]["env"]) for f in files}) == 1
     later = [what for day, what, on in KERNEL_CHANGES if path in on and day > dates[-1]]
-    out.append((f"**Last measured {dates[-1]}, before {' and '.join(later)}.** " if later else "")
+    out.append((f"**Measured {dates[-1]}, on a build without {' and '.join(later)}, which the "
+                "current one has.** " if later else "")
                + f"CPU: {cs[0]['detail']}. wrist kernel path: **{PATHS.get(path, path)}** ({how}); "
                f"{n} thread{'s' if n != 1 else ''}; batch 1; medians, ms."
                + (f" {versions(env0)}." if same_versions else ""))
@@ -405,11 +405,15 @@ def generate(results_dir=RESULTS):
             by.setdefault(p["file"], why)
         record.append((f, "superseded by " + ", ".join(f"`{x}` ({w})" for x, w in sorted(by.items()))))
     record += skipped
-    out.append("Result files not shown, kept for the record:")
-    out.append("")
-    for f, why in sorted(record):
-        out.append(f"- [`{f}`]({LINK_BASE}{f}): {why}")
+    out.append(f"{len(record)} other result files in `benches/compare/results/` are not shown (earlier, "
+               "noisier or incomplete runs); `python3 benches/compare/tables.py --list` names each and why.")
+    if LIST:
+        for f, why in sorted(record):
+            print(f"{f}: {why}")
     return "\n".join(out) + "\n"
+
+
+LIST = False
 
 
 def splice(doc, block):
@@ -426,7 +430,10 @@ def main(argv=None):
     g.add_argument("--write", metavar="DOC", help="replace the tables between the markers in DOC")
     g.add_argument("--check", metavar="DOC", help="exit 1 if DOC's tables differ from the generated ones")
     ap.add_argument("--results", default=str(RESULTS), help="folder of result JSON files (default: %(default)s)")
+    ap.add_argument("--list", action="store_true", help="print the result files not shown, and why")
     a = ap.parse_args(argv)
+    global LIST
+    LIST = a.list
     block = generate(Path(a.results))
     if a.write:
         p = Path(a.write)
