@@ -33,6 +33,7 @@
 use crate::env::PushT;
 use crate::geom::{keypoints, BLOCK_SHAPES, GOAL_POSE};
 use crate::scripted::scripted_action;
+use crate::stats::{quantile, Method, Sample};
 use crate::vec2::{v2, V2};
 use indicatif::ProgressBar;
 use wrist_convert::Progress;
@@ -550,12 +551,9 @@ pub fn run_episodes_with_progress(
     out.into_iter().map(|e| e.expect("episode ran")).collect()
 }
 
-/// Nearest-rank percentile of sorted samples.
-fn pct<T: Copy + Default>(sorted: &[T], p: f64) -> T {
-    if sorted.is_empty() {
-        return T::default();
-    }
-    sorted[((p * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len()) - 1]
+/// Nearest-rank percentile of sorted samples ([`Method::NearestRank`]); the default (0) for none.
+fn pct<T: Sample + Default>(sorted: &[T], p: f64) -> T {
+    quantile(sorted, p, Method::NearestRank).unwrap_or_default()
 }
 
 /// How a demonstrator's actions move: the target's distance to the pusher and its change

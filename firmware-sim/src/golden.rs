@@ -16,6 +16,7 @@ use crate::env::{py_mod_2pi, BodyState, PushT};
 use crate::geom::{self, block_transform_from_pose};
 use crate::render::{draw_scene, resize_96, Frame512, Obs96, OBS};
 use crate::rng::{Generator, Pcg64, SeedSequence};
+use crate::stats::{self, Method};
 use crate::vec2::{v2, V2};
 
 pub const TOL_RESET: f64 = 1e-12;
@@ -344,15 +345,15 @@ pub struct BlockStats {
     pub moving_ang_err: Vec<f64>,
 }
 
-/// Quantile (nearest rank on a sorted copy).
+/// Quantile of a sorted copy: the value at the rounded position q·(n − 1)
+/// ([`Method::RoundedPosition`]); 0 for no values.
 pub fn quantile(v: &[f64], q: f64) -> f64 {
     if v.is_empty() {
         return 0.0;
     }
     let mut s = v.to_vec();
     s.sort_by(|a, b| a.partial_cmp(b).expect("finite"));
-    let idx = ((s.len() - 1) as f64 * q).round() as usize;
-    s[idx]
+    stats::quantile(&s, q, Method::RoundedPosition).expect("not empty")
 }
 
 /// Results for one trajectory file.

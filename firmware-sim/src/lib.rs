@@ -17,6 +17,7 @@
 //!   NaN states, overruns) and what the runtime's guard did about them.
 //! * [`dagger`]: DAgger-style datasets: a policy acts, the expert labels the states it visits.
 //! * [`golden`]: reading the gym-pusht golden data and checking against it (`check-golden`).
+//! * [`stats`]: quantiles, the one definition behind every percentile printed or written.
 
 pub mod dagger;
 pub mod dataset;
@@ -35,6 +36,7 @@ pub mod repo;
 pub mod rng;
 pub mod scripted;
 pub mod soak;
+pub mod stats;
 pub mod vec2;
 
 pub use env::{BodyState, PushT, StepInfo};

@@ -38,6 +38,7 @@
 
 use crate::env::PushT;
 use crate::geom::{AGENT_RADIUS, GOAL_POSE};
+use crate::stats::{quantile, Method};
 use core::f64::consts::{FRAC_PI_2, PI};
 
 /// Bins per axis the report uses: 2, 4, 6 (8, 64, 216 classes).
@@ -165,14 +166,15 @@ pub fn class_of(rel: [f64; 3], l: Labelling, bins: usize) -> usize {
     (i(0) * bins + i(1)) * bins + i(2)
 }
 
-/// Nearest-rank quantile `q` of the absolute values.
+/// Nearest-rank quantile `q` of the absolute values ([`Method::NearestRank`]); NaN for no
+/// values.
 pub fn abs_quantile(v: &[f64], q: f64) -> f64 {
     if v.is_empty() {
         return f64::NAN;
     }
     let mut a: Vec<f64> = v.iter().map(|x| x.abs()).collect();
     a.sort_by(f64::total_cmp);
-    a[((q * a.len() as f64).ceil() as usize).clamp(1, a.len()) - 1]
+    quantile(&a, q, Method::NearestRank).expect("not empty")
 }
 
 #[cfg(test)]

@@ -13,22 +13,24 @@
 //! tolerance (1e-4 s), as LeRobot's loader finds it.
 //! Data files are read in path order (chunk, then file), rows in file order, which is the
 //! dataset's `index` order for datasets LeRobot or `firmware-sim record` wrote.
+//!
+//! The format itself (layout, path templates, keys, columns, cell encodings), which
+//! `firmware-sim record` writes by, is [`format`](mod@format).
 
+pub mod format;
+
+pub use format::{decode_png, ENV_STATE_KEY, IMAGES_PREFIX, IMAGE_KEY, STATE_KEY};
+
+use format::{
+    fill_path, float_list_cell, image_cell, video_column, CODEBASE_VERSION, DATA_DIR,
+    DTYPE_FLOAT32, DTYPE_IMAGE, DTYPE_VIDEO, EPISODES_DIR, EPISODE_INDEX, INFO_PATH, TIMESTAMP,
+};
 use parquet::file::reader::{FileReader, SerializedFileReader};
-use parquet::record::{Field, ListAccessor, Row, RowAccessor};
+use parquet::record::{Field, RowAccessor};
 use serde_json::Value;
 use std::fs::File;
 use std::path::{Path, PathBuf};
 use thiserror::Error;
-
-/// The single-camera key of LeRobot's Push-T datasets.
-pub const IMAGE_KEY: &str = "observation.image";
-/// The prefix of LeRobot's multi-camera keys (`observation.images.<name>`).
-pub const IMAGES_PREFIX: &str = "observation.images.";
-/// The robot state key.
-pub const STATE_KEY: &str = "observation.state";
-/// The environment state key (LeRobot's ENV feature).
-pub const ENV_STATE_KEY: &str = "observation.environment_state";
 
 /// Why a dataset could not be read.
 #[derive(Debug, Error)]
@@ -78,23 +80,6 @@ fn read_err(path: &Path, why: impl ToString) -> DatasetError {
     }
 }
 
-/// Decodes an 8-bit RGB PNG (palette images are expanded): returns (height, width, HWC RGB).
-pub fn decode_png(bytes: &[u8]) -> Result<(usize, usize, Vec<u8>), String> {
-    let mut d = png::Decoder::new(bytes);
-    d.set_transformations(png::Transformations::EXPAND);
-    let mut r = d.read_info().map_err(|e| e.to_string())?;
-    let mut buf = vec![0; r.output_buffer_size()];
-    let info = r.next_frame(&mut buf).map_err(|e| e.to_string())?;
-    if info.color_type != png::ColorType::Rgb || info.bit_depth != png::BitDepth::Eight {
-        return Err(format!(
-            "not an RGB8 PNG: {:?} {:?}",
-            info.color_type, info.bit_depth
-        ));
-    }
-    buf.truncate(info.buffer_size());
-    Ok((info.height as usize, info.width as usize, buf))
-}
-
 /// A v3.0 dataset's metadata and data files.
 #[derive(Clone, Debug)]
 pub struct Dataset {
@@ -124,12 +109,12 @@ impl Dataset {
             path: root.display().to_string(),
             why,
         };
-        let info_p = root.join("meta/info.json");
+        let info_p = root.join(INFO_PATH);
         let text = std::fs::read_to_string(&info_p)
             .map_err(|e| not(format!("cannot read meta/info.json ({e})")))?;
         let info: Value = serde_json::from_str(&text).map_err(|e| read_err(&info_p, e))?;
         let version = info.get("codebase_version").and_then(Value::as_str);
-        if version != Some("v3.0") {
+        if version != Some(CODEBASE_VERSION) {
             return Err(not(format!(
                 "meta/info.json has codebase_version {version:?}, expected \"v3.0\""
             )));
@@ -144,7 +129,7 @@ impl Dataset {
             .and_then(Value::as_u64)
             .unwrap_or(0) as usize;
         let mut data_files = Vec::new();
-        let data = root.join("data");
+        let data = root.join(DATA_DIR);
         let mut chunks: Vec<PathBuf> = std::fs::read_dir(&data)
             .map_err(|e| not(format!("cannot list data/ ({e})")))?
             .filter_map(|e| e.ok().map(|e| e.path()))
@@ -231,7 +216,7 @@ impl Dataset {
             .features
             .get(key)
             .ok_or_else(|| self.missing(&format!("`{key}`")))?;
-        if feat.get("dtype").and_then(Value::as_str) != Some("float32") {
+        if feat.get("dtype").and_then(Value::as_str) != Some(DTYPE_FLOAT32) {
             return Err(self.unsupported(key, "expected dtype float32".into()));
         }
         Ok(())
@@ -259,8 +244,8 @@ impl Dataset {
                 .get(camera)
                 .ok_or_else(|| self.missing(&format!("`{camera}`")))?;
             match feat.get("dtype").and_then(Value::as_str) {
-                Some("image") => {}
-                Some("video") => {
+                Some(DTYPE_IMAGE) => {}
+                Some(DTYPE_VIDEO) => {
                     if self.video_path.is_none() {
                         return Err(self.unsupported(
                             camera,
@@ -323,7 +308,7 @@ impl Dataset {
             let ti = if videos.is_empty() {
                 None
             } else {
-                Some((col("timestamp")?, col("episode_index")?))
+                Some((col(TIMESTAMP)?, col(EPISODE_INDEX)?))
             };
             let si = col(STATE_KEY)?;
             let ei = if env_state {
@@ -341,9 +326,9 @@ impl Dataset {
                     continue;
                 }
                 let row = row.map_err(|e| read_err(path, e))?;
-                let state = floats_of(&row, si).map_err(|e| read_err(path, e))?;
+                let state = float_list_cell(&row, si).map_err(|e| read_err(path, e))?;
                 let env = match ei {
-                    Some(ei) => floats_of(&row, ei).map_err(|e| read_err(path, e))?,
+                    Some(ei) => float_list_cell(&row, ei).map_err(|e| read_err(path, e))?,
                     None => Vec::new(),
                 };
                 if out.is_empty() {
@@ -369,7 +354,7 @@ impl Dataset {
                 }
                 for (c, &ci) in cis.iter().enumerate() {
                     let (h, w, rgb) = match ci {
-                        Some(ci) => image_of(&row, ci).map_err(|e| read_err(path, e))?,
+                        Some(ci) => image_cell(&row, ci).map_err(|e| read_err(path, e))?,
                         None => {
                             // filled from the video below
                             let (h, w) = self.video_shape(&cameras[c])?;
@@ -415,7 +400,7 @@ impl Dataset {
             .get(key)
             .and_then(|f| f.get("dtype"))
             .and_then(Value::as_str)
-            == Some("video")
+            == Some(DTYPE_VIDEO)
     }
 
     /// (height, width) of video camera `key` (its feature's shape [H, W, 3]).
@@ -440,7 +425,7 @@ impl Dataset {
         &self,
         keys: &[&str],
     ) -> Result<std::collections::HashMap<(String, i64), VideoSpan>, DatasetError> {
-        let dir = self.root.join("meta/episodes");
+        let dir = self.root.join(EPISODES_DIR);
         let mut files = Vec::new();
         for c in std::fs::read_dir(&dir).map_err(|e| read_err(&dir, e))? {
             let c = c.map_err(|e| read_err(&dir, e))?.path();
@@ -472,11 +457,11 @@ impl Dataset {
                         )),
                     }
                 };
-                let ep = get("episode_index")? as i64;
+                let ep = get(EPISODE_INDEX)? as i64;
                 for k in keys {
-                    let chunk = get(&format!("videos/{k}/chunk_index"))? as i64;
-                    let file = get(&format!("videos/{k}/file_index"))? as i64;
-                    let from = get(&format!("videos/{k}/from_timestamp"))?;
+                    let chunk = get(&video_column(k, "chunk_index"))? as i64;
+                    let file = get(&video_column(k, "file_index"))? as i64;
+                    let from = get(&video_column(k, "from_timestamp"))?;
                     spans.insert((k.to_string(), ep), (chunk, file, from));
                 }
             }
@@ -514,10 +499,7 @@ impl Dataset {
                     .push((s, from + t));
             }
             for ((chunk, file), frames) in by_file {
-                let rel = template
-                    .replace("{video_key}", key)
-                    .replace("{chunk_index:03d}", &format!("{chunk:03}"))
-                    .replace("{file_index:03d}", &format!("{file:03}"));
+                let rel = fill_path(&template, key, chunk, file);
                 let path = self.root.join(&rel);
                 let bytes = std::fs::read(&path).map_err(|e| read_err(&path, e))?;
                 let track = crate::video::parse_mp4(&bytes).map_err(|e| read_err(&path, e))?;
@@ -573,25 +555,6 @@ impl SampledFrames {
     pub fn is_empty(&self) -> bool {
         self.frame_numbers.is_empty()
     }
-}
-
-fn image_of(row: &Row, ci: usize) -> Result<(usize, usize, Vec<u8>), String> {
-    let img = row.get_group(ci).map_err(|e| e.to_string())?;
-    let bytes = img
-        .get_column_iter()
-        .find(|(n, _)| n.as_str() == "bytes")
-        .map(|(_, f)| f);
-    match bytes {
-        Some(Field::Bytes(b)) => decode_png(b.data()),
-        _ => Err("image without embedded PNG bytes (`bytes` is null or missing)".into()),
-    }
-}
-
-fn floats_of(row: &Row, si: usize) -> Result<Vec<f32>, String> {
-    let l = row.get_list(si).map_err(|e| e.to_string())?;
-    (0..l.len())
-        .map(|j| l.get_float(j).map_err(|e| e.to_string()))
-        .collect()
 }
 
 #[cfg(test)]
