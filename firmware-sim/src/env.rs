@@ -7,7 +7,7 @@ use crate::geom::{
 };
 use crate::physics::Space;
 use crate::render::{self, Frame512, Obs96};
-use crate::rng::Generator;
+use crate::np_random::Generator;
 use crate::vec2::{v2, V2};
 
 /// The observable state of both bodies (what the golden data records after each step).

@@ -1,6 +1,6 @@
 //! `firmware-sim`: a Push-T simulator faithful to gym-pusht 0.1.8.
 //!
-//! * [`rng`]: numpy SeedSequence/PCG64/Generator, bit-exact resets.
+//! * [`np_random`]: numpy SeedSequence/PCG64/Generator, bit-exact resets.
 //! * [`geom`]: constants, block geometry, keypoints, coverage (exact convex clipping), reward.
 //! * [`physics`]: the Chipmunk 7 subset Push-T uses (GJK/EPA, contact clipping, arbiter cache,
 //!   warm starting, slop/bias position correction, damping 0).
@@ -33,7 +33,7 @@ pub mod nc_report;
 pub mod physics;
 pub mod render;
 pub mod repo;
-pub mod rng;
+pub mod np_random;
 pub mod scripted;
 pub mod soak;
 pub mod stats;

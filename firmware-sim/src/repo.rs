@@ -180,7 +180,7 @@ pub fn abs_quantile(v: &[f64], q: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::rng::Generator;
+    use crate::np_random::Generator;
 
     #[test]
     fn wrap_is_half_open() {
