@@ -5,9 +5,9 @@
 use crate::geom::{
     self, coverage_from_transform, keypoints, DT, K_P, K_V, MAX_EPISODE_STEPS, SUBSTEPS,
 };
+use crate::np_random::Generator;
 use crate::physics::Space;
 use crate::render::{self, Frame512, Obs96};
-use crate::np_random::Generator;
 use crate::vec2::{v2, V2};
 
 /// The observable state of both bodies (what the golden data records after each step).

@@ -14,8 +14,8 @@ use sha2::{Digest, Sha256};
 
 use crate::env::{py_mod_2pi, BodyState, PushT};
 use crate::geom::{self, block_transform_from_pose};
-use crate::render::{draw_scene, resize_96, Frame512, Obs96, OBS};
 use crate::np_random::{Generator, Pcg64, SeedSequence};
+use crate::render::{draw_scene, resize_96, Frame512, Obs96, OBS};
 use crate::stats::{self, Method};
 use crate::vec2::{v2, V2};
 

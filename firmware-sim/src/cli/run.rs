@@ -293,7 +293,7 @@ pub fn run(a: RunArgs) -> Result<()> {
                 .map_err(|e| anyhow::anyhow!("--schedule: {e}"))?;
             let m = p.config();
             println!(
-                "policy {}{}: down_dims {:?}, DDIM {} steps, {} obs steps, {} action steps; schedule {}; {} kernel thread(s)",
+                "policy {}{}: down_dims {:?}, DDIM {} steps, {} obs steps, {} action steps; schedule {}; {} kernel thread(s), kernel path {}",
                 path.display(),
                 if untrained {
                     " — UNTRAINED (random weights from the deterministic generator): the coverage is not meaningful, the latency and memory are"
@@ -305,7 +305,8 @@ pub fn run(a: RunArgs) -> Result<()> {
                 m.n_obs_steps,
                 m.n_action_steps,
                 describe(sched, a.schedule.schedule),
-                threads
+                threads,
+                kernel_path_name()
             );
             if let Schedule::ChunkAhead(c) = sched {
                 let r = c.ready_after(p.plan(), steps);
@@ -432,4 +433,15 @@ pub fn run(a: RunArgs) -> Result<()> {
     }
     summary.frames.clear();
     Ok(())
+}
+
+/// The kernel path this process runs on, as the docs name it.
+fn kernel_path_name() -> &'static str {
+    use wrist_runtime::kernels::{path, Path};
+    match path() {
+        Path::Portable => "portable",
+        Path::Avx2 => "avx2",
+        Path::Avx512 => "avx512",
+        Path::Neon => "neon",
+    }
 }
