@@ -361,9 +361,12 @@ struct Graph {
 fn graph(src: &Path) -> Graph {
     let mut files = Vec::new();
     rs_files(src, &mut files);
+    // a `tests` module in a file of its own (`#[cfg(test)] mod tests;`) is a unit-test item
+    // like an inline one: ignored
     let mods: Vec<(String, PathBuf)> = files
         .iter()
         .map(|f| (module_of(f.strip_prefix(src).unwrap()), f.clone()))
+        .filter(|(m, _)| m != "tests" && !m.ends_with("::tests"))
         .collect();
     let modules: BTreeSet<String> = mods.iter().map(|(m, _)| m.clone()).collect();
     // `#[macro_export] macro_rules! name` is reached as `crate::name` but is defined (and
