@@ -275,7 +275,7 @@ const MENU3: [usize; 2] = [4, 6];
 /// Run lengths of the integer tiles, which take one panel ([`super::padded`]); 10 and 11 cut the
 /// trunk's 21- and 11-wide rows exactly. Longer runs spilled accumulators: 16 positions through
 /// the stack 60–90 times per tile, 24 positions 190 times, and the 21×21 conv ran 1.3× slower at
-/// 24 than at 12 (AMD EPYC Zen 4, 2026-12-21, `int8_tile`).
+/// 24 than at 12 (AMD EPYC Zen 4, 2026-12-21).
 const INT_MENU1: [usize; 6] = [4, 6, 8, 10, 11, 12];
 
 impl Tiles for Avx512 {

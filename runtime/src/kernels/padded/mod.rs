@@ -460,7 +460,7 @@ fn conv_padded<S: Tiles, E: Elem>(
 /// widening) against one `vpdpwssd` per position. With it, the 21×21 and 11×11 maps run per row
 /// (runs 11 + 10 and 11 on AVX-512: 441 and 121 positions instead of 484 and 142): those convs
 /// 5–8 % and 14 % faster on AVX-512, 21×21 7 % on AVX2, 6×6 and 3×3 unchanged (AMD EPYC Zen 4,
-/// 2026-12-21, `int8_tile`).
+/// 2026-12-21).
 const INT_TILE_COST: usize = 4;
 
 /// What every tile of one call shares.
