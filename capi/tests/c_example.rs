@@ -39,12 +39,16 @@ fn static_lib() -> PathBuf {
             .and_then(|m| m.modified())
             .expect("mtime")
     };
-    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src/lib.rs");
-    assert!(
-        mtime(&lib) >= mtime(&src),
-        "{} is older than capi/src/lib.rs: not the library of this build",
-        lib.display()
-    );
+    let src_dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+    for src in std::fs::read_dir(&src_dir).expect("capi/src") {
+        let src = src.expect("capi/src entry").path();
+        assert!(
+            mtime(&lib) >= mtime(&src),
+            "{} is older than {}: not the library of this build",
+            lib.display(),
+            src.display()
+        );
+    }
     lib
 }
 
