@@ -80,7 +80,8 @@ echo
 echo "The budget planner (\`wrist plan pusht-i8.blob --threads T\`, calibrated i8, DDIM 10, 100 ms period):"
 echo
 for t in 1 2; do
-  echo "- $t thread(s): $(wrist plan "$dir/pusht-i8.blob" --threads $t 2>&1 | tail -1)"
+  echo "- $t thread(s):"
+  wrist plan "$dir/pusht-i8.blob" --threads $t 2>&1 | grep -E '^(costs|synchronous|chunk-ahead)' | sed 's/^/  - /'
 done
 echo
 echo "In the loop (\`firmware-sim --episodes 3 --blob pusht-i8.blob --schedule chunk-ahead --auto-budget --first-action-waits --threads 2\`):"
