@@ -51,16 +51,14 @@ say ""
 say "**1. Convert your LeRobot checkpoint.** Point \`wrist convert\` at the \`pretrained_model/\` folder" \
   "LeRobot's \`save_pretrained()\` wrote (here an untrained one from \`wrist synth\`, the same format;" \
   "\`wrist\` is \`target/release/wrist\`). For i8 weights, give calibration frames (a LeRobot v3.0" \
-  "dataset folder, or safetensors with \`obs.image\` and \`obs.state\`):"
+  "dataset folder, or safetensors with \`obs.image\` and \`obs.state\`); \`wrist verify\` measures what" \
+  "quantisation costs ([quantisation.md](docs/quantisation.md)), [cli.md](docs/cli.md) lists every option:"
 say ""
 open_block
 show "wrist synth --out ckpt --down-dims 64,128,256 --seed 1"
 show "wrist convert ckpt -o small-f32.blob"
 show "wrist convert ckpt -o small-i8.blob --weights i8 --calibrate calib.safetensors"
 close_block
-say "\`wrist verify small-i8.blob --against ckpt --inputs <io.safetensors>\` measures what the" \
-  "quantisation costs ([quantisation.md](docs/quantisation.md)); [cli.md](docs/cli.md) lists every option."
-say ""
 say "**2. Inspect it**: config, bytes per stage, the arena the runtime needs, the MACs (excerpt):"
 say ""
 open_block
@@ -71,7 +69,7 @@ say "**3. Sign it**, so that a device runs only your policies and never an older
   "([signing.md](docs/signing.md)):"
 say ""
 open_block
-show "wrist keygen --out owner" "head -3"
+show "wrist keygen --out owner" "head -1"
 show "wrist sign small-i8.blob --key owner.key --counter 1 --policy-id pusht-small" "$shorten_keys"
 show "wrist inspect small-i8.blob --trust owner.pub --min-counter 2 | tail -1"
 close_block
@@ -82,7 +80,7 @@ say "**4. Run the main job** (\`cargo run --release\`): the Push-T simulator dri
 say ""
 open_block
 show "cargo run --release -q --manifest-path $repo/Cargo.toml -- --episodes 1" \
-  "sed -e 's#$repo/firmware-sim/../##'"
+  "sed -e 's#$repo/firmware-sim/../##' | grep -v -E '^(driver:|  render|  sim step)'"
 close_block
 # the command line shown is the one a user types at the repository root
 sed -i "s#cargo run --release -q --manifest-path $repo/Cargo.toml --#cargo run --release --#" "$tour"
@@ -97,7 +95,8 @@ close_block
 sed -i "s#cargo run --release -q --manifest-path $repo/Cargo.toml --#cargo run --release --#" "$tour"
 say "**5. The firmware image** (\`firmware-sim/image\`, \`#![no_std]\`, \`#![no_main]\`, no libc, links only" \
   "\`wrist-runtime\`) runs only blobs signed by the key it embeds (\`image/trusted.pub\`, the" \
-  "repository's test key: put your \`owner.pub\` there for a real arm):"
+  "repository's test key: put your \`owner.pub\` there for a real arm); its binary is" \
+  "$(stat -c %s "$image") bytes, the Ed25519 and SHA-512 code included:"
 say ""
 open_block
 show "wrist sign small-i8.blob --key device-test.key --counter 1 -o device.blob" "$shorten_keys"
@@ -105,7 +104,6 @@ show "wrist-firmware-image < device.blob" "sed -n '1,2p;\$p'"
 show "wrist-firmware-image < small-i8.blob; echo \"exit \$?\""
 close_block
 sed -i "s#^\$ wrist-firmware-image#\$ firmware-sim/image/target/x86_64-unknown-linux-gnu/release/wrist-firmware-image#" "$tour"
-say "($(stat -c %s "$image")-byte binary, the Ed25519 and SHA-512 code included.)"
 
 if [ "$mode" = --print ]; then
   cat "$tour"

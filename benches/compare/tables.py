@@ -264,7 +264,7 @@ def table(label, path, n, by_cfg):
     env0 = cs[0]["data"]["env"]
     forced = any(best_path(c["data"]["env"].get("simd"), path) not in (None, path) for c in cs)
     h = heading(label, path, n, forced)
-    out = [f"### {h}", ""]
+    out = [f"### {h}"]
     dates = sorted({c["key"][0] for c in cs})
     how = "forced with `WRIST_KERNEL_PATH`" if forced else "runtime detection"
     files = []
@@ -280,7 +280,6 @@ def table(label, path, n, by_cfg):
                + f"CPU: {cs[0]['detail']}. wrist kernel path: **{PATHS.get(path, path)}** ({how}); "
                f"{n} thread{'s' if n != 1 else ''}; batch 1; medians, ms."
                + (f" {versions(env0)}." if same_versions else ""))
-    out.append("")
     for f in files:
         c, env = f["c"], f["c"]["data"]["env"]
         names = " and ".join(dict(CONFIGS)[k] for k in f["cfgs"])
