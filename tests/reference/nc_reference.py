@@ -5,7 +5,7 @@ Computes CDNV, STDNorm, STDAngle and the NC loss directly from their definitions
 no streaming) for fixed feature sets and writes them, with the features and labels, as the JSON
 fixture ``tests/fixtures/nc/nc_cases.json`` that ``firmware-sim/tests/nc.rs`` reads.
 
-Definitions and the fixed choices (the same as the module doc of ``runtime/src/nc.rs``):
+Definitions and the fixed choices (the same as the module doc of ``firmware-sim/src/nc.rs``):
 
 * class means mu_c, global mean mu over ALL samples, centred means mu~_c = mu_c - mu,
   sigma_c^2 = 1/(M_c - 1) sum ||f - mu_c||^2 (sample variance, summed over features);
