@@ -5,8 +5,8 @@ use core::ffi::c_char;
 use core::fmt::{self, Write};
 
 use crate::buffers::{bytes_mut, raw_span};
-use crate::guard::guarded_value;
 use crate::handle::{handle, wrist_policy};
+use crate::panic_guard::guarded_value;
 
 /// Writes formatted text into a C buffer: as much as fits, cut at a UTF-8 character boundary,
 /// always NUL-terminated (when the buffer has room for the NUL); counts the full length.

@@ -8,7 +8,7 @@ use core::ptr::{self, addr_of};
 use wrist_runtime::Policy;
 
 use crate::buffers::Span;
-use crate::guard::guarded;
+use crate::panic_guard::guarded;
 use crate::status::{code, wrist_status, Fail};
 
 /// An opaque policy, constructed in caller storage by `wrist_policy_init`.

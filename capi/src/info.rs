@@ -5,8 +5,8 @@ use core::ffi::c_char;
 use core::mem::{align_of, size_of};
 use core::ptr;
 
-use crate::guard::guarded_value;
 use crate::handle::wrist_policy;
+use crate::panic_guard::guarded_value;
 
 /// Bytes of the opaque policy object (`wrist_policy`) the caller provides storage for.
 #[no_mangle]

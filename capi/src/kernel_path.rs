@@ -2,7 +2,7 @@
 
 use wrist_runtime::kernels::{self, Path};
 
-use crate::guard::{guarded, guarded_value};
+use crate::panic_guard::{guarded, guarded_value};
 use crate::status::{code, wrist_status, Fail};
 
 /// The instruction set the kernels use (process-wide: `wrist_set_kernel_path`).

@@ -32,7 +32,7 @@ mod status;
 mod buffers;
 
 // The catch_unwind guard of every call.
-mod guard;
+mod panic_guard;
 
 // The opaque policy object and the checks of a handle.
 mod handle;

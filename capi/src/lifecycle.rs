@@ -11,9 +11,9 @@ use wrist_runtime::Policy;
 
 use crate::buffers::{bytes_mut, check_raw, slice, slice_mut, Span};
 use crate::error_text::write_text;
-use crate::guard::{guarded, guarded_value};
 use crate::handle::{handle, wrist_policy, DEAD, MAGIC};
 use crate::limits::WRIST_POLICY_ID_LEN;
+use crate::panic_guard::{guarded, guarded_value};
 use crate::status::{code, wrist_status, Fail};
 
 /// Checks the blob (all of `wrist_policy_init`'s validation: checksum, header, tensor table)

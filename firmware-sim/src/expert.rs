@@ -32,8 +32,8 @@
 
 use crate::env::PushT;
 use crate::geom::{keypoints, BLOCK_SHAPES, GOAL_POSE};
+use crate::quantile::{quantile, Method, Sample};
 use crate::scripted::scripted_action;
-use crate::stats::{quantile, Method, Sample};
 use crate::vec2::{v2, V2};
 use indicatif::ProgressBar;
 use wrist_convert::Progress;

@@ -15,8 +15,8 @@ use sha2::{Digest, Sha256};
 use crate::env::{py_mod_2pi, BodyState, PushT};
 use crate::geom::{self, block_transform_from_pose};
 use crate::np_random::{Generator, Pcg64, SeedSequence};
+use crate::quantile::{self, Method};
 use crate::render::{draw_scene, resize_96, Frame512, Obs96, OBS};
-use crate::stats::{self, Method};
 use crate::vec2::{v2, V2};
 
 pub const TOL_RESET: f64 = 1e-12;
@@ -353,7 +353,7 @@ pub fn quantile(v: &[f64], q: f64) -> f64 {
     }
     let mut s = v.to_vec();
     s.sort_by(|a, b| a.partial_cmp(b).expect("finite"));
-    stats::quantile(&s, q, Method::RoundedPosition).expect("not empty")
+    quantile::quantile(&s, q, Method::RoundedPosition).expect("not empty")
 }
 
 /// Results for one trajectory file.

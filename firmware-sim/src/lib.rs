@@ -17,7 +17,7 @@
 //!   NaN states, overruns) and what the runtime's guard did about them.
 //! * [`dagger`]: DAgger-style datasets: a policy acts, the expert labels the states it visits.
 //! * [`golden`]: reading the gym-pusht golden data and checking against it (`check-golden`).
-//! * [`stats`]: quantiles, the one definition behind every percentile printed or written.
+//! * [`quantile`]: quantiles, the one definition behind every percentile printed or written.
 
 pub mod dagger;
 pub mod dataset;
@@ -32,11 +32,11 @@ pub mod nc;
 pub mod nc_report;
 pub mod np_random;
 pub mod physics;
+pub mod quantile;
 pub mod render;
 pub mod repo;
 pub mod scripted;
 pub mod soak;
-pub mod stats;
 pub mod vec2;
 
 pub use env::{BodyState, PushT, StepInfo};

@@ -38,7 +38,7 @@
 
 use crate::env::PushT;
 use crate::geom::{AGENT_RADIUS, GOAL_POSE};
-use crate::stats::{quantile, Method};
+use crate::quantile::{quantile, Method};
 use core::f64::consts::{FRAC_PI_2, PI};
 
 /// Bins per axis the report uses: 2, 4, 6 (8, 64, 216 classes).

@@ -2,7 +2,7 @@
 //! replay that renders them from a seed and a list of actions, and the PNG codec of the 96×96
 //! camera frames.
 
-use super::layout::Cameras;
+use super::contents::Cameras;
 use crate::env::PushT;
 use crate::render::{Frame512, Obs96, OBS};
 use anyhow::{ensure, Result};

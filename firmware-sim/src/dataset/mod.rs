@@ -29,20 +29,20 @@
 //! The format knowledge this shares with the reader `wrist convert --calibrate` uses (paths,
 //! keys, default columns, cell encodings) is [`wrist_convert::dataset::format`].
 
+mod contents;
 mod episode;
-mod layout;
 mod parquet_writer;
 mod read_back;
 mod record;
 mod statistics;
 mod writer;
 
-pub use episode::{
-    decode_png, encode_png, replay, replay_cameras, replay_with, Frame, RecordedEpisode,
-};
-pub use layout::{
+pub use contents::{
     data_columns, data_columns_with, features, features_for, features_with, Cameras, CHUNKS_SIZE,
     DATA_COLUMNS, DATA_FILE_SIZE_IN_MB, ENV_STATE_DIM, ENV_STATE_KEY, FPS, TASK,
+};
+pub use episode::{
+    decode_png, encode_png, replay, replay_cameras, replay_with, Frame, RecordedEpisode,
 };
 pub use read_back::{read_data_file, ReadBack};
 pub use record::{record, record_with_progress, run_cli, RecordArgs};

@@ -1,8 +1,8 @@
 //! Reading a recorded frame file back (for tests and checks): every row's frame and indices, the
 //! row groups and the `huggingface` metadata.
 
+use super::contents::{data_columns_with, Cameras};
 use super::episode::Frame;
-use super::layout::{data_columns_with, Cameras};
 use crate::render::OBS;
 use anyhow::{bail, ensure, Result};
 use std::fs::File;

@@ -1,7 +1,7 @@
 //! `firmware-sim record`: the MPC expert's episodes, replayed and written as a dataset.
 
+use super::contents::Cameras;
 use super::episode::replay_with;
-use super::layout::Cameras;
 use super::writer::{DatasetWriter, EpisodeEntry};
 use crate::expert::{self, ExpertConfig, ExpertEpisode};
 use anyhow::Result;

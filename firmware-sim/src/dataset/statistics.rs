@@ -3,7 +3,7 @@
 //! quantile, [`Method::Linear`]) and count, over all frames; images per channel over all pixels,
 //! in [0, 1], from 256-bin histograms (exact, at no memory cost).
 
-use crate::stats::{quantile, quantile_by, Method};
+use crate::quantile::{quantile, quantile_by, Method};
 use serde_json::{json, Value};
 
 /// The statistics' names, in the order they are computed (then `count`).

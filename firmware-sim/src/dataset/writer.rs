@@ -2,11 +2,11 @@
 //! passes LeRobot's size limit), the statistics gathered on the way, and the metadata files
 //! written at the end.
 
-use super::episode::{encode_png, RecordedEpisode};
-use super::layout::{
+use super::contents::{
     data_columns_with, data_schema, features_with, hf_metadata, Cameras, CHUNKS_SIZE,
     DATA_FILE_SIZE_IN_MB, ENV_STATE_DIM, FPS, TASK,
 };
+use super::episode::{encode_png, RecordedEpisode};
 use super::parquet_writer::{
     f32_lists, i64s, list_of, message, prim, props, write_row_group, Leaf,
 };

@@ -3,7 +3,7 @@
 //! prints.
 
 use crate::faults::FaultCounts;
-use crate::stats::{quantile, Method};
+use crate::quantile::{quantile, Method};
 use serde::Serialize;
 
 /// One episode.

@@ -50,13 +50,13 @@
 //! integer tiles off (std).
 #![forbid(unsafe_code)]
 
-mod quant;
+mod act_quant;
 
 use super::gemm::Out;
 use super::simd::{stage, Elem, Simd, LANES};
 use crate::layout::MAX_TAPS;
 use crate::weights::Weights;
-pub use quant::{
+pub use act_quant::{
     act_scale, flush_pairs, pair_rows, quantise_one, quantise_pairs, MAX_PAIR_PRODUCTS,
 };
 
