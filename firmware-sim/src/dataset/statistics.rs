@@ -40,20 +40,11 @@ pub(super) fn stats_of(dims: &[Vec<f64>], count: usize) -> Value {
         let mean = s.iter().sum::<f64>() / n;
         let var = s.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
         let q = |p: f64| quantile(&s, p, Method::Linear).unwrap_or(0.0);
-        let vals = [
+        let (lo, hi) = (
             s.first().copied().unwrap_or(0.0),
             s.last().copied().unwrap_or(0.0),
-            mean,
-            var.sqrt(),
-            q(0.01),
-            q(0.10),
-            q(0.50),
-            q(0.90),
-            q(0.99),
-        ];
-        for (c, v) in cols.iter_mut().zip(vals) {
-            c.push(v);
-        }
+        );
+        push_row(&mut cols, [lo, hi, mean, var.sqrt()], q);
     }
     for (n, c) in NAMES.iter().zip(cols) {
         o.insert((*n).into(), json!(c));
@@ -100,20 +91,7 @@ pub(super) fn image_stats(hist: &[[u64; 256]; 3], total_frames: usize) -> Value 
         let q = |p: f64| {
             quantile_by(total.max(1) as usize, p, Method::Linear, at).expect("at least one value")
         };
-        let vals = [
-            lo,
-            hi,
-            mean,
-            var.sqrt(),
-            q(0.01),
-            q(0.10),
-            q(0.50),
-            q(0.90),
-            q(0.99),
-        ];
-        for (c, v) in cols.iter_mut().zip(vals) {
-            c.push(v);
-        }
+        push_row(&mut cols, [lo, hi, mean, var.sqrt()], q);
     }
     for (n, c) in NAMES.iter().zip(cols) {
         o.insert(
@@ -123,4 +101,13 @@ pub(super) fn image_stats(hist: &[[u64; 256]; 3], total_frames: usize) -> Value 
     }
     o.insert("count".into(), json!([total_frames]));
     Value::Object(o)
+}
+
+/// Appends one dimension's statistics, in [`NAMES`] order, to `cols`: min, max, mean and std
+/// (`moments`), then the quantiles LeRobot records (q01, q10, q50, q90, q99) from `q`.
+fn push_row(cols: &mut [Vec<f64>], moments: [f64; 4], q: impl Fn(f64) -> f64) {
+    let qs = [0.01, 0.10, 0.50, 0.90, 0.99].map(q);
+    for (c, v) in cols.iter_mut().zip(moments.into_iter().chain(qs)) {
+        c.push(v);
+    }
 }
