@@ -231,12 +231,19 @@ pub struct SynthInputs {
     /// Add `observation.environment_state` (16 values, MIN_MAX over 0..512, gym-pusht's block
     /// keypoints).
     pub env_state: bool,
+    /// No camera at all (`cameras` ignored): a policy of the state and, with `env_state`, the
+    /// environment state only, as LeRobot's `pusht_keypoints` policies are.
+    pub no_camera: bool,
+    /// `diffusion_step_embed_dim` (Push-T's 128 when `None`); small values make tiny blobs.
+    pub step_embed_dim: Option<usize>,
 }
 
 impl SynthInputs {
     /// The camera keys, in order.
     pub fn camera_keys(&self) -> Vec<String> {
-        if self.cameras.is_empty() {
+        if self.no_camera {
+            Vec::new()
+        } else if self.cameras.is_empty() {
             vec![crate::dataset::IMAGE_KEY.to_string()]
         } else {
             self.cameras
@@ -280,6 +287,9 @@ pub fn synth_checkpoint_with(
     cfg["input_features"] = Value::from("@INPUT_FEATURES@");
     if inputs.env_state {
         cfg["normalization_mapping"]["ENV"] = Value::from("MIN_MAX");
+    }
+    if let Some(e) = inputs.step_embed_dim {
+        cfg["diffusion_step_embed_dim"] = Value::from(e);
     }
     let io = |p: &Path, e: std::io::Error| ConvertError::Io {
         path: p.display().to_string(),
@@ -340,7 +350,10 @@ pub fn synth_checkpoint_with(
     )
     .map_err(|e| io(dir, e))?;
     let mut stats = pusht_stats();
-    if !inputs.cameras.is_empty() {
+    if inputs.no_camera {
+        stats.remove("observation.image.mean");
+        stats.remove("observation.image.std");
+    } else if !inputs.cameras.is_empty() {
         let (mean, std) = (
             stats
                 .remove("observation.image.mean")

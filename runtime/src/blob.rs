@@ -237,6 +237,26 @@ fn decode_err(e: postcard::Error) -> Error {
 impl<'a> Blob<'a> {
     /// Reads the preamble, checks magic, version, section bounds, alignment and the CRC, decodes
     /// the header, validates every header field and the whole tensor table.
+    ///
+    /// ```
+    /// use wrist_runtime::blob::Blob;
+    /// use wrist_runtime::Error;
+    /// # #[repr(C, align(16))]
+    /// # struct Aligned<T: ?Sized>(T);
+    /// # static BLOB: &Aligned<[u8]> = &Aligned(*include_bytes!("../fixtures/tiny-state.blob"));
+    /// let b = Blob::parse(&BLOB.0)?;
+    /// let m = &b.header.model;
+    /// assert_eq!((m.n_obs_steps, m.horizon, m.n_action_steps), (2, 16, 8));
+    /// assert!(b.signature().is_some()); // signed (checked by `verify_trusted`, not here)
+    /// assert!(b.tensors().count() > 0);
+    ///
+    /// // One changed byte fails the checksum before anything else is read.
+    /// let mut bad = Aligned([0u8; 117_644]);
+    /// bad.0.copy_from_slice(&BLOB.0);
+    /// bad.0[200] ^= 1;
+    /// assert!(matches!(Blob::parse(&bad.0), Err(Error::Checksum { .. })));
+    /// # Ok::<(), Error>(())
+    /// ```
     pub fn parse(bytes: &'a [u8]) -> Result<Self, Error> {
         let fr = framing(bytes)?;
         let n = fr.signed_len;

@@ -33,32 +33,36 @@
 //! ```
 //! use wrist_runtime::{Error, Observation, Policy};
 //!
-//! /// Binds a policy to its blob and arena (both 4-byte aligned; the arena is the policy's
-//! /// until it is dropped).
-//! fn load<'a>(blob: &'a [u8], arena: &'a mut [u8]) -> Result<Policy<'a>, Error> {
-//!     let needed = Policy::arena_bytes(blob)?; // validates the blob first
-//!     if arena.len() < needed {
-//!         return Err(Error::ArenaTooSmall { needed: needed as u64, got: arena.len() as u64 });
-//!     }
-//!     Policy::new(blob, arena)
+//! // A blob, 4-byte aligned (flash, a static, or a file read into aligned memory): here the
+//! // tiny environment-state policy of the runtime's fixtures (no camera, 2-D state, 16-D
+//! // environment state, 2-D actions, 8 actions per chunk).
+//! #[repr(C, align(16))]
+//! struct Aligned<T: ?Sized>(T);
+//! static BLOB: &Aligned<[u8]> = &Aligned(*include_bytes!("../fixtures/tiny-state.blob"));
+//! let blob: &[u8] = &BLOB.0;
+//!
+//! let need = Policy::arena_bytes(blob)?; // validates the blob first
+//! let mut arena = Aligned([0u8; 8192]);
+//! assert!(need <= arena.0.len());
+//! let mut policy = Policy::new(blob, &mut arena.0)?; // borrows the weights in place
+//! policy.reset(); // at the start of every episode
+//!
+//! // One control tick: the frames (none here), the raw state in; the next action out. A chunk
+//! // is computed when the action queue is empty: on the first tick and every 8th after it.
+//! let mut action = [0.0f32; 2];
+//! for tick in 0..10 {
+//!     let state = [100.0 + tick as f32, 200.0];
+//!     let env_state = [256.0f32; 16];
+//!     let obs = Observation { images: &[], state: &state, env_state: &env_state };
+//!     let info = policy.select_action(&obs, None, &mut action)?;
+//!     assert_eq!(info.chunk_computed, tick % 8 == 0);
+//!     assert!(action.iter().all(|a| a.is_finite()));
 //! }
 //!
-//! /// One control tick: one camera frame (H·W·3 bytes, HWC) and the raw robot state in, the
-//! /// next unnormalised action out (a chunk is computed when the action queue is empty).
-//! fn tick(p: &mut Policy<'_>, frame: &[u8], state: &[f32], action: &mut [f32]) -> Result<(), Error> {
-//!     let obs = Observation { images: &[frame], state, env_state: &[] };
-//!     p.select_action(&obs, None, action)?;
-//!     Ok(())
-//! }
-//!
-//! // Bytes that are not a blob are refused with a typed error:
-//! #[repr(C, align(4))]
-//! struct Aligned([u8; 64]);
-//! let junk = Aligned([0x55; 64]);
-//! let mut arena = [0u8; 64];
+//! // Bytes that are not a blob are refused with a typed error, never a panic:
+//! let junk = Aligned([0x55u8; 64]);
 //! assert_eq!(Policy::arena_bytes(&junk.0), Err(Error::BadMagic));
-//! assert!(matches!(load(&junk.0, &mut arena), Err(Error::BadMagic)));
-//! # let _ = tick;
+//! # Ok::<(), Error>(())
 //! ```
 //!
 //! The noise generator is fixed by its seed on every target ([`rng`]):

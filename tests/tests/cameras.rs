@@ -288,6 +288,7 @@ fn synth_writes_multi_camera_checkpoints() {
         cameras: vec!["wrist".into(), "scene".into()],
         separate_encoders: true,
         env_state: true,
+        ..SynthInputs::default()
     };
     synth_checkpoint_with(&dir, &[32, 64], "resnet18", 3, &inputs).unwrap();
     let cfg = parse_config(&std::fs::read_to_string(dir.join("config.json")).unwrap()).unwrap();

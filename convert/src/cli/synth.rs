@@ -30,6 +30,12 @@ pub struct SynthArgs {
     /// Add `observation.environment_state` (16 values: gym-pusht's block keypoints).
     #[arg(long)]
     env_state: bool,
+    /// No camera: a policy of the state and (with `--env-state`) the environment state only.
+    #[arg(long)]
+    no_camera: bool,
+    /// `diffusion_step_embed_dim` (default Push-T's 128).
+    #[arg(long)]
+    step_embed_dim: Option<usize>,
 }
 
 pub fn run(args: SynthArgs) -> Result<()> {
@@ -41,16 +47,20 @@ pub fn run(args: SynthArgs) -> Result<()> {
         cameras,
         separate_encoders,
         env_state,
+        no_camera,
+        step_embed_dim,
     } = args;
     let inputs = wgen::SynthInputs {
         cameras,
         separate_encoders,
         env_state,
+        no_camera,
+        step_embed_dim,
     };
     wgen::synth_checkpoint_with(&out, &down_dims, &backbone, seed, &inputs)?;
     println!(
         "wrote an untrained Push-T checkpoint ({backbone}, down_dims {down_dims:?}, seed {seed}; cameras {}{}{}) to {}",
-        inputs.camera_keys().join(", "),
+        if no_camera { "none".to_string() } else { inputs.camera_keys().join(", ") },
         if separate_encoders { ", one encoder each" } else { "" },
         if env_state { "; environment state" } else { "" },
         out.display()

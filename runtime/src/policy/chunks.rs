@@ -21,6 +21,35 @@ impl<'a, const B: usize> Policy<'a, B> {
     /// 1..n_action_steps, zero work per tick, or a blend weight outside [0, 1];
     /// `ArenaTooSmall` when the schedule pauses inside UNet steps ([`Work::Macs`]) and the
     /// arena is smaller than that plan ([`Policy::arena_bytes_for`]). Nothing changes on error.
+    ///
+    /// ```
+    /// use wrist_runtime::{Aggregate, ChunkAhead, Error, Observation, Policy, Schedule, Work};
+    /// # #[repr(C, align(16))]
+    /// # struct Aligned<T: ?Sized>(T);
+    /// # static BLOB: &Aligned<[u8]> = &Aligned(*include_bytes!("../../fixtures/tiny-state.blob"));
+    /// # let blob: &[u8] = &BLOB.0;
+    /// # let mut arena = Aligned([0u8; 8192]);
+    /// let mut p = Policy::new(blob, &mut arena.0)?;
+    /// // compute the next chunk ahead, one DDIM step per tick, once 4 actions are left
+    /// let ahead = ChunkAhead {
+    ///     threshold: 4,
+    ///     work_per_tick: Work::Steps(1),
+    ///     aggregate: Aggregate::Blend { old_weight: 0.3 },
+    /// };
+    /// p.set_schedule(Schedule::ChunkAhead(ahead))?;
+    /// let (state, env) = ([100.0f32, 200.0], [256.0f32; 16]);
+    /// let mut action = [0.0f32; 2];
+    /// for _ in 0..24 {
+    ///     let obs = Observation { images: &[], state: &state, env_state: &env };
+    ///     p.select_action(&obs, None, &mut action)?;
+    ///     assert!(action.iter().all(|a| a.is_finite()));
+    /// }
+    /// // a threshold that leaves no time to compute is refused, and nothing changes
+    /// let bad = ChunkAhead { threshold: 8, ..ahead };
+    /// assert!(matches!(p.set_schedule(Schedule::ChunkAhead(bad)), Err(Error::InvalidField { .. })));
+    /// assert_eq!(p.schedule(), Schedule::ChunkAhead(ahead));
+    /// # Ok::<(), Error>(())
+    /// ```
     pub fn set_schedule(&mut self, schedule: Schedule) -> Result<(), Error> {
         if let Schedule::ChunkAhead(ca) = schedule {
             let n_act = self.header.model.n_action_steps as usize;
@@ -184,6 +213,32 @@ impl<'a, const B: usize> Policy<'a, B> {
     /// and a `select_action` call that computes a chunk. Stepping a chunk to the end in any
     /// number of calls gives the bits of [`predict_chunk`](Policy::predict_chunk) on the same
     /// inputs.
+    ///
+    /// ```
+    /// use wrist_runtime::{Observation, Policy};
+    /// # #[repr(C, align(16))]
+    /// # struct Aligned<T: ?Sized>(T);
+    /// # static BLOB: &Aligned<[u8]> = &Aligned(*include_bytes!("../../fixtures/tiny-state.blob"));
+    /// # let blob: &[u8] = &BLOB.0;
+    /// # let mut arena = Aligned([0u8; 8192]);
+    /// let mut p = Policy::new(blob, &mut arena.0)?;
+    /// let (state, env) = ([100.0f32, 200.0], [256.0f32; 16]);
+    /// let obs = Observation { images: &[], state: &state, env_state: &env };
+    /// let window = [obs, obs]; // n_obs_steps observations, oldest first
+    /// let noise = [0.1f32; 16 * 2]; // horizon × action_dim
+    /// let mut whole = [0.0f32; 16 * 2];
+    /// p.predict_chunk(&window, &noise, &mut whole)?;
+    ///
+    /// // The same chunk one DDIM step per call (say one per control tick): the same bits.
+    /// p.begin_chunk(&window, &noise)?;
+    /// let mut calls = 1;
+    /// while !p.advance_chunk(1)?.is_ready() {
+    ///     calls += 1;
+    /// }
+    /// assert_eq!(calls, 4); // DDIM 4
+    /// assert_eq!(p.last_chunk(), &whole[..]);
+    /// # Ok::<(), wrist_runtime::Error>(())
+    /// ```
     pub fn begin_chunk(&mut self, window: &[Observation<'_>], noise: &[f32]) -> Result<(), Error> {
         if matches!(self.schedule, Schedule::ChunkAhead(_)) {
             return Err(Error::InvalidField {

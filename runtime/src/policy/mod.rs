@@ -88,6 +88,30 @@ impl<'a> Policy<'a> {
     /// signature is checked first ([`crate::blob::verify_trusted`]: `Unsigned`,
     /// `RevokedSigner`, `UntrustedSigner`, `BadSignature`, `Rollback` or `WrongPolicy` for a
     /// blob that is not, and the arena is not touched), then everything [`Policy::new`] checks.
+    ///
+    /// ```
+    /// use wrist_runtime::{blob::Trust, Error, Policy};
+    /// # #[repr(C, align(16))]
+    /// # struct Aligned<T: ?Sized>(T);
+    /// # static BLOB: &Aligned<[u8]> = &Aligned(*include_bytes!("../../fixtures/tiny-state.blob"));
+    /// # let blob: &[u8] = &BLOB.0;
+    /// # let mut arena = Aligned([0u8; 8192]);
+    /// // The key the firmware trusts: the 32 bytes after the 8-byte magic of a `.pub` file.
+    /// let key: [u8; 32] = include_bytes!("../../fixtures/test-key.pub")[8..].try_into().unwrap();
+    /// let keys = [key];
+    /// let trust = Trust::keys(&keys).min_counter(1);
+    /// let policy = Policy::new_trusted(blob, &mut arena.0, &trust)?; // signed by it, counter 1
+    /// drop(policy);
+    /// // A device whose minimum counter is already 2 refuses it (anti-rollback), and so does one
+    /// // that trusts another key:
+    /// let newer = trust.min_counter(2);
+    /// let refused = Policy::new_trusted(blob, &mut arena.0, &newer).err();
+    /// assert!(matches!(refused, Some(Error::Rollback { counter: 1, .. })));
+    /// let other = [[7u8; 32]];
+    /// let refused = Policy::new_trusted(blob, &mut arena.0, &Trust::keys(&other)).err();
+    /// assert!(matches!(refused, Some(Error::UntrustedSigner { .. })));
+    /// # Ok::<(), Error>(())
+    /// ```
     pub fn new_trusted(
         blob: &'a [u8],
         arena: &'a mut [u8],
