@@ -241,9 +241,8 @@ impl<'a> Blob<'a> {
     /// ```
     /// use wrist_runtime::blob::Blob;
     /// use wrist_runtime::Error;
-    /// # #[repr(C, align(16))]
-    /// # struct Aligned<T: ?Sized>(T);
-    /// # static BLOB: &Aligned<[u8]> = &Aligned(*include_bytes!("../fixtures/tiny-state.blob"));
+    /// # use wrist_runtime::blob::AlignedBlob;
+    /// # static BLOB: &AlignedBlob<[u8]> = &AlignedBlob(*include_bytes!("../fixtures/tiny-state.blob"));
     /// let b = Blob::parse(&BLOB.0)?;
     /// let m = &b.header.model;
     /// assert_eq!((m.n_obs_steps, m.horizon, m.n_action_steps), (2, 16, 8));
@@ -251,7 +250,7 @@ impl<'a> Blob<'a> {
     /// assert!(b.tensors().count() > 0);
     ///
     /// // One changed byte fails the checksum before anything else is read.
-    /// let mut bad = Aligned([0u8; 117_644]);
+    /// let mut bad = AlignedBlob([0u8; 117_644]);
     /// bad.0.copy_from_slice(&BLOB.0);
     /// bad.0[200] ^= 1;
     /// assert!(matches!(Blob::parse(&bad.0), Err(Error::Checksum { .. })));

@@ -31,18 +31,17 @@
 //! [`Error`], never a panic:
 //!
 //! ```
+//! use wrist_runtime::blob::AlignedBlob;
 //! use wrist_runtime::{Error, Observation, Policy};
 //!
 //! // A blob, 4-byte aligned (flash, a static, or a file read into aligned memory): here the
 //! // tiny environment-state policy of the runtime's fixtures (no camera, 2-D state, 16-D
 //! // environment state, 2-D actions, 8 actions per chunk).
-//! #[repr(C, align(16))]
-//! struct Aligned<T: ?Sized>(T);
-//! static BLOB: &Aligned<[u8]> = &Aligned(*include_bytes!("../fixtures/tiny-state.blob"));
+//! static BLOB: &AlignedBlob<[u8]> = &AlignedBlob(*include_bytes!("../fixtures/tiny-state.blob"));
 //! let blob: &[u8] = &BLOB.0;
 //!
 //! let need = Policy::arena_bytes(blob)?; // validates the blob first
-//! let mut arena = Aligned([0u8; 8192]);
+//! let mut arena = AlignedBlob([0u8; 8192]);
 //! assert!(need <= arena.0.len());
 //! let mut policy = Policy::new(blob, &mut arena.0)?; // borrows the weights in place
 //! policy.reset(); // at the start of every episode
@@ -60,7 +59,7 @@
 //! }
 //!
 //! // Bytes that are not a blob are refused with a typed error, never a panic:
-//! let junk = Aligned([0x55u8; 64]);
+//! let junk = AlignedBlob([0x55u8; 64]);
 //! assert_eq!(Policy::arena_bytes(&junk.0), Err(Error::BadMagic));
 //! # Ok::<(), Error>(())
 //! ```

@@ -24,11 +24,10 @@ impl<'a, const B: usize> Policy<'a, B> {
     ///
     /// ```
     /// use wrist_runtime::{Aggregate, ChunkAhead, Error, Observation, Policy, Schedule, Work};
-    /// # #[repr(C, align(16))]
-    /// # struct Aligned<T: ?Sized>(T);
-    /// # static BLOB: &Aligned<[u8]> = &Aligned(*include_bytes!("../../fixtures/tiny-state.blob"));
+    /// # use wrist_runtime::blob::AlignedBlob;
+    /// # static BLOB: &AlignedBlob<[u8]> = &AlignedBlob(*include_bytes!("../../fixtures/tiny-state.blob"));
     /// # let blob: &[u8] = &BLOB.0;
-    /// # let mut arena = Aligned([0u8; 8192]);
+    /// # let mut arena = AlignedBlob([0u8; 8192]);
     /// let mut p = Policy::new(blob, &mut arena.0)?;
     /// // compute the next chunk ahead, one DDIM step per tick, once 4 actions are left
     /// let ahead = ChunkAhead {
@@ -216,11 +215,10 @@ impl<'a, const B: usize> Policy<'a, B> {
     ///
     /// ```
     /// use wrist_runtime::{Observation, Policy};
-    /// # #[repr(C, align(16))]
-    /// # struct Aligned<T: ?Sized>(T);
-    /// # static BLOB: &Aligned<[u8]> = &Aligned(*include_bytes!("../../fixtures/tiny-state.blob"));
+    /// # use wrist_runtime::blob::AlignedBlob;
+    /// # static BLOB: &AlignedBlob<[u8]> = &AlignedBlob(*include_bytes!("../../fixtures/tiny-state.blob"));
     /// # let blob: &[u8] = &BLOB.0;
-    /// # let mut arena = Aligned([0u8; 8192]);
+    /// # let mut arena = AlignedBlob([0u8; 8192]);
     /// let mut p = Policy::new(blob, &mut arena.0)?;
     /// let (state, env) = ([100.0f32, 200.0], [256.0f32; 16]);
     /// let obs = Observation { images: &[], state: &state, env_state: &env };

@@ -91,11 +91,10 @@ impl<'a> Policy<'a> {
     ///
     /// ```
     /// use wrist_runtime::{blob::Trust, Error, Policy};
-    /// # #[repr(C, align(16))]
-    /// # struct Aligned<T: ?Sized>(T);
-    /// # static BLOB: &Aligned<[u8]> = &Aligned(*include_bytes!("../../fixtures/tiny-state.blob"));
+    /// # use wrist_runtime::blob::AlignedBlob;
+    /// # static BLOB: &AlignedBlob<[u8]> = &AlignedBlob(*include_bytes!("../../fixtures/tiny-state.blob"));
     /// # let blob: &[u8] = &BLOB.0;
-    /// # let mut arena = Aligned([0u8; 8192]);
+    /// # let mut arena = AlignedBlob([0u8; 8192]);
     /// // The key the firmware trusts: the 32 bytes after the 8-byte magic of a `.pub` file.
     /// let key: [u8; 32] = include_bytes!("../../fixtures/test-key.pub")[8..].try_into().unwrap();
     /// let keys = [key];
