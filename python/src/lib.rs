@@ -749,13 +749,7 @@ fn arena_bytes(blob: &Bound<'_, PyBytes>) -> PyResult<usize> {
 /// The kernel path the runtime runs on this machine (`portable`, `avx2`, `avx512`, `neon`).
 #[pyfunction]
 fn kernel_path() -> &'static str {
-    use wrist_runtime::kernels::Path;
-    match wrist_runtime::kernels::path() {
-        Path::Portable => "portable",
-        Path::Avx2 => "avx2",
-        Path::Avx512 => "avx512",
-        Path::Neon => "neon",
-    }
+    wrist_runtime::kernels::path().name()
 }
 
 /// Kernel threads (the calling thread included) for every policy of this process; returns the

@@ -306,7 +306,7 @@ pub fn run(a: RunArgs) -> Result<()> {
                 m.n_action_steps,
                 describe(sched, a.schedule.schedule),
                 threads,
-                kernel_path_name()
+                wrist_runtime::kernels::path().name()
             );
             if let Schedule::ChunkAhead(c) = sched {
                 let r = c.ready_after(p.plan(), steps);
@@ -433,15 +433,4 @@ pub fn run(a: RunArgs) -> Result<()> {
     }
     summary.frames.clear();
     Ok(())
-}
-
-/// The kernel path this process runs on, as the docs name it.
-fn kernel_path_name() -> &'static str {
-    use wrist_runtime::kernels::{path, Path};
-    match path() {
-        Path::Portable => "portable",
-        Path::Avx2 => "avx2",
-        Path::Avx512 => "avx512",
-        Path::Neon => "neon",
-    }
 }

@@ -42,6 +42,16 @@ impl Path {
         }
     }
 
+    /// The path's name, as [`Path::from_name`] reads it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Path::Portable => "portable",
+            Path::Avx2 => "avx2",
+            Path::Avx512 => "avx512",
+            Path::Neon => "neon",
+        }
+    }
+
     /// Whether this machine (and build) can run the path.
     pub fn available(self) -> bool {
         match self {
