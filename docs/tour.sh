@@ -82,8 +82,6 @@ open_block
 show "cargo run --release -q --manifest-path $repo/Cargo.toml -- --episodes 1" \
   "sed -e 's#$repo/firmware-sim/../##' | grep -v -E '^(driver:|  render|  sim step)'"
 close_block
-# the command line shown is the one a user types at the repository root
-sed -i "s#cargo run --release -q --manifest-path $repo/Cargo.toml --#cargo run --release --#" "$tour"
 say "\`--policy untrained\` runs an **untrained** image policy (ResNet18 + UNet 64/128/256, f32, weights" \
   "from the deterministic generator) for the vision path's latency and memory; its coverage means" \
   "nothing (excerpt):"
@@ -92,6 +90,7 @@ open_block
 show "cargo run --release -q --manifest-path $repo/Cargo.toml -- --policy untrained --episodes 1" \
   "grep -E '^(  encoder|  whole chunk|  control step|deadline|arena|heap)'"
 close_block
+# the command lines shown are the ones a user types at the repository root
 sed -i "s#cargo run --release -q --manifest-path $repo/Cargo.toml --#cargo run --release --#" "$tour"
 say "**5. The firmware image** (\`firmware-sim/image\`, \`#![no_std]\`, \`#![no_main]\`, no libc, links only" \
   "\`wrist-runtime\`) runs only blobs signed by the key it embeds (\`image/trusted.pub\`, the" \
